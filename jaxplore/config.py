@@ -1,0 +1,287 @@
+"""Configuration of the whole pipeline: frozen, hashable dataclasses.
+
+Every config is a frozen dataclass, so it can be passed to ``jax.jit`` as a static argument and
+used as a dictionary key. Every number the paper gives (Niroui et al., RA-L 2019) is a field
+whose default is the paper's value; every choice the paper leaves open is a field too, and its
+docstring says what was chosen and why.
+
+Each layer of the pipeline owns one config class here; ``EnvConfig`` nests them all.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+def _check(condition: bool, message: str) -> None:
+    if not condition:
+        raise ValueError(message)
+
+
+@dataclass(frozen=True)
+class SensorConfig:
+    """A planar laser scanner. Defaults: Hokuyo URG-04LX (the paper's real-robot sensor).
+
+    Beam ``i`` (of ``num_beams``) points at ``yaw + angle_offset_rad - fov/2 + i * increment``
+    counter-clockwise, where ``increment = decimation * fov / (n_beams - 1)`` for a sector scanner and
+    ``fov / n_beams`` for a full circle (so a 360-degree scan does not repeat its first beam).
+
+    Attributes:
+        fov_deg: field of view in degrees (URG-04LX: 240).
+        n_beams: beams of the real device over the field of view (URG-04LX: 682).
+        decimation: simulate every ``decimation``-th beam only, for speed (4 gives 171 beams).
+        range_min_m: shortest valid range in metres; shorter readings are invalid (REP 117).
+        range_max_m: longest range in metres; nothing hit within it means "no return" (``inf``).
+        noise_std_m: standard deviation of Gaussian range noise in metres (0 = noise-free).
+        dropout_prob: probability that a beam returns ``NaN`` (an invalid reading).
+        range_bias_m: additive range bias in metres (a calibration parameter, 0 for an ideal laser).
+        range_scale: multiplicative range scale (a calibration parameter, 1 for an ideal laser).
+        angle_offset_rad: angular mounting offset of the scanner in radians.
+        mount_x_m: forward mounting offset of the scanner from the robot centre, metres.
+        mount_y_m: leftward mounting offset of the scanner from the robot centre, metres.
+        step_fraction: ray-march step as a fraction of the grid cell (0.5 = half a cell).
+    """
+
+    fov_deg: float = 240.0
+    n_beams: int = 682
+    decimation: int = 1
+    range_min_m: float = 0.02
+    range_max_m: float = 5.6
+    noise_std_m: float = 0.0
+    dropout_prob: float = 0.0
+    range_bias_m: float = 0.0
+    range_scale: float = 1.0
+    angle_offset_rad: float = 0.0
+    mount_x_m: float = 0.0
+    mount_y_m: float = 0.0
+    step_fraction: float = 0.5
+
+    def __post_init__(self):
+        _check(0.0 < self.fov_deg <= 360.0, f"SensorConfig.fov_deg must be in (0, 360], got {self.fov_deg}")
+        _check(self.n_beams >= 2, f"SensorConfig.n_beams must be >= 2, got {self.n_beams}")
+        _check(self.decimation >= 1, f"SensorConfig.decimation must be >= 1, got {self.decimation}")
+        _check(
+            0.0 <= self.range_min_m < self.range_max_m,
+            f"SensorConfig needs 0 <= range_min_m < range_max_m, got {self.range_min_m}, {self.range_max_m}",
+        )
+        _check(self.noise_std_m >= 0.0, f"SensorConfig.noise_std_m must be >= 0, got {self.noise_std_m}")
+        _check(0.0 <= self.dropout_prob < 1.0, f"SensorConfig.dropout_prob must be in [0, 1), got {self.dropout_prob}")
+        _check(self.range_scale > 0.0, f"SensorConfig.range_scale must be > 0, got {self.range_scale}")
+        _check(0.0 < self.step_fraction <= 1.0, f"SensorConfig.step_fraction must be in (0, 1], got {self.step_fraction}")
+
+    @property
+    def full_circle(self) -> bool:
+        return self.fov_deg >= 360.0
+
+    @property
+    def num_beams(self) -> int:
+        """Number of simulated beams after decimation."""
+        return (self.n_beams - 1) // self.decimation + 1
+
+    @property
+    def angle_increment_rad(self) -> float:
+        """Angle between two simulated beams, radians."""
+        fov = math.radians(self.fov_deg)
+        per_beam = fov / self.n_beams if self.full_circle else fov / (self.n_beams - 1)
+        return per_beam * self.decimation
+
+    def beam_angles(self) -> np.ndarray:
+        """float32[num_beams]: beam angles in the robot frame, radians, counter-clockwise."""
+        start = -math.radians(self.fov_deg) / 2.0 + self.angle_offset_rad
+        return (start + np.arange(self.num_beams) * self.angle_increment_rad).astype(np.float32)
+
+    @classmethod
+    def hokuyo_urg04lx(cls, decimation: int = 1, **overrides) -> "SensorConfig":
+        """The URG-04LX (240 deg, 682 beams, 0.02-5.6 m); ``decimation=4`` gives 171 beams."""
+        return cls(decimation=decimation, **overrides)
+
+    @classmethod
+    def lidar_360(cls, n_beams: int = 360, range_max_m: float = 5.6, **overrides) -> "SensorConfig":
+        """A 360-degree scanner (one beam a degree by default)."""
+        return cls(fov_deg=360.0, n_beams=n_beams, range_max_m=range_max_m, **overrides)
+
+
+@dataclass(frozen=True)
+class WorldConfig:
+    """Random cluttered USAR-like worlds (the paper does not say how its clutter was made).
+
+    Rooms come from a recursive split of the square into rectangles (binary space partition) with
+    wall segments between them and doorways cut into every wall; clutter is axis-aligned boxes of
+    varied size plus round rubble blobs, placed at random. See ``jaxplore.worlds.generator``.
+
+    Attributes:
+        room_min_m: smallest side of a room the split may make, metres.
+        wall_thickness_m: thickness of outer and interior walls, metres.
+        door_width_m: width of a doorway, metres.
+        max_splits: how many interior walls at most (a static bound: one wall per split).
+        clutter_density: fraction of the free area that clutter tries to cover, in [0, 1).
+        box_min_m: smallest side of a clutter box, metres.
+        box_max_m: largest side of a clutter box, metres.
+        rubble_radius_min_m: smallest rubble blob radius, metres.
+        rubble_radius_max_m: largest rubble blob radius, metres.
+        rubble_fraction: share of clutter that is rubble blobs rather than boxes.
+        start_clearance_m: extra free clearance around the start pose beyond the robot radius.
+    """
+
+    room_min_m: float = 3.0
+    wall_thickness_m: float = 0.2
+    door_width_m: float = 1.2
+    max_splits: int = 24
+    clutter_density: float = 0.06
+    box_min_m: float = 0.3
+    box_max_m: float = 1.5
+    rubble_radius_min_m: float = 0.15
+    rubble_radius_max_m: float = 0.6
+    rubble_fraction: float = 0.4
+    start_clearance_m: float = 0.1
+
+    def __post_init__(self):
+        _check(self.room_min_m > 0, f"WorldConfig.room_min_m must be > 0, got {self.room_min_m}")
+        _check(self.wall_thickness_m > 0, f"WorldConfig.wall_thickness_m must be > 0, got {self.wall_thickness_m}")
+        _check(self.door_width_m > 0, f"WorldConfig.door_width_m must be > 0, got {self.door_width_m}")
+        _check(self.max_splits >= 0, f"WorldConfig.max_splits must be >= 0, got {self.max_splits}")
+        _check(0.0 <= self.clutter_density < 1.0, f"WorldConfig.clutter_density must be in [0, 1), got {self.clutter_density}")
+        _check(0 < self.box_min_m <= self.box_max_m, "WorldConfig needs 0 < box_min_m <= box_max_m")
+        _check(0 < self.rubble_radius_min_m <= self.rubble_radius_max_m, "WorldConfig needs 0 < rubble_radius_min_m <= rubble_radius_max_m")
+        _check(0.0 <= self.rubble_fraction <= 1.0, f"WorldConfig.rubble_fraction must be in [0, 1], got {self.rubble_fraction}")
+
+
+@dataclass(frozen=True)
+class FrontierConfig:
+    """Frontier detection, clustering into candidate locations, and their information gain.
+
+    Attributes:
+        k_max: static number of candidate slots (invalid slots are masked).
+        kmeans_iters: Lloyd iterations of the JAX k-means.
+        max_frontier_points: static cap on frontier cells fed to k-means (a stratified subsample
+            beyond it).
+        gain_radius_m: radius around a candidate in which unknown cells count as its gain g;
+            ``None`` = the sensor's ``range_max_m`` (what one scan from there could reveal at most).
+        min_cluster_cells: clusters with fewer frontier cells than this are dropped as noise.
+    """
+
+    k_max: int = 32
+    kmeans_iters: int = 10
+    max_frontier_points: int = 2048
+    gain_radius_m: float | None = None
+    min_cluster_cells: int = 3
+
+    def __post_init__(self):
+        _check(self.k_max >= 1, f"FrontierConfig.k_max must be >= 1, got {self.k_max}")
+        _check(self.kmeans_iters >= 1, f"FrontierConfig.kmeans_iters must be >= 1, got {self.kmeans_iters}")
+        _check(self.max_frontier_points >= self.k_max, "FrontierConfig.max_frontier_points must be >= k_max")
+        _check(self.gain_radius_m is None or self.gain_radius_m > 0, "FrontierConfig.gain_radius_m must be > 0 or None")
+
+
+@dataclass(frozen=True)
+class PlanningConfig:
+    """Path planning on the belief.
+
+    Attributes:
+        cell_m: planning-grid cell size in metres; ``None`` = plan on the belief grid itself. A
+            coarser grid is conservative: a planning cell is passable only if every belief cell it
+            covers is known free after inflation.
+        inflation_m: obstacles (occupied and unknown) are inflated by this radius; ``None`` = the
+            robot radius.
+        max_sweeps: static cap on the sweeps of the wavefront (it stops earlier when converged).
+    """
+
+    cell_m: float | None = None
+    inflation_m: float | None = None
+    max_sweeps: int = 4096
+
+    def __post_init__(self):
+        _check(self.cell_m is None or self.cell_m > 0, "PlanningConfig.cell_m must be > 0 or None")
+        _check(self.inflation_m is None or self.inflation_m >= 0, "PlanningConfig.inflation_m must be >= 0 or None")
+        _check(self.max_sweeps >= 1, "PlanningConfig.max_sweeps must be >= 1")
+
+
+@dataclass(frozen=True)
+class ObservationConfig:
+    """The 3 x 64 x 64 network input (paper, section III-B1).
+
+    Attributes:
+        size: side of the square observation image (64).
+        region_cells: belief cells grouped into one region per side before resizing (10).
+        w_open, w_occupied, w_unknown: weights of the region vote (0.08, 0.9, 0.02).
+    """
+
+    size: int = 64
+    region_cells: int = 10
+    w_open: float = 0.08
+    w_occupied: float = 0.9
+    w_unknown: float = 0.02
+
+    def __post_init__(self):
+        _check(self.size >= 1, "ObservationConfig.size must be >= 1")
+        _check(self.region_cells >= 1, "ObservationConfig.region_cells must be >= 1")
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """The decision-level exploration environment, and the world it runs in.
+
+    Attributes:
+        size_m: side of the square world in metres (training: 40).
+        resolution_m: belief and ground-truth cell size in metres.
+        robot_radius_m: robot radius (Turtlebot 2: 0.18 m).
+        i_max: decisions per episode at most (paper: 30 for training).
+        scan_spacing_m: the robot scans every this many metres of travel, and on arrival.
+        max_scans_per_step: static cap on scans during one decision (the drive stops there).
+        coverage_done: exploration counts as finished above this coverage.
+        horizon_factor: the reward's distance horizon D_h = horizon_factor * size_m (paper: "set by
+            the environment size").
+        sensor, world, frontier, planning, observation: the nested configs.
+    """
+
+    size_m: float = 40.0
+    resolution_m: float = 0.1
+    robot_radius_m: float = 0.18
+    i_max: int = 30
+    scan_spacing_m: float = 0.5
+    max_scans_per_step: int = 64
+    coverage_done: float = 0.99
+    horizon_factor: float = 5.0
+    sensor: SensorConfig = field(default_factory=SensorConfig)
+    world: WorldConfig = field(default_factory=WorldConfig)
+    frontier: FrontierConfig = field(default_factory=FrontierConfig)
+    planning: PlanningConfig = field(default_factory=PlanningConfig)
+    observation: ObservationConfig = field(default_factory=ObservationConfig)
+
+    def __post_init__(self):
+        _check(self.size_m > 0, f"EnvConfig.size_m must be > 0, got {self.size_m}")
+        _check(self.resolution_m > 0, f"EnvConfig.resolution_m must be > 0, got {self.resolution_m}")
+        _check(self.robot_radius_m >= 0, f"EnvConfig.robot_radius_m must be >= 0, got {self.robot_radius_m}")
+        _check(self.i_max >= 1, f"EnvConfig.i_max must be >= 1, got {self.i_max}")
+        _check(self.scan_spacing_m > 0, f"EnvConfig.scan_spacing_m must be > 0, got {self.scan_spacing_m}")
+        _check(self.max_scans_per_step >= 1, "EnvConfig.max_scans_per_step must be >= 1")
+        _check(0.0 < self.coverage_done <= 1.0, f"EnvConfig.coverage_done must be in (0, 1], got {self.coverage_done}")
+        _check(self.horizon_factor > 0, "EnvConfig.horizon_factor must be > 0")
+        _check(self.grid_cells >= 8, f"EnvConfig: a {self.size_m} m world at {self.resolution_m} m is under 8 cells a side")
+
+    @property
+    def grid_cells(self) -> int:
+        """Cells per side of the square grid."""
+        return int(round(self.size_m / self.resolution_m))
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return (self.grid_cells, self.grid_cells)
+
+    @property
+    def horizon_m(self) -> float:
+        """The reward's distance horizon D_h in metres."""
+        return self.horizon_factor * self.size_m
+
+    def replace(self, **changes) -> "EnvConfig":
+        return dataclasses.replace(self, **changes)
+
+    @classmethod
+    def paper(cls, **overrides) -> "EnvConfig":
+        """The paper's training setting with the 171-beam decimated Hokuyo used for speed."""
+        overrides.setdefault("sensor", SensorConfig.hokuyo_urg04lx(decimation=4))
+        return cls(**overrides)

@@ -1,0 +1,183 @@
+"""The lowest layer: cell codes, metric <-> grid coordinates, and grid morphology.
+
+Conventions (DESIGN.md section 3): a grid is indexed ``grid[row, col]`` with
+``row = floor(y / resolution)`` and ``col = floor(x / resolution)``; row 0 holds the lowest y, as in
+a ROS ``nav_msgs/OccupancyGrid`` whose origin is the corner of cell (0, 0). Belief grids are int8
+with the OccupancyGrid codes below; ground truth is ``bool`` with ``True`` = occupied.
+
+Everything here is a pure function of arrays with static shapes, jit- and vmap-able.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+UNKNOWN = -1
+"""Belief code of a cell never observed (``nav_msgs/OccupancyGrid``: -1)."""
+FREE = 0
+"""Belief code of a cell observed free (OccupancyGrid: 0)."""
+OCCUPIED = 100
+"""Belief code of a cell observed occupied (OccupancyGrid: 100)."""
+
+BELIEF_DTYPE = jnp.int8
+
+
+def unknown_belief(shape: tuple[int, int]) -> jax.Array:
+    """int8[H, W]: a belief grid with every cell unknown."""
+    return jnp.full(shape, UNKNOWN, dtype=BELIEF_DTYPE)
+
+
+def world_to_cell(xy: jax.Array, resolution: float) -> jax.Array:
+    """Metric ``(..., 2)`` positions ``(x, y)`` -> int32 ``(..., 2)`` cells ``(row, col)``."""
+    xy = jnp.asarray(xy, jnp.float32)
+    col = jnp.floor(xy[..., 0] / resolution).astype(jnp.int32)
+    row = jnp.floor(xy[..., 1] / resolution).astype(jnp.int32)
+    return jnp.stack([row, col], axis=-1)
+
+
+def cell_to_world(rc: jax.Array, resolution: float) -> jax.Array:
+    """int ``(..., 2)`` cells ``(row, col)`` -> float32 ``(..., 2)`` cell centres ``(x, y)``, metres."""
+    rc = jnp.asarray(rc, jnp.float32)
+    return jnp.stack([(rc[..., 1] + 0.5) * resolution, (rc[..., 0] + 0.5) * resolution], axis=-1)
+
+
+def in_bounds(rc: jax.Array, shape: tuple[int, int]) -> jax.Array:
+    """bool[...]: whether int ``(..., 2)`` cells ``(row, col)`` lie inside a grid of ``shape``."""
+    return (rc[..., 0] >= 0) & (rc[..., 0] < shape[0]) & (rc[..., 1] >= 0) & (rc[..., 1] < shape[1])
+
+
+def disc_offsets(radius_cells: float) -> np.ndarray:
+    """int[N, 2]: the ``(drow, dcol)`` offsets of every cell whose centre lies within the radius."""
+    r = int(np.floor(radius_cells))
+    d = np.arange(-r, r + 1)
+    dr, dc = np.meshgrid(d, d, indexing="ij")
+    keep = dr**2 + dc**2 <= radius_cells**2 + 1e-9
+    return np.stack([dr[keep], dc[keep]], axis=-1)
+
+
+def shift(a: jax.Array, drow: int, dcol: int, fill=False) -> jax.Array:
+    """``out[r, c] = a[r - drow, c - dcol]`` (``fill`` where that falls outside)."""
+    h, w = a.shape[-2:]
+    if abs(drow) >= h or abs(dcol) >= w:
+        return jnp.full_like(a, fill)
+    pad = [(0, 0)] * (a.ndim - 2) + [(max(drow, 0), max(-drow, 0)), (max(dcol, 0), max(-dcol, 0))]
+    padded = jnp.pad(a, pad, constant_values=fill)
+    r0, c0 = max(-drow, 0), max(-dcol, 0)
+    return padded[..., r0 : r0 + h, c0 : c0 + w]
+
+
+def dilate(mask: jax.Array, radius_cells: float) -> jax.Array:
+    """bool[H, W]: ``mask`` dilated by a disc of ``radius_cells`` (cell centres within the radius).
+
+    Small radii use shifted ORs; large ones a convolution with the disc (one op instead of hundreds).
+    """
+    offsets = disc_offsets(radius_cells)
+    if len(offsets) <= 49:
+        out = jnp.zeros_like(mask, dtype=bool)
+        for dr, dc in offsets:
+            out = out | shift(mask, int(dr), int(dc))
+        return out
+    r = int(np.floor(radius_cells))
+    kernel = np.zeros((2 * r + 1, 2 * r + 1), np.float32)
+    kernel[offsets[:, 0] + r, offsets[:, 1] + r] = 1.0
+    return box_sum(mask.astype(jnp.float32), kernel) > 0.5
+
+
+def dilate_box(mask: jax.Array, half_width: int = 1) -> jax.Array:
+    """bool[H, W]: ``mask`` dilated by a ``(2 h + 1)`` square (3 x 3 for ``half_width=1``)."""
+    k = 2 * half_width + 1
+    out = jax.lax.reduce_window(
+        mask.astype(jnp.int8), jnp.int8(0), jax.lax.max, (k, k), (1, 1), [(half_width, half_width)] * 2
+    )
+    return out > 0
+
+
+def box_sum(values: jax.Array, kernel: np.ndarray) -> jax.Array:
+    """float32[H, W]: ``values`` correlated with a small odd-sized ``kernel`` (zero padding)."""
+    kh, kw = kernel.shape
+    out = jax.lax.conv_general_dilated(
+        values[None, None].astype(jnp.float32),
+        jnp.asarray(kernel, jnp.float32)[None, None],
+        window_strides=(1, 1),
+        padding=[(kh // 2, kh // 2), (kw // 2, kw // 2)],
+    )
+    return out[0, 0]
+
+
+def _propagate_runs(reached: jax.Array, passable: jax.Array, axis: int, reverse: bool) -> jax.Array:
+    """Spread ``reached`` along ``axis`` through unbroken runs of passable cells, in one pass.
+
+    The recurrence ``s_i = p_i & (v_i | s_{i-1})`` is linear in the boolean semiring, so it runs as
+    an associative scan (log-depth) instead of a loop over cells.
+    """
+
+    def combine(left, right):
+        a1, b1 = left
+        a2, b2 = right
+        return a1 & a2, (a2 & b1) | b2
+
+    _, out = jax.lax.associative_scan(combine, (passable, passable & reached), axis=axis, reverse=reverse)
+    return out
+
+
+def flood_fill(passable: jax.Array, seeds: jax.Array, max_iters: int = 10_000) -> jax.Array:
+    """bool[H, W]: the passable cells 8-connected to a seed, with no corner cutting.
+
+    A diagonal step from a cell is allowed only when both orthogonal neighbours it passes are
+    passable (the same move set as ``jaxplore.planning``). Each iteration sweeps reachability along
+    whole rows and columns at once and then takes one diagonal step, so it converges in about as
+    many iterations as a path has turns, not as many as it has cells.
+
+    Args:
+        passable: bool[H, W].
+        seeds: bool[H, W], where the fill starts (only passable seeds count).
+        max_iters: static bound on the iterations.
+    """
+    passable = passable.astype(bool)
+    start = seeds.astype(bool) & passable
+
+    def sweep(reached):
+        for axis in (0, 1):
+            for reverse in (False, True):
+                reached = _propagate_runs(reached, passable, axis, reverse)
+        diag = jnp.zeros_like(reached)
+        for dr in (-1, 1):
+            for dc in (-1, 1):
+                via = shift(passable, dr, 0) & shift(passable, 0, dc)
+                diag = diag | (shift(reached, dr, dc) & via)
+        return reached | (diag & passable)
+
+    def cond(carry):
+        i, _, changed = carry
+        return changed & (i < max_iters)
+
+    def body(carry):
+        i, reached, _ = carry
+        new = sweep(reached)
+        return i + 1, new, jnp.any(new != reached)
+
+    _, reached, _ = jax.lax.while_loop(cond, body, (jnp.int32(0), start, jnp.bool_(True)))
+    return reached
+
+
+def require_square_grid(grid, name: str = "grid") -> None:
+    """Raise ``ValueError`` unless ``grid`` is a non-empty square 2-D array (call outside jit)."""
+    shape = np.shape(grid)
+    if len(shape) != 2:
+        raise ValueError(f"{name} must be 2-D [H, W], got shape {shape}")
+    if shape[0] == 0 or shape[1] == 0:
+        raise ValueError(f"{name} is empty (shape {shape})")
+    if shape[0] != shape[1]:
+        raise ValueError(f"{name} must be square, got shape {shape}")
+
+
+def require_positive_resolution(resolution) -> None:
+    """Raise ``ValueError`` unless the resolution is a finite number > 0."""
+    try:
+        value = float(resolution)
+    except (TypeError, ValueError):
+        raise ValueError(f"resolution must be a number in metres per cell, got {resolution!r}") from None
+    if not np.isfinite(value) or value <= 0:
+        raise ValueError(f"resolution must be > 0 metres per cell, got {resolution!r}")

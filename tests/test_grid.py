@@ -1,0 +1,112 @@
+"""grid.py against plain-Python references: BFS flood fill, disc dilation, coordinates."""
+
+from collections import deque
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from scipy import ndimage
+
+from jaxplore import grid
+
+
+def bfs_fill(passable: np.ndarray, seeds: np.ndarray) -> np.ndarray:
+    """8-connected BFS, a diagonal step needs both orthogonal neighbours passable."""
+    h, w = passable.shape
+    out = np.zeros_like(passable)
+    queue = deque()
+    for r, c in zip(*np.nonzero(seeds & passable)):
+        out[r, c] = True
+        queue.append((r, c))
+    while queue:
+        r, c = queue.popleft()
+        for dr in (-1, 0, 1):
+            for dc in (-1, 0, 1):
+                rr, cc = r + dr, c + dc
+                if (dr, dc) == (0, 0) or not (0 <= rr < h and 0 <= cc < w):
+                    continue
+                if not passable[rr, cc] or out[rr, cc]:
+                    continue
+                if dr and dc and not (passable[r + dr, c] and passable[r, c + dc]):
+                    continue
+                out[rr, cc] = True
+                queue.append((rr, cc))
+    return out
+
+
+@pytest.fixture(scope="module")
+def fill():
+    return jax.jit(grid.flood_fill)
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_flood_fill_matches_bfs(fill, seed):
+    rng = np.random.default_rng(seed)
+    passable = rng.random((33, 47)) > 0.38
+    seeds = np.zeros_like(passable)
+    seeds[rng.integers(33, size=2), rng.integers(47, size=2)] = True
+    np.testing.assert_array_equal(np.asarray(fill(passable, seeds)), bfs_fill(passable, seeds))
+
+
+def test_flood_fill_winding_corridor(fill):
+    # A serpentine: one corridor that turns many times; the fill must reach its far end.
+    passable = np.zeros((33, 47), bool)
+    for r in range(1, 32, 2):
+        passable[r, 1:46] = True
+    for i, r in enumerate(range(2, 31, 2)):
+        passable[r, 45 if i % 2 == 0 else 1] = True
+    seeds = np.zeros_like(passable)
+    seeds[1, 1] = True
+    out = np.asarray(fill(passable, seeds))
+    np.testing.assert_array_equal(out, passable)
+
+
+def test_no_corner_cutting(fill):
+    passable = np.array([[1, 0], [0, 1]], bool)
+    seeds = np.array([[1, 0], [0, 0]], bool)
+    assert np.asarray(fill(passable, seeds)).sum() == 1
+
+
+@pytest.mark.parametrize("radius", [0.0, 1.0, 1.5, 2.3, 6.0])
+def test_dilate_matches_scipy(radius):
+    rng = np.random.default_rng(1)
+    mask = rng.random((40, 40)) > 0.97
+    offsets = grid.disc_offsets(radius)
+    r = int(np.floor(radius))
+    structure = np.zeros((2 * r + 1, 2 * r + 1), bool)
+    structure[offsets[:, 0] + r, offsets[:, 1] + r] = True
+    expected = ndimage.binary_dilation(mask, structure=structure)
+    np.testing.assert_array_equal(np.asarray(grid.dilate(jnp.asarray(mask), radius)), expected)
+
+
+def test_dilate_box_matches_scipy():
+    rng = np.random.default_rng(2)
+    mask = rng.random((30, 20)) > 0.9
+    expected = ndimage.binary_dilation(mask, structure=np.ones((3, 3), bool))
+    np.testing.assert_array_equal(np.asarray(grid.dilate_box(jnp.asarray(mask))), expected)
+
+
+def test_coordinates_follow_occupancy_grid_convention():
+    # x -> column, y -> row, origin at the corner of cell (0, 0).
+    rc = grid.world_to_cell(jnp.array([[0.25, 1.05], [0.0, 0.0]]), 0.1)
+    np.testing.assert_array_equal(np.asarray(rc), [[10, 2], [0, 0]])
+    np.testing.assert_allclose(np.asarray(grid.cell_to_world(jnp.array([10, 2]), 0.1)), [0.25, 1.05], atol=1e-6)
+
+
+def test_shift_moves_content():
+    a = jnp.arange(12).reshape(3, 4)
+    out = np.asarray(grid.shift(a, 1, -1, fill=-1))
+    assert out[1, 0] == a[0, 1] and out[0, 0] == -1 and out[2, 3] == -1
+
+
+@pytest.mark.parametrize("bad", [np.zeros((3, 4)), np.zeros((0, 0)), np.zeros(5)])
+def test_require_square_grid_rejects(bad):
+    with pytest.raises(ValueError):
+        grid.require_square_grid(bad)
+
+
+@pytest.mark.parametrize("bad", [0, -0.1, float("nan"), "x"])
+def test_require_positive_resolution_rejects(bad):
+    with pytest.raises(ValueError, match="resolution"):
+        grid.require_positive_resolution(bad)
