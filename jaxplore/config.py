@@ -208,6 +208,8 @@ class ObservationConfig:
         size: side of the square observation image (64).
         region_cells: belief cells grouped into one region per side before resizing (10).
         w_open, w_occupied, w_unknown: weights of the region vote (0.08, 0.9, 0.02).
+        value_free, value_unknown, value_occupied: how channel 0 encodes each class (the paper does
+            not say; unknown sits halfway between free 0 and occupied 1).
     """
 
     size: int = 64
@@ -215,6 +217,9 @@ class ObservationConfig:
     w_open: float = 0.08
     w_occupied: float = 0.9
     w_unknown: float = 0.02
+    value_free: float = 0.0
+    value_unknown: float = 0.5
+    value_occupied: float = 1.0
 
     def __post_init__(self):
         _check(self.size >= 1, "ObservationConfig.size must be >= 1")
