@@ -9,12 +9,15 @@ technique, e.g. normalised objectives), and adds bootstrap confidence intervals 
 Conventions chosen to match SPSS, which the paper used:
 
 - Wilcoxon: zero differences are dropped (``zero_method="wilcox"``), no continuity correction,
-  the normal approximation with the tie correction of the variance (``method="approx"``); the
+  the normal approximation with the tie correction of the variance (scipy's
+  ``method="asymptotic"``, called ``"approx"`` in older scipy); the
   two-sided p comes from that same z, so z and p always agree. z is reported as ``-|z|`` (the
   smaller of the two rank sums, as SPSS and scipy do), which is why all of Table I's z are
   negative; the direction of the difference is in ``mean_difference``. z is scipy's
   ``zstatistic`` where this scipy provides it, otherwise ``wilcoxon_z`` (the same formula, tested
-  equal).
+  equal). With 50 worlds and no ties the largest possible |z| is
+  ``(50*51/4) / sqrt(50*51*101/24) = 6.154``, Table I's value for Utility and Policy: A3C won in
+  every world against those two.
 - Bonferroni: ``p_adjusted = min(1, p * n_tests)``, ``n_tests`` = the number of comparisons with
   the reference unless given. (The paper's text divides alpha by 50, the number of worlds, which
   looks like a slip; pass ``n_tests=50`` to reproduce it.)
@@ -119,6 +122,14 @@ def wilcoxon_z(x, y) -> float:
     return -abs((w_plus - n * (n + 1) / 4.0) / math.sqrt(var))
 
 
+def _scipy_wilcoxon(x, y):
+    """scipy's normal-approximation Wilcoxon; the method is "asymptotic" in newer scipy, "approx" before."""
+    try:
+        return sps.wilcoxon(x, y, zero_method="wilcox", correction=False, method="asymptotic")
+    except ValueError:
+        return sps.wilcoxon(x, y, zero_method="wilcox", correction=False, method="approx")
+
+
 def _resolve(reference, names: Sequence[str]) -> int:
     if isinstance(reference, str):
         if reference not in names:
@@ -166,7 +177,7 @@ def wilcoxon_vs_reference(scores, reference=0, names=None, n_tests: int | None =
         if n_nonzero == 0:
             raw.append((names[k], 0.0, 0.0, 1.0, 0, 0.0))
             continue
-        res = sps.wilcoxon(scores[:, ref], scores[:, k], zero_method="wilcox", correction=False, method="approx")
+        res = _scipy_wilcoxon(scores[:, ref], scores[:, k])
         z = getattr(res, "zstatistic", None)
         z = wilcoxon_z(scores[:, ref], scores[:, k]) if z is None else -abs(float(z))
         raw.append((names[k], float(res.statistic), z, float(res.pvalue), n_nonzero, float(diff.mean())))

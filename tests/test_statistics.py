@@ -116,7 +116,8 @@ def test_wilcoxon_matches_scipy(n, seed):
     if np.all(a == b):
         b[0] += 1.0
     (res,) = S.wilcoxon_vs_reference(np.stack([a, b], 1))
-    ref = sps.wilcoxon(a, b, zero_method="wilcox", correction=False, method="approx")
+    ref = S._scipy_wilcoxon(a, b)
+    assert ref.pvalue == pytest.approx(two_sided_p(S.wilcoxon_z(a, b)))  # the normal approximation
     assert res.statistic == pytest.approx(ref.statistic)
     assert res.p == pytest.approx(ref.pvalue)
     assert res.p == pytest.approx(two_sided_p(res.z))
