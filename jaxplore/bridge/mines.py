@@ -11,10 +11,19 @@ REP 117 classifies as invalid (below ``range_min`` = 0.02 m) and the mapper drop
 ROS driver's error readings in the CCNY bag. Clearing free space from them would be a guess.
 
 Odometry (differential drive; the rig of ``MinesRig``): each wheel's travel is
-``ticks * wheel_radius * pi / ticks_per_half_turn`` (2000 ticks = 180 degrees of wheel rotation),
-the heading is ``theta = (d_right - d_left) / (2 * half_axle)`` of the travels since the first
-line, and the position integrates the mean travel along the mid-step heading. The pose is that of
-the axle centre, starting at (0, 0, 0); the laser sits ``laser_forward_m`` ahead of it.
+``ticks * 2 pi wheel_radius / ticks_per_revolution``, the heading is
+``theta = (d_right - d_left) / (2 * half_axle)`` of the travels since the first line, and the
+position integrates the mean travel along the mid-step heading. The pose is that of the axle
+centre, starting at (0, 0, 0); the laser sits ``laser_forward_m`` ahead of it.
+
+Encoder scale: the data README reads "2000 ticks = 180 degrees of wheel rotation", but the scans
+disagree: ICP between scans 3 apart (234 pairs of ``mines-exp1.dat``) finds the robot moved 1.89
+times (median) as far as that scale says, and turned 1.63 times as much, and the map built with it
+is incoherent, while with 2000 ticks per full turn (360 degrees) the room's walls line up.
+BreezySLAM, where the log comes from, converts ``ticks * 180 / 2000`` to degrees but then uses
+``r * (a_left + a_right)`` for the travel and ``r / half_axle * (a_right - a_left)`` for the turn,
+each twice the textbook formula, i.e. effectively 2000 ticks a revolution. So the default is
+``ticks_per_revolution = 2000``; ``MinesRig(ticks_per_revolution=4000)`` gives the README's scale.
 """
 
 from __future__ import annotations
@@ -36,7 +45,7 @@ class MinesRig:
 
     wheel_radius_m: float = 0.077
     half_axle_m: float = 0.165
-    ticks_per_half_turn: int = 2000
+    ticks_per_revolution: float = 2000.0
     laser_forward_m: float = 0.145
     n_beams: int = 682
     fov_deg: float = 240.0
@@ -48,7 +57,7 @@ class MinesRig:
 
     @property
     def metres_per_tick(self) -> float:
-        return self.wheel_radius_m * math.pi / self.ticks_per_half_turn
+        return 2.0 * math.pi * self.wheel_radius_m / self.ticks_per_revolution
 
 
 def read_mines(path, rig: MinesRig = MinesRig()) -> Iterator[ScanRecord]:
