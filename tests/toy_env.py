@@ -1,0 +1,146 @@
+"""A tiny decision-level environment with the interface of ``jaxplore.env.ExplorationEnv``.
+
+The trainer is tested against it, so that the learning core is tested on its own (and quickly).
+
+Every decision offers ``k`` candidate frontiers with a path distance ``d`` (metres, uniform in
+``[d_min, d_max]``) and a shown gain ``g`` (uniform in ``[0, 1]``). Whatever the robot chooses, it
+gains ``gain_per_step`` cells, so the displayed ``g`` is a distractor and the nearest candidate is
+always the best choice: the best weight is ``w = 1`` (cost = d_norm only). The episode lasts
+``i_max`` decisions; the reward is 0 except at the last step, where it is the paper's eq. 6,
+computed here from the recorded ``d_i`` and ``g_i`` (written out again, independently of
+``jaxplore.metrics``).
+
+The observation (float32[3, 64, 64]) encodes the candidates: channel 0 a border "wall", channel 1
+each candidate ``j`` as a pixel at angle ``2 pi j / k`` around the centre and at a radius growing
+with ``d`` (intensity ``0.5 + 0.5 g``), channel 2 the robot at the centre.
+
+``nan_reward=True`` makes every final reward NaN (for the trainer's NaN guard).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+
+@dataclass(frozen=True)
+class ToyConfig:
+    """Attributes: see the module docstring. ``horizon_m`` is D_h of eq. 6 in metres."""
+
+    i_max: int = 5
+    k: int = 8
+    d_min: float = 1.0
+    d_max: float = 10.0
+    gain_per_step: float = 1.0
+    horizon_m: float = 25.0
+    size: int = 64
+    nan_reward: bool = False
+
+
+@struct.dataclass
+class ToyState:
+    key: jax.Array  # uint32[2]: the key the next candidates are drawn from
+    d: jax.Array  # float32[k]: path distance of each candidate, metres
+    g: jax.Array  # float32[k]: shown gain of each candidate (a distractor)
+    step: jax.Array  # int32[]: decisions taken in this episode
+    dists: jax.Array  # float32[i_max]: d_i of each decision so far (0 after the last)
+    gains: jax.Array  # float32[i_max]: g_i of each decision so far
+
+
+@struct.dataclass
+class ToyInfo:
+    reward: jax.Array  # float32[]: eq. 6 at the episode's last step, else 0
+    done: jax.Array  # bool[]: this step ended the episode
+    gain: jax.Array  # float32[]: g_i, cells
+    distance: jax.Array  # float32[]: d_i, metres
+    coverage: jax.Array  # float32[]: fraction of the episode done (a stand-in)
+
+
+def reward_eq6(gains: jax.Array, dists: jax.Array, horizon: float) -> jax.Array:
+    """Eq. 6 for one finished episode: float32[N] gains and distances -> float32[]."""
+    cum = jnp.cumsum(gains)
+    total_g = cum[-1]
+    total_d = jnp.sum(dists)
+    return (jnp.sum(cum * dists) + (horizon - total_d) * total_g) / (horizon * total_g)
+
+
+class ToyEnv:
+    """See the module docstring; the methods mirror ``ExplorationEnv``."""
+
+    def __init__(self, cfg: ToyConfig = ToyConfig()):
+        self.cfg = cfg
+
+    def _draw(self, key):
+        kd, kg = jax.random.split(key)
+        d = jax.random.uniform(kd, (self.cfg.k,), minval=self.cfg.d_min, maxval=self.cfg.d_max)
+        g = jax.random.uniform(kg, (self.cfg.k,))
+        return d, g
+
+    def reset(self, key: jax.Array) -> ToyState:
+        key, sub = jax.random.split(key)
+        d, g = self._draw(sub)
+        z = jnp.zeros((self.cfg.i_max,), jnp.float32)
+        return ToyState(key=key, d=d, g=g, step=jnp.int32(0), dists=z, gains=z)
+
+    def observe(self, state: ToyState) -> jax.Array:
+        c = self.cfg
+        s = c.size
+        img = jnp.zeros((3, s, s), jnp.float32)
+        img = img.at[0, 0, :].set(1.0).at[0, -1, :].set(1.0).at[0, :, 0].set(1.0).at[0, :, -1].set(1.0)
+        centre = s // 2
+        angle = 2.0 * math.pi * jnp.arange(c.k) / c.k
+        radius = 2.0 + (s / 2 - 4.0) * (state.d - c.d_min) / (c.d_max - c.d_min)
+        rows = jnp.clip(jnp.round(centre + radius * jnp.sin(angle)).astype(jnp.int32), 1, s - 2)
+        cols = jnp.clip(jnp.round(centre + radius * jnp.cos(angle)).astype(jnp.int32), 1, s - 2)
+        img = img.at[1, rows, cols].set(0.5 + 0.5 * state.g)
+        return img.at[2, centre, centre].set(1.0)
+
+    def select(self, state: ToyState, w: jax.Array) -> jax.Array:
+        d_norm = state.d / jnp.max(state.d)
+        g_norm = state.g / jnp.max(state.g)
+        cost = w * d_norm + (1.0 - w) * (1.0 - g_norm)
+        return jnp.argmin(cost).astype(jnp.int32)
+
+    def step(self, state: ToyState, idx: jax.Array) -> tuple[ToyState, ToyInfo]:
+        c = self.cfg
+        d_i = state.d[idx]
+        g_i = jnp.float32(c.gain_per_step)
+        dists = state.dists.at[state.step].set(d_i)
+        gains = state.gains.at[state.step].set(g_i)
+        step = state.step + 1
+        done = step >= c.i_max
+        reward = jnp.where(done, reward_eq6(gains, dists, c.horizon_m), 0.0)
+        if c.nan_reward:
+            reward = jnp.where(done, jnp.nan, reward)
+        key, sub = jax.random.split(state.key)
+        d, g = self._draw(sub)
+        new = ToyState(key=key, d=d, g=g, step=step, dists=dists, gains=gains)
+        info = ToyInfo(
+            reward=reward.astype(jnp.float32),
+            done=done,
+            gain=g_i,
+            distance=d_i,
+            coverage=(step / c.i_max).astype(jnp.float32),
+        )
+        return new, info
+
+    def step_autoreset(self, state: ToyState, idx: jax.Array, key: jax.Array):
+        new, info = self.step(state, idx)
+        fresh = self.reset(key)
+        new = jax.tree.map(lambda a, b: jnp.where(info.done, a, b), fresh, new)
+        return new, info
+
+
+def make(config: dict | None = None) -> ToyEnv:
+    """Factory for ``python -m train --env-factory tests.toy_env:make``: a dict of ToyConfig fields."""
+    fields = {f.name for f in dataclasses.fields(ToyConfig)}
+    config = dict(config or {})
+    unknown = set(config) - fields
+    if unknown:
+        raise ValueError(f"unknown ToyConfig fields: {sorted(unknown)}")
+    return ToyEnv(ToyConfig(**config))
