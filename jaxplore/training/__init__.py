@@ -1,0 +1,27 @@
+"""Training the actor-critic: synchronous batched A2C and asynchronous A3C (paper section III-D).
+
+- ``config``: ``TrainConfig`` and the split of world seeds (training ``[0, 10**6)``).
+- ``losses``: n-step returns, advantage (eq. 5), policy / value / entropy losses (eqs. 3-4).
+- ``rollout``: auto-resetting batched environments driven by the network (``lax.scan``).
+- ``learner``: optimiser, rollout-and-gradient step, test agent (shared by both modes).
+- ``a2c``: ``make_train(env, cfg) -> train(key)`` (jitted whole) and ``make_update``.
+- ``a3c``: actor-learner threads on shared parameters, plus the test agent thread.
+- ``checkpoint``: atomic, self-describing checkpoints; ``load_policy``.
+- ``logger``: CSV / TensorBoard logs and the curves PNG.
+- ``run``: ``run_training``, the loop the CLI (``python -m train``) drives.
+"""
+
+from jaxplore.training.checkpoint import load_checkpoint, load_policy, save_checkpoint
+from jaxplore.training.config import EVAL_SEED_START, TRAIN_SEEDS, TrainConfig, world_key
+from jaxplore.training.learner import NonFiniteError
+
+__all__ = [
+    "EVAL_SEED_START",
+    "NonFiniteError",
+    "TRAIN_SEEDS",
+    "TrainConfig",
+    "load_checkpoint",
+    "load_policy",
+    "save_checkpoint",
+    "world_key",
+]

@@ -1,0 +1,165 @@
+"""``TrainConfig``: every knob of A2C / A3C training, and the split of world seeds.
+
+World seeds. An environment is reset with ``world_key(seed) = jax.random.PRNGKey(seed)``; the key
+fixes the world and the start pose. Training only ever uses seeds in ``TRAIN_SEEDS = [0, 10**6)``:
+the actor-learners draw from ``[0, 999_000)`` and the test agent (training monitor) uses the fixed
+block ``[999_000, 10**6)``. Evaluation (the comparison and scalability studies) must use seeds
+``>= EVAL_SEED_START = 10**6``, so it runs on worlds the policy never trained on.
+
+Dicts. ``config_to_dict`` / ``config_from_dict`` turn any (nested) frozen config dataclass into
+JSON-ready dicts and back, so checkpoints and YAML files describe themselves.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import typing
+from dataclasses import dataclass, field
+
+import jax
+
+from jaxplore.policy import NetworkConfig
+
+TRAIN_SEEDS = (0, 1_000_000)
+"""World seeds ``[lo, hi)`` reserved for training (actor-learners and the test agent)."""
+LEARNER_SEEDS = (0, 999_000)
+"""World seeds the actor-learners draw their episodes from."""
+TEST_AGENT_SEEDS = (999_000, 1_000_000)
+"""World seeds of the test agent's fixed monitoring worlds (its world ``i`` is seed ``999_000 + i``)."""
+EVAL_SEED_START = 1_000_000
+"""The first seed evaluation may use; every seed below it may have been trained on."""
+
+
+def world_key(seed) -> jax.Array:
+    """The reset key of world ``seed`` (an int, or a traced int32 inside jit)."""
+    return jax.random.PRNGKey(seed)
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """How to train (the paper's values where it gives them).
+
+    Attributes:
+        mode: ``"a2c"`` (synchronous, batched, one jitted update) or ``"a3c"`` (asynchronous
+            actor-learner threads, as in the paper).
+        n_envs: environments per learner: the whole batch in A2C, each thread's batch in A3C (the
+            paper: 1 environment per thread).
+        n_steps: decisions per rollout (the n of the n-step return); ``None`` = the episode length
+            ``i_max``, so with the paper's reward at the episode's end every rollout sees it.
+        updates: gradient updates in total (A3C: summed over all threads).
+        minutes: optional wall-time budget; the run stops (and checkpoints) when it is spent.
+        gamma: discount (paper: 0.99).
+        lr: learning rate (paper: 1e-4).
+        optimizer: ``"adam"`` (default: robust to the reward scale) or ``"rmsprop"`` (the original
+            A3C's shared RMSProp, ``rmsprop_decay``, ``eps``).
+        rmsprop_decay: RMSProp's squared-gradient decay.
+        eps: the optimiser's epsilon.
+        max_grad_norm: gradients are clipped to this global norm (``optax.clip_by_global_norm``).
+        value_coef: weight of the value loss.
+        entropy_coef: weight of the entropy bonus.
+        n_threads: A3C actor-learner threads; ``None`` = ``os.cpu_count()`` (paper: 10).
+        seed: the run's seed (initial parameters and every world seed drawn in training).
+        log_every: updates between CSV log rows.
+        checkpoint_every: updates between checkpoints (and one at the end).
+        eval_every: updates between test-agent evaluations (0 = none).
+        n_eval_worlds: fixed worlds of the test agent (seeds ``TEST_AGENT_SEEDS[0] + i``).
+        exact_resume: A2C checkpoints also hold the environments' and LSTM's state and the key, so
+            a resumed run continues bit for bit as if uninterrupted (costs checkpoint size).
+        network: the actor-critic's sizes.
+    """
+
+    mode: str = "a2c"
+    n_envs: int = 16
+    n_steps: int | None = None
+    updates: int = 1000
+    minutes: float | None = None
+    gamma: float = 0.99
+    lr: float = 1e-4
+    optimizer: str = "adam"
+    rmsprop_decay: float = 0.99
+    eps: float = 1e-5
+    max_grad_norm: float = 0.5
+    value_coef: float = 0.5
+    entropy_coef: float = 0.01
+    n_threads: int | None = None
+    seed: int = 0
+    log_every: int = 1
+    checkpoint_every: int = 50
+    eval_every: int = 50
+    n_eval_worlds: int = 8
+    exact_resume: bool = True
+    network: NetworkConfig = field(default_factory=NetworkConfig)
+
+    def __post_init__(self):
+        def check(ok, msg):
+            if not ok:
+                raise ValueError(f"TrainConfig: {msg}")
+
+        check(self.mode in ("a2c", "a3c"), f"mode must be 'a2c' or 'a3c', got {self.mode!r}")
+        check(self.optimizer in ("adam", "rmsprop"), f"optimizer must be 'adam' or 'rmsprop', got {self.optimizer!r}")
+        check(self.n_envs >= 1, f"n_envs must be >= 1, got {self.n_envs}")
+        check(self.n_steps is None or self.n_steps >= 1, f"n_steps must be >= 1 or None, got {self.n_steps}")
+        check(self.updates >= 0, f"updates must be >= 0, got {self.updates}")
+        check(self.minutes is None or self.minutes > 0, f"minutes must be > 0 or None, got {self.minutes}")
+        check(0.0 <= self.gamma <= 1.0, f"gamma must be in [0, 1], got {self.gamma}")
+        check(self.lr > 0, f"lr must be > 0, got {self.lr}")
+        check(self.max_grad_norm > 0, f"max_grad_norm must be > 0, got {self.max_grad_norm}")
+        check(self.value_coef >= 0 and self.entropy_coef >= 0, "value_coef and entropy_coef must be >= 0")
+        check(self.n_threads is None or self.n_threads >= 1, f"n_threads must be >= 1 or None, got {self.n_threads}")
+        check(0 <= self.seed, f"seed must be >= 0, got {self.seed}")
+        check(self.log_every >= 1 and self.checkpoint_every >= 1, "log_every and checkpoint_every must be >= 1")
+        check(self.eval_every >= 0, f"eval_every must be >= 0, got {self.eval_every}")
+        check(
+            1 <= self.n_eval_worlds <= TEST_AGENT_SEEDS[1] - TEST_AGENT_SEEDS[0],
+            f"n_eval_worlds must be in [1, {TEST_AGENT_SEEDS[1] - TEST_AGENT_SEEDS[0]}]",
+        )
+
+    @property
+    def threads(self) -> int:
+        """The number of A3C actor-learner threads this config runs."""
+        return self.n_threads or os.cpu_count() or 1
+
+    def replace(self, **changes) -> "TrainConfig":
+        return dataclasses.replace(self, **changes)
+
+
+def config_to_dict(cfg) -> dict:
+    """A (nested) config dataclass -> a JSON-ready dict (tuples become lists)."""
+    return dataclasses.asdict(cfg)
+
+
+def config_from_dict(cls, data: dict | None, strict: bool = True):
+    """Build config dataclass ``cls`` from a (nested) dict; missing fields keep their defaults.
+
+    Unknown keys raise ``ValueError`` when ``strict`` (a typo in a YAML file), else are ignored
+    (a checkpoint written by a newer version).
+    """
+    data = dict(data or {})
+    if not isinstance(data, dict):
+        raise ValueError(f"{cls.__name__}: expected a mapping, got {type(data).__name__}")
+    hints = typing.get_type_hints(cls)
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - names)
+    if unknown and strict:
+        raise ValueError(f"{cls.__name__} has no field(s) {unknown}; known: {sorted(names)}")
+    kwargs = {}
+    for name in names & set(data):
+        value = data[name]
+        sub = _dataclass_in(hints[name])
+        if sub is not None and isinstance(value, dict):
+            value = config_from_dict(sub, value, strict)
+        elif isinstance(value, list):
+            value = tuple(value)
+        kwargs[name] = value
+    return cls(**kwargs)
+
+
+def _dataclass_in(hint):
+    """The dataclass type inside a type hint like ``X`` or ``X | None``, else None."""
+    if dataclasses.is_dataclass(hint):
+        return hint
+    for arg in typing.get_args(hint):
+        if dataclasses.is_dataclass(arg):
+            return arg
+    return None

@@ -1,0 +1,361 @@
+"""Running a training job: the loop around A2C / A3C that logs, evaluates, checkpoints and resumes.
+
+``run_training(env, cfg, run_dir, env_config=...)`` is what ``python -m train`` calls (and what a
+notebook can call). A2C: a Python loop over one jitted update (the whole rollout, loss and
+optimiser step are one compiled function; the loop only logs and checkpoints between updates).
+A3C: the ``A3C`` threads run while this loop drains their metrics and checkpoints snapshots.
+
+Resume. ``resume=True`` continues from the run folder's newest good checkpoint: parameters,
+optimiser state, update count and key (A2C with ``exact_resume``: also every environment's and
+LSTM's state), and drops log rows past that update. An A2C run killed at any moment and resumed
+ends with the same updates, the same parameters and the same logs as an uninterrupted run; an A3C
+run ends with the same number of updates (its thread interleaving is not reproducible anyway).
+
+NaN guard. A non-finite loss, gradient or parameter raises ``NonFiniteError`` before anything is
+saved, so the last checkpoint on disk stays the last good one.
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+import math
+import queue
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import yaml
+from flax import serialization
+
+from jaxplore.training import compiled
+from jaxplore.training.a2c import TrainState
+from jaxplore.training.a3c import A3C
+from jaxplore.training.checkpoint import (
+    CHECKPOINT,
+    DEFAULT_ENV_FACTORY,
+    POLICY,
+    load_checkpoint,
+    save_checkpoint,
+)
+from jaxplore.training.config import TEST_AGENT_SEEDS, TrainConfig, config_from_dict, config_to_dict
+from jaxplore.training.learner import NonFiniteError, resolve_n_steps
+from jaxplore.training.logger import RunLogger, plot_curves
+
+RESUME_OVERRIDABLE = frozenset({"updates", "minutes", "log_every", "checkpoint_every", "eval_every", "n_threads"})
+"""TrainConfig fields a resumed run may change; the others must equal the checkpoint's."""
+
+_METRIC_KEYS = (
+    "loss", "policy_loss", "value_loss", "entropy", "advantage", "mean_value", "mean_w",
+    "grad_norm", "episodes", "ep_reward", "ep_distance", "ep_coverage",
+)  # fmt: skip
+
+
+# --------------------------------------------------------------------------- configs and envs
+
+
+def make_env(env_factory: str, env_config: dict):
+    """Build the environment: ``"module:attr"``; the default factory gets an ``EnvConfig``."""
+    module, _, attr = env_factory.partition(":")
+    if not module or not attr:
+        raise ValueError(f"env factory must look like 'module:function', got {env_factory!r}")
+    try:
+        factory = getattr(importlib.import_module(module), attr)
+    except (ImportError, AttributeError) as e:
+        raise ValueError(f"cannot import env factory {env_factory!r}: {e}") from e
+    if env_factory == DEFAULT_ENV_FACTORY:
+        from jaxplore.config import EnvConfig
+
+        return factory(config_from_dict(EnvConfig, env_config))
+    return factory(env_config)
+
+
+def normalise_env_config(env_factory: str, env_config: dict | None) -> dict:
+    """The full ``EnvConfig`` dict (every field, defaults filled) for the default environment."""
+    if env_factory == DEFAULT_ENV_FACTORY:
+        from jaxplore.config import EnvConfig
+
+        return config_to_dict(config_from_dict(EnvConfig, env_config))
+    return dict(env_config or {})
+
+
+def load_run_config(path) -> tuple[str, dict, TrainConfig]:
+    """``(env_factory, env_config, train_cfg)`` from a YAML file with ``env``, ``train`` and an
+    optional ``env_factory`` key (unknown keys are errors)."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"config file {path} not found")
+    data = yaml.safe_load(path.read_text()) or {}
+    if not isinstance(data, dict):
+        raise ValueError(f"{path}: expected a mapping with 'env' and 'train' sections")
+    unknown = set(data) - {"env", "train", "env_factory"}
+    if unknown:
+        raise ValueError(f"{path}: unknown top-level keys {sorted(unknown)} (expected env, train, env_factory)")
+    factory = data.get("env_factory") or DEFAULT_ENV_FACTORY
+    try:
+        train_cfg = config_from_dict(TrainConfig, data.get("train"))
+        env_config = normalise_env_config(factory, data.get("env"))
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"{path}: {e}") from e
+    return factory, env_config, train_cfg
+
+
+def write_run_config(path, env_factory: str, env_config: dict, cfg: TrainConfig) -> Path:
+    """Write the resolved configuration as YAML (``--config`` can read it back)."""
+    data = {"env_factory": env_factory, "env": env_config, "train": config_to_dict(cfg)}
+    Path(path).write_text(yaml.safe_dump(data, sort_keys=False))
+    return Path(path)
+
+
+def check_resume_compatible(ck, cfg: TrainConfig, env_config: dict, env_factory: str) -> None:
+    """ValueError naming every field where ``cfg`` or the environment differs from the checkpoint
+    in a way a resumed run may not change."""
+    old, new = config_to_dict(ck.train_cfg), config_to_dict(cfg)
+    diff = sorted(k for k in new if k not in RESUME_OVERRIDABLE and old.get(k) != new[k])
+    problems = [f"train.{k}: checkpoint {old.get(k)!r}, now {new[k]!r}" for k in diff]
+    if ck.env_factory != env_factory:
+        problems.append(f"env_factory: checkpoint {ck.env_factory!r}, now {env_factory!r}")
+    if json.loads(json.dumps(ck.env_config)) != json.loads(json.dumps(env_config)):
+        problems.append("env config differs from the checkpoint's")
+    if problems:
+        raise ValueError("cannot resume with a different configuration: " + "; ".join(problems))
+
+
+# --------------------------------------------------------------------------- the run
+
+
+@dataclass
+class RunResult:
+    """What a run produced. ``stopped_by``: ``"updates"`` (done) or ``"minutes"`` (budget spent)."""
+
+    run_dir: Path
+    update: int
+    params: object
+    stopped_by: str
+    files: dict[str, Path] = field(default_factory=dict)
+    summary: dict = field(default_factory=dict)
+
+
+def _restore_params(template, saved):
+    params = serialization.from_state_dict(template, saved)
+    for (path, t), s in zip(jax.tree_util.tree_leaves_with_path(template), jax.tree.leaves(params)):
+        if t.shape != s.shape:
+            raise ValueError(f"checkpoint parameter {jax.tree_util.keystr(path)} has shape {s.shape}, the network expects {t.shape}")
+    return jax.tree.map(jnp.asarray, params)
+
+
+def _floats(m: dict) -> dict:
+    return {k: float(np.asarray(m[k])) for k in _METRIC_KEYS if k in m}
+
+
+def run_training(
+    env,
+    cfg: TrainConfig,
+    run_dir,
+    *,
+    env_config: dict,
+    env_factory: str = DEFAULT_ENV_FACTORY,
+    resume: bool = False,
+    progress: bool = True,
+    plot: bool = True,
+    echo=print,
+) -> RunResult:
+    """Train ``cfg.updates`` updates (or until ``cfg.minutes``) in ``run_dir``; see the module doc.
+
+    ``env_config`` (a JSON-ready dict) and ``env_factory`` describe ``env`` in the checkpoint, so
+    it can be rebuilt by ``load_policy`` and ``--resume``. Raises ``NonFiniteError`` on NaN/inf,
+    ``FileNotFoundError`` when resuming without a checkpoint, ``ValueError`` for a resume whose
+    configuration does not match the checkpoint's.
+    """
+    from tqdm.auto import tqdm
+
+    run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    ck = None
+    if resume:
+        ck = load_checkpoint(run_dir)
+        check_resume_compatible(ck, cfg, env_config, env_factory)
+    start = ck.update if ck else 0
+    prior_wall = float(ck.extra.get("wall_s", 0.0)) if ck else 0.0
+    n_steps = resolve_n_steps(env, cfg)
+    per_update = cfg.n_envs * n_steps
+    write_run_config(run_dir / "config.yaml", env_factory, env_config, cfg)
+
+    base_key = jax.random.PRNGKey(cfg.seed)
+    ts, runner = compiled.init_a2c(env, cfg)(base_key)
+    if ck is not None:
+        ts = TrainState(
+            params=_restore_params(ts.params, ck.params),
+            opt_state=ck.restore_opt_state(ts.opt_state),
+            update=jnp.int32(ck.update),
+        )
+        restored = ck.restore_runner(runner) if (cfg.mode == "a2c" and cfg.exact_resume) else None
+        runner = restored if restored is not None else compiled.init_runner(env, cfg)(jax.random.fold_in(base_key, start))
+
+    logger = RunLogger(run_dir, resume_update=start if ck else None)
+    bar = tqdm(total=cfg.updates, initial=min(start, cfg.updates), unit="update", disable=not progress, dynamic_ncols=True)
+    t0 = time.perf_counter()
+    deadline = t0 + 60.0 * cfg.minutes if cfg.minutes else math.inf
+    stats = {"t_first": None, "n_first": start, "thread_updates": None}
+    eval_keys = compiled.test_keys(cfg.n_eval_worlds) if cfg.eval_every else None
+
+    def wall():
+        return prior_wall + time.perf_counter() - t0
+
+    def rates(u):
+        if stats["t_first"] is None or u <= stats["n_first"]:
+            return math.nan, math.nan
+        dt = time.perf_counter() - stats["t_first"]
+        ups = (u - stats["n_first"]) / dt
+        return ups * per_update, ups
+
+    def log_row(u, m, thread=""):
+        dps, ups = rates(u)
+        row = {"update": u, "wall_s": wall(), "decisions": u * per_update, "thread": thread, **_floats(m)}
+        row.update(decisions_per_s=dps, updates_per_s=ups)
+        logger.log_train(row)
+        if progress:
+            bar.set_postfix(reward=f"{row.get('ep_reward', math.nan):.3f}", w=f"{row.get('mean_w', math.nan):.2f}", refresh=False)
+
+    def log_eval(u, res):
+        rows = [
+            {"update": u, "wall_s": wall(), "world": TEST_AGENT_SEEDS[0] + i, "reward": float(res.reward[i]),
+             "distance": float(res.distance[i]), "coverage": float(res.coverage[i]), "decisions": float(res.decisions[i])}
+            for i in range(len(res.reward))
+        ]  # fmt: skip
+        logger.log_test(rows)
+
+    def checkpoint(params, opt_state, u, key, runner_state):
+        extra = {"wall_s": wall(), "decisions": u * per_update, "thread_updates": stats["thread_updates"]}
+        save_checkpoint(
+            run_dir, params=params, opt_state=opt_state, update=u, key=key, train_cfg=cfg,
+            env_config=env_config, env_factory=env_factory, runner=runner_state, extra=extra,
+        )  # fmt: skip
+
+    stopped_by = "updates"
+    u = start
+    try:
+        if cfg.mode == "a2c":
+            update = compiled.update(env, cfg)
+            evaluate = compiled.evaluate(env, cfg) if cfg.eval_every else None
+            while u < cfg.updates:
+                if time.perf_counter() > deadline:
+                    stopped_by = "minutes"
+                    break
+                new_ts, new_runner, m = update(ts, runner)
+                m = jax.device_get(m)
+                if not bool(m["finite"]):
+                    raise NonFiniteError(
+                        f"non-finite loss, gradient or parameters at update {u + 1} (loss={float(m['loss'])}); "
+                        f"stopped without saving: {_last_good(run_dir)}"
+                    )
+                ts, runner, u = new_ts, new_runner, u + 1
+                if stats["t_first"] is None:
+                    stats["t_first"], stats["n_first"] = time.perf_counter(), u
+                    stats["compile_s"] = stats["t_first"] - t0
+                if u % cfg.log_every == 0 or u == cfg.updates:
+                    log_row(u, m)
+                if evaluate is not None and u % cfg.eval_every == 0:
+                    log_eval(u, jax.device_get(evaluate(ts.params, eval_keys)))
+                if u % cfg.checkpoint_every == 0 and u < cfg.updates:
+                    checkpoint(ts.params, ts.opt_state, u, runner.key, runner if cfg.exact_resume else None)
+                bar.update(1)
+            params, opt_state, final_runner, final_key = ts.params, ts.opt_state, (runner if cfg.exact_resume else None), runner.key
+        else:
+            key = jax.random.fold_in(base_key, start)
+            a3c = A3C(env, cfg, ts.params, ts.opt_state, start, key, cfg.updates)
+            stats["thread_updates"] = [0] * a3c.n_threads
+            a3c.start()
+            last_ckpt = start
+
+            def drain():
+                while True:
+                    try:
+                        qu, thread, m, t = a3c.metrics.get_nowait()
+                    except queue.Empty:
+                        break
+                    if stats["t_first"] is None:
+                        stats["t_first"], stats["n_first"] = t, qu
+                        stats["compile_s"] = t - t0
+                    if qu % cfg.log_every == 0 or qu == cfg.updates:
+                        log_row(qu, m, thread)
+                while True:
+                    try:
+                        eu, res = a3c.evals.get_nowait()
+                    except queue.Empty:
+                        break
+                    log_eval(eu, res)
+
+            while a3c.alive():
+                time.sleep(0.05)
+                drain()
+                stats["thread_updates"] = [int(x) for x in a3c.thread_updates]
+                if bar.n != min(a3c.update, cfg.updates):
+                    bar.n = min(a3c.update, cfg.updates)
+                    bar.refresh()
+                if a3c.error is not None:
+                    break
+                if a3c.update // cfg.checkpoint_every > last_ckpt // cfg.checkpoint_every and a3c.update < cfg.updates:
+                    p, o, su = a3c.snapshot()
+                    checkpoint(p, o, su, jax.random.fold_in(base_key, su), None)
+                    last_ckpt = su
+                if time.perf_counter() > deadline and a3c.update < cfg.updates:
+                    stopped_by = "minutes"
+                    a3c.stop()
+            a3c.join()  # re-raises a thread's NonFiniteError
+            drain()
+            stats["thread_updates"] = [int(x) for x in a3c.thread_updates]
+            params, opt_state, u = a3c.snapshot()
+            final_runner, final_key = None, jax.random.fold_in(base_key, u)
+            bar.n = min(u, cfg.updates)
+            bar.refresh()
+            if a3c.error is not None:
+                raise a3c.error
+    except NonFiniteError as e:
+        if "stopped without saving" not in str(e):
+            e = NonFiniteError(f"{e}; stopped without saving: {_last_good(run_dir)}")
+        bar.close()
+        logger.close()
+        raise e
+    bar.close()
+    checkpoint(params, opt_state, u, final_key, final_runner)
+    logger.close()
+    files = {
+        "checkpoint": run_dir / CHECKPOINT,
+        "policy": run_dir / POLICY,
+        "train_csv": logger.train_path,
+        "test_csv": logger.test_path,
+        "config": run_dir / "config.yaml",
+    }
+    if plot:
+        files["curves"] = plot_curves(run_dir)
+    dps, ups = rates(u)
+    summary = {
+        "mode": cfg.mode,
+        "start_update": start,
+        "update": u,
+        "stopped_by": stopped_by,
+        "wall_s_total": wall(),
+        "wall_s_session": time.perf_counter() - t0,
+        "compile_s": stats.get("compile_s"),
+        "decisions_per_update": per_update,
+        "decisions_per_s": dps,
+        "updates_per_s": ups,
+        "thread_updates": stats["thread_updates"],
+        "files": {k: str(v) for k, v in files.items()},
+    }
+    files["summary"] = run_dir / "summary.json"
+    files["summary"].write_text(json.dumps(summary, indent=2, default=float))
+    summary["files"]["summary"] = str(files["summary"])
+    return RunResult(run_dir=run_dir, update=u, params=params, stopped_by=stopped_by, files=files, summary=summary)
+
+
+def _last_good(run_dir: Path) -> str:
+    try:
+        ck = load_checkpoint(run_dir)
+    except FileNotFoundError:
+        return "no checkpoint had been written yet"
+    return f"last good checkpoint {ck.path} (update {ck.update})"

@@ -1,0 +1,180 @@
+"""``python -m train``: train the exploration policy with A2C or A3C (see ``--help``)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+EXAMPLES = """\
+examples:
+  # a seconds-long smoke run on a small world
+  python -m train --config train/configs/tiny.yaml
+
+  # the paper's setting (40 x 40 m worlds, A3C with 10 actor-learner threads, lr 1e-4, gamma 0.99)
+  python -m train --config train/configs/paper.yaml --out runs/paper
+
+  # batched A2C on 40 m worlds with a one-hour wall-time budget
+  python -m train --config train/configs/paper.yaml --mode a2c --n-envs 32 --minutes 60 --out runs/a2c40
+
+  # continue a run that was stopped or killed (same config; more updates allowed)
+  python -m train --out runs/a2c40 --resume --updates 5000
+
+  # override any field of the YAML file
+  python -m train --config train/configs/tiny.yaml --set train.entropy_coef=0.02 --set env.size_m=12
+
+outputs (in --out): checkpoint.msgpack (+ checkpoint.prev.msgpack, the one before), policy.msgpack
+(parameters + configs, for evaluation and the robot bridge: jaxplore.training.load_policy),
+train.csv, test_agent.csv (the test agent's reward and distance per episode on fixed worlds),
+curves.png, config.yaml (the resolved configuration), summary.json (throughput), tb/ (TensorBoard,
+only if tensorboardX is installed).
+
+world seeds: training uses [0, 10**6) (the test agent [999000, 10**6)); evaluate on seeds >= 10**6.
+
+exit status: 0 done (or wall-time budget spent), 2 bad arguments or configuration, 3 NaN/inf in
+the loss or parameters (the last good checkpoint is kept).
+"""
+
+_FLAG_FIELDS = {
+    "mode": "mode",
+    "n_envs": "n_envs",
+    "n_steps": "n_steps",
+    "updates": "updates",
+    "minutes": "minutes",
+    "threads": "n_threads",
+    "seed": "seed",
+    "lr": "lr",
+    "checkpoint_every": "checkpoint_every",
+    "eval_every": "eval_every",
+    "log_every": "log_every",
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="python -m train",
+        description="Train the CNN-LSTM actor-critic that picks the frontier weight w (Niroui et al. 2019) "
+        "with synchronous batched A2C or asynchronous A3C.",
+        epilog=EXAMPLES,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--config", type=Path, help="YAML file with 'env' (EnvConfig fields) and 'train' (TrainConfig fields) "
+                   "sections; e.g. train/configs/paper.yaml or tiny.yaml (default: all defaults)")  # fmt: skip
+    p.add_argument("--mode", choices=["a2c", "a3c"], help="a2c: synchronous batched, one jitted update; a3c: asynchronous threads")
+    p.add_argument("--n-envs", type=int, help="environments per learner (A2C: the batch; A3C: per thread)")
+    p.add_argument("--n-steps", type=int, help="decisions per rollout (default: the episode length i_max)")
+    p.add_argument("--updates", type=int, help="total gradient updates (A3C: summed over threads)")
+    p.add_argument("--minutes", type=float, help="wall-time budget; stops (and checkpoints) when spent")
+    p.add_argument("--threads", type=int, help="A3C actor-learner threads (default: CPU count)")
+    p.add_argument("--seed", type=int, help="run seed (initial parameters and the training worlds drawn)")
+    p.add_argument("--lr", type=float, help="learning rate (paper: 1e-4)")
+    p.add_argument("--checkpoint-every", type=int, help="updates between checkpoints")
+    p.add_argument("--eval-every", type=int, help="updates between test-agent evaluations (0 = none)")
+    p.add_argument("--log-every", type=int, help="updates between CSV rows")
+    p.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE",
+                   help="override a config field, e.g. train.gamma=0.95, env.size_m=20, train.network.lstm_features=64 "
+                   "(repeatable; VALUE is read as YAML)")  # fmt: skip
+    p.add_argument("--out", type=Path, help="run folder (default: runs/<config name>-<mode>)")
+    p.add_argument("--resume", action="store_true", help="continue from the newest good checkpoint in --out "
+                   "(its configuration is used; only --updates, --minutes, --threads and the cadences may change)")  # fmt: skip
+    p.add_argument("--env-factory", metavar="MODULE:FUNC", help="build the environment with FUNC(env_dict) instead of "
+                   "jaxplore.env.ExplorationEnv(EnvConfig(**env)) (e.g. tests.toy_env:make)")  # fmt: skip
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--no-plot", action="store_true", help="do not write curves.png")
+    return p
+
+
+def _apply_set(env_cfg: dict, train_cfg: dict, assignment: str) -> None:
+    import yaml
+
+    key, eq, raw = assignment.partition("=")
+    if not eq or "." not in key:
+        raise ValueError(f"--set expects SECTION.FIELD=VALUE with SECTION env or train, got {assignment!r}")
+    section, *path = key.strip().split(".")
+    target = {"env": env_cfg, "train": train_cfg}.get(section)
+    if target is None:
+        raise ValueError(f"--set section must be 'env' or 'train', got {section!r}")
+    for part in path[:-1]:
+        target = target.setdefault(part, {})
+        if not isinstance(target, dict):
+            raise ValueError(f"--set {key}: {part} is not a section")
+    target[path[-1]] = yaml.safe_load(raw)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+
+    from jaxplore.training.checkpoint import DEFAULT_ENV_FACTORY, load_checkpoint
+    from jaxplore.training.config import TrainConfig, config_from_dict, config_to_dict
+    from jaxplore.training.learner import NonFiniteError
+    from jaxplore.training.run import load_run_config, make_env, normalise_env_config, run_training
+
+    flags = {field: getattr(args, name) for name, field in _FLAG_FIELDS.items() if getattr(args, name) is not None}
+    try:
+        if args.resume:
+            if args.out is None:
+                parser.error("--resume needs --out (the run folder to continue)")
+            ck = load_checkpoint(args.out)
+            if args.config is not None:
+                print(f"note: --resume uses the configuration stored in {ck.path}; --config {args.config} is ignored")
+            env_factory, env_config = ck.env_factory, ck.env_config
+            train_dict = config_to_dict(ck.train_cfg)
+            env_dict = dict(env_config)
+            for s in args.set:
+                _apply_set(env_dict, train_dict, s)
+            train_dict.update(flags)
+            cfg = config_from_dict(TrainConfig, train_dict)
+            if env_dict != env_config:
+                raise ValueError("--resume cannot change the environment's configuration (--set env.*)")
+            print(f"resuming {args.out} from update {ck.update} of {cfg.updates}")
+        else:
+            if args.config is not None:
+                env_factory, env_config, cfg = load_run_config(args.config)
+            else:
+                env_factory, env_config, cfg = DEFAULT_ENV_FACTORY, normalise_env_config(DEFAULT_ENV_FACTORY, {}), TrainConfig()
+            if args.env_factory:
+                env_factory = args.env_factory
+                env_config = {} if args.config is None else env_config
+            train_dict = config_to_dict(cfg)
+            env_dict = dict(env_config)
+            for s in args.set:
+                _apply_set(env_dict, train_dict, s)
+            train_dict.update(flags)
+            cfg = config_from_dict(TrainConfig, train_dict)
+            env_config = normalise_env_config(env_factory, env_dict)
+        if args.env_factory and args.resume and args.env_factory != env_factory:
+            raise ValueError(f"--env-factory {args.env_factory} differs from the checkpoint's {env_factory}")
+        out = args.out or Path("runs") / f"{args.config.stem if args.config else 'default'}-{cfg.mode}"
+        env = make_env(env_factory, env_config)
+    except (ValueError, FileNotFoundError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+
+    mode = f"A3C with {cfg.threads} threads x {cfg.n_envs} envs" if cfg.mode == "a3c" else f"A2C with {cfg.n_envs} envs"
+    print(f"training {mode}, {cfg.updates} updates -> {out}")
+    try:
+        result = run_training(
+            env, cfg, out, env_config=env_config, env_factory=env_factory, resume=args.resume,
+            progress=not args.no_progress, plot=not args.no_plot,
+        )  # fmt: skip
+    except NonFiniteError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 3
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    s = result.summary
+    how = "wall-time budget spent" if result.stopped_by == "minutes" else "done"
+    print(f"{how}: {result.update} updates, {s['wall_s_session']:.1f} s this session "
+          f"(compile {s['compile_s'] or 0:.1f} s), {s['decisions_per_s']:.1f} decisions/s, {s['updates_per_s']:.2f} updates/s")  # fmt: skip
+    if s.get("thread_updates"):
+        print(f"updates per A3C thread (this session): {s['thread_updates']}")
+    print("wrote:")
+    for name, path in result.files.items():
+        print(f"  {name:10s} {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
