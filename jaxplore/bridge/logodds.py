@@ -10,8 +10,8 @@ end point's cell; no-return beams clear up to the range limit and mark nothing; 
 ignored. Hits beyond ``max_range_m`` are treated as no-return (they clear up to ``max_range_m``):
 far returns of a long-range scanner are the least accurate, and it bounds the work per beam.
 
-Beam cells: the segment from the sensor to the end point sampled once per cell along its major
-axis (a DDA / Bresenham line, 8-connected), all beams at once with ragged numpy index arithmetic;
+Beam cells: the segment from the sensor to the end point sampled a little under once per cell
+along its major axis (a DDA / Bresenham-like 8-connected line that cannot skip a cell), all beams at once with ragged numpy index arithmetic;
 no Python loop over beams or cells.
 
 Extent: the grid lives on a fixed lattice anchored at ``origin_xy`` (default (0, 0)); in ``grow``
@@ -353,9 +353,10 @@ class LogOddsMap:
         clipped = (win_r0, win_c0, win_r1, win_c1) != (row_lo, col_lo, row_hi, col_hi)
         wh, ww = win_r1 - win_r0 + 1, win_c1 - win_c0 + 1
 
-        # Ragged samples: beam b gets m_b + 1 points at t = k / m_b, one per cell of its major axis.
+        # Ragged samples: beam b gets m_b + 1 points at t = k / m_b, spaced at most 1 - 1e-6 / m_b cells
+        # apart along its major axis, a margin far above float rounding, so no cell can be skipped.
         dx, dy = ex - sx, ey - sy
-        m = np.maximum(np.ceil(np.maximum(np.abs(dx), np.abs(dy))), 1.0).astype(np.int64)
+        m = (np.floor(np.maximum(np.abs(dx), np.abs(dy)) + 1e-6) + 1.0).astype(np.int64)
         counts = m + 1
         beam = np.repeat(np.arange(m.size), counts)
         first = np.cumsum(counts) - counts
@@ -417,8 +418,9 @@ class LogOddsMap:
         rows, cols = int(shape[0]), int(shape[1])
         if rows <= 0 or cols <= 0:
             raise ValueError(f"window shape must be positive, got {shape}")
-        c0 = int(math.floor((float(origin_xy[0]) - self._anchor[0]) / self.resolution))
-        r0 = int(math.floor((float(origin_xy[1]) - self._anchor[1]) / self.resolution))
+        # a corner given on the lattice must not fall one cell short by rounding
+        c0 = int(math.floor((float(origin_xy[0]) - self._anchor[0]) / self.resolution + 1e-6))
+        r0 = int(math.floor((float(origin_xy[1]) - self._anchor[1]) / self.resolution + 1e-6))
         out = np.full((rows, cols), UNKNOWN, np.int8)
         h, w = self.log_odds.shape
         a_r0, a_c0 = max(r0, self._row0), max(c0, self._col0)
