@@ -1,0 +1,21 @@
+"""The ground-truth world layer: random cluttered worlds, real maps, and the explorable area.
+
+* ``World``: ``occupied: bool[H, W]``, ``start: float32[3]``, ``explorable: bool[H, W]`` (arrays only;
+  the resolution is the config's, or the ``target_resolution_m`` a map was loaded at).
+* ``generate(key, cfg)`` / ``generate_batch(keys, cfg)``: random USAR-like worlds (``generator``).
+* ``load_map(path, ...)``: PNG / PGM / ``map_server`` YAML maps, resampled (``maps``).
+* ``explorable_mask`` and ``coverage``: the area that coverage is measured against (``explorable``).
+"""
+
+from jaxplore.worlds.explorable import coverage, explorable_mask, sample_start
+from jaxplore.worlds.generator import generate, generate_batch
+from jaxplore.worlds.world import World
+
+__all__ = [
+    "World",
+    "coverage",
+    "explorable_mask",
+    "generate",
+    "generate_batch",
+    "sample_start",
+]
