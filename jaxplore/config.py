@@ -110,8 +110,9 @@ class WorldConfig:
     """Random cluttered USAR-like worlds (the paper does not say how its clutter was made).
 
     Rooms come from a recursive split of the square into rectangles (binary space partition) with
-    wall segments between them and doorways cut into every wall; clutter is axis-aligned boxes of
-    varied size plus round rubble blobs, placed at random. See ``jaxplore.worlds.generator``.
+    wall segments between them (some splits carve a corridor) and doorways cut into every wall;
+    some walls have collapse gaps; clutter is boxes of varied size and orientation plus rubble blobs
+    (unions of discs), placed at random but never in a doorway. See ``jaxplore.worlds.generator``.
 
     Attributes:
         room_min_m: smallest side of a room the split may make, metres.
@@ -125,6 +126,19 @@ class WorldConfig:
         rubble_radius_max_m: largest rubble blob radius, metres.
         rubble_fraction: share of clutter that is rubble blobs rather than boxes.
         start_clearance_m: extra free clearance around the start pose beyond the robot radius.
+        corridor_width_m: width of a corridor between two parallel walls, metres.
+        corridor_prob: chance that a split of a large enough room carves a corridor (two parallel
+            walls, each with a doorway) instead of a single wall.
+        extra_door_prob: chance that a wall gets a second doorway (makes loops, as real buildings).
+        door_clearance_m: clutter-free distance on each side of a doorway, so no doorway is blocked.
+        breach_prob: chance that an interior wall has a collapse gap besides its doorways.
+        breach_min_m: narrowest collapse gap, metres (narrower than the robot: seen, not passable).
+        breach_max_m: widest collapse gap, metres.
+        clutter_variation: each world's clutter density is ``clutter_density`` times a factor drawn
+            uniformly in ``[1 - v, 1 + v]``.
+        split_candidates: static number of positions tried per split (the first that blocks no
+            existing doorway is used; the split is skipped if none does).
+        start_tries: static cap on the start draws (flood fills) made to land in the largest region.
     """
 
     room_min_m: float = 3.0
@@ -138,8 +152,28 @@ class WorldConfig:
     rubble_radius_max_m: float = 0.6
     rubble_fraction: float = 0.4
     start_clearance_m: float = 0.1
+    corridor_width_m: float = 1.6
+    corridor_prob: float = 0.3
+    extra_door_prob: float = 0.3
+    door_clearance_m: float = 0.8
+    breach_prob: float = 0.25
+    breach_min_m: float = 0.3
+    breach_max_m: float = 1.0
+    clutter_variation: float = 0.5
+    split_candidates: int = 8
+    start_tries: int = 4
 
     def __post_init__(self):
+        _check(self.start_clearance_m >= 0, f"WorldConfig.start_clearance_m must be >= 0, got {self.start_clearance_m}")
+        _check(self.corridor_width_m > 0, f"WorldConfig.corridor_width_m must be > 0, got {self.corridor_width_m}")
+        for name in ("corridor_prob", "extra_door_prob", "breach_prob"):
+            value = getattr(self, name)
+            _check(0.0 <= value <= 1.0, f"WorldConfig.{name} must be in [0, 1], got {value}")
+        _check(self.door_clearance_m >= 0, f"WorldConfig.door_clearance_m must be >= 0, got {self.door_clearance_m}")
+        _check(0 < self.breach_min_m <= self.breach_max_m, "WorldConfig needs 0 < breach_min_m <= breach_max_m")
+        _check(0.0 <= self.clutter_variation <= 1.0, f"WorldConfig.clutter_variation must be in [0, 1], got {self.clutter_variation}")
+        _check(self.split_candidates >= 1, f"WorldConfig.split_candidates must be >= 1, got {self.split_candidates}")
+        _check(self.start_tries >= 1, f"WorldConfig.start_tries must be >= 1, got {self.start_tries}")
         _check(self.room_min_m > 0, f"WorldConfig.room_min_m must be > 0, got {self.room_min_m}")
         _check(self.wall_thickness_m > 0, f"WorldConfig.wall_thickness_m must be > 0, got {self.wall_thickness_m}")
         _check(self.door_width_m > 0, f"WorldConfig.door_width_m must be > 0, got {self.door_width_m}")
