@@ -345,6 +345,8 @@ def test_ros2_bag_with_tf_poses(tmp_path):
     path = write_bag(tmp_path / "ros2bag", events, ros1=False)
     records = list(read_log(path))
     assert len(records) == 2
+    storage = next(path.glob("*.db3"))  # the storage file inside the bag folder reads the same
+    assert [r.stamp for r in read_log(storage)] == [r.stamp for r in records]
     for r in records:
         assert r.pose.x == pytest.approx(2 * r.stamp, abs=1e-6)
         assert r.laser_offset.x == pytest.approx(0.2) and abs(r.laser_offset.theta) == pytest.approx(math.pi)
@@ -363,8 +365,10 @@ def test_damaged_ros1_bag_falls_back_to_sequential_reading(tmp_path):
     # cut into the index records after the (only) chunk: rosbags cannot open it any more
     cut = tmp_path / "noindex.bag"
     cut.write_bytes(data[: data.rfind(b"op=\x04") - 40])
-    with pytest.warns(BridgeWarning, match="sequentially"):
+    with pytest.warns(BridgeWarning) as caught:
         records = list(read_log(cut))
+    text = " ".join(str(w.message) for w in caught)
+    assert "reading its records sequentially" in text and "stopped reading at a damaged record" in text
     reference = list(read_log(path))
     assert len(records) == len(reference) == 3
     for a, b in zip(records, reference):
@@ -373,8 +377,9 @@ def test_damaged_ros1_bag_falls_back_to_sequential_reading(tmp_path):
     # cut inside the chunk: nothing complete to read, but no crash either
     inside = tmp_path / "cut_chunk.bag"
     inside.write_bytes(data[: data.find(b"op=\x05") + 2000])
-    with pytest.warns(BridgeWarning, match="damaged record"):
+    with pytest.warns(BridgeWarning) as caught:
         assert list(read_log(inside)) == []
+    assert any("damaged record" in str(w.message) for w in caught)
 
 
 def test_detect_format_errors(tmp_path):
