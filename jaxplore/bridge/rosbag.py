@@ -69,7 +69,9 @@ def _rosbags_messages(path: Path) -> Iterator[tuple[str, str, int, object]]:
     from rosbags.typesys import Stores, get_typestore
 
     wanted = (LASERSCAN, ODOMETRY, TFMESSAGE)
-    with AnyReader([path], default_typestore=get_typestore(Stores.LATEST)) as reader:
+    # bags without embedded definitions (older rosbag2) use the newest ROS 2 LTS types
+    default = get_typestore(getattr(Stores, "LATEST", None) or Stores.ROS2_HUMBLE)
+    with AnyReader([path], default_typestore=default) as reader:
         connections = [c for c in reader.connections if c.msgtype in wanted]
         for index, (connection, time_ns, raw) in enumerate(reader.messages(connections=connections)):
             try:
