@@ -9,13 +9,22 @@
 
 from jaxplore.worlds.explorable import coverage, explorable_mask, sample_start
 from jaxplore.worlds.generator import generate, generate_batch
+from jaxplore.worlds.maps import DUNGEON, ENCODINGS, IPA, MapData, MapEncoding, load_map, read_map, resample
 from jaxplore.worlds.world import World
 
 __all__ = [
+    "DUNGEON",
+    "ENCODINGS",
+    "IPA",
+    "MapData",
+    "MapEncoding",
     "World",
     "coverage",
     "explorable_mask",
     "generate",
     "generate_batch",
+    "load_map",
+    "read_map",
+    "resample",
     "sample_start",
 ]
