@@ -55,20 +55,29 @@ def test_single_beam_hand_worked():
 
 
 def supercover(start, end, res, origin):
-    """Cells (row, col) a segment touches, by dense sampling (the independent reference)."""
-    n = int(np.ceil(np.hypot(*(np.subtract(end, start))) / res * 200)) + 2
-    t = np.linspace(0.0, 1.0, n)
-    x = start[0] + t * (end[0] - start[0])
-    y = start[1] + t * (end[1] - start[1])
-    keys = []
-    for ex in (-1e-9, 1e-9):  # a point on a cell boundary touches the cells on both sides
+    """Every cell (row, col) a segment touches, exactly (the independent reference).
+
+    The segment is cut at each crossing of a grid line; the midpoint of every piece names a cell
+    it passes through, and each crossing point, nudged by 1e-9 m either way, names the cells that
+    meet there (a beam through a corner touches them all).
+    """
+    (x0, y0), (x1, y1) = np.subtract(start, origin), np.subtract(end, origin)
+    ts = [0.0, 1.0]
+    for a, b in ((x0, x1), (y0, y1)):
+        if b != a:
+            lines = np.arange(math.ceil(min(a, b) / res), math.floor(max(a, b) / res) + 1) * res
+            ts.extend(((lines - a) / (b - a)).tolist())
+    ts = np.unique(np.clip(ts, 0.0, 1.0))
+    points = np.concatenate([0.5 * (ts[1:] + ts[:-1]), ts])
+    x = x0 + points * (x1 - x0)
+    y = y0 + points * (y1 - y0)
+    out = set()
+    for ex in (-1e-9, 1e-9):
         for ey in (-1e-9, 1e-9):
-            rows = np.floor((y + ey - origin[1]) / res).astype(np.int64)
-            cols = np.floor((x + ex - origin[0]) / res).astype(np.int64)
-            keys.append(rows * 1_000_003 + cols)
-    unique = np.unique(np.concatenate(keys))
-    rows = np.floor_divide(unique + 500_000, 1_000_003)
-    return set(zip(rows.tolist(), (unique - rows * 1_000_003).tolist()))
+            rows = np.floor((y + ey) / res).astype(int)
+            cols = np.floor((x + ex) / res).astype(int)
+            out |= set(zip(rows.tolist(), cols.tolist()))
+    return out
 
 
 @settings(max_examples=25, deadline=None)
@@ -80,18 +89,17 @@ def test_beam_cells_against_dense_sampling(x, y, theta, angle, r, no_return):
     m = LogOddsMap(growth_margin_m=0.5)
     scan = scan_of([np.inf if no_return else r], angle_min=angle)
     assert m.integrate(scan, Pose2D(x, y, theta))
-    length = 5.6 if no_return else r
+    length = 5.6 if no_return else float(np.float32(r))  # ranges are float32, range_max a float
     end = (x + length * math.cos(theta + angle), y + length * math.sin(theta + angle))
     ox, oy = m.origin
     grid_rc = lambda mask: {(r_ + round(oy / RES), c + round(ox / RES)) for r_, c in cells(mask)}  # noqa: E731
     free = grid_rc(m.log_odds < 0)
     hit = grid_rc(m.log_odds > 0)
     touched = supercover((x, y), end, RES, (0.0, 0.0))
-    end_cell = (math.floor(end[1] / RES), math.floor(end[0] / RES))
     if no_return:
         assert hit == set()
     else:
-        assert hit == {end_cell}
+        assert len(hit) == 1 and hit <= supercover(end, end, RES, (0.0, 0.0))  # the end point's cell
     assert free <= touched - hit  # only cells the beam really crosses
     # an 8-connected line: at least one cell per step along its major axis
     major = max(abs(end[0] - x), abs(end[1] - y)) / RES
@@ -251,20 +259,42 @@ def test_image_row_zero_is_north(tmp_path):
     np.testing.assert_array_equal(np.array(Image.open(tmp_path / "m.png")), image)
 
 
+def room_scans(width=6.0, height=4.0, n_beams=360):
+    """Scans of a closed width x height m room (walls at x = 0, width and y = 0, height) from inside."""
+    out = []
+    angles = np.linspace(-math.pi, math.pi, n_beams, endpoint=False)
+    for i, (x, y) in enumerate([(1.0, 1.0), (3.0, 2.0), (5.0, 3.0), (4.5, 1.0), (1.5, 3.0)]):
+        c, s = np.cos(angles), np.sin(angles)
+        with np.errstate(divide="ignore"):
+            tx = np.where(c > 0, (width - x) / c, np.where(c < 0, -x / c, np.inf))
+            ty = np.where(s > 0, (height - y) / s, np.where(s < 0, -y / s, np.inf))
+        ranges = np.minimum(tx, ty)
+        scan = LaserScan(angle_min=-math.pi, angle_max=angles[-1], angle_increment=2 * math.pi / n_beams,
+                         range_min=0.02, range_max=10.0, ranges=ranges.astype(np.float32), stamp=float(i))
+        out.append((scan, Pose2D(x, y, 0.0)))
+    return out
+
+
 def test_world_loader_reads_the_export(tmp_path):
-    worlds = pytest.importorskip("jaxplore.worlds")
-    if not hasattr(worlds, "load_map"):
-        pytest.skip("jaxplore.worlds.load_map does not exist yet")
+    """Our map_server export read back by the project's own world loader (jaxplore.worlds)."""
+    maps = pytest.importorskip("jaxplore.worlds.maps")
     m = LogOddsMap()
-    for scan, pose in trajectory_scans(8):
-        m.integrate(scan, pose)
-    grid, res, _ = m.to_occupancy_grid()
-    path_yaml, _ = m.save_map_server(tmp_path / "floor.yaml")
-    world = worlds.load_map(path_yaml)
+    for _ in range(4):  # enough misses to make the room free
+        for scan, pose in room_scans():
+            m.integrate(scan, pose, stamp=m.integrated)
+    grid, res, origin = m.to_occupancy_grid()
+    assert (grid == FREE).sum() > 0.8 * (6.0 * 4.0) / RES**2
+    path_yaml, _ = m.save_map_server(tmp_path / "room.yaml")
+    data = maps.read_map(path_yaml)
+    assert data.resolution_m == res and tuple(data.origin) == pytest.approx(origin)
+    np.testing.assert_array_equal(data.occupied, grid != FREE)  # ground truth: not free = occupied
+    world = maps.load_map(path_yaml, target_resolution_m=RES)
     occupied = np.asarray(world.occupied)
-    assert occupied.shape == grid.shape
-    assert occupied[grid == OCCUPIED].all()
-    assert not occupied[grid == FREE].any()
+    h, w = grid.shape
+    assert occupied.shape == (max(h, w),) * 2
+    np.testing.assert_array_equal(occupied[:h, :w], grid != FREE)
+    start = np.asarray(world.start)  # metres from the grid corner
+    assert 0.0 < start[0] + origin[0] < 6.0 and 0.0 < start[1] + origin[1] < 4.0
 
 
 def test_atomic_write_keeps_the_old_map_on_a_crash(tmp_path, monkeypatch):
