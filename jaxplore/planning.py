@@ -1,0 +1,274 @@
+"""Path planning on the belief: passable cells, the exact geodesic distance field, path extraction.
+
+The paper measures the distance d to every frontier location with A*. One single-source distance
+field from the robot gives d for all candidates at once, and the path to the chosen one follows by
+descending that field. The move set everywhere in jaxplore (here, in ``grid.flood_fill`` and in the
+tests' scipy reference) is the 8-connected grid: a straight step costs 1 cell, a diagonal step
+sqrt(2) cells, and a diagonal step is allowed only when both orthogonal cells it passes between are
+passable (no corner cutting).
+
+**How the field is computed (exactly, in XLA, without a priority queue).** Dijkstra's queue does
+not map to static-shape array programs, and plain Jacobi relaxation needs as many iterations as the
+longest path has cells (over a thousand in a 40 m building). Instead the field is the fixed point of
+*directional Gauss-Seidel sweeps*: a "down" sweep visits the rows in order and relaxes every cell of
+row ``i`` from row ``i - 1`` (the straight step and both diagonals, a 90-degree cone of directions)
+using the already-updated row ``i - 1``, so a whole path segment inside that cone is resolved in one
+sweep. Four sweeps (down, up, and left/right on the transposed grid) form a cycle; cycles repeat in
+a ``lax.while_loop`` until a cycle changes nothing. Every relaxation is a Bellman update of a
+shortest-path problem with positive costs, so the fixed point is the exact distance (not an
+approximation); the number of cycles grows with how often the shortest paths turn between cones
+(6 to 11 cycles on 40 m generated worlds), not with their length. Each sweep is a ``fori_loop`` over
+rows that updates the field in place, so a sweep costs about one pass over the grid.
+
+Batching: ``distance_field`` is a ``jax.custom_batching.sequential_vmap`` function: under
+``jax.vmap`` the batch runs field by field in a ``lax.map``. That is faster on a CPU than a
+batched sweep, because one 400 x 400 field stays in cache and each field stops after its own number
+of cycles instead of the batch's worst (see ``eval/bench_planning.py`` for the measurements).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxplore import grid
+
+SQRT2 = math.sqrt(2.0)
+_INF = np.float32(np.inf)
+
+# Bits of the per-cell move codes used by a sweep (see ``_sweep_codes``).
+_PASSABLE, _DIAG_LOW, _DIAG_HIGH = 1, 2, 4
+
+
+# ------------------------------------------------------------------------------------- passable
+def passable(belief: jax.Array, inflation_cells: float) -> jax.Array:
+    """bool[H, W]: where the robot centre may be: known free cells away from known obstacles.
+
+    A cell is passable when it is FREE in the belief and no OCCUPIED cell lies within
+    ``inflation_cells`` (a disc, cell centres; normally the robot radius in cells). Unknown cells are
+    impassable (the robot never enters a cell it has not seen) but they are *not* inflated: frontier
+    cells border unknown space by definition, so inflating unknown cells would make every frontier
+    unreachable and end exploration at once. The robot only ever drives to a free frontier cell and
+    senses again before it goes further.
+
+    Args:
+        belief: int8[H, W] with the codes of ``jaxplore.grid``.
+        inflation_cells: obstacle inflation radius in cells (a Python number, static; 0 = none).
+    """
+    inflation_cells = float(inflation_cells)
+    if not np.isfinite(inflation_cells) or inflation_cells < 0:
+        raise ValueError(f"passable: inflation_cells must be a finite number >= 0, got {inflation_cells}")
+    occupied = belief == grid.OCCUPIED
+    blocked = grid.dilate(occupied, inflation_cells) if inflation_cells >= 1.0 else occupied
+    return (belief == grid.FREE) & ~blocked
+
+
+# ------------------------------------------------------------------------------- distance field
+def _shift_cells(x: jax.Array, d: int, fill, axis: int) -> jax.Array:
+    """``out[..., c, ...] = x[..., c - d, ...]`` along ``axis`` (``fill`` where that falls outside)."""
+    config = [(0, 0, 0)] * x.ndim
+    config[axis] = (d, -d, 0)
+    return jax.lax.pad(x, jnp.array(fill, x.dtype), config)
+
+
+def _sweep_codes(p: jax.Array, reverse: bool) -> jax.Array:
+    """uint8[L, N]: for a sweep over lines (axis 0) from line ``i -/+ 1`` into line ``i``.
+
+    Bit 0: cell passable. Bit 1: the diagonal step from ``(prev, c - 1)`` is allowed (needs the
+    orthogonal cells ``(prev, c)`` and ``(i, c - 1)``). Bit 2: the same from ``(prev, c + 1)``. The
+    source cell's own passability is carried by the field, which is ``inf`` on impassable cells.
+    """
+    prev = _shift_cells(p, -1 if reverse else 1, False, 0)
+    low = prev & _shift_cells(p, 1, False, 1) & p
+    high = prev & _shift_cells(p, -1, False, 1) & p
+    u8 = lambda m: m.astype(jnp.uint8)
+    return u8(p) | (u8(low) << 1) | (u8(high) << 2)
+
+
+def _relax_line(line: jax.Array, prev: jax.Array, code: jax.Array) -> jax.Array:
+    """float32[N]: ``line`` improved by one step from the neighbouring line ``prev``."""
+    low = jnp.where((code & _DIAG_LOW) > 0, _shift_cells(prev, 1, _INF, 0), _INF)
+    high = jnp.where((code & _DIAG_HIGH) > 0, _shift_cells(prev, -1, _INF, 0), _INF)
+    best = jnp.minimum(jnp.minimum(line, prev + 1.0), jnp.minimum(low, high) + np.float32(SQRT2))
+    return jnp.where((code & _PASSABLE) > 0, best, _INF)
+
+
+def _sweep(field: jax.Array, codes: jax.Array, reverse: bool) -> jax.Array:
+    """One Gauss-Seidel sweep over the rows of ``field`` (in place: one dynamic row update a step)."""
+    n = field.shape[0]
+    row = lambda a, i: jax.lax.dynamic_index_in_dim(a, i, 0, keepdims=False)
+
+    def body(k, f):
+        i = n - 1 - k if reverse else k
+        src = i + 1 if reverse else i - 1
+        return jax.lax.dynamic_update_index_in_dim(f, _relax_line(row(f, i), row(f, src), row(codes, i)), i, 0)
+
+    return jax.lax.fori_loop(1, n, body, field)
+
+
+def _initial_field(p: jax.Array, start_rc: jax.Array) -> jax.Array:
+    # Built by comparison rather than scatter, so an out-of-range start (negative indices would wrap
+    # in a scatter) gives an all-inf field, like a start on an impassable cell.
+    h, w = p.shape
+    rows = jax.lax.broadcasted_iota(jnp.int32, (h, w), 0)
+    cols = jax.lax.broadcasted_iota(jnp.int32, (h, w), 1)
+    at_start = (rows == start_rc[0]) & (cols == start_rc[1]) & p
+    return jnp.where(at_start, jnp.float32(0.0), _INF)
+
+
+def _single_field(p: jax.Array, start_rc: jax.Array, max_cycles: int) -> tuple[jax.Array, jax.Array]:
+    """The sweeping solver for one grid: (float32[H, W] field, int32 number of cycles run)."""
+    p = p.astype(bool)
+    start_rc = jnp.asarray(start_rc, jnp.int32)
+    pt = p.T
+    down, up = _sweep_codes(p, False), _sweep_codes(p, True)
+    right, left = _sweep_codes(pt, False), _sweep_codes(pt, True)
+
+    def cycle(f):
+        f = _sweep(_sweep(f, down, False), up, True)
+        return _sweep(_sweep(f.T, right, False), left, True).T
+
+    def cond(carry):
+        n, _, changed = carry
+        return changed & (n < max_cycles)
+
+    def body(carry):
+        n, f, _ = carry
+        g = cycle(f)
+        return n + 1, g, jnp.any(g != f)
+
+    n, field, _ = jax.lax.while_loop(cond, body, (jnp.int32(0), _initial_field(p, start_rc), jnp.bool_(True)))
+    return field, n
+
+
+@functools.lru_cache(maxsize=None)
+def _field_fn(max_cycles: int):
+    # ``sequential_vmap``: under vmap the batch runs one field after another (module docstring).
+    return jax.custom_batching.sequential_vmap(functools.partial(_single_field, max_cycles=max_cycles))
+
+
+def _check_field_inputs(passable_grid, start_rc, max_sweeps) -> None:
+    if np.ndim(passable_grid) != 2:
+        raise ValueError(f"distance_field: passable must be 2-D [H, W], got shape {np.shape(passable_grid)}")
+    if 0 in np.shape(passable_grid):
+        raise ValueError(f"distance_field: passable is empty (shape {np.shape(passable_grid)})")
+    if np.shape(start_rc) != (2,):
+        raise ValueError(f"distance_field: start_rc must be (row, col) of shape (2,), got shape {np.shape(start_rc)}")
+    if int(max_sweeps) < 1:
+        raise ValueError(f"distance_field: max_sweeps must be >= 1, got {max_sweeps}")
+
+
+def distance_field_with_cycles(passable: jax.Array, start_rc: jax.Array, max_sweeps: int = 4096) -> tuple[jax.Array, jax.Array]:
+    """``distance_field`` and the int32 number of sweep cycles it ran (4 sweeps a cycle)."""
+    _check_field_inputs(passable, start_rc, max_sweeps)
+    return _field_fn(max(1, -(-int(max_sweeps) // 4)))(passable, start_rc)
+
+
+def distance_field(passable: jax.Array, start_rc: jax.Array, max_sweeps: int = 4096) -> jax.Array:
+    """float32[H, W]: exact geodesic distance, in cells, from ``start_rc`` to every cell.
+
+    8-connected moves: 1 for a straight step, sqrt(2) for a diagonal one, which needs both orthogonal
+    neighbours passable (no corner cutting). ``inf`` where a cell cannot be reached, on every
+    impassable cell, and everywhere when the start itself is impassable or outside the grid (the
+    robot cannot plan from a cell it may not occupy; ``jaxplore.env`` keeps the robot's own cell
+    passable for that reason). Equal to Dijkstra on the same graph up to float32 rounding.
+
+    Args:
+        passable: bool[H, W] (see ``passable``).
+        start_rc: int32[2], the start cell ``(row, col)``.
+        max_sweeps: static cap on directional sweeps (rounded up to whole cycles of 4). The solver
+            stops earlier when a cycle changes nothing, which is what normally happens; a cap too
+            low for the map leaves values that are still valid path lengths (upper bounds) but not
+            yet the shortest, and some reachable cells still ``inf``.
+
+    jit- and vmap-able; under ``vmap`` the fields are solved one after another (module docstring).
+    """
+    return distance_field_with_cycles(passable, start_rc, max_sweeps)[0]
+
+
+# --------------------------------------------------------------------------------------- paths
+_MOVES = tuple((dr, dc) for dr in (-1, 0, 1) for dc in (-1, 0, 1) if (dr, dc) != (0, 0))
+
+
+def extract_path(field: jax.Array, passable: jax.Array, goal_rc: jax.Array, max_len: int) -> tuple[jax.Array, jax.Array]:
+    """The shortest path from the field's start to ``goal_rc``, by descending the field.
+
+    From the goal, each step goes to the neighbour with the smallest ``field + step cost`` (the same
+    move rules as ``distance_field``), until the start (field value 0). The descent runs to the end
+    in a ``lax.while_loop`` and keeps the last ``max_len`` cells it visited in a ring buffer: those
+    nearest the start. So:
+
+    - path no longer than ``max_len`` cells: ``path_rc[:n]`` runs from the start to the goal and the
+      rest repeats the goal;
+    - longer path: ``path_rc`` holds its first ``max_len`` cells from the start (it ends short of the
+      goal, ``n == max_len`` and ``path_rc[-1] != goal_rc``); a robot that follows it and re-plans
+      loses nothing;
+    - unreachable goal (``inf``), impassable or out-of-range goal: ``n == 0``, every row is the goal.
+
+    Args:
+        field: float32[H, W] from ``distance_field`` (or any field whose finite values each come from
+            a neighbour's value plus the step cost).
+        passable: bool[H, W], the grid the field was computed on.
+        goal_rc: int32[2] ``(row, col)``.
+        max_len: static length of the returned path.
+
+    Returns:
+        ``(path_rc int32[max_len, 2], n int32)``.
+    """
+    if int(max_len) < 1:
+        raise ValueError(f"extract_path: max_len must be >= 1, got {max_len}")
+    if np.ndim(field) != 2 or np.shape(field) != np.shape(passable):
+        raise ValueError(f"extract_path: field {np.shape(field)} and passable {np.shape(passable)} must be the same 2-D shape")
+    max_len = int(max_len)
+    field, passable = jnp.asarray(field, jnp.float32), jnp.asarray(passable, bool)
+    h, w = field.shape
+    goal = jnp.asarray(goal_rc, jnp.int32)
+    p = jnp.pad(passable.astype(bool), 1, constant_values=False)
+    f = jnp.pad(field.astype(jnp.float32), 1, constant_values=_INF)
+    moves = jnp.asarray(_MOVES, jnp.int32)
+    costs = jnp.asarray([SQRT2 if dr and dc else 1.0 for dr, dc in _MOVES], jnp.float32)
+
+    inside = grid.in_bounds(goal, (h, w))
+    safe_goal = jnp.clip(goal, 0, jnp.array([h - 1, w - 1]))
+    reachable = inside & jnp.isfinite(field[safe_goal[0], safe_goal[1]]) & passable[safe_goal[0], safe_goal[1]]
+
+    def step(cur):
+        # ``cur`` in padded coordinates; the one-cell border is impassable and inf.
+        nb = cur[None, :] + moves
+        ok = p[nb[:, 0], nb[:, 1]]
+        diagonal = (moves[:, 0] != 0) & (moves[:, 1] != 0)
+        ok &= ~diagonal | (p[cur[0] + moves[:, 0], cur[1]] & p[cur[0], cur[1] + moves[:, 1]])
+        value = jnp.where(ok, f[nb[:, 0], nb[:, 1]] + costs, _INF)
+        return nb[jnp.argmin(value)]
+
+    def cond(carry):
+        cur, count, _ = carry
+        return (f[cur[0], cur[1]] > 0) & (count < h * w)
+
+    def body(carry):
+        cur, count, buf = carry
+        nxt = step(cur)
+        return nxt, count + 1, buf.at[count % max_len].set(nxt - 1)
+
+    buf0 = jnp.broadcast_to(safe_goal, (max_len, 2)).astype(jnp.int32)
+    _, count, buf = jax.lax.while_loop(
+        lambda c: reachable & cond(c), body, (safe_goal + 1, jnp.int32(1), buf0)
+    )
+    # ``count`` cells were visited, goal first; the buffer holds the last ``max_len`` of them.
+    total = jnp.where(reachable, count, 0)
+    n = jnp.minimum(total, max_len)
+    i = jnp.arange(max_len)
+    path = buf[(total - 1 - i) % max_len]
+    path = jnp.where((i < n)[:, None], path, goal[None, :])
+    return path.astype(jnp.int32), n.astype(jnp.int32)
+
+
+def path_length(path_rc: jax.Array, n: jax.Array) -> jax.Array:
+    """float32: length in cells of the first ``n`` cells of ``path_rc`` (1 straight, sqrt(2) diagonal)."""
+    steps = jnp.diff(path_rc.astype(jnp.float32), axis=0)
+    lengths = jnp.sqrt(jnp.sum(steps**2, axis=-1))
+    return jnp.sum(jnp.where(jnp.arange(lengths.shape[0]) < n - 1, lengths, 0.0))
