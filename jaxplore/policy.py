@@ -174,9 +174,30 @@ class ActorCritic(nn.Module):
 
 def init_params(key: jax.Array, cfg: NetworkConfig, obs_shape: tuple[int, ...] = OBS_SHAPE):
     """Fresh parameters of ``ActorCritic(cfg)`` for observations of ``obs_shape``."""
-    net = ActorCritic(cfg)
     obs = jnp.zeros((1, 1) + tuple(obs_shape), jnp.float32)
-    return net.init(key, initial_carry(cfg, 1), obs, jnp.zeros((1, 1), bool))["params"]
+    return _init(cfg)(key, initial_carry(cfg, 1), obs, jnp.zeros((1, 1), bool))
+
+
+def init_from_example(key: jax.Array, cfg: NetworkConfig, obs: jax.Array, reset: jax.Array):
+    """Parameters initialised on an example input (obs float32[T, B, 3, 64, 64], reset bool[T, B]);
+    usable inside a traced function."""
+    b = obs.shape[1]
+    return ActorCritic(cfg).init(_init_key(key), initial_carry(cfg, b), obs, reset)["params"]
+
+
+def _init_key(key: jax.Array) -> jax.Array:
+    # Parameter initialisers draw from an RBG key derived from ``key``: XLA compiles threefry bit
+    # generation slowly for the ~25 parameter arrays (over 10 s), RngBitGenerator in a fraction.
+    # Same key -> same parameters on a given JAX/XLA version; checkpoints store the parameters.
+    return jax.random.wrap_key_data(jax.random.bits(key, (4,), jnp.uint32), impl="rbg")
+
+
+@functools.lru_cache(maxsize=16)
+def _init(cfg: NetworkConfig):
+    # One compiled init (flax's eager init compiles every op one by one). The dummy inputs are
+    # arguments, not constants: XLA would constant-fold the whole forward pass, very slowly.
+    net = ActorCritic(cfg)
+    return jax.jit(lambda key, carry, obs, reset: net.init(_init_key(key), carry, obs, reset)["params"])
 
 
 def param_count(params) -> int:

@@ -13,8 +13,6 @@ computed here from the recorded ``d_i`` and ``g_i`` (written out again, independ
 The observation (float32[3, 64, 64]) encodes the candidates: channel 0 a border "wall", channel 1
 each candidate ``j`` as a pixel at angle ``2 pi j / k`` around the centre and at a radius growing
 with ``d`` (intensity ``0.5 + 0.5 g``), channel 2 the robot at the centre.
-
-``nan_reward=True`` makes every final reward NaN (for the trainer's NaN guard).
 """
 
 from __future__ import annotations
@@ -39,7 +37,6 @@ class ToyConfig:
     gain_per_step: float = 1.0
     horizon_m: float = 25.0
     size: int = 64
-    nan_reward: bool = False
 
 
 @struct.dataclass
@@ -115,8 +112,6 @@ class ToyEnv:
         step = state.step + 1
         done = step >= c.i_max
         reward = jnp.where(done, reward_eq6(gains, dists, c.horizon_m), 0.0)
-        if c.nan_reward:
-            reward = jnp.where(done, jnp.nan, reward)
         key, sub = jax.random.split(state.key)
         d, g = self._draw(sub)
         new = ToyState(key=key, d=d, g=g, step=step, dists=dists, gains=gains)

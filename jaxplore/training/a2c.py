@@ -29,18 +29,15 @@ class TrainState:
     update: jax.Array  # int32[]: updates applied so far
 
 
-def observation_shape(env) -> tuple[int, ...]:
-    """The shape of one observation of ``env`` (traced abstractly, nothing is computed)."""
-    state = jax.eval_shape(env.reset, jax.random.PRNGKey(0))
-    return tuple(jax.eval_shape(env.observe, state).shape)
-
-
 def init(env, cfg: TrainConfig, key: jax.Array) -> tuple[TrainState, Runner]:
     """Fresh parameters, optimiser state and ``cfg.n_envs`` environments from ``key``."""
     k_params, k_runner = jax.random.split(key)
-    params = policy.init_params(k_params, cfg.network, observation_shape(env))
-    opt_state = make_optimizer(cfg).init(params)
     runner = init_runner(env, cfg.network, k_runner, cfg.n_envs)
+    # Initialise on a real observation: on a constant dummy input XLA would constant-fold the
+    # whole forward pass at compile time, which is very slow.
+    obs = jax.vmap(env.observe)(jax.tree.map(lambda x: x[:1], runner.env_state))[None]
+    params = policy.init_from_example(k_params, cfg.network, obs, runner.reset[None, :1])
+    opt_state = make_optimizer(cfg).init(params)
     return TrainState(params=params, opt_state=opt_state, update=jnp.int32(0)), runner
 
 

@@ -132,7 +132,7 @@ class A3C:
 
     def _test_agent(self) -> None:
         every = self.cfg.eval_every
-        keys = compiled.test_keys(self.cfg.n_eval_worlds)
+        keys = compiled.monitor_keys(self.cfg.n_eval_worlds)
         try:
             with self._lock:
                 next_eval = (self.update // every + 1) * every

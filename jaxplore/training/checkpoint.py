@@ -208,6 +208,8 @@ def load_checkpoint(path) -> Checkpoint:
             continue
         if best is None or ck.update > best.update:
             best = ck
+    if not candidates:
+        raise FileNotFoundError(f"no checkpoint in {path}")
     if best is None:
         raise FileNotFoundError(f"no readable checkpoint in {path}" + (f" ({'; '.join(errors)})" if errors else ""))
     if errors:

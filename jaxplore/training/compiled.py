@@ -99,5 +99,5 @@ def evaluate(env, cfg: TrainConfig, max_steps: int | None = None):
     return _evaluate(env, cfg.network, max_steps)
 
 
-def test_keys(n_worlds: int):
-    return learner.test_agent_keys(n_worlds)
+def monitor_keys(n_worlds: int):
+    return learner.monitor_world_keys(n_worlds)

@@ -50,22 +50,29 @@ def make_grad_step(env, net: policy.ActorCritic, cfg: TrainConfig):
 
     def loss_fn(params, traj, carry0, last_value):
         _, dist, values = net.apply({"params": params}, carry0, traj.obs, traj.reset)
+        log_prob = dist.log_prob(traj.w)
         returns = losses.n_step_returns(traj.reward, traj.done, last_value, cfg.gamma)
-        total, parts = losses.actor_critic_loss(
-            dist.log_prob(traj.w), dist.entropy(), values, returns, cfg.value_coef, cfg.entropy_coef
-        )
+        total, parts = losses.actor_critic_loss(log_prob, dist.entropy(), values, returns, cfg.value_coef, cfg.entropy_coef)
         parts["mean_value"] = jnp.mean(values)
+        # The loss re-runs the network over the rollout from its first LSTM state, with the same
+        # resets; it must reproduce what the actor computed while acting (0 up to rounding).
+        parts["replay_error"] = jnp.max(jnp.abs(jax.lax.stop_gradient(log_prob) - traj.log_prob))
         return total, parts
 
     def grad_step(params, runner: Runner):
         runner, traj, carry0, last_value = rollout(params, runner)
         (loss, parts), grads = jax.value_and_grad(loss_fn, has_aux=True)(params, traj, carry0, last_value)
         metrics = {"loss": loss, **parts, **episode_metrics(traj)}
-        metrics["grad_norm"] = optax.global_norm(grads)
+        metrics["grad_norm"] = _global_norm(grads)
         metrics["finite"] = jnp.isfinite(loss) & all_finite(grads)
         return grads, runner, metrics
 
     return grad_step
+
+
+def _global_norm(tree) -> jax.Array:
+    norm = getattr(getattr(optax, "tree", None), "norm", None)  # optax >= 0.2.4; global_norm is deprecated
+    return norm(tree) if norm is not None else optax.global_norm(tree)
 
 
 def make_apply(tx: optax.GradientTransformation):
@@ -89,7 +96,7 @@ class EvalResult:
     decisions: jax.Array  # float32[n]: decisions until done (or i_max)
 
 
-def test_agent_keys(n_worlds: int) -> jax.Array:
+def monitor_world_keys(n_worlds: int) -> jax.Array:
     """uint32[n, 2]: the test agent's fixed world keys (seeds ``TEST_AGENT_SEEDS[0] + i``)."""
     return jax.vmap(world_key)(TEST_AGENT_SEEDS[0] + jnp.arange(n_worlds))
 

@@ -1,8 +1,9 @@
 """Running a training job: the loop around A2C / A3C that logs, evaluates, checkpoints and resumes.
 
 ``run_training(env, cfg, run_dir, env_config=...)`` is what ``python -m train`` calls (and what a
-notebook can call). A2C: a Python loop over one jitted update (the whole rollout, loss and
-optimiser step are one compiled function; the loop only logs and checkpoints between updates).
+notebook can call). A2C: a Python loop over the jitted update (rollout, loss and gradient in
+one compiled function, the optimiser step in another: the two A3C uses, so both modes share one
+compile); the loop only logs, evaluates and checkpoints between updates.
 A3C: the ``A3C`` threads run while this loop drains their metrics and checkpoints snapshots.
 
 Resume. ``resume=True`` continues from the run folder's newest good checkpoint: parameters,
@@ -50,7 +51,7 @@ RESUME_OVERRIDABLE = frozenset({"updates", "minutes", "log_every", "checkpoint_e
 
 _METRIC_KEYS = (
     "loss", "policy_loss", "value_loss", "entropy", "advantage", "mean_value", "mean_w",
-    "grad_norm", "episodes", "ep_reward", "ep_distance", "ep_coverage",
+    "grad_norm", "replay_error", "episodes", "ep_reward", "ep_distance", "ep_coverage",
 )  # fmt: skip
 
 
@@ -173,11 +174,11 @@ def run_training(
     from tqdm.auto import tqdm
 
     run_dir = Path(run_dir)
-    run_dir.mkdir(parents=True, exist_ok=True)
     ck = None
     if resume:
         ck = load_checkpoint(run_dir)
         check_resume_compatible(ck, cfg, env_config, env_factory)
+    run_dir.mkdir(parents=True, exist_ok=True)
     start = ck.update if ck else 0
     prior_wall = float(ck.extra.get("wall_s", 0.0)) if ck else 0.0
     n_steps = resolve_n_steps(env, cfg)
@@ -200,7 +201,7 @@ def run_training(
     t0 = time.perf_counter()
     deadline = t0 + 60.0 * cfg.minutes if cfg.minutes else math.inf
     stats = {"t_first": None, "n_first": start, "thread_updates": None}
-    eval_keys = compiled.test_keys(cfg.n_eval_worlds) if cfg.eval_every else None
+    eval_keys = compiled.monitor_keys(cfg.n_eval_worlds) if cfg.eval_every else None
 
     def wall():
         return prior_wall + time.perf_counter() - t0
@@ -239,15 +240,20 @@ def run_training(
     u = start
     try:
         if cfg.mode == "a2c":
-            update = compiled.update(env, cfg)
+            # The same two compiled functions as the A3C threads (one compile serves both modes);
+            # together they are exactly ``a2c.make_update``.
+            grad_step, apply = compiled.grad_step(env, cfg), compiled.apply(cfg)
             evaluate = compiled.evaluate(env, cfg) if cfg.eval_every else None
             while u < cfg.updates:
                 if time.perf_counter() > deadline:
                     stopped_by = "minutes"
                     break
-                new_ts, new_runner, m = update(ts, runner)
+                grads, new_runner, m = grad_step(ts.params, runner)
+                params, opt_state, params_finite = apply(ts.params, ts.opt_state, grads)
+                new_ts = TrainState(params=params, opt_state=opt_state, update=ts.update + 1)
                 m = jax.device_get(m)
-                if not bool(m["finite"]):
+                m["finite"] = bool(m["finite"]) and bool(params_finite)
+                if not m["finite"]:
                     raise NonFiniteError(
                         f"non-finite loss, gradient or parameters at update {u + 1} (loss={float(m['loss'])}); "
                         f"stopped without saving: {_last_good(run_dir)}"
