@@ -1,0 +1,350 @@
+"""The decision-level exploration environment: one step = choose a frontier, drive there, sense.
+
+A step takes the index of a candidate frontier location. The robot follows the planner's path to
+it (``jaxplore.planning``), scanning every ``EnvConfig.scan_spacing_m`` metres of travel and on
+arrival (``jaxplore.lidar`` + ``jaxplore.mapping``), then the frontiers, the distance field and the
+candidates are recomputed for the next decision. Everything is a pure function of typed pytrees
+with static shapes: ``reset`` and ``step`` jit once per config and vmap over a batch of robots.
+
+Choices the paper leaves open (all config fields):
+
+- The robot drives at most ``max_scans_per_step * scan_spacing_m`` metres in one decision (a static
+  bound); a longer path is cut there and the decision's distance is what was driven.
+- Heading while driving = the direction of the path segment being driven; on arrival the robot
+  keeps the heading of its last segment.
+- The gain ``g_i`` of a step is every cell that became known during its drive (all its scans);
+  the reset scan belongs to no step (it is the same for every technique).
+- An invalid candidate index (out of range, or a slot whose ``valid`` is False) is replaced inside
+  jit by the nearest valid candidate (documented safe behaviour); ``check_action`` raises
+  ``ValueError`` for it outside jit. A step on a finished episode changes nothing.
+- The episode is done when no reachable frontier cell is left, when coverage reaches
+  ``coverage_done``, or after ``i_max`` decisions. "No reachable frontier" is decided on the frontier
+  cells themselves, not on the clustered candidates, so an episode never ends while the robot
+  could still reach a frontier.
+"""
+
+from __future__ import annotations
+
+import math
+from functools import partial
+from typing import Optional
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from jaxplore import frontiers, grid, lidar, mapping, observation, planning, worlds
+from jaxplore.config import EnvConfig
+from jaxplore.frontiers import Candidates
+from jaxplore.worlds import World
+
+
+@struct.dataclass
+class EnvState:
+    """The state of one robot in one world (batched states carry a leading batch axis)."""
+
+    world: World  # ground truth: occupied bool[H, W], start float32[3], explorable bool[H, W]
+    belief: jax.Array  # int8[H, W]: -1 unknown, 0 free, 100 occupied
+    pose: jax.Array  # float32[3]: (x m, y m, yaw rad)
+    field: jax.Array  # float32[H, W]: distance field from the robot, cells (inf = unreachable)
+    candidates: Candidates  # K candidate frontier locations with rc, valid, size, gain, distance (m)
+    frontier_left: jax.Array  # bool[]: some frontier cell is still reachable
+    coverage: jax.Array  # float32[]: known explorable / explorable, in [0, 1]
+    step_count: jax.Array  # int32[]: decisions taken in this episode
+    travelled_m: jax.Array  # float32[]: distance driven in this episode, metres
+    total_gain: jax.Array  # float32[]: sum of the step gains g_i, cells
+    weighted_gain: jax.Array  # float32[]: sum_i G_i d_i of equation (2), cell-metres
+    done: jax.Array  # bool[]: the episode has ended
+    key: jax.Array  # PRNG key for sensor noise and clustering
+
+
+@struct.dataclass
+class StepInfo:
+    """What one decision did (batched along with the state)."""
+
+    reward: jax.Array  # float32[]: equation (6) on the step that ends the episode, else 0
+    done: jax.Array  # bool[]: this step ended the episode
+    gain: jax.Array  # float32[]: g_i, cells that became known during the drive
+    distance: jax.Array  # float32[]: d_i, metres driven
+    coverage: jax.Array  # float32[]: coverage after the step
+    travelled_m: jax.Array  # float32[]: episode distance after the step, metres
+    step_count: jax.Array  # int32[]: decisions in the episode after the step
+    chosen: jax.Array  # int32[]: the candidate slot actually driven to
+    pose: jax.Array  # float32[3]: pose after the step
+    objective: jax.Array  # float32[]: equation (2) of the episode so far with D_h = cfg.horizon_m
+
+
+def select(candidates: Candidates, w: jax.Array) -> jax.Array:
+    """The paper's filter layer: the valid candidate with the lowest ``w d_norm + (1-w)(1-g_norm)``.
+
+    Normalisation: ``d_norm = d / max valid d`` and ``g_norm = g / max valid g``, both in [0, 1]
+    over the valid candidates of this decision (a maximum of 0 leaves the term at 0). Ties go to
+    the lowest slot. Returns 0 when no candidate is valid.
+
+    Args:
+        candidates: ``Candidates`` with ``valid bool[K]``, ``distance float32[K]`` (m), ``gain float32[K]``.
+        w: float32[] in [0, 1], the actor's weight on distance.
+    Returns:
+        int32[] candidate slot.
+    """
+    return jnp.argmin(filter_costs(candidates, w)).astype(jnp.int32)
+
+
+def filter_costs(candidates: Candidates, w: jax.Array) -> jax.Array:
+    """float32[K]: the filter layer's cost of every candidate (``inf`` for invalid slots)."""
+    valid = candidates.valid
+    d = jnp.where(valid, candidates.distance, 0.0)
+    g = jnp.where(valid, candidates.gain, 0.0)
+    d_max, g_max = jnp.max(d), jnp.max(g)
+    d_norm = jnp.where(d_max > 0, d / jnp.where(d_max > 0, d_max, 1.0), 0.0)
+    g_norm = jnp.where(g_max > 0, g / jnp.where(g_max > 0, g_max, 1.0), 0.0)
+    cost = w * d_norm + (1.0 - w) * (1.0 - g_norm)
+    return jnp.where(valid, cost, jnp.inf)
+
+
+class ExplorationEnv:
+    """The decision-level environment for one ``EnvConfig`` (static: one compile per config).
+
+    ``world_fn(key) -> World`` supplies worlds (default: ``jaxplore.worlds.generate`` with this
+    config), so tests and the evaluation suite inject fixed or loaded maps. Methods are pure; wrap
+    them in ``jax.jit`` / ``jax.vmap`` (``batched_reset`` / ``batched_step`` do it for you).
+    """
+
+    def __init__(self, cfg: EnvConfig, world_fn=None):
+        self.cfg = cfg
+        self._world_fn = world_fn
+
+    def __hash__(self):
+        return hash((self.cfg, id(self._world_fn)))
+
+    def __eq__(self, other):
+        return isinstance(other, ExplorationEnv) and self.cfg == other.cfg and self._world_fn is other._world_fn
+
+    # ----------------------------------------------------------------------------------- sizes
+    @property
+    def num_candidates(self) -> int:
+        return self.cfg.frontier.k_max
+
+    @property
+    def planning_inflation_cells(self) -> float:
+        inflation = self.cfg.planning.inflation_m
+        return (self.cfg.robot_radius_m if inflation is None else inflation) / self.cfg.resolution_m
+
+    @property
+    def max_path_cells(self) -> int:
+        """Static length of an extracted path: enough for the longest drive of one decision."""
+        drive_cells = self.cfg.max_scans_per_step * self.cfg.scan_spacing_m / self.cfg.resolution_m
+        return int(math.ceil(drive_cells)) + 2
+
+    # ------------------------------------------------------------------------------ reset/step
+    def make_world(self, key: jax.Array) -> World:
+        """A world for ``key`` from this environment's world source (the generator by default)."""
+        if self._world_fn is not None:
+            return self._world_fn(key)
+        return worlds.generate(key, self.cfg)
+
+    def reset(self, key: jax.Array, world: Optional[World] = None) -> EnvState:
+        """A new episode: a world (``world`` or a generated one), the robot at its start, one scan."""
+        key_world, key_scan, key_state = jax.random.split(key, 3)
+        if world is None:
+            world = self.make_world(key_world)
+        self._check_shape(world.occupied.shape, "world")
+        cfg = self.cfg
+        pose = world.start.astype(jnp.float32)
+        # The robot knows the floor under its own body is free.
+        body = grid.dilate(_one_hot(grid.world_to_cell(pose[:2], cfg.resolution_m), cfg.shape), cfg.robot_radius_m / cfg.resolution_m)
+        belief = jnp.where(body & ~world.occupied, jnp.int8(grid.FREE), grid.unknown_belief(cfg.shape))
+        belief, _ = self._sense(world.occupied, belief, pose, key_scan)
+        return self._observe_belief(world, belief, pose, key_state, step_count=jnp.int32(0), travelled=jnp.float32(0.0),
+                                    total_gain=jnp.float32(0.0), weighted_gain=jnp.float32(0.0))
+
+    def step(self, state: EnvState, candidate_index: jax.Array) -> tuple[EnvState, StepInfo]:
+        """Drive to candidate ``candidate_index``, sensing on the way, and re-plan."""
+        self._check_shape(state.belief.shape, "state")
+        cfg = self.cfg
+        chosen = _valid_or_nearest(state.candidates, jnp.asarray(candidate_index, jnp.int32))
+        active = ~state.done & state.candidates.valid[chosen]
+        key_drive, key_next = jax.random.split(state.key)
+
+        path, n_path = planning.extract_path(
+            state.field, self._passable(state.belief, state.pose), state.candidates.rc[chosen], self.max_path_cells
+        )
+        belief, pose, gain, distance = self._drive(state, path, n_path, active, key_drive)
+
+        travelled = state.travelled_m + distance
+        total_gain = state.total_gain + gain
+        weighted = state.weighted_gain + total_gain * distance
+        next_state = self._observe_belief(
+            state.world, belief, pose, key_next,
+            step_count=state.step_count + active.astype(jnp.int32),
+            travelled=travelled, total_gain=total_gain, weighted_gain=weighted,
+        )
+        # A finished episode stays exactly as it was.
+        next_state = jax.tree.map(lambda new, old: jnp.where(active, new, old), next_state, state)
+        next_state = next_state.replace(done=state.done | next_state.done)
+
+        horizon = jnp.float32(cfg.horizon_m)
+        objective = next_state.weighted_gain + (horizon - next_state.travelled_m) * next_state.total_gain
+        ended = next_state.done & ~state.done
+        # Equation (6) from the running sums: objective / (D_h * sum g), 0 for an episode without gain.
+        denominator = horizon * next_state.total_gain
+        reward = jnp.where(ended & (denominator > 0), objective / jnp.where(denominator > 0, denominator, 1.0), 0.0)
+        info = StepInfo(
+            reward=reward.astype(jnp.float32),
+            done=next_state.done,
+            gain=jnp.where(active, gain, 0.0),
+            distance=jnp.where(active, distance, 0.0),
+            coverage=next_state.coverage,
+            travelled_m=next_state.travelled_m,
+            step_count=next_state.step_count,
+            chosen=chosen,
+            pose=next_state.pose,
+            objective=objective.astype(jnp.float32),
+        )
+        return next_state, info
+
+    def step_autoreset(self, state: EnvState, candidate_index: jax.Array, key: jax.Array) -> tuple[EnvState, StepInfo]:
+        """``step``, then, where the episode has ended, a fresh episode from ``key`` (for training)."""
+        next_state, info = self.step(state, candidate_index)
+        fresh = self.reset(key)
+        next_state = jax.tree.map(lambda f, s: jnp.where(info.done, f, s), fresh, next_state)
+        return next_state, info
+
+    def select(self, state: EnvState, w: jax.Array) -> jax.Array:
+        """The filter layer on this state's candidates (see ``select``)."""
+        return select(state.candidates, w)
+
+    def observe(self, state: EnvState) -> jax.Array:
+        """float32[3, S, S]: the network input (``jaxplore.observation.observe``)."""
+        robot_rc = grid.world_to_cell(state.pose[:2], self.cfg.resolution_m)
+        return observation.observe(state.belief, robot_rc, state.candidates.rc, state.candidates.valid, self.cfg.observation)
+
+    # ------------------------------------------------------------------------------ internals
+    def _check_shape(self, shape, what: str) -> None:
+        if tuple(shape[-2:]) != self.cfg.shape:
+            raise ValueError(
+                f"{what} grid has shape {tuple(shape[-2:])} but this environment's config needs {self.cfg.shape} "
+                f"({self.cfg.size_m} m at {self.cfg.resolution_m} m): a state or world from another config?"
+            )
+
+    def _sense(self, occupied, belief, pose, key):
+        cfg = self.cfg
+        ranges = lidar.scan(occupied, pose, cfg.sensor, cfg.resolution_m, key=key)
+        return mapping.integrate_scan(belief, pose, ranges, cfg.sensor, cfg.resolution_m)
+
+    def _passable(self, belief, pose):
+        passable = planning.passable(belief, self.planning_inflation_cells)
+        # The cell under the robot is always passable, so a robot that stopped close to a newly
+        # seen obstacle can still plan its way out.
+        robot = _one_hot(grid.world_to_cell(pose[:2], self.cfg.resolution_m), self.cfg.shape)
+        return passable | (robot & (belief == grid.FREE))
+
+    def _observe_belief(self, world, belief, pose, key, *, step_count, travelled, total_gain, weighted_gain) -> EnvState:
+        """Everything derived from a new belief and pose: field, frontiers, candidates, coverage, done."""
+        cfg = self.cfg
+        key_cand, key_next = jax.random.split(key)
+        robot_rc = grid.world_to_cell(pose[:2], cfg.resolution_m)
+        field = planning.distance_field(self._passable(belief, pose), robot_rc, max_sweeps=cfg.planning.max_sweeps)
+        frontier = frontiers.frontier_mask(belief)
+        frontier_left = jnp.any(frontier & jnp.isfinite(field))
+        candidates = frontiers.find_candidates(
+            belief, frontier, field, key_cand, cfg.frontier, cfg.resolution_m, cfg.sensor.range_max_m
+        )
+        coverage = worlds.coverage(belief, world.explorable)
+        done = (~frontier_left) | (coverage >= cfg.coverage_done) | (step_count >= cfg.i_max)
+        return EnvState(
+            world=world, belief=belief, pose=pose.astype(jnp.float32), field=field, candidates=candidates,
+            frontier_left=frontier_left, coverage=coverage, step_count=step_count, travelled_m=travelled.astype(jnp.float32),
+            total_gain=total_gain.astype(jnp.float32), weighted_gain=weighted_gain.astype(jnp.float32),
+            done=done, key=key_next,
+        )
+
+    def _drive(self, state: EnvState, path, n_path, active, key):
+        """Follow ``path`` (int32[L, 2], start to goal, ``n_path`` cells) scanning along the way.
+
+        Returns the new belief, pose, the gain of all scans (cells) and the distance driven (m).
+        """
+        cfg = self.cfg
+        res = cfg.resolution_m
+        centres = grid.cell_to_world(path, res)  # float32[L, 2]
+        # The path begins at the robot's cell centre; start from the exact pose instead.
+        centres = centres.at[0].set(state.pose[:2])
+        steps = jnp.linalg.norm(jnp.diff(centres, axis=0), axis=-1)
+        steps = jnp.where(jnp.arange(steps.shape[0]) < n_path - 1, steps, 0.0)
+        arc = jnp.concatenate([jnp.zeros(1), jnp.cumsum(steps)])  # float32[L], metres
+        limit = cfg.max_scans_per_step * cfg.scan_spacing_m
+        drive = jnp.where(active, jnp.minimum(arc[-1], limit), 0.0)
+        n_scans = jnp.where(active, jnp.ceil(drive / cfg.scan_spacing_m - 1e-6).astype(jnp.int32), 0)
+
+        def pose_at(s):
+            i = jnp.clip(jnp.searchsorted(arc, s, side="right") - 1, 0, arc.shape[0] - 2)
+            seg = jnp.maximum(arc[i + 1] - arc[i], 1e-9)
+            t = jnp.clip((s - arc[i]) / seg, 0.0, 1.0)
+            xy = centres[i] + t * (centres[i + 1] - centres[i])
+            delta = centres[i + 1] - centres[i]
+            moving = jnp.linalg.norm(delta) > 1e-9
+            yaw = jnp.where(moving, jnp.arctan2(delta[1], delta[0]), state.pose[2])
+            return jnp.concatenate([xy, yaw[None]])
+
+        def cond(carry):
+            k, *_ = carry
+            return k < n_scans
+
+        def body(carry):
+            k, belief, pose, gain = carry
+            s = jnp.minimum((k + 1) * cfg.scan_spacing_m, drive)
+            pose = pose_at(s)
+            belief, g = self._sense(state.world.occupied, belief, pose, jax.random.fold_in(key, k))
+            return k + 1, belief, pose, gain + g.astype(jnp.float32)
+
+        init = (jnp.int32(0), state.belief, state.pose, jnp.float32(0.0))
+        _, belief, pose, gain = jax.lax.while_loop(cond, body, init)
+        return belief, pose, gain, drive
+
+    # ----------------------------------------------------------------------------- batching
+    @partial(jax.jit, static_argnums=0)
+    def batched_reset(self, keys: jax.Array) -> EnvState:
+        """Reset a batch: ``keys`` is ``key[B]``; returns a batched ``EnvState``."""
+        return jax.vmap(self.reset)(keys)
+
+    @partial(jax.jit, static_argnums=0)
+    def batched_step(self, states: EnvState, candidate_indices: jax.Array) -> tuple[EnvState, StepInfo]:
+        """Step a batch of states with ``int32[B]`` candidate slots."""
+        return jax.vmap(self.step)(states, candidate_indices)
+
+    def check_action(self, state: EnvState, candidate_index) -> None:
+        """Raise ``ValueError`` (outside jit) if ``candidate_index`` is not a valid candidate slot of ``state``."""
+        index = int(candidate_index)
+        valid = np.asarray(state.candidates.valid)
+        if valid.ndim != 1:
+            raise ValueError("check_action takes one (unbatched) state")
+        if not 0 <= index < valid.shape[0]:
+            raise ValueError(f"candidate index {index} is out of range: this config has {valid.shape[0]} candidate slots")
+        if not valid[index]:
+            raise ValueError(f"candidate index {index} is not a valid candidate (valid slots: {np.flatnonzero(valid).tolist()})")
+
+
+def _one_hot(rc: jax.Array, shape: tuple[int, int]) -> jax.Array:
+    rows = jnp.arange(shape[0])[:, None]
+    cols = jnp.arange(shape[1])[None, :]
+    return (rows == rc[0]) & (cols == rc[1])
+
+
+def _valid_or_nearest(candidates: Candidates, index: jax.Array) -> jax.Array:
+    """``index`` when it names a valid slot, else the valid candidate with the smallest distance."""
+    k = candidates.valid.shape[0]
+    in_range = (index >= 0) & (index < k)
+    safe = jnp.clip(index, 0, k - 1)
+    nearest = jnp.argmin(jnp.where(candidates.valid, candidates.distance, jnp.inf)).astype(jnp.int32)
+    return jnp.where(in_range & candidates.valid[safe], safe, nearest)
+
+
+def reset(key: jax.Array, cfg: EnvConfig, world: Optional[World] = None) -> EnvState:
+    """Functional form of ``ExplorationEnv(cfg).reset``."""
+    return ExplorationEnv(cfg).reset(key, world)
+
+
+def step(state: EnvState, candidate_index: jax.Array, cfg: EnvConfig) -> tuple[EnvState, StepInfo]:
+    """Functional form of ``ExplorationEnv(cfg).step``."""
+    return ExplorationEnv(cfg).step(state, candidate_index)

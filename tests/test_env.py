@@ -1,0 +1,270 @@
+"""The decision-level environment: jit, vmap, random rollouts and their invariants, oracles."""
+
+from __future__ import annotations
+
+from collections import deque
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from scipy import ndimage
+
+from jaxplore import grid, metrics
+from jaxplore.config import EnvConfig, FrontierConfig, SensorConfig, WorldConfig
+from jaxplore.env import ExplorationEnv, filter_costs, select
+from jaxplore.frontiers import Candidates
+from jaxplore.worlds import World, explorable_mask
+
+SMALL = EnvConfig(
+    size_m=12.0,
+    resolution_m=0.2,
+    i_max=12,
+    max_scans_per_step=24,
+    sensor=SensorConfig.lidar_360(n_beams=72, range_max_m=3.0),
+    world=WorldConfig(room_min_m=2.5, max_splits=4, clutter_density=0.03),
+    frontier=FrontierConfig(k_max=8, max_frontier_points=256),
+)
+
+
+@pytest.fixture(scope="module")
+def env():
+    return ExplorationEnv(SMALL)
+
+
+@pytest.fixture(scope="module")
+def reset_fn(env):
+    return jax.jit(env.reset)
+
+
+@pytest.fixture(scope="module")
+def step_fn(env):
+    return jax.jit(env.step)
+
+
+def random_valid(state, rng) -> int:
+    valid = np.flatnonzero(np.asarray(state.candidates.valid))
+    return int(rng.choice(valid)) if valid.size else 0
+
+
+def reachable_frontier_numpy(belief: np.ndarray, robot_rc, inflation_cells: float) -> bool:
+    """Independent check: BFS over known-free cells outside inflated obstacles reaches a frontier."""
+    free = belief == grid.FREE
+    offsets = grid.disc_offsets(inflation_cells)
+    r = int(np.floor(inflation_cells))
+    structure = np.zeros((2 * r + 1, 2 * r + 1), bool)
+    structure[offsets[:, 0] + r, offsets[:, 1] + r] = True
+    near_obstacle = ndimage.binary_dilation(belief == grid.OCCUPIED, structure=structure)
+    passable = free & ~near_obstacle
+    passable[robot_rc] = free[robot_rc]
+    frontier = free & ndimage.binary_dilation(belief == grid.UNKNOWN, structure=np.ones((3, 3), bool))
+    h, w = belief.shape
+    seen = np.zeros_like(passable)
+    if not passable[robot_rc]:
+        return False
+    queue = deque([robot_rc])
+    seen[robot_rc] = True
+    while queue:
+        rr, cc = queue.popleft()
+        if frontier[rr, cc]:
+            return True
+        for dr in (-1, 0, 1):
+            for dc in (-1, 0, 1):
+                nr, nc = rr + dr, cc + dc
+                if (dr or dc) and 0 <= nr < h and 0 <= nc < w and passable[nr, nc] and not seen[nr, nc]:
+                    if dr and dc and not (passable[rr + dr, cc] and passable[rr, cc + dc]):
+                        continue
+                    seen[nr, nc] = True
+                    queue.append((nr, nc))
+    return False
+
+
+def rollout(reset_fn, step_fn, key, rng, max_steps=40):
+    state = reset_fn(key)
+    states, infos = [state], []
+    for _ in range(max_steps):
+        if bool(state.done):
+            break
+        state, info = step_fn(state, jnp.int32(random_valid(state, rng)))
+        states.append(state)
+        infos.append(info)
+    return states, infos
+
+
+@pytest.fixture(scope="module")
+def episodes(reset_fn, step_fn):
+    rng = np.random.default_rng(0)
+    return [rollout(reset_fn, step_fn, jax.random.PRNGKey(seed), rng) for seed in range(3)]
+
+
+def test_reset_state_shapes(env, reset_fn):
+    state = reset_fn(jax.random.PRNGKey(1))
+    assert state.belief.shape == SMALL.shape and state.belief.dtype == jnp.int8
+    assert state.field.shape == SMALL.shape
+    assert state.candidates.rc.shape == (SMALL.frontier.k_max, 2)
+    assert state.pose.shape == (3,)
+    assert int(state.step_count) == 0 and float(state.travelled_m) == 0.0
+    assert 0.0 < float(state.coverage) < 1.0
+    assert bool(jnp.any(state.candidates.valid))
+
+
+def test_random_rollout_invariants(episodes):
+    for states, infos in episodes:
+        assert bool(states[-1].done), "every episode ends within i_max"
+        assert len(infos) <= SMALL.i_max
+        occupied = np.asarray(states[0].world.occupied)
+        previous_cov = -1.0
+        for state in states:
+            rc = np.asarray(grid.world_to_cell(state.pose[:2], SMALL.resolution_m))
+            assert not occupied[rc[0], rc[1]], "robot stands in an obstacle"
+            belief = np.asarray(state.belief)
+            assert belief[rc[0], rc[1]] == grid.FREE, "robot stands on a cell not known free"
+            assert not np.any((belief == grid.FREE) & occupied), "a truly occupied cell was marked free"
+            assert set(np.unique(belief)) <= {grid.UNKNOWN, grid.FREE, grid.OCCUPIED}
+            cov = float(state.coverage)
+            assert cov >= previous_cov - 1e-7, "coverage decreased"
+            previous_cov = cov
+
+
+def test_step_bookkeeping_and_reward(episodes):
+    for states, infos in episodes:
+        gains = np.array([float(i.gain) for i in infos])
+        distances = np.array([float(i.distance) for i in infos])
+        np.testing.assert_allclose(float(states[-1].travelled_m), distances.sum(), rtol=1e-5)
+        # Gain of each step = change in known cells.
+        for before, after, info in zip(states[:-1], states[1:], infos):
+            known = lambda s: int(np.sum(np.asarray(s.belief) != grid.UNKNOWN))  # noqa: E731
+            assert known(after) - known(before) == int(info.gain)
+        rewards = np.array([float(i.reward) for i in infos])
+        assert np.all(rewards[:-1] == 0.0)
+        expected = float(metrics.episode_reward(gains, distances, SMALL.horizon_m))
+        np.testing.assert_allclose(rewards[-1], expected, rtol=1e-4, atol=1e-6)
+        np.testing.assert_allclose(float(infos[-1].objective),
+                                   float(metrics.objective(gains, distances, SMALL.horizon_m)), rtol=1e-4)
+
+
+def test_never_falsely_done(env, episodes):
+    for states, _ in episodes:
+        last = states[-1]
+        if int(last.step_count) >= SMALL.i_max or float(last.coverage) >= SMALL.coverage_done:
+            continue
+        rc = tuple(np.asarray(grid.world_to_cell(last.pose[:2], SMALL.resolution_m)))
+        assert not reachable_frontier_numpy(np.asarray(last.belief), rc, env.planning_inflation_cells)
+    # And while not done, a frontier is reachable.
+    for states, _ in episodes:
+        for state in states[:-1]:
+            rc = tuple(np.asarray(grid.world_to_cell(state.pose[:2], SMALL.resolution_m)))
+            assert reachable_frontier_numpy(np.asarray(state.belief), rc, env.planning_inflation_cells)
+
+
+def test_drive_reaches_goal_and_distance_matches_field(env, reset_fn, step_fn):
+    state = reset_fn(jax.random.PRNGKey(5))
+    slot = int(np.argmin(np.where(np.asarray(state.candidates.valid), np.asarray(state.candidates.distance), np.inf)))
+    goal_rc = np.asarray(state.candidates.rc[slot])
+    expected_m = float(state.candidates.distance[slot])
+    new, info = step_fn(state, jnp.int32(slot))
+    np.testing.assert_array_equal(np.asarray(grid.world_to_cell(new.pose[:2], SMALL.resolution_m)), goal_rc)
+    # The path starts at the exact pose rather than the cell centre: within one cell of the field's length.
+    assert abs(float(info.distance) - expected_m) <= SMALL.resolution_m * 1.5
+
+
+def test_same_key_same_trajectory(reset_fn, step_fn):
+    a, _ = rollout(reset_fn, step_fn, jax.random.PRNGKey(7), np.random.default_rng(3))
+    b, _ = rollout(reset_fn, step_fn, jax.random.PRNGKey(7), np.random.default_rng(3))
+    assert len(a) == len(b)
+    for sa, sb in zip(a, b):
+        chex.assert_trees_all_equal(sa, sb)
+
+
+def test_vmap_equals_loop(env, reset_fn, step_fn):
+    keys = jax.random.split(jax.random.PRNGKey(11), 3)
+    batched = env.batched_reset(keys)
+    slots = jnp.zeros(3, jnp.int32)
+    stepped, infos = env.batched_step(batched, slots)
+    for i in range(3):
+        single = reset_fn(keys[i])
+        chex.assert_trees_all_close(jax.tree.map(lambda x: x[i], batched), single, atol=1e-5)
+        one, info = step_fn(single, jnp.int32(0))
+        chex.assert_trees_all_close(jax.tree.map(lambda x: x[i], stepped), one, atol=1e-4)
+        np.testing.assert_allclose(float(infos.gain[i]), float(info.gain))
+
+
+def test_one_compile_per_shape(env):
+    @jax.jit
+    @chex.assert_max_traces(n=1)
+    def go(key, slot):
+        state = env.reset(key)
+        return env.step(state, slot)
+
+    for seed in range(3):
+        jax.block_until_ready(go(jax.random.PRNGKey(seed), jnp.int32(seed % 2)))
+
+
+def test_step_on_finished_episode_is_noop(reset_fn, step_fn, episodes):
+    last = episodes[0][0][-1]
+    again, info = step_fn(last, jnp.int32(0))
+    chex.assert_trees_all_equal(again, last)
+    assert float(info.distance) == 0.0 and float(info.gain) == 0.0 and float(info.reward) == 0.0
+
+
+def test_invalid_action(env, reset_fn, step_fn):
+    state = reset_fn(jax.random.PRNGKey(2))
+    valid = np.asarray(state.candidates.valid)
+    with pytest.raises(ValueError, match="out of range"):
+        env.check_action(state, SMALL.frontier.k_max)
+    if not valid.all():
+        bad = int(np.flatnonzero(~valid)[0])
+        with pytest.raises(ValueError, match="not a valid candidate"):
+            env.check_action(state, bad)
+    # Inside jit an invalid index drives to the nearest valid candidate instead.
+    _, info = step_fn(state, jnp.int32(99))
+    nearest = int(np.argmin(np.where(valid, np.asarray(state.candidates.distance), np.inf)))
+    assert int(info.chosen) == nearest
+
+
+def test_state_from_another_config_is_rejected(reset_fn):
+    state = reset_fn(jax.random.PRNGKey(0))
+    other = ExplorationEnv(SMALL.replace(size_m=8.0))
+    with pytest.raises(ValueError, match="another config"):
+        other.step(state, jnp.int32(0))
+
+
+def test_fixed_map_corridor_explored_fully():
+    """A hand-built world: one straight corridor; the robot must walk it and see it all."""
+    cfg = SMALL.replace(size_m=12.0, i_max=30)
+    h = cfg.grid_cells
+    occupied = np.ones((h, h), bool)
+    occupied[27:33, 3:57] = False  # a 1.2 m wide, 10.8 m long corridor
+    start = jnp.array([1.0, 6.0, 0.0], jnp.float32)
+    world = World(occupied=jnp.asarray(occupied), start=start,
+                  explorable=explorable_mask(jnp.asarray(occupied), start, cfg.resolution_m, cfg.robot_radius_m))
+    env = ExplorationEnv(cfg, world_fn=lambda key: world)
+    reset, step = jax.jit(env.reset), jax.jit(env.step)
+    state = reset(jax.random.PRNGKey(0))
+    steps = 0
+    while not bool(state.done):
+        state, _ = step(state, env.select(state, jnp.float32(1.0)))
+        steps += 1
+        assert steps <= cfg.i_max
+    assert float(state.coverage) >= cfg.coverage_done - 1e-6 or not bool(state.frontier_left)
+    assert float(state.coverage) > 0.97
+    assert float(state.pose[0]) > 8.0  # it drove down the corridor
+
+
+def test_filter_layer_by_hand():
+    cands = Candidates(
+        rc=jnp.zeros((4, 2), jnp.int32),
+        valid=jnp.array([True, True, True, False]),
+        size=jnp.ones(4, jnp.int32),
+        gain=jnp.array([10.0, 40.0, 20.0, 1000.0]),
+        distance=jnp.array([2.0, 8.0, 4.0, 0.1]),
+    )
+    # d_norm = [.25, 1, .5], g_norm = [.25, 1, .5]
+    # w=1: nearest -> 0; w=0: most gain -> 1; w=0.5: costs [.5, .5, .5] tie -> lowest slot 0.
+    assert int(select(cands, jnp.float32(1.0))) == 0
+    assert int(select(cands, jnp.float32(0.0))) == 1
+    costs = np.asarray(filter_costs(cands, jnp.float32(0.25)))
+    np.testing.assert_allclose(costs[:3], [0.25 * 0.25 + 0.75 * 0.75, 0.25, 0.25 * 0.5 + 0.75 * 0.5])
+    assert np.isinf(costs[3])
+    assert int(select(cands, jnp.float32(0.25))) == 1
