@@ -130,7 +130,8 @@ class WorldConfig:
         corridor_prob: chance that a split of a large enough room carves a corridor (two parallel
             walls, each with a doorway) instead of a single wall.
         extra_door_prob: chance that a wall gets a second doorway (makes loops, as real buildings).
-        door_clearance_m: clutter-free distance on each side of a doorway, so no doorway is blocked.
+        door_clearance_m: clutter-free distance around a doorway (either side and past its edges),
+            so clutter never blocks a doorway nor seals the space in front of it.
         breach_prob: chance that an interior wall has a collapse gap besides its doorways.
         breach_min_m: narrowest collapse gap, metres (narrower than the robot: seen, not passable).
         breach_max_m: widest collapse gap, metres.
@@ -195,7 +196,11 @@ class FrontierConfig:
             beyond it).
         gain_radius_m: radius around a candidate in which unknown cells count as its gain g;
             ``None`` = the sensor's ``range_max_m`` (what one scan from there could reveal at most).
-        min_cluster_cells: clusters with fewer frontier cells than this are dropped as noise.
+        min_cluster_cells: boundaries with fewer frontier cells than this are dropped as noise.
+        link_cells: frontier boundaries are labelled on blocks of this many cells a side (pieces
+            of a boundary closer than about one block are one boundary; ``jaxplore.frontiers``).
+        kmeans_inits: k-means runs per decision: the first seeded one per boundary, the others
+            k-means++ with the same k; the lowest within-cluster inertia wins.
     """
 
     k_max: int = 32
@@ -203,12 +208,17 @@ class FrontierConfig:
     max_frontier_points: int = 2048
     gain_radius_m: float | None = None
     min_cluster_cells: int = 3
+    link_cells: int = 4
+    kmeans_inits: int = 2
 
     def __post_init__(self):
         _check(self.k_max >= 1, f"FrontierConfig.k_max must be >= 1, got {self.k_max}")
         _check(self.kmeans_iters >= 1, f"FrontierConfig.kmeans_iters must be >= 1, got {self.kmeans_iters}")
         _check(self.max_frontier_points >= self.k_max, "FrontierConfig.max_frontier_points must be >= k_max")
         _check(self.gain_radius_m is None or self.gain_radius_m > 0, "FrontierConfig.gain_radius_m must be > 0 or None")
+        _check(self.min_cluster_cells >= 1, f"FrontierConfig.min_cluster_cells must be >= 1, got {self.min_cluster_cells}")
+        _check(self.link_cells >= 1, f"FrontierConfig.link_cells must be >= 1, got {self.link_cells}")
+        _check(self.kmeans_inits >= 1, f"FrontierConfig.kmeans_inits must be >= 1, got {self.kmeans_inits}")
 
 
 @dataclass(frozen=True)

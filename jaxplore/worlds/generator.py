@@ -21,7 +21,8 @@ here looks like a partly collapsed building:
    overlapping it), at uniform random positions. Their count is set so that they cover about
    ``clutter_density`` of the interior area (``rubble_fraction`` of it rubble), times a per-world
    factor in ``[1 - clutter_variation, 1 + clutter_variation]``. No clutter is painted within
-   ``door_clearance_m`` of a doorway, nor in a lane a robot wide (plus 0.2 m) along the middle of
+   ``door_clearance_m`` of a doorway (on either side, and past its edges along the wall, so clutter
+   cannot seal the space in front of a door either), nor in a lane a robot wide (plus 0.2 m) along the middle of
    each corridor, so clutter narrows doors and corridors but never closes them.
 6. **Start and explorable area**: the start is a random cell whose disc of ``robot_radius_m +
    start_clearance_m`` is free, in the largest reachable region (``explorable.sample_start``), with
@@ -205,7 +206,7 @@ def _partition(key, lay: _Layout, cfg: EnvConfig):
         new_doors = rect(axis, aa0, aa1, dd, dd + lay.door)
         lane0 = s + t + (cw - lay.lane) // 2
         new_keep = jnp.concatenate([
-            rect(axis, aa0 - lay.door_clear, aa1 + lay.door_clear, dd - 1, dd + lay.door + 1),
+            rect(axis, aa0 - lay.door_clear, aa1 + lay.door_clear, dd - lay.door_clear, dd + lay.door + lay.door_clear),
             _rect(axis, lane0, lane0 + lay.lane, o0, o1)[None],
         ])
         new_door_on = jnp.stack([on, on & second], axis=1).reshape(-1)
