@@ -1,0 +1,416 @@
+"""The differentiable laser: expected ranges over an occupancy-probability grid.
+
+``jaxplore.lidar.scan`` casts beams through a 0/1 grid: its ranges have no derivative with respect
+to the map, and a beam that grazes a corner flips between two walls. This module is its soft
+counterpart: the world is a grid of occupancy *probabilities*, each beam is a distribution over
+where it stops, and the expected reading is differentiable with respect to the probabilities, the
+pose and the sensor parameters (``SensorParams``: range bias and scale, angular offset, mounting
+offset, noise).
+
+The model (DESIGN.md conventions: metres, radians, ``grid[row, col]``, row 0 = lowest y):
+
+- **Exact traversal.** A beam passes through a sequence of cells; for each it has an entry
+  distance ``d_j`` and a chord ``c_j`` (the length of beam inside the cell, truncated at
+  ``range_max``), in closed form from the grid lines it crosses (as ``lidar``: the ``k``-th
+  vertical crossing lies at a distance linear in ``k``; no loop, no sort). Both are continuous in
+  the pose and the beam angle, which is where the pose gradient comes from: moving the robot moves
+  the entry point into the wall. A cell that enters or leaves a beam's path does so with a chord
+  of 0, so nothing jumps on a probability grid.
+- **Attenuation (Beer-Lambert).** A cell of occupancy probability ``p`` stops a beam crossing one
+  full cell length of it with probability ``p``: its extinction is ``sigma = -log(1 - p)`` per
+  cell, so a chord ``c`` stops the beam with probability ``1 - exp(-sigma c)``. ``sigma`` is capped
+  at ``SIGMA_MAX`` (a certainly occupied cell), which keeps everything finite at ``p = 1``.
+- **Transmittance.** ``T_j = exp(-sum of sigma c over the cells before j)``: the probability that
+  the beam reaches cell ``j``. It first stops in cell ``j`` with probability ``w_j = T_j (1 -
+  exp(-sigma_j c_j))`` and passes the whole range with ``T_end`` (a no return). The cells before
+  a cell are known from its row and column offsets (a cell ``a`` rows from the origin cell comes
+  after exactly ``a`` horizontal crossings), so the prefix sums need no merge of the two
+  crossing sequences.
+- **Readings.** The beam stops at a continuous distance ``s``; a stop reads ``range_scale * s +
+  range_bias_m``, a no return reads ``range_max_m``. ``expected_m`` is the expectation of that,
+  in closed form: ``E[min(s, R)] = integral_0^R T(t) dt = sum_j T_j (1 - exp(-sigma_j c_j)) /
+  sigma_j``. ``hit_prob = 1 - T_end``; ``hit_range_m`` is the expected reading given a hit.
+- **Noise.** Gaussian, ``noise_std_m``. Zero-mean noise does not move the expected reading; it
+  enters ``beam_log_likelihood`` (a mixture over the cells, each at its mean stop distance), which
+  is differentiable with respect to it.
+
+On a 0/1 grid a beam stops within ``1 / SIGMA_MAX`` (0.04) cells of where ``lidar.scan`` says it
+hits, except for a corner clipped by a chord of a few hundredths of a cell, which stops it only
+partly; the two agree to within one cell on more than 99.5 % of beams (tested).
+
+Why not sample the beam at fixed steps and interpolate the grid bilinearly (the usual "soft ray
+marching")? It was tried: the bilinear field rounds every convex corner of the grid by about a
+fifth of a cell, so beams that graze corners disagree with ``scan`` (2 to 4 % of the beams of
+random cluttered maps are off by more than a cell, far from the 0.5 % allowed), and its mean sits
+a third of a cell behind every edge. The traversal is exact on a 0/1 grid and still has a nonzero,
+correct pose gradient, through ``d_j`` and ``c_j``.
+
+Numerics (tested): no ``argmax``; the only ``floor`` picks the cell, never a weight; every
+division is guarded (``1/|cos|``, ``(1 - exp(-x)) / x`` near 0, ``hit_range_m`` where
+``hit_prob`` is 0), so gradients are finite everywhere, including where the hard scan is flat
+(open space, inside an obstacle, an empty or a full grid, axis-aligned beams).
+
+Outside the grid is empty space, as in ``lidar``. Grids may be rectangular here (real maps).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from jaxplore.config import SensorConfig
+from jaxplore.grid import require_positive_resolution
+
+SIGMA_MAX = 27.6
+"""Extinction of a certainly occupied cell, per cell length: ``-log(1e-12)``, ``p = 1 - 1e-12``."""
+
+PARAM_FIELDS = ("range_bias_m", "range_scale", "angle_offset_rad", "mount_x_m", "mount_y_m", "noise_std_m")
+"""The ``SensorConfig`` fields that are differentiable parameters of the soft laser."""
+
+REACH_MARGIN = 0.05
+"""The traversal covers ``(1 + REACH_MARGIN) range_max``, for range scales below 1."""
+
+_TINY = 1e-12
+_SERIES = 1e-4  # below this optical depth, closed forms are replaced by their Taylor series
+
+
+@struct.dataclass
+class SensorParams:
+    """The continuous sensor parameters, as a pytree of scalars (differentiable, vmap-able).
+
+    Same meaning and units as the ``SensorConfig`` fields of the same names; the rest of the
+    sensor (field of view, beam count, range limits) stays static in the ``SensorConfig``.
+    """
+
+    range_bias_m: jax.Array  # float[]: additive range bias, metres
+    range_scale: jax.Array  # float[]: multiplicative range scale
+    angle_offset_rad: jax.Array  # float[]: angular mounting offset, radians (counter-clockwise)
+    mount_x_m: jax.Array  # float[]: forward mounting offset from the robot centre, metres
+    mount_y_m: jax.Array  # float[]: leftward mounting offset, metres
+    noise_std_m: jax.Array  # float[]: Gaussian range noise, metres
+
+    @classmethod
+    def from_config(cls, sensor: SensorConfig, dtype=float) -> "SensorParams":
+        """The parameters a ``SensorConfig`` holds (``dtype``: float = the default float type)."""
+        return cls(**{name: jnp.asarray(getattr(sensor, name), dtype) for name in PARAM_FIELDS})
+
+    def to_config(self, base: SensorConfig) -> SensorConfig:
+        """``base`` with these parameter values (concrete values only, not inside jit)."""
+        values = self.as_dict()
+        values["noise_std_m"] = abs(values["noise_std_m"])
+        return dataclasses.replace(base, **values)
+
+    def as_dict(self) -> dict[str, float]:
+        return {name: float(getattr(self, name)) for name in PARAM_FIELDS}
+
+
+@struct.dataclass
+class SoftScan:
+    """What the soft laser expects to read, per beam."""
+
+    expected_m: jax.Array  # float[n_beams]: expected reading, metres; a no return reads range_max_m
+    hit_prob: jax.Array  # float[n_beams]: probability that the beam stops within range
+    hit_range_m: jax.Array  # float[n_beams]: expected reading given a hit, metres (range_max_m where hit_prob = 0)
+
+
+@struct.dataclass
+class Traversal:
+    """The cells each beam passes through, in the order it enters them (slot 0: the origin cell).
+
+    Slots whose cell lies beyond ``range_max`` have ``chord = 0``.
+    """
+
+    entry: jax.Array  # float[n_beams, S]: entry distance, cells
+    chord: jax.Array  # float[n_beams, S]: length of beam inside the cell (within range), cells
+    row: jax.Array  # int32[n_beams, S]: the cell's row (may lie outside the grid)
+    col: jax.Array  # int32[n_beams, S]: the cell's column
+
+
+def slots_per_beam(sensor: SensorConfig, resolution: float) -> int:
+    """Static number of cells examined per beam: a beam of ``R`` cells crosses at most
+    ``R (|cos| + |sin|) + 2 <= sqrt(2) R + 2`` grid lines, each into a new cell (``R`` here is
+    ``range_max`` with the ``REACH_MARGIN``)."""
+    return int(math.ceil(math.sqrt(2.0) * max_reach_cells(sensor, resolution) - 1e-9)) + 3
+
+
+def max_reach_cells(sensor: SensorConfig, resolution: float) -> float:
+    """The longest true distance, in cells, that the traversal covers: ``(1 + REACH_MARGIN) R``."""
+    return (1.0 + REACH_MARGIN) * sensor.range_max_m / resolution
+
+
+def true_reach_cells(params: SensorParams, sensor: SensorConfig, resolution: float) -> jax.Array:
+    """float[]: the true distance (cells) that reads ``range_max``: ``(range_max - bias) / scale``.
+
+    A stop beyond it reads more than ``range_max``, a no return (REP 117, as ``lidar.scan``). At
+    the cut both read ``range_max``, so the expected reading stays smooth in bias and scale.
+    Clipped to ``[0, max_reach_cells]`` (scales and biases that shrink the range by more than the
+    margin see no further than it).
+    """
+    reach = (sensor.range_max_m - params.range_bias_m) / params.range_scale / resolution
+    return jnp.clip(reach, 0.0, max_reach_cells(sensor, resolution))
+
+
+def base_beam_angles(sensor: SensorConfig) -> np.ndarray:
+    """float64[num_beams]: beam angles in the sensor frame without the angular offset, radians."""
+    return -math.radians(sensor.fov_deg) / 2.0 + np.arange(sensor.num_beams) * sensor.angle_increment_rad
+
+
+def _float_dtype(x) -> jnp.dtype:
+    dtype = jnp.asarray(x).dtype
+    return dtype if jnp.issubdtype(dtype, jnp.floating) else jnp.asarray(0.0).dtype
+
+
+def sensor_origin(pose: jax.Array, params: SensorParams) -> jax.Array:
+    """float[2]: the sensor origin ``(x, y)`` in metres for a robot pose ``(x, y, yaw)``."""
+    c, s = jnp.cos(pose[2]), jnp.sin(pose[2])
+    return jnp.stack(
+        [pose[0] + c * params.mount_x_m - s * params.mount_y_m, pose[1] + s * params.mount_x_m + c * params.mount_y_m]
+    )
+
+
+def beam_angles(pose: jax.Array, params: SensorParams, sensor: SensorConfig) -> jax.Array:
+    """float[num_beams]: map-frame beam angles, radians."""
+    return pose[2] + params.angle_offset_rad + jnp.asarray(base_beam_angles(sensor), _float_dtype(pose))
+
+
+def traverse(pose: jax.Array, params: SensorParams, sensor: SensorConfig, resolution: float) -> Traversal:
+    """The exact cell traversal of every beam of one scan, in order (see ``Traversal``).
+
+    The ``k``-th vertical crossing lies at ``d_x(k) = (first_x + k - 1) / |cos|`` and the ``m``-th
+    horizontal one at ``d_y(m)``. Of the first ``i`` crossings, ``k(i) = min(i, floor((i - a) / (1
+    + t)))`` are vertical, with ``t = |tan|`` and ``a = (first_x - 1) t - first_y`` (solve
+    ``k + #{m : d_y(m) < d_x(k)} <= i`` for ``k``). So the ``i``-th cell of the beam is
+    ``(row0 + sy (i - k), col0 + sx k)``, entered at ``max(d_x(k), d_y(i - k))`` and left at
+    ``min(d_x(k + 1), d_y(i - k + 1))``: Amanatides & Woo's traversal in closed form, with no loop,
+    sort or gather.
+    """
+    reach = true_reach_cells(params, sensor, resolution)
+    origin = sensor_origin(pose, params) / resolution
+    angles = beam_angles(pose, params, sensor)[:, None]
+    cos, sin = jnp.cos(angles), jnp.sin(angles)
+    cell = jnp.floor(origin)
+    frac = origin - cell  # (u, v) inside the origin cell; gradients flow through it
+
+    def axis(f, d):
+        sign = jnp.where(d >= 0, 1, -1).astype(jnp.int32)
+        first = jnp.where(d >= 0, 1.0 - f, f)
+        inv = 1.0 / jnp.maximum(jnp.abs(d), _TINY)
+        return sign, first, inv
+
+    sx, first_x, inv_x = axis(frac[0], cos)
+    sy, first_y, inv_y = axis(frac[1], sin)
+    t = jnp.abs(sin) * inv_x
+    a = (first_x - 1.0) * t - first_y
+    i = jnp.arange(slots_per_beam(sensor, resolution), dtype=jnp.int32)[None, :]
+    fi = i.astype(t.dtype)
+    k = jnp.clip(jnp.floor((fi - a) * (1.0 / (1.0 + t))), 0.0, fi)
+    m = fi - k
+    # d_x(0) = (first_x - 1) / |cos| <= 0, so the max with 0 makes the origin cell's entry 0.
+    entry = jnp.maximum(jnp.maximum((first_x + k - 1.0) * inv_x, (first_y + m - 1.0) * inv_y), 0.0)
+    exit_ = jnp.minimum(jnp.minimum((first_x + k) * inv_x, (first_y + m) * inv_y), reach)
+    chord = jax.nn.relu(exit_ - entry)  # 0 beyond the range, where entry >= reach >= exit
+    row = cell[1].astype(jnp.int32) + sy * m.astype(jnp.int32)
+    col = cell[0].astype(jnp.int32) + sx * k.astype(jnp.int32)
+    return Traversal(entry=entry, chord=chord, row=row, col=col)
+
+
+def extinction(prob: jax.Array) -> jax.Array:
+    """float[H, W]: ``-log(1 - p)`` per cell length, capped at ``SIGMA_MAX`` (bool: 0 / SIGMA_MAX)."""
+    prob = jnp.asarray(prob)
+    if prob.dtype == bool:
+        return jnp.where(prob, SIGMA_MAX, 0.0).astype(jnp.asarray(0.0).dtype)
+    room = 1.0 - prob
+    ok = room > math.exp(-SIGMA_MAX)
+    return jnp.where(ok, -jnp.log(jnp.where(ok, room, 1.0)), SIGMA_MAX)
+
+
+def _lookup(grid: jax.Array, row: jax.Array, col: jax.Array) -> jax.Array:
+    h, w = grid.shape
+    inside = (row >= 0) & (row < h) & (col >= 0) & (col < w)
+    flat = jnp.where(inside, row * w + col, 0)
+    return jnp.where(inside, jnp.take(grid.reshape(-1), flat, mode="clip"), 0.0)
+
+
+def _mean_fraction(x):
+    """Mean position of an exponential stop within a chord, as a fraction of it, for depth ``x``.
+
+    ``1/x - 1/(exp(x) - 1)``: 1/2 for a transparent cell, 0 for an opaque one. Its series
+    ``1/2 - x/12 + x^3/720`` below 0.01, where the closed form cancels badly in float32.
+    """
+    small = x < 1e-2
+    safe = jnp.where(small, 1.0, x)
+    return jnp.where(small, 0.5 - x / 12.0 + x**3 / 720.0, 1.0 / safe - 1.0 / jnp.expm1(safe))
+
+
+@struct.dataclass
+class StopDistribution:
+    """Where each beam first stops, per cell of its traversal (slot order as in ``Traversal``)."""
+
+    weight: jax.Array  # float[n_beams, S]: probability that the beam first stops in the cell
+    reach: jax.Array  # float[n_beams, S]: probability that the beam reaches the cell (T_j)
+    depth: jax.Array  # float[n_beams, S]: optical depth sigma * chord of the cell
+    mean_stop: jax.Array  # float[n_beams, S]: mean stop distance given a stop in the cell, cells
+    integral: jax.Array  # float[n_beams]: E[min(stop, R)] = integral of T over the range, cells
+    transmittance: jax.Array  # float[n_beams]: probability of no stop within range
+
+
+def _inclusive_cumsum(x: jax.Array) -> jax.Array:
+    """Cumulative sum over the last axis as a matmul with a triangular matrix.
+
+    On CPU this is several times faster than ``jnp.cumsum`` (an associative scan) for the ~100
+    slots of a beam; ``HIGHEST`` precision keeps accelerators from rounding it to TF32 / bf16.
+    """
+    n = x.shape[-1]
+    upper = jnp.triu(jnp.ones((n, n), x.dtype))
+    return jnp.matmul(x, upper, precision=jax.lax.Precision.HIGHEST)
+
+
+def stop_distribution_from_extinction(sigma, pose, params: SensorParams, sensor: SensorConfig, resolution: float):
+    """``(StopDistribution, Traversal)`` for a grid of extinctions (see ``extinction``)."""
+    tr = traverse(pose, params, sensor, resolution)
+    s = _lookup(sigma, tr.row, tr.col)
+    depth = s * tr.chord
+    after = _inclusive_cumsum(depth)
+    t_before = jnp.exp(depth - after)
+    stops = -jnp.expm1(-depth)  # probability of stopping in the cell once reached
+    weight = t_before * stops
+    # integral of T over the cell: T_before c (1 - exp(-depth)) / depth, its series near depth 0.
+    thin = depth < _SERIES
+    fraction = jnp.where(thin, 1.0 - 0.5 * depth, stops / jnp.where(thin, 1.0, depth))
+    integral = t_before * tr.chord * fraction
+    mean_stop = tr.entry + tr.chord * _mean_fraction(depth)
+    dist = StopDistribution(
+        weight=weight,
+        reach=t_before,
+        depth=depth,
+        mean_stop=mean_stop,
+        integral=jnp.sum(integral, axis=-1),
+        transmittance=jnp.exp(-after[:, -1]),
+    )
+    return dist, tr
+
+
+def stop_distribution(prob, pose, params: SensorParams, sensor: SensorConfig, resolution: float) -> StopDistribution:
+    """Where each beam first stops, for a grid of occupancy probabilities (or a bool grid)."""
+    return stop_distribution_from_extinction(extinction(prob), pose, params, sensor, resolution)[0]
+
+
+def _scan_from_distribution(dist: StopDistribution, params: SensorParams, sensor: SensorConfig, resolution: float):
+    reach_cells = true_reach_cells(params, sensor, resolution)
+    trans = dist.transmittance
+    hit_prob = 1.0 - trans
+    hit_cells = dist.integral - trans * reach_cells  # E[stop; stop within range], cells
+    hit_sum = params.range_scale * hit_cells * resolution + params.range_bias_m * hit_prob
+    expected = hit_sum + trans * sensor.range_max_m
+    has_hit = hit_prob > 1e-6
+    hit_range = jnp.where(has_hit, hit_sum / jnp.where(has_hit, hit_prob, 1.0), sensor.range_max_m)
+    return SoftScan(expected_m=expected, hit_prob=hit_prob, hit_range_m=hit_range)
+
+
+def soft_scan_from_extinction(sigma, pose, params: SensorParams, sensor: SensorConfig, resolution: float) -> SoftScan:
+    """``soft_scan`` for a precomputed ``extinction(prob)`` grid (unchecked; jit it yourself)."""
+    dist, _ = stop_distribution_from_extinction(sigma, pose, params, sensor, resolution)
+    return _scan_from_distribution(dist, params, sensor, resolution)
+
+
+def _soft_scan(prob, pose, params: SensorParams, sensor: SensorConfig, resolution: float) -> SoftScan:
+    return soft_scan_from_extinction(extinction(prob), pose, params, sensor, resolution)
+
+
+soft_scan_unchecked = jax.jit(_soft_scan, static_argnames=("sensor", "resolution"))
+"""``soft_scan`` without input checks and with ``params`` required (for your own jitted code)."""
+
+
+def _log_likelihood(measured, prob, pose, params: SensorParams, sensor: SensorConfig, resolution: float):
+    dist = stop_distribution(prob, pose, params, sensor, resolution)
+    reading = params.range_scale * dist.mean_stop * resolution + params.range_bias_m
+    sigma = jnp.sqrt(params.noise_std_m**2 + _TINY)
+    z = jnp.where(jnp.isfinite(measured), measured, 0.0)[:, None]
+    log_normal = -0.5 * ((z - reading) / sigma) ** 2 - jnp.log(sigma) - 0.5 * math.log(2.0 * math.pi)
+    log_hit = jax.nn.logsumexp(jnp.log(dist.weight + _TINY) + log_normal, axis=-1)
+    hit = jnp.isfinite(measured) & (measured >= sensor.range_min_m) & (measured <= sensor.range_max_m)
+    no_return = measured > sensor.range_max_m
+    return jnp.where(hit, log_hit, jnp.where(no_return, jnp.log(dist.transmittance + _TINY), 0.0))
+
+
+beam_log_likelihood_unchecked = jax.jit(_log_likelihood, static_argnames=("sensor", "resolution"))
+"""``beam_log_likelihood`` without input checks and with ``params`` required."""
+
+
+def validate_soft_inputs(prob, pose, sensor: SensorConfig, resolution) -> None:
+    """Raise ``ValueError`` on bad ``soft_scan`` inputs (call outside jit)."""
+    shape = np.shape(prob)
+    if len(shape) != 2 or min(shape) < 1:
+        raise ValueError(f"prob must be a non-empty 2-D grid, got shape {shape}")
+    require_positive_resolution(resolution)
+    if not isinstance(sensor, SensorConfig):
+        raise ValueError(f"sensor must be a SensorConfig, got {type(sensor).__name__}")
+    if np.shape(pose) != (3,):
+        raise ValueError(f"pose must be (x, y, yaw) with shape [3], got shape {np.shape(pose)}")
+    if not isinstance(prob, jax.core.Tracer):
+        p = np.asarray(prob)
+        if p.dtype != bool:
+            if not np.issubdtype(p.dtype, np.floating):
+                raise ValueError(f"prob must be occupancy probabilities (float) or a bool grid, got dtype {p.dtype}")
+            if not (np.all(p >= 0.0) and np.all(p <= 1.0)):
+                raise ValueError("prob must hold probabilities in [0, 1] (no NaN)")
+    if not isinstance(pose, jax.core.Tracer) and not np.all(np.isfinite(np.asarray(pose, np.float64))):
+        raise ValueError(f"pose must be finite, got {np.asarray(pose).tolist()}")
+
+
+def _prepare(prob, pose, sensor, params):
+    prob = jnp.asarray(prob)
+    dtype = _float_dtype(pose) if prob.dtype == bool else prob.dtype
+    pose = jnp.asarray(pose, dtype)
+    if params is None:
+        params = SensorParams.from_config(sensor, dtype)
+    return prob, pose, params
+
+
+def soft_scan(prob, pose, sensor: SensorConfig, resolution: float, params: SensorParams | None = None) -> SoftScan:
+    """Expected laser readings over an occupancy-probability grid.
+
+    Args:
+        prob: float[H, W] occupancy probabilities in [0, 1] (a bool grid is read as 0 / 1).
+        pose: float[3] robot pose ``(x, y, yaw)``, metres and radians, map frame (the grid's corner
+            is the origin).
+        sensor: the laser's geometry (static); its calibration fields are the default ``params``.
+        resolution: cell size in metres (static).
+        params: the differentiable sensor parameters; ``None`` = ``SensorParams.from_config(sensor)``.
+
+    Returns:
+        ``SoftScan`` with float[sensor.num_beams] fields (see the module docstring).
+
+    Raises:
+        ValueError: on a bad grid, resolution, sensor or pose.
+    """
+    validate_soft_inputs(prob, pose, sensor, resolution)
+    prob, pose, params = _prepare(prob, pose, sensor, params)
+    return soft_scan_unchecked(prob, pose, params, sensor, float(resolution))
+
+
+def expected_ranges(prob, pose, sensor: SensorConfig, resolution: float, params: SensorParams | None = None) -> jax.Array:
+    """float[num_beams]: ``soft_scan(...).expected_m`` (a no return reads ``range_max_m``)."""
+    return soft_scan(prob, pose, sensor, resolution, params).expected_m
+
+
+def beam_log_likelihood(measured, prob, pose, sensor: SensorConfig, resolution: float, params: SensorParams | None = None):
+    """float[num_beams]: log-likelihood of measured ranges (metres) under the soft laser.
+
+    A hit (``range_min <= z <= range_max``) has the density ``sum_j w_j N(z; reading_j, sigma)``,
+    a mixture over the cells the beam may stop in, each at its mean stop distance, with ``sigma =
+    noise_std_m``; a no return (``z > range_max``, ``+inf``) has the probability ``T_end``; an
+    invalid reading (``NaN``, below ``range_min``) contributes 0. Differentiable with respect to
+    the map, the pose and every parameter, ``noise_std_m`` included (which must then be > 0).
+    """
+    validate_soft_inputs(prob, pose, sensor, resolution)
+    prob, pose, params = _prepare(prob, pose, sensor, params)
+    measured = jnp.asarray(measured, pose.dtype)
+    if measured.shape != (sensor.num_beams,):
+        raise ValueError(f"measured must have shape [{sensor.num_beams}], got {measured.shape}")
+    return beam_log_likelihood_unchecked(measured, prob, pose, params, sensor, float(resolution))
