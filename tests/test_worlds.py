@@ -186,16 +186,16 @@ def test_clutter_present_but_not_overwhelming(worlds):
     assert 0.04 < np.mean(fractions) < 0.4
 
 
-@pytest.mark.slow
 def test_without_clutter_every_room_is_connected():
     # Walls, doorways and collapse gaps only: every free cell must be reachable (each split wall
-    # has a doorway and no later wall blocks one). At 0.25 m the robot disc is one cell.
+    # has a doorway and no later wall blocks one). At 0.25 m the 0.18 m robot disc is one cell, so
+    # reachability is connectivity of the free cells.
     cfg = CFG.replace(world=WorldConfig(clutter_density=0.0, breach_prob=0.5))
-    batch = jax.tree.map(np.asarray, generate_batch(jax.random.split(jax.random.PRNGKey(3), 6), cfg))
-    for occ, ex in zip(batch.occupied, batch.explorable):
-        interior = occ[2:-2, 2:-2]
-        assert interior.mean() > 0.01  # interior walls exist
-        np.testing.assert_array_equal(ex & ~occ, ~occ)
+    structure = jax.jit(jax.vmap(lambda key: generator._occupancy(key, cfg)[0]))
+    for occ in np.asarray(structure(jax.random.split(jax.random.PRNGKey(3), 12))):
+        assert occ[2:-2, 2:-2].mean() > 0.01  # interior walls exist
+        labels = components_no_corner_cutting(~occ)
+        assert len(np.unique(labels[labels >= 0])) == 1
 
 
 @settings(max_examples=10, deadline=None)
@@ -228,16 +228,20 @@ def test_world_config_validates():
 
 
 def test_clutter_density_knob():
-    # The clutter painter alone: more density, more clutter cells, about the density asked for.
-    counts = []
-    for density in (0.0, 0.05, 0.2):
-        cfg = CFG.replace(world=WorldConfig(clutter_density=density, clutter_variation=0.0))
-        lay = generator._Layout.of(cfg)
-        paint = jax.jit(lambda key: generator._clutter(key, lay, cfg))
-        counts.append(int(paint(jax.random.PRNGKey(1)).sum()))
-    assert counts[0] == 0 < counts[1] < counts[2]
-    interior = (CFG.grid_cells - 2) ** 2
-    assert 0.5 * 0.2 < counts[2] / interior < 1.5 * 0.2  # overlaps lower it, cell rounding raises it
+    # More density, more clutter items; and the painted clutter covers about the density asked for.
+    slots = [generator._clutter_slots(CFG.replace(world=WorldConfig(clutter_density=d)))[:2] for d in (0.0, 0.05, 0.2)]
+    assert slots[0] == (0.0, 0.0) and all(a < b for a, b in zip(slots[1], slots[2]))
+    cfg = CFG.replace(world=WorldConfig(clutter_density=0.2, clutter_variation=0.0))
+    lay = generator._Layout.of(cfg)
+    _, _, n_boxes, n_rubble = generator._clutter_slots(cfg)
+
+    def paint_one(key):
+        u = jax.random.uniform(key, (1 + 5 * n_boxes + 9 * n_rubble,))
+        return generator._clutter(u[0], u[1 : 1 + 5 * n_boxes].reshape(-1, 5), u[1 + 5 * n_boxes :].reshape(-1, 9), lay, cfg)
+
+    paint = jax.jit(jax.vmap(paint_one))
+    covered = np.asarray(paint(jax.random.split(jax.random.PRNGKey(1), 4))).mean(axis=(1, 2))
+    assert np.all((0.5 * 0.2 < covered) & (covered < 1.5 * 0.2))  # overlaps lower it, rounding raises it
 
 
 # ---------------------------------------------------------------- explorable_mask on random grids

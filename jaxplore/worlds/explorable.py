@@ -100,6 +100,18 @@ def coverage(belief: jax.Array, explorable: jax.Array) -> jax.Array:
     return jnp.where(total > 0, seen / jnp.maximum(total, 1), 0.0).astype(jnp.float32)
 
 
+def start_draws(tries: int) -> int:
+    """How many uniforms ``sample_start_from_uniforms`` uses for ``tries`` draws."""
+    return tries + 1
+
+
+def _pick(mask: jax.Array, u: jax.Array) -> jax.Array:
+    """int32 flat index of a uniformly chosen True cell of ``mask`` (``u`` uniform in [0, 1))."""
+    counts = jnp.cumsum(mask.reshape(-1), dtype=jnp.int32)
+    target = jnp.minimum(jnp.floor(u * counts[-1]).astype(jnp.int32), counts[-1] - 1)
+    return jnp.searchsorted(counts, target, side="right").astype(jnp.int32)
+
+
 def sample_start(
     key: jax.Array,
     occupied: jax.Array,
@@ -126,14 +138,26 @@ def sample_start(
         start: float32[3] (x m, y m, yaw rad); the grid centre with yaw 0 if no cell qualifies.
         reach: bool[H, W], the robot centres reachable from the start.
     """
+    u = jax.random.uniform(key, (start_draws(tries),), jnp.float32)
+    return sample_start_from_uniforms(u, occupied, resolution, robot_radius_m, clearance_m, tries)
+
+
+def sample_start_from_uniforms(
+    u: jax.Array,
+    occupied: jax.Array,
+    resolution: float,
+    robot_radius_m: float,
+    clearance_m: float,
+    tries: int,
+) -> tuple[jax.Array, jax.Array]:
+    """``sample_start`` driven by ``u: float[start_draws(tries)]`` uniforms in [0, 1)."""
     occupied = jnp.asarray(occupied, bool)
     shape = occupied.shape
     radius = radius_cells(robot_radius_m, resolution)
     centres = clear_cells(occupied, radius)
     valid = clear_cells(occupied, radius_cells(robot_radius_m + clearance_m, resolution)) & centres
     n_centres = jnp.sum(centres, dtype=jnp.int32)
-    key_yaw, key_cells = jax.random.split(key)
-    flat_index = jnp.arange(shape[0] * shape[1]).reshape(shape)
+    flat_index = jnp.arange(shape[0] * shape[1], dtype=jnp.int32).reshape(shape)
 
     def cond(carry):
         i, _, _, best_count, _, exhausted = carry
@@ -143,8 +167,7 @@ def sample_start(
         i, tried, best_reach, best_count, best_index, _ = carry
         candidates = valid & ~tried
         exhausted = ~jnp.any(candidates)
-        logits = jnp.where(candidates, 0.0, -jnp.inf).reshape(-1)
-        index = jax.random.categorical(jax.random.fold_in(key_cells, i), logits)
+        index = _pick(candidates, u[i])
         reach = grid.flood_fill(centres, flat_index == index)
         count = jnp.sum(reach, dtype=jnp.int32)
         better = (count > best_count) & ~exhausted
@@ -170,6 +193,6 @@ def sample_start(
     rc = jnp.stack([index // shape[1], index % shape[1]])
     xy = grid.cell_to_world(rc, resolution)
     centre_xy = jnp.array([shape[1] * resolution / 2.0, shape[0] * resolution / 2.0], jnp.float32)
-    yaw = jax.random.uniform(key_yaw, (), jnp.float32, -jnp.pi, jnp.pi)
+    yaw = -jnp.pi + 2.0 * jnp.pi * u[tries]
     start = jnp.where(found, jnp.concatenate([xy, yaw[None]]), jnp.concatenate([centre_xy, jnp.zeros(1)]))
     return start.astype(jnp.float32), reach

@@ -116,8 +116,15 @@ def _randint(u, lo, hi):
     return (lo + jnp.floor(u * (jnp.maximum(hi - lo, 0) + 1))).astype(jnp.int32)
 
 
-def _partition(key, lay: _Layout, cfg: EnvConfig):
+def _partition_draws(lay: _Layout) -> int:
+    """Uniform numbers one split attempt uses."""
+    return (1 + 2 * lay.splits) + lay.candidates + 2 + 12
+
+
+def _partition(u_all, lay: _Layout, cfg: EnvConfig):
     """Run the split attempts. Returns wall, cut (doorways + gaps) and keep-out rectangles.
+
+    ``u_all``: float[max(splits, 1), _partition_draws] uniforms in (0, 1), one row per attempt.
 
     Split ``i`` writes walls ``2i, 2i+1`` (the second only for a corridor), doorways ``4i..4i+3``
     (two per wall, the second optional), keep-out zones ``5i..5i+4`` (one per doorway, and a lane
@@ -127,8 +134,6 @@ def _partition(key, lay: _Layout, cfg: EnvConfig):
     s_max, t, m, cw = lay.splits, lay.wall, lay.room_min, lay.corridor
     n_leaves = 1 + 2 * s_max
     wc = cfg.world
-    # All random numbers of one split come from one draw (one RNG call per split compiles faster).
-    n_u = n_leaves + lay.candidates + 2 + 12
     leaves = jnp.zeros((n_leaves, 4), jnp.int32).at[0].set(jnp.array([t, lay.n - t, t, lay.n - t]))
     live = jnp.zeros(n_leaves, bool).at[0].set(True)
     splittable = jnp.zeros(n_leaves, bool).at[0].set(True)
@@ -143,7 +148,7 @@ def _partition(key, lay: _Layout, cfg: EnvConfig):
 
     def split(i, state):
         leaves, live, splittable, walls, wall_on, doors, door_on, keep, keep_on, breaches, breach_on = state
-        u = jax.random.uniform(jax.random.fold_in(key, i), (n_u,), minval=1e-7, maxval=1.0 - 1e-7)
+        u = u_all[i]
         u_leaf, u_cand = u[:n_leaves], u[n_leaves : n_leaves + lay.candidates]
         u_axis, u_corr = u[n_leaves + lay.candidates], u[n_leaves + lay.candidates + 1]
         u_wall = u[n_leaves + lay.candidates + 2 :].reshape(2, 6)
@@ -262,19 +267,22 @@ def _inside_rubble(rel, p):
     return inside
 
 
-def _clutter(key, lay: _Layout, cfg: EnvConfig) -> jax.Array:
-    """bool[n, n]: boxes and rubble blobs (before the doorway keep-out is applied)."""
+def _clutter(u_factor, u_boxes, u_rubble, lay: _Layout, cfg: EnvConfig) -> jax.Array:
+    """bool[n, n]: boxes and rubble blobs (before the doorway keep-out is applied).
+
+    Uniforms: ``u_factor`` float[] (density factor), ``u_boxes`` float[n_boxes, 5], ``u_rubble``
+    float[n_rubble, 9] (slot counts from ``_clutter_slots``).
+    """
     wc, res, n, t = cfg.world, cfg.resolution_m, lay.n, lay.wall
     mean_boxes, mean_rubble, n_boxes, n_rubble = _clutter_slots(cfg)
-    k_factor, k_box, k_rubble = jax.random.split(key, 3)
-    factor = 1.0 + wc.clutter_variation * jax.random.uniform(k_factor, (), minval=-1.0, maxval=1.0)
+    factor = 1.0 + wc.clutter_variation * (2.0 * u_factor - 1.0)
     out = jnp.zeros((n, n), bool)
 
     def lerp(u, lo, hi):
         return lo + (hi - lo) * u
 
     if n_boxes:
-        u = jax.random.uniform(k_box, (n_boxes, 5))
+        u = u_boxes
         centres = lerp(u[:, 0:2], float(t), float(n - t))
         half_sides = lerp(u[:, 2:4], wc.box_min_m, wc.box_max_m) / (2.0 * res)
         params = jnp.concatenate([half_sides, jnp.pi * u[:, 4:5]], axis=1)
@@ -282,7 +290,7 @@ def _clutter(key, lay: _Layout, cfg: EnvConfig) -> jax.Array:
         half = int(math.ceil(wc.box_max_m * math.sqrt(0.5) / res)) + 1
         out = out | raster.stamp(_inside_box, centres, params, active, half, (n, n))
     if n_rubble:
-        u = jax.random.uniform(k_rubble, (n_rubble, 9))
+        u = u_rubble
         centres = lerp(u[:, 0:2], float(t), float(n - t))
         big = lerp(u[:, 2:3], wc.rubble_radius_min_m, wc.rubble_radius_max_m) / res
         v = u[:, 3:9].reshape(n_rubble, 2, 3)
@@ -297,24 +305,48 @@ def _clutter(key, lay: _Layout, cfg: EnvConfig) -> jax.Array:
     return out
 
 
+def _draw(key: jax.Array, cfg: EnvConfig) -> dict[str, jax.Array]:
+    """Every random number of one world, from a single RNG call, sliced by use.
+
+    (Each ``jax.random`` call costs a fraction of a second of XLA compile time on a CPU; one call
+    for the whole world keeps the generator's compile short.)
+    """
+    lay = _Layout.of(cfg)
+    _, _, n_boxes, n_rubble = _clutter_slots(cfg)
+    shapes = {
+        "part": (max(lay.splits, 1), _partition_draws(lay)),
+        "factor": (),
+        "boxes": (n_boxes, 5),
+        "rubble": (n_rubble, 9),
+        "start": (_explorable.start_draws(cfg.world.start_tries),),
+    }
+    sizes = [int(np.prod(shape)) for shape in shapes.values()]
+    flat = jax.random.uniform(key, (sum(sizes),), jnp.float32, 1e-7, 1.0 - 1e-7)
+    out, offset = {}, 0
+    for (name, shape), size in zip(shapes.items(), sizes):
+        out[name] = flat[offset : offset + size].reshape(shape)
+        offset += size
+    return out
+
+
 def _occupancy(key: jax.Array, cfg: EnvConfig) -> tuple[jax.Array, jax.Array]:
-    """bool[n, n] ground truth (walls, doorways, gaps, clutter) and the key left for the start."""
+    """bool[n, n] ground truth (walls, doorways, gaps, clutter) and the uniforms left for the start."""
     lay = _Layout.of(cfg)
     n, t = lay.n, lay.wall
     shape = (n, n)
-    k_part, k_clutter, k_start = jax.random.split(key, 3)
+    u = _draw(key, cfg)
     outer = jnp.array([[0, t, 0, n], [n - t, n, 0, n], [0, n, 0, t], [0, n, n - t, n]], jnp.int32)
     outer_mask = raster.union_of_rects(outer, jnp.ones(4, bool), shape)
-    walls, wall_on, cuts, cut_on, keep, keep_on = _partition(k_part, lay, cfg)
+    walls, wall_on, cuts, cut_on, keep, keep_on = _partition(u["part"], lay, cfg)
     structure = outer_mask | (raster.union_of_rects(walls, wall_on, shape) & ~raster.union_of_rects(cuts, cut_on, shape))
-    clutter = _clutter(k_clutter, lay, cfg) & ~raster.union_of_rects(keep, keep_on, shape)
-    return structure | clutter, k_start
+    clutter = _clutter(u["factor"], u["boxes"], u["rubble"], lay, cfg) & ~raster.union_of_rects(keep, keep_on, shape)
+    return structure | clutter, u["start"]
 
 
-def _with_start(key: jax.Array, occupied: jax.Array, cfg: EnvConfig) -> World:
+def _with_start(u_start: jax.Array, occupied: jax.Array, cfg: EnvConfig) -> World:
     """The world around ``occupied``: a start in the largest region and its explorable area."""
-    start, reach = _explorable.sample_start(
-        key,
+    start, reach = _explorable.sample_start_from_uniforms(
+        u_start,
         occupied,
         cfg.resolution_m,
         cfg.robot_radius_m,
@@ -327,8 +359,8 @@ def _with_start(key: jax.Array, occupied: jax.Array, cfg: EnvConfig) -> World:
 
 def _build(key: jax.Array, cfg: EnvConfig) -> World:
     """Traceable body of ``generate`` (``cfg`` static)."""
-    occupied, k_start = _occupancy(key, cfg)
-    return _with_start(k_start, occupied, cfg)
+    occupied, u_start = _occupancy(key, cfg)
+    return _with_start(u_start, occupied, cfg)
 
 
 def _build_batch(keys: jax.Array, cfg: EnvConfig) -> World:
@@ -338,8 +370,8 @@ def _build_batch(keys: jax.Array, cfg: EnvConfig) -> World:
     whose sweep counts differ between worlds; under ``vmap`` every world would wait for the slowest
     one's sweeps (and tries), so the worlds go through it one after another (``lax.map``).
     """
-    occupied, k_start = jax.vmap(_occupancy, in_axes=(0, None))(keys, cfg)
-    return jax.lax.map(lambda args: _with_start(args[0], args[1], cfg), (k_start, occupied))
+    occupied, u_start = jax.vmap(_occupancy, in_axes=(0, None))(keys, cfg)
+    return jax.lax.map(lambda args: _with_start(args[0], args[1], cfg), (u_start, occupied))
 
 
 def _check_config(cfg: EnvConfig) -> None:
