@@ -209,7 +209,7 @@ class FrontierConfig:
     gain_radius_m: float | None = None
     min_cluster_cells: int = 3
     link_cells: int = 4
-    kmeans_inits: int = 2
+    kmeans_inits: int = 5
 
     def __post_init__(self):
         _check(self.k_max >= 1, f"FrontierConfig.k_max must be >= 1, got {self.k_max}")
@@ -284,6 +284,8 @@ class EnvConfig:
         coverage_done: exploration counts as finished above this coverage.
         horizon_factor: the reward's distance horizon D_h = horizon_factor * size_m (paper: "set by
             the environment size").
+        visited_radius_m: frontier cells this close to where the robot stopped and scanned are
+            treated as unobservable (see ``jaxplore.env``).
         sensor, world, frontier, planning, observation: the nested configs.
     """
 
@@ -295,6 +297,7 @@ class EnvConfig:
     max_scans_per_step: int = 64
     coverage_done: float = 0.99
     horizon_factor: float = 5.0
+    visited_radius_m: float = 0.3
     sensor: SensorConfig = field(default_factory=SensorConfig)
     world: WorldConfig = field(default_factory=WorldConfig)
     frontier: FrontierConfig = field(default_factory=FrontierConfig)
@@ -310,6 +313,7 @@ class EnvConfig:
         _check(self.max_scans_per_step >= 1, "EnvConfig.max_scans_per_step must be >= 1")
         _check(0.0 < self.coverage_done <= 1.0, f"EnvConfig.coverage_done must be in (0, 1], got {self.coverage_done}")
         _check(self.horizon_factor > 0, "EnvConfig.horizon_factor must be > 0")
+        _check(self.visited_radius_m >= 0, "EnvConfig.visited_radius_m must be >= 0")
         _check(self.grid_cells >= 8, f"EnvConfig: a {self.size_m} m world at {self.resolution_m} m is under 8 cells a side")
 
     @property

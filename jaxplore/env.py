@@ -21,6 +21,10 @@ Choices the paper leaves open (all config fields):
   ``coverage_done``, or after ``i_max`` decisions. "No reachable frontier" is decided on the frontier
   cells themselves, not on the clustered candidates, so an episode never ends while the robot
   could still reach a frontier.
+- Unobservable frontiers: frontier cells within ``visited_radius_m`` of a place where the robot
+  stopped and scanned (the start and every arrival) no longer count. If such a cell is still a
+  frontier after that scan, the unknown cell beside it cannot be seen by any beam (typically one
+  seen only diagonally between two occupied corners), and a robot sent there again would loop.
 """
 
 from __future__ import annotations
@@ -49,7 +53,8 @@ class EnvState:
     pose: jax.Array  # float32[3]: (x m, y m, yaw rad)
     field: jax.Array  # float32[H, W]: distance field from the robot, cells (inf = unreachable)
     candidates: Candidates  # K candidate frontier locations with rc, valid, size, gain, distance (m)
-    frontier_left: jax.Array  # bool[]: some frontier cell is still reachable
+    visited: jax.Array  # bool[H, W]: cells near where the robot has stopped (their frontiers are unobservable)
+    frontier_left: jax.Array  # bool[]: some observable frontier cell is still reachable
     coverage: jax.Array  # float32[]: known explorable / explorable, in [0, 1]
     step_count: jax.Array  # int32[]: decisions taken in this episode
     travelled_m: jax.Array  # float32[]: distance driven in this episode, metres
@@ -156,8 +161,9 @@ class ExplorationEnv:
         body = grid.dilate(_one_hot(grid.world_to_cell(pose[:2], cfg.resolution_m), cfg.shape), cfg.robot_radius_m / cfg.resolution_m)
         belief = jnp.where(body & ~world.occupied, jnp.int8(grid.FREE), grid.unknown_belief(cfg.shape))
         belief, _ = self._sense(world.occupied, belief, pose, key_scan)
-        return self._observe_belief(world, belief, pose, key_state, step_count=jnp.int32(0), travelled=jnp.float32(0.0),
-                                    total_gain=jnp.float32(0.0), weighted_gain=jnp.float32(0.0))
+        visited = self._stop_mask(pose)
+        return self._observe_belief(world, belief, pose, visited, key_state, step_count=jnp.int32(0),
+                                    travelled=jnp.float32(0.0), total_gain=jnp.float32(0.0), weighted_gain=jnp.float32(0.0))
 
     def step(self, state: EnvState, candidate_index: jax.Array) -> tuple[EnvState, StepInfo]:
         """Drive to candidate ``candidate_index``, sensing on the way, and re-plan."""
@@ -176,7 +182,7 @@ class ExplorationEnv:
         total_gain = state.total_gain + gain
         weighted = state.weighted_gain + total_gain * distance
         next_state = self._observe_belief(
-            state.world, belief, pose, key_next,
+            state.world, belief, pose, state.visited | self._stop_mask(pose), key_next,
             step_count=state.step_count + active.astype(jnp.int32),
             travelled=travelled, total_gain=total_gain, weighted_gain=weighted,
         )
@@ -240,13 +246,22 @@ class ExplorationEnv:
         robot = _one_hot(grid.world_to_cell(pose[:2], self.cfg.resolution_m), self.cfg.shape)
         return passable | (robot & (belief == grid.FREE))
 
-    def _observe_belief(self, world, belief, pose, key, *, step_count, travelled, total_gain, weighted_gain) -> EnvState:
+    def _stop_mask(self, pose):
+        """bool[H, W]: the cells within ``visited_radius_m`` of where the robot stopped and scanned."""
+        cfg = self.cfg
+        centre = _one_hot(grid.world_to_cell(pose[:2], cfg.resolution_m), cfg.shape)
+        return grid.dilate(centre, cfg.visited_radius_m / cfg.resolution_m)
+
+    def _observe_belief(self, world, belief, pose, visited, key, *, step_count, travelled, total_gain, weighted_gain) -> EnvState:
         """Everything derived from a new belief and pose: field, frontiers, candidates, coverage, done."""
         cfg = self.cfg
         key_cand, key_next = jax.random.split(key)
         robot_rc = grid.world_to_cell(pose[:2], cfg.resolution_m)
         field = planning.distance_field(self._passable(belief, pose), robot_rc, max_sweeps=cfg.planning.max_sweeps)
-        frontier = frontiers.frontier_mask(belief)
+        # A frontier cell the robot has stood next to and scanned from, and that is still a
+        # frontier, borders unknown cells no beam can reach (e.g. seen only diagonally between two
+        # occupied corners): it is unobservable, and chasing it again would loop forever.
+        frontier = frontiers.frontier_mask(belief) & ~visited
         frontier_left = jnp.any(frontier & jnp.isfinite(field))
         candidates = frontiers.find_candidates(
             belief, frontier, field, key_cand, cfg.frontier, cfg.resolution_m, cfg.sensor.range_max_m
@@ -255,7 +270,7 @@ class ExplorationEnv:
         done = (~frontier_left) | (coverage >= cfg.coverage_done) | (step_count >= cfg.i_max)
         return EnvState(
             world=world, belief=belief, pose=pose.astype(jnp.float32), field=field, candidates=candidates,
-            frontier_left=frontier_left, coverage=coverage, step_count=step_count, travelled_m=travelled.astype(jnp.float32),
+            visited=visited, frontier_left=frontier_left, coverage=coverage, step_count=step_count, travelled_m=travelled.astype(jnp.float32),
             total_gain=total_gain.astype(jnp.float32), weighted_gain=weighted_gain.astype(jnp.float32),
             done=done, key=key_next,
         )
@@ -277,14 +292,16 @@ class ExplorationEnv:
         drive = jnp.where(active, jnp.minimum(arc[-1], limit), 0.0)
         n_scans = jnp.where(active, jnp.ceil(drive / cfg.scan_spacing_m - 1e-6).astype(jnp.int32), 0)
 
-        def pose_at(s):
-            i = jnp.clip(jnp.searchsorted(arc, s, side="right") - 1, 0, arc.shape[0] - 2)
+        def pose_at(s, yaw_before):
+            # The segment that ends at or after s (side="left"), so the arrival keeps the heading
+            # of the last segment driven rather than the zero-length padding after the goal.
+            i = jnp.clip(jnp.searchsorted(arc, s, side="left") - 1, 0, arc.shape[0] - 2)
             seg = jnp.maximum(arc[i + 1] - arc[i], 1e-9)
             t = jnp.clip((s - arc[i]) / seg, 0.0, 1.0)
             xy = centres[i] + t * (centres[i + 1] - centres[i])
             delta = centres[i + 1] - centres[i]
             moving = jnp.linalg.norm(delta) > 1e-9
-            yaw = jnp.where(moving, jnp.arctan2(delta[1], delta[0]), state.pose[2])
+            yaw = jnp.where(moving, jnp.arctan2(delta[1], delta[0]), yaw_before)
             return jnp.concatenate([xy, yaw[None]])
 
         def cond(carry):
@@ -294,7 +311,7 @@ class ExplorationEnv:
         def body(carry):
             k, belief, pose, gain = carry
             s = jnp.minimum((k + 1) * cfg.scan_spacing_m, drive)
-            pose = pose_at(s)
+            pose = pose_at(s, pose[2])
             belief, g = self._sense(state.world.occupied, belief, pose, jax.random.fold_in(key, k))
             return k + 1, belief, pose, gain + g.astype(jnp.float32)
 

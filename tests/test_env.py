@@ -48,8 +48,11 @@ def random_valid(state, rng) -> int:
     return int(rng.choice(valid)) if valid.size else 0
 
 
-def reachable_frontier_numpy(belief: np.ndarray, robot_rc, inflation_cells: float) -> bool:
-    """Independent check: BFS over known-free cells outside inflated obstacles reaches a frontier."""
+def reachable_frontier_numpy(belief: np.ndarray, robot_rc, inflation_cells: float, visited: np.ndarray) -> bool:
+    """Independent check: BFS over known-free cells outside inflated obstacles reaches a frontier.
+
+    Frontier cells near a place the robot stopped at (``visited``) are unobservable by definition.
+    """
     free = belief == grid.FREE
     offsets = grid.disc_offsets(inflation_cells)
     r = int(np.floor(inflation_cells))
@@ -58,7 +61,7 @@ def reachable_frontier_numpy(belief: np.ndarray, robot_rc, inflation_cells: floa
     near_obstacle = ndimage.binary_dilation(belief == grid.OCCUPIED, structure=structure)
     passable = free & ~near_obstacle
     passable[robot_rc] = free[robot_rc]
-    frontier = free & ndimage.binary_dilation(belief == grid.UNKNOWN, structure=np.ones((3, 3), bool))
+    frontier = free & ndimage.binary_dilation(belief == grid.UNKNOWN, structure=np.ones((3, 3), bool)) & ~visited
     h, w = belief.shape
     seen = np.zeros_like(passable)
     if not passable[robot_rc]:
@@ -150,12 +153,12 @@ def test_never_falsely_done(env, episodes):
         if int(last.step_count) >= SMALL.i_max or float(last.coverage) >= SMALL.coverage_done:
             continue
         rc = tuple(np.asarray(grid.world_to_cell(last.pose[:2], SMALL.resolution_m)))
-        assert not reachable_frontier_numpy(np.asarray(last.belief), rc, env.planning_inflation_cells)
+        assert not reachable_frontier_numpy(np.asarray(last.belief), rc, env.planning_inflation_cells, np.asarray(last.visited))
     # And while not done, a frontier is reachable.
     for states, _ in episodes:
         for state in states[:-1]:
             rc = tuple(np.asarray(grid.world_to_cell(state.pose[:2], SMALL.resolution_m)))
-            assert reachable_frontier_numpy(np.asarray(state.belief), rc, env.planning_inflation_cells)
+            assert reachable_frontier_numpy(np.asarray(state.belief), rc, env.planning_inflation_cells, np.asarray(state.visited))
 
 
 def test_drive_reaches_goal_and_distance_matches_field(env, reset_fn, step_fn):
@@ -199,6 +202,22 @@ def test_one_compile_per_shape(env):
 
     for seed in range(3):
         jax.block_until_ready(go(jax.random.PRNGKey(seed), jnp.int32(seed % 2)))
+
+
+def test_visited_marks_every_stop(episodes):
+    for states, _ in episodes:
+        for state in states:
+            rc = np.asarray(grid.world_to_cell(state.pose[:2], SMALL.resolution_m))
+            assert bool(state.visited[rc[0], rc[1]])
+        assert np.all(np.asarray(states[-1].visited) >= np.asarray(states[0].visited))
+
+
+def test_heading_follows_the_path(episodes):
+    # Each arrival faces along the last segment driven: the heading changes along a rollout.
+    for states, infos in episodes:
+        moved = [i for i in infos if float(i.distance) > 0.5]
+        if len(moved) >= 2:
+            assert len({round(float(i.pose[2]), 3) for i in moved}) > 1
 
 
 def test_step_on_finished_episode_is_noop(reset_fn, step_fn, episodes):

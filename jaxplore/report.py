@@ -1,0 +1,219 @@
+"""Write a study's results to a folder: JSON, a Markdown table, and the paper's figures as PNG.
+
+- ``results.json``: every per-episode number, the tables and the Friedman test;
+- ``table.md``: the statistics tables (Fig. 6 value and area-normalised objective) and a summary of
+  coverage, distance and victims per technique;
+- ``objective_bars.png``: mean normalised objective per technique with 95 % bootstrap CIs (Fig. 6);
+- ``coverage_vs_distance.png``: coverage against distance in one world, all techniques (Fig. 7);
+- ``distance_to_95.png``: box plot of the distance to 95 % coverage;
+- ``victims_vs_distance.png``: mean fraction of victims found against distance.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from jaxplore import statistics  # noqa: E402
+
+
+def atomic_write_text(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary file, so a crash never leaves half a file."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def _finite_mean(values) -> float:
+    values = np.asarray(values, np.float64)
+    finite = values[np.isfinite(values)]
+    return float(finite.mean()) if finite.size else float("inf")
+
+
+def summary_rows(study) -> list[dict]:
+    """Per technique: mean final coverage, distance, decisions, distance to 90/95/99 %, victims."""
+    rows = []
+    for name in study.techniques:
+        eps = study.results[name]
+        row = {
+            "technique": name,
+            "final_coverage": float(np.mean([e.final_coverage for e in eps])),
+            "travelled_m": float(np.mean([e.travelled_m for e in eps])),
+            "decisions": float(np.mean([e.n_steps for e in eps])),
+            "victims_half_m": _finite_mean([e.victims_half_m for e in eps]),
+            "victims_all_m": _finite_mean([e.victims_all_m for e in eps]),
+            "wall_s_per_decision": float(np.sum([e.wall_s for e in eps]) / max(1, np.sum([e.n_steps for e in eps]))),
+        }
+        for level in ("90", "95", "99"):
+            values = [e.distance_to[level] for e in eps]
+            row[f"to_{level}_m"] = _finite_mean(values)
+            row[f"reached_{level}"] = int(np.sum(np.isfinite(values)))
+        rows.append(row)
+    return rows
+
+
+def summary_markdown(rows: list[dict], n_worlds: int) -> str:
+    lines = [
+        "| technique | final coverage | distance (m) | decisions | to 90 % (m) | to 95 % (m) | to 99 % (m) | half victims (m) | all victims (m) |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for r in rows:
+        reach = lambda lvl: f"{r[f'to_{lvl}_m']:.1f} ({r[f'reached_{lvl}']}/{n_worlds})"  # noqa: E731
+        lines.append(
+            f"| {r['technique']} | {100 * r['final_coverage']:.1f} % | {r['travelled_m']:.1f} | {r['decisions']:.1f} "
+            f"| {reach('90')} | {reach('95')} | {reach('99')} | {r['victims_half_m']:.1f} | {r['victims_all_m']:.1f} |"
+        )
+    lines.append("")
+    lines.append("Distances to a coverage level average the worlds where it was reached (count in brackets); "
+                 "victim distances average the worlds where they were found.")
+    return "\n".join(lines) + "\n"
+
+
+def study_markdown(study) -> str:
+    n = len(study.worlds)
+    parts = [
+        f"# Comparison: {len(study.techniques)} techniques, {n} worlds, reference `{study.reference}`\n",
+        "## Normalised objective (paper Fig. 6: objective / (D_h x the technique's total gain), D_h = reference distance)\n",
+        statistics.comparison_markdown(study.table, study.friedman),
+        "\n## Area-normalised objective (objective / (D_h x explorable cells))\n",
+        statistics.comparison_markdown(study.area_table),
+        "\n## Coverage, distance and victims\n",
+        summary_markdown(summary_rows(study), n),
+    ]
+    return "\n".join(parts)
+
+
+def plot_objective_bars(study, path: Path) -> None:
+    rows = study.table
+    names = [r["technique"] for r in rows]
+    means = np.array([r["mean"] for r in rows])
+    err = np.array([[r["mean"] - r["ci_low"] for r in rows], [r["ci_high"] - r["mean"] for r in rows]])
+    fig, ax = plt.subplots(figsize=(1.0 + 0.9 * len(names), 3.6))
+    colours = ["tab:red" if r["reference"] else "tab:blue" for r in rows]
+    ax.bar(range(len(names)), means, yerr=err, capsize=4, color=colours)
+    ax.set_xticks(range(len(names)), names, rotation=30, ha="right")
+    ax.set_ylabel("normalised objective")
+    ax.set_title(f"Average normalised objective ({len(study.worlds)} worlds, 95 % CI)")
+    for i, m in enumerate(means):
+        ax.text(i, m, f"{m:.2f}", ha="center", va="bottom", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def plot_coverage_vs_distance(study, path: Path, world_index: int = 0) -> None:
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for name in study.techniques:
+        ep = study.results[name][world_index]
+        ax.plot(ep.cumulative_m, 100 * np.asarray(ep.coverage), label=name, lw=2 if name == study.reference else 1.2)
+    ax.set_xlabel("distance travelled (m)")
+    ax.set_ylabel("explored (%)")
+    ax.set_title(f"Coverage vs distance, {study.worlds[world_index]}")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def plot_distance_to_95(study, path: Path) -> None:
+    data = []
+    for name in study.techniques:
+        values = np.array([e.distance_to["95"] for e in study.results[name]], np.float64)
+        data.append(values[np.isfinite(values)])
+    fig, ax = plt.subplots(figsize=(1.0 + 0.9 * len(data), 3.6))
+    ax.boxplot(data)
+    ax.set_xticks(range(1, len(data) + 1), study.techniques, rotation=30, ha="right")
+    ax.set_ylabel("distance to 95 % coverage (m)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def plot_victims(study, path: Path) -> None:
+    fig, ax = plt.subplots(figsize=(6, 4))
+    max_d = max(max(e.cumulative_m[-1] for e in eps) for eps in study.results.values())
+    grid = np.linspace(0.0, max(max_d, 1.0), 200)
+    for name in study.techniques:
+        curves = [np.interp(grid, e.cumulative_m, np.asarray(e.victims_found) / max(e.n_victims, 1)) for e in study.results[name]]
+        ax.plot(grid, 100 * np.mean(curves, axis=0), label=name)
+    ax.set_xlabel("distance travelled (m)")
+    ax.set_ylabel("victims found (%)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def write_study(study, out_dir: Path) -> dict[str, Path]:
+    """Write every output of ``study`` into ``out_dir``; returns name -> path."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = {
+        "json": out_dir / "results.json",
+        "table": out_dir / "table.md",
+        "bars": out_dir / "objective_bars.png",
+        "coverage": out_dir / "coverage_vs_distance.png",
+        "box": out_dir / "distance_to_95.png",
+        "victims": out_dir / "victims_vs_distance.png",
+    }
+    atomic_write_text(paths["json"], json.dumps(study.to_dict(), indent=1))
+    atomic_write_text(paths["table"], study_markdown(study))
+    plot_objective_bars(study, paths["bars"])
+    plot_coverage_vs_distance(study, paths["coverage"])
+    plot_distance_to_95(study, paths["box"])
+    plot_victims(study, paths["victims"])
+    return paths
+
+
+def plot_exploration(study, path: Path, cfg, world_index: int = 0) -> None:
+    """The explored map and path of every technique that kept an example (paper Fig. 5 / Fig. 9 style).
+
+    Black = occupied, light grey = free, dark grey = unknown; the line is the path through the
+    decision poses, dots are the chosen frontiers, the star the start.
+    """
+    from matplotlib.colors import ListedColormap
+
+    names = [n for n in study.techniques if study.results[n][world_index].example is not None]
+    if not names:
+        raise ValueError("no technique kept an example episode to draw (compare(..., keep_examples=1))")
+    cols = min(3, len(names))
+    rows = (len(names) + cols - 1) // cols
+    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 4.2 * rows), squeeze=False)
+    cmap = ListedColormap(["#4a4a4a", "#e8e8e8", "#000000"])
+    extent = (0.0, cfg.size_m, 0.0, cfg.size_m)
+    for ax, name in zip(axes.flat, names):
+        ep = study.results[name][world_index]
+        belief = ep.example["belief"]
+        codes = np.where(belief < 0, 0, np.where(belief >= 50, 2, 1))
+        ax.imshow(codes, origin="lower", cmap=cmap, vmin=0, vmax=2, extent=extent, interpolation="nearest")
+        poses = ep.example["poses"]
+        ax.plot(poses[:, 0], poses[:, 1], "-", color="tab:blue", lw=1.2)
+        goals = (ep.example["goals_rc"][:, ::-1] + 0.5) * cfg.resolution_m
+        ax.plot(goals[:, 0], goals[:, 1], ".", color="tab:red", ms=4)
+        ax.plot(poses[0, 0], poses[0, 1], "*", color="gold", ms=12, mec="k")
+        ax.set_title(f"{name}: {100 * ep.final_coverage:.1f} %, {ep.travelled_m:.0f} m", fontsize=9)
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel("y (m)")
+    for ax in list(axes.flat)[len(names):]:
+        ax.axis("off")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
