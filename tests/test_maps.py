@@ -6,13 +6,11 @@ from __future__ import annotations
 from pathlib import Path
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from PIL import Image
-from scipy import ndimage
 
 from jaxplore import EnvConfig
 from jaxplore.worlds import DUNGEON, IPA, MapEncoding, explorable_mask, load_map, read_map, resample

@@ -218,6 +218,8 @@ def test_generate_rejects_bad_config():
     tiny = EnvConfig(size_m=2.0, resolution_m=0.25, robot_radius_m=1.0)
     with pytest.raises(ValueError, match="too small"):
         generate(jax.random.PRNGKey(0), tiny)
+    with pytest.raises(ValueError, match="room_min_m"):
+        generate(jax.random.PRNGKey(0), CFG.replace(world=WorldConfig(room_min_m=1.0, door_width_m=1.2)))
 
 
 def test_world_config_validates():

@@ -39,7 +39,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from functools import partial
 
 import jax
 import jax.numpy as jnp
@@ -378,6 +377,11 @@ def _check_config(cfg: EnvConfig) -> None:
     if not isinstance(cfg, EnvConfig):
         raise ValueError(f"generate needs an EnvConfig, got {type(cfg).__name__}")
     lay = _Layout.of(cfg)
+    if lay.room_min < lay.door + 2 * lay.door_margin:
+        raise ValueError(
+            f"WorldConfig.room_min_m ({cfg.world.room_min_m} m) must hold a doorway of door_width_m "
+            f"({cfg.world.door_width_m} m) plus 0.3 m either side"
+        )
     min_cells = 2 * lay.wall + int(np.ceil(2 * (cfg.robot_radius_m + cfg.world.start_clearance_m) / cfg.resolution_m)) + 1
     if lay.n < min_cells:
         raise ValueError(
