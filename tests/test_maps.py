@@ -445,3 +445,42 @@ def test_every_shared_map_loads(data_dir):
             assert data.encoding == "ipa" and data.resolution_m == pytest.approx(0.05)
             gray = np.asarray(Image.open(path).convert("L"))
             np.testing.assert_array_equal(~data.occupied, (gray >= 250)[::-1])
+
+
+# ---------------------------------------------------------------- map folders for studies
+
+
+def test_find_maps_and_load_map_for(tmp_path):
+    from jaxplore.worlds import find_maps, load_map_for
+
+    folder = tmp_path / "maps"
+    (folder / "sub").mkdir(parents=True)
+    two_rooms(folder / "a.png")
+    write_pgm(folder / "sub" / "m.pgm", np.full((30, 20), 254, np.uint8))
+    write_yaml(folder / "sub" / "m.yaml", "m.pgm", resolution=0.1)
+    (folder / "notes.txt").write_text("not a map")
+    found = find_maps(folder)
+    # The PGM is read through its YAML, so it is not listed on its own.
+    assert [p.name for p in found] == ["a.png", "m.yaml"]
+    assert find_maps([folder / "a.png", folder]) == found
+    cfg = EnvConfig(size_m=6.0, resolution_m=0.1)
+    world, name = load_map_for(found[1], cfg)
+    assert name == "sub/m" and world.occupied.shape == cfg.shape
+    occ = np.asarray(world.occupied)
+    assert not occ[:30, :20].any() and occ[30:].all() and occ[:, 20:].all()
+    # a.png at its default 0.05 m is 2 m across; at 0.1 m it is 20 cells padded to 60.
+    world, name = load_map_for(found[0], cfg, resolution_m=0.05)
+    assert name == "maps/a" and world.occupied.shape == (60, 60)
+    with pytest.raises(ValueError, match="larger than the 2.0 m world"):
+        load_map_for(found[1], EnvConfig(size_m=2.0, resolution_m=0.1))
+    with pytest.raises(ValueError, match="no map files"):
+        find_maps(_empty(tmp_path))
+    with pytest.raises(ValueError, match="no such map file or folder"):
+        find_maps(tmp_path / "nowhere")
+
+
+def _empty(tmp_path: Path) -> Path:
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    (empty / "readme.md").write_text("no maps here")
+    return empty

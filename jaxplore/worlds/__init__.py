@@ -3,13 +3,25 @@
 * ``World``: ``occupied: bool[H, W]``, ``start: float32[3]``, ``explorable: bool[H, W]`` (arrays only;
   the resolution is the config's, or the ``target_resolution_m`` a map was loaded at).
 * ``generate(key, cfg)`` / ``generate_batch(keys, cfg)``: random USAR-like worlds (``generator``).
-* ``load_map(path, ...)``: PNG / PGM / ``map_server`` YAML maps, resampled (``maps``).
+* ``load_map(path, ...)``: PNG / PGM / ``map_server`` YAML maps, resampled (``maps``);
+  ``find_maps`` and ``load_map_for`` (a map in a world of a config's exact shape) for studies.
 * ``explorable_mask`` and ``coverage``: the area that coverage is measured against (``explorable``).
 """
 
 from jaxplore.worlds.explorable import coverage, explorable_mask, sample_start
 from jaxplore.worlds.generator import generate, generate_batch
-from jaxplore.worlds.maps import DUNGEON, ENCODINGS, IPA, MapData, MapEncoding, load_map, read_map, resample
+from jaxplore.worlds.maps import (
+    DUNGEON,
+    ENCODINGS,
+    IPA,
+    MapData,
+    MapEncoding,
+    find_maps,
+    load_map,
+    load_map_for,
+    read_map,
+    resample,
+)
 from jaxplore.worlds.world import World
 
 __all__ = [
@@ -21,9 +33,11 @@ __all__ = [
     "World",
     "coverage",
     "explorable_mask",
+    "find_maps",
     "generate",
     "generate_batch",
     "load_map",
+    "load_map_for",
     "read_map",
     "resample",
     "sample_start",

@@ -494,3 +494,69 @@ def load_map(
     )
     explorable = explorable_numpy(occupied, reach, float(robot_radius_m) / target)
     return World(occupied=jnp.asarray(occupied), start=jnp.asarray(pose, jnp.float32), explorable=jnp.asarray(explorable))
+
+
+MAP_SUFFIXES = (".png", ".pgm", ".yaml", ".yml")
+"""File types ``find_maps`` collects."""
+
+
+def find_maps(paths) -> list[Path]:
+    """The map files named by ``paths``: files as given, folders searched recursively.
+
+    A folder contributes its ``.png``, ``.pgm``, ``.yaml`` and ``.yml`` files, except images that a
+    YAML file beside them refers to (those are read through their YAML). Sorted, without repeats.
+
+    Args:
+        paths: a path or a list of paths (files or folders).
+
+    Raises:
+        ValueError when a path does not exist or no map file is found.
+    """
+    if isinstance(paths, (str, Path)):
+        paths = [paths]
+    found: list[Path] = []
+    for entry in paths:
+        entry = Path(entry)
+        if entry.is_file():
+            found.append(entry)
+        elif entry.is_dir():
+            files = sorted(p for p in entry.rglob("*") if p.is_file() and p.suffix.lower() in MAP_SUFFIXES)
+            referenced = set()
+            for p in files:
+                if p.suffix.lower() in (".yaml", ".yml"):
+                    try:
+                        meta = yaml.safe_load(p.read_text())
+                    except (OSError, UnicodeDecodeError, yaml.YAMLError):
+                        continue
+                    if isinstance(meta, dict) and isinstance(meta.get("image"), str):
+                        image = Path(meta["image"])
+                        referenced.add((image if image.is_absolute() else p.parent / image).resolve())
+            found.extend(p for p in files if p.resolve() not in referenced)
+        else:
+            raise ValueError(f"{entry}: no such map file or folder")
+    unique = sorted(dict.fromkeys(found))
+    if not unique:
+        raise ValueError(f"no map files ({', '.join(MAP_SUFFIXES)}) in {', '.join(str(p) for p in paths) or 'nothing'}")
+    return unique
+
+
+def load_map_for(path, cfg, key: jax.Array | None = None, **kwargs) -> tuple[World, str]:
+    """A map as a world of exactly ``cfg.shape`` at ``cfg.resolution_m``, and a short name.
+
+    The map is resampled to ``cfg.resolution_m`` and padded (occupied) to ``cfg.grid_cells`` a
+    side, so maps of different sizes batch with each other and with generated worlds of that
+    config. The name is ``"<folder>/<file stem>"``. Other keyword arguments go to ``load_map``.
+
+    Raises:
+        ValueError (naming the file) when the map is larger than ``cfg.size_m``, or as ``load_map``.
+    """
+    path = Path(path)
+    data = read_map(path, kwargs.pop("resolution_m", None), encoding=kwargs.get("encoding", "auto"),
+                    free_thresh=kwargs.get("free_thresh"))
+    h, w = data.occupied.shape
+    need = max(h, w) * data.resolution_m
+    n = int(math.ceil(max(h, w) * data.resolution_m / cfg.resolution_m - 1e-6))
+    if n > cfg.grid_cells:
+        _fail(path, f"the map is {need:.1f} m across, larger than the {cfg.size_m} m world it must fit in")
+    world = load_map(path, data.resolution_m, cfg=cfg, key=key, size_cells=cfg.grid_cells, **kwargs)
+    return world, f"{path.parent.name}/{path.stem}"
