@@ -103,6 +103,45 @@ def test_actor_critic_loss_by_hand():
     np.testing.assert_allclose(g_v, -0.5 * adv / 4, rtol=1e-6)
 
 
+# ----------------------------------------------------------------------------------- rollout
+
+
+@pytest.mark.parametrize("reset_at", ["rollout", "step"])
+def test_rollout_resets_and_masks(reset_at):
+    # i_max = 5 decisions per episode, rollouts of 7: the episode ends at step 4 of the first.
+    from jaxplore import policy
+    from jaxplore.training.rollout import init_runner, make_rollout
+
+    env = ToyEnv(ToyConfig())
+    net = policy.ActorCritic(NET)
+    runner = init_runner(env, NET, jax.random.PRNGKey(0), 2)
+    params = policy.init_params(jax.random.PRNGKey(1), NET)
+    rollout = jax.jit(make_rollout(env, net, 7, reset_at))
+    runner, traj, _, _ = rollout(params, runner)
+    np.testing.assert_array_equal(traj.ended[:, 0], [0, 0, 0, 0, 1, 0, 0])
+    np.testing.assert_array_equal(traj.reset[:, 0], [1, 0, 0, 0, 0, 1, 0] if reset_at == "step" else [1, 0, 0, 0, 0, 0, 0])
+    if reset_at == "rollout":
+        # Frozen after the end: invalid, nothing gained or driven, no bootstrap through them.
+        np.testing.assert_array_equal(traj.valid[:, 0], [1, 1, 1, 1, 1, 0, 0])
+        assert np.all(traj.done[5:]) and np.all(traj.distance[5:] == 0) and np.all(traj.reward[5:] == 0)
+        # Every environment restarts when the rollout ends, with a zeroed LSTM at its first decision.
+        assert np.all(runner.reset) and np.all(runner.env_state.step == 0) and np.all(runner.ep_distance == 0)
+    else:
+        assert np.all(traj.valid)
+        assert not np.any(runner.reset) and np.all(runner.env_state.step == 2)
+    np.testing.assert_allclose(traj.ep_distance[4], np.sum(traj.distance[:5], axis=0), rtol=1e-6)
+    assert np.all(traj.reward[4] > 0) and np.all(traj.reward[:4] == 0)
+
+
+def test_masked_loss_ignores_invalid_steps_even_if_nan():
+    lp, ent, v, ret = (jnp.array([[0.5], [jnp.nan]]) for _ in range(4))
+    mask = jnp.array([[True], [False]])
+    total, parts = losses.actor_critic_loss(lp, ent, v, ret, 0.5, 0.01, mask=mask)
+    np.testing.assert_allclose(parts["entropy"], 0.5)
+    np.testing.assert_allclose(parts["value_loss"], 0.0)
+    assert np.isfinite(total)
+
+
 # ---------------------------------------------------------------------------------- learning
 
 

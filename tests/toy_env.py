@@ -115,12 +115,15 @@ class ToyEnv:
         key, sub = jax.random.split(state.key)
         d, g = self._draw(sub)
         new = ToyState(key=key, d=d, g=g, step=step, dists=dists, gains=gains)
+        # As in ExplorationEnv, a finished episode stays as it is: reward 0, done stays True.
+        over = state.step >= c.i_max
+        new = jax.tree.map(lambda old, nw: jnp.where(over, old, nw), state, new)
         info = ToyInfo(
-            reward=reward.astype(jnp.float32),
-            done=done,
-            gain=g_i,
-            distance=d_i,
-            coverage=(step / c.i_max).astype(jnp.float32),
+            reward=jnp.where(over, 0.0, reward).astype(jnp.float32),
+            done=done | over,
+            gain=jnp.where(over, 0.0, g_i),
+            distance=jnp.where(over, 0.0, d_i),
+            coverage=(jnp.minimum(step, c.i_max) / c.i_max).astype(jnp.float32),
         )
         return new, info
 

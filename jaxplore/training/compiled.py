@@ -14,7 +14,6 @@ import jax
 from jaxplore import policy
 from jaxplore.training import a2c, learner
 from jaxplore.training.config import TrainConfig
-from jaxplore.training.rollout import init_runner as _init_runner
 
 
 def compute_config(cfg: TrainConfig) -> TrainConfig:
@@ -60,11 +59,6 @@ def _init_a2c(env, cfg):
 
 
 @_cached
-def _init_runner_fn(env, cfg):
-    return jax.jit(lambda key: _init_runner(env, cfg.network, key, cfg.n_envs))
-
-
-@_cached
 def _evaluate(env, network, max_steps):
     return jax.jit(learner.make_evaluate(env, policy.ActorCritic(network), max_steps))
 
@@ -90,8 +84,13 @@ def init_a2c(env, cfg: TrainConfig):
 
 
 def init_runner(env, cfg: TrainConfig):
-    """Jitted ``key -> Runner`` with ``cfg.n_envs`` fresh environments."""
-    return _init_runner_fn(env, compute_config(cfg))
+    """``key -> Runner`` with ``cfg.n_envs`` fresh environments.
+
+    It reuses the compiled ``init_a2c`` (the parameters it also makes are dropped): resetting a
+    batch of real environments is a large program, and this way it compiles once per run.
+    """
+    init = init_a2c(env, cfg)
+    return lambda key: init(key)[1]
 
 
 def evaluate(env, cfg: TrainConfig, max_steps: int | None = None):

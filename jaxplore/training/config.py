@@ -47,6 +47,10 @@ class TrainConfig:
             paper: 1 environment per thread).
         n_steps: decisions per rollout (the n of the n-step return); ``None`` = the episode length
             ``i_max``, so with the paper's reward at the episode's end every rollout sees it.
+        reset_at: when finished episodes restart: ``"rollout"`` (default; finished environments
+            wait frozen, left out of the loss, and all restart when the rollout ends: one costly
+            reset per rollout) or ``"step"`` (auto-reset at every decision). See
+            ``rollout.make_rollout``.
         updates: gradient updates in total (A3C: summed over all threads).
         minutes: optional wall-time budget; the run stops (and checkpoints) when it is spent.
         gamma: discount (paper: 0.99).
@@ -72,6 +76,7 @@ class TrainConfig:
     mode: str = "a2c"
     n_envs: int = 16
     n_steps: int | None = None
+    reset_at: str = "rollout"
     updates: int = 1000
     minutes: float | None = None
     gamma: float = 0.99
@@ -98,6 +103,7 @@ class TrainConfig:
 
         check(self.mode in ("a2c", "a3c"), f"mode must be 'a2c' or 'a3c', got {self.mode!r}")
         check(self.optimizer in ("adam", "rmsprop"), f"optimizer must be 'adam' or 'rmsprop', got {self.optimizer!r}")
+        check(self.reset_at in ("rollout", "step"), f"reset_at must be 'rollout' or 'step', got {self.reset_at!r}")
         check(self.n_envs >= 1, f"n_envs must be >= 1, got {self.n_envs}")
         check(self.n_steps is None or self.n_steps >= 1, f"n_steps must be >= 1 or None, got {self.n_steps}")
         check(self.updates >= 0, f"updates must be >= 0, got {self.updates}")

@@ -46,17 +46,20 @@ def all_finite(tree) -> jax.Array:
 
 def make_grad_step(env, net: policy.ActorCritic, cfg: TrainConfig):
     """``grad_step(params, runner) -> (grads, runner, metrics)``: one rollout and its gradient."""
-    rollout = make_rollout(env, net, resolve_n_steps(env, cfg))
+    rollout = make_rollout(env, net, resolve_n_steps(env, cfg), cfg.reset_at)
 
     def loss_fn(params, traj, carry0, last_value):
         _, dist, values = net.apply({"params": params}, carry0, traj.obs, traj.reset)
         log_prob = dist.log_prob(traj.w)
         returns = losses.n_step_returns(traj.reward, traj.done, last_value, cfg.gamma)
-        total, parts = losses.actor_critic_loss(log_prob, dist.entropy(), values, returns, cfg.value_coef, cfg.entropy_coef)
-        parts["mean_value"] = jnp.mean(values)
+        total, parts = losses.actor_critic_loss(
+            log_prob, dist.entropy(), values, returns, cfg.value_coef, cfg.entropy_coef, mask=traj.valid
+        )
+        parts["mean_value"] = losses.masked_mean(values, traj.valid)
         # The loss re-runs the network over the rollout from its first LSTM state, with the same
         # resets; it must reproduce what the actor computed while acting (0 up to rounding).
-        parts["replay_error"] = jnp.max(jnp.abs(jax.lax.stop_gradient(log_prob) - traj.log_prob))
+        err = jnp.abs(jax.lax.stop_gradient(log_prob) - traj.log_prob)
+        parts["replay_error"] = jnp.max(jnp.where(traj.valid, err, 0.0))
         return total, parts
 
     def grad_step(params, runner: Runner):

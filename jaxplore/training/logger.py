@@ -27,7 +27,7 @@ CURVES_PNG = "curves.png"
 
 TRAIN_FIELDS = [
     "update", "wall_s", "decisions", "thread", "loss", "policy_loss", "value_loss", "entropy",
-    "advantage", "mean_value", "mean_w", "grad_norm", "replay_error", "episodes", "ep_reward", "ep_distance",
+    "advantage", "mean_value", "mean_w", "grad_norm", "replay_error", "valid_fraction", "episodes", "ep_reward", "ep_distance",
     "ep_coverage", "decisions_per_s", "updates_per_s",
 ]  # fmt: skip
 TEST_FIELDS = ["update", "wall_s", "world", "reward", "distance", "coverage", "decisions"]

@@ -2,8 +2,9 @@
 
 PureJaxRL style: the runner state is a pytree carried through ``lax.scan`` over the decision
 steps, the environments are ``vmap``-ed, and the LSTM carry is zeroed inside the network where an
-episode begins (``reset``, the previous step's ``done``). A finished episode restarts at once on a
-world drawn from the learner seed range (``config.LEARNER_SEEDS``).
+episode begins (``reset``: True on the first decision after a reset). Finished episodes restart on
+worlds drawn from the learner seed range (``config.LEARNER_SEEDS``), at the end of the rollout
+or at once (``make_rollout``'s ``reset_at``).
 """
 
 from __future__ import annotations
@@ -35,11 +36,13 @@ class Trajectory:
 
     obs: jax.Array  # float32[T, B, 3, 64, 64]: observation before the decision
     reset: jax.Array  # bool[T, B]: the decision is the first of an episode (LSTM reset)
+    valid: jax.Array  # bool[T, B]: the environment was in a running episode (else frozen, ignored)
     w: jax.Array  # float32[T, B]: the weight w in (0, 1) that was sampled
     log_prob: jax.Array  # float32[T, B]: log pi(w | s) under the behaviour parameters
     value: jax.Array  # float32[T, B]: V(s) under the behaviour parameters
     reward: jax.Array  # float32[T, B]: eq. 6 at an episode's last step, else 0
-    done: jax.Array  # bool[T, B]: the decision ended its episode
+    done: jax.Array  # bool[T, B]: no bootstrapping past this step (episode ended, or invalid)
+    ended: jax.Array  # bool[T, B]: this valid decision ended its episode
     distance: jax.Array  # float32[T, B]: d_i, metres
     gain: jax.Array  # float32[T, B]: g_i, cells
     coverage: jax.Array  # float32[T, B]: coverage after the decision, [0, 1]
@@ -65,62 +68,106 @@ def init_runner(env, net_cfg: policy.NetworkConfig, key: jax.Array, n_envs: int)
     )
 
 
-def make_rollout(env, net: policy.ActorCritic, n_steps: int):
+RESET_MODES = ("rollout", "step")
+
+
+def make_rollout(env, net: policy.ActorCritic, n_steps: int, reset_at: str = "rollout"):
     """``rollout(params, runner) -> (runner, traj, carry0, last_value)``, pure and jit-able.
 
+    ``reset_at`` says when finished episodes restart on a fresh world:
+
+    - ``"rollout"`` (default): a finished environment stays frozen (``env.step`` leaves a done
+      state unchanged; those steps are marked invalid and left out of the loss) until the rollout
+      ends, then every finished environment is reset at once. Under ``vmap`` a reset is computed
+      for every environment whenever any resets, and a reset (world generation, first scan,
+      frontiers) costs more than a decision (about 2.6 decisions on 40 m worlds), so this pays for
+      one reset per rollout instead of one per step. With ``n_steps = i_max`` every episode then
+      fits one rollout exactly: an update per episode, as in the paper.
+    - ``"step"``: ``env.step_autoreset`` at every decision (no frozen steps, a reset's cost each).
+
     ``carry0`` is the LSTM state before the first step (the loss re-runs the network from it);
-    ``last_value`` float32[B] is V of the state after the last step (the n-step bootstrap).
+    ``last_value`` float32[B] is V of the state after the last step (the n-step bootstrap; unused
+    where that step ended the episode).
     """
+    if reset_at not in RESET_MODES:
+        raise ValueError(f"reset_at must be one of {RESET_MODES}, got {reset_at!r}")
+    per_step = reset_at == "step"
 
     def rollout(params, runner: Runner):
-        def one_step(r: Runner, _):
+        def one_step(c, _):
+            r, finished = c
             key, k_act, k_reset = jax.random.split(r.key, 3)
             n = r.reset.shape[0]
+            live = ~finished
             carry, w, index, log_prob, value, obs = policy.act(net, env, params, r.carry, r.env_state, r.reset, k_act)
-            env_state, info = jax.vmap(env.step_autoreset)(r.env_state, index, draw_world_keys(k_reset, n))
-            ep_distance = r.ep_distance + info.distance
+            if per_step:
+                env_state, info = jax.vmap(env.step_autoreset)(r.env_state, index, draw_world_keys(k_reset, n))
+                next_reset, finished = info.done, finished
+            else:
+                env_state, info = jax.vmap(env.step)(r.env_state, index)
+                next_reset, finished = jnp.zeros_like(r.reset), finished | info.done
+            ended = info.done & live
+            distance = jnp.where(live, info.distance, 0.0).astype(jnp.float32)
+            ep_distance = r.ep_distance + distance
             step = Trajectory(
                 obs=obs,
                 reset=r.reset,
+                valid=live,
                 w=w,
                 log_prob=log_prob,
                 value=value,
-                reward=info.reward.astype(jnp.float32),
-                done=info.done,
-                distance=info.distance.astype(jnp.float32),
-                gain=info.gain.astype(jnp.float32),
+                reward=jnp.where(live, info.reward, 0.0).astype(jnp.float32),
+                done=ended | ~live,
+                ended=ended,
+                distance=distance,
+                gain=jnp.where(live, info.gain, 0.0).astype(jnp.float32),
                 coverage=info.coverage.astype(jnp.float32),
                 ep_distance=ep_distance,
             )
             r = Runner(
                 env_state=env_state,
                 carry=carry,
-                reset=info.done,
-                ep_distance=jnp.where(info.done, 0.0, ep_distance),
+                reset=next_reset,
+                ep_distance=jnp.where(ended, 0.0, ep_distance),
                 key=key,
             )
-            return r, step
+            return (r, finished), step
 
         carry0 = runner.carry
-        runner, traj = jax.lax.scan(one_step, runner, None, length=n_steps)
+        no_one_finished = jnp.zeros_like(runner.reset)
+        (runner, finished), traj = jax.lax.scan(one_step, (runner, no_one_finished), None, length=n_steps)
         obs = jax.vmap(env.observe)(runner.env_state)
         _, _, last_value = policy.step(net, params, runner.carry, obs, runner.reset)
+        if not per_step:
+            key, k_reset = jax.random.split(runner.key)
+            fresh = jax.vmap(env.reset)(draw_world_keys(k_reset, finished.shape[0]))
+            env_state = jax.tree.map(lambda f, s: jnp.where(_bcast(finished, s), f, s), fresh, runner.env_state)
+            runner = runner.replace(env_state=env_state, reset=finished, key=key)
         return runner, traj, carry0, last_value
 
     return rollout
 
 
+def _bcast(mask, like):
+    return mask.reshape(mask.shape + (1,) * (like.ndim - 1))
+
+
+def _masked_mean(x, mask):
+    return jnp.sum(jnp.where(mask, x, 0.0)) / jnp.maximum(jnp.sum(mask), 1)
+
+
 def episode_metrics(traj: Trajectory) -> dict:
-    """Means over the episodes that ended in ``traj``: reward, distance (m), final coverage, count."""
-    done = traj.done.astype(jnp.float32)
-    episodes = jnp.sum(done)
-    denom = jnp.maximum(episodes, 1.0)
+    """Means over the episodes that ended in ``traj``: reward, distance (m), final coverage, count;
+    and the mean w of the valid decisions."""
+    ended = traj.ended
+    episodes = jnp.sum(ended.astype(jnp.float32))
     nan = jnp.float32(jnp.nan)
     some = episodes > 0
     return {
         "episodes": episodes,
-        "ep_reward": jnp.where(some, jnp.sum(traj.reward * done) / denom, nan),
-        "ep_distance": jnp.where(some, jnp.sum(traj.ep_distance * done) / denom, nan),
-        "ep_coverage": jnp.where(some, jnp.sum(traj.coverage * done) / denom, nan),
-        "mean_w": jnp.mean(traj.w),
+        "ep_reward": jnp.where(some, _masked_mean(traj.reward, ended), nan),
+        "ep_distance": jnp.where(some, _masked_mean(traj.ep_distance, ended), nan),
+        "ep_coverage": jnp.where(some, _masked_mean(traj.coverage, ended), nan),
+        "mean_w": _masked_mean(traj.w, traj.valid),
+        "valid_fraction": jnp.mean(traj.valid.astype(jnp.float32)),
     }

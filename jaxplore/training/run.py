@@ -51,7 +51,7 @@ RESUME_OVERRIDABLE = frozenset({"updates", "minutes", "log_every", "checkpoint_e
 
 _METRIC_KEYS = (
     "loss", "policy_loss", "value_loss", "entropy", "advantage", "mean_value", "mean_w",
-    "grad_norm", "replay_error", "episodes", "ep_reward", "ep_distance", "ep_coverage",
+    "grad_norm", "replay_error", "valid_fraction", "episodes", "ep_reward", "ep_distance", "ep_coverage",
 )  # fmt: skip
 
 
@@ -200,7 +200,8 @@ def run_training(
     bar = tqdm(total=cfg.updates, initial=min(start, cfg.updates), unit="update", disable=not progress, dynamic_ncols=True)
     t0 = time.perf_counter()
     deadline = t0 + 60.0 * cfg.minutes if cfg.minutes else math.inf
-    stats = {"t_first": None, "n_first": start, "thread_updates": None}
+    # Throughput counts training only: A2C's pauses for the test agent and checkpoints are left out.
+    stats = {"t_first": None, "n_first": start, "thread_updates": None, "paused": 0.0}
     eval_keys = compiled.monitor_keys(cfg.n_eval_worlds) if cfg.eval_every else None
 
     def wall():
@@ -209,7 +210,7 @@ def run_training(
     def rates(u):
         if stats["t_first"] is None or u <= stats["n_first"]:
             return math.nan, math.nan
-        dt = time.perf_counter() - stats["t_first"]
+        dt = time.perf_counter() - stats["t_first"] - stats["paused"]
         ups = (u - stats["n_first"]) / dt
         return ups * per_update, ups
 
@@ -264,10 +265,12 @@ def run_training(
                     stats["compile_s"] = stats["t_first"] - t0
                 if u % cfg.log_every == 0 or u == cfg.updates:
                     log_row(u, m)
+                t_pause = time.perf_counter()
                 if evaluate is not None and u % cfg.eval_every == 0:
                     log_eval(u, jax.device_get(evaluate(ts.params, eval_keys)))
                 if u % cfg.checkpoint_every == 0 and u < cfg.updates:
                     checkpoint(ts.params, ts.opt_state, u, runner.key, runner if cfg.exact_resume else None)
+                stats["paused"] += time.perf_counter() - t_pause
                 bar.update(1)
             params, opt_state, final_runner, final_key = ts.params, ts.opt_state, (runner if cfg.exact_resume else None), runner.key
         else:
