@@ -21,16 +21,19 @@ Pipeline (``prepare_log`` -> ``fit`` -> ``save_params``):
    probabilities (a free cell crossed by a few beams still reads p = 0.3, which would stop a soft
    beam within a few metres of free space).
 3. **Loss.** Over the valid returns of the fit scans (``range_min <= z <= range_max`` of the
-   model; no returns and invalid readings are skipped), the robust Gaussian negative
-   log-likelihood ``mean(huber((z - E[z]) / sigma)) + log sigma``, with ``E[z]`` the soft laser's
-   expected reading and ``sigma`` the fitted noise. Huber (quadratic within ``huber_delta``
-   sigmas, linear beyond) keeps people walking by and map errors from dominating.
+   model; no returns and invalid readings are skipped), the negative log-likelihood of a robust
+   beam model: a Gaussian around the soft laser's expected reading ``E[z]`` with the fitted noise
+   ``sigma``, mixed with a uniform density of outliers over ``[0, range_max]`` (people walking
+   by, glass, map errors) of fitted weight ``eps``: ``-mean log((1 - eps) N(z; E[z], sigma) +
+   eps / range_max)``. Unlike a Huber loss with a free scale, whose scale the outliers inflate,
+   the mixture keeps ``sigma`` the spread of the inliers.
 4. **Optimiser.** optax Adam with a cosine-decayed learning rate, full batch; parameters are
    ``range_bias_m``, ``log(range_scale)``, ``angle_offset_rad``, ``mount_x_m``, ``mount_y_m``,
-   ``log(noise)`` (logs keep scale and noise positive); ``fields`` picks which are fitted.
+   ``log(noise)`` (logs keep scale and noise positive) and ``logit(eps)``; ``fields`` picks which
+   sensor parameters are fitted (``eps`` always is).
 
-Reading the result: the fitted noise is the spread of all residuals (sensor noise plus map and
-pose errors), an upper bound of the sensor's own. A map built from the same laser bakes that
+Reading the result: the fitted noise is the spread of the inlier residuals (sensor noise plus map
+and pose errors), an upper bound of the sensor's own. A map built from the same laser bakes that
 laser's systematic errors into the walls, so a real-log fit finds the errors that are *not*
 consistent across viewpoints (a range scale, an angular offset, a mounting offset), plus the
 model-map mismatch of the discretisation: a wall's surface lies anywhere in its occupied cell
@@ -238,11 +241,6 @@ def expected_readings(sigma, poses, params: SensorParams, sensor: SensorConfig, 
     return jax.vmap(lambda p: soft_scan_from_extinction(sigma, p, params, sensor, resolution).expected_m)(poses)
 
 
-def _huber(x, delta):
-    a = jnp.abs(x)
-    return jnp.where(a <= delta, 0.5 * x * x, delta * (a - 0.5 * delta))
-
-
 def _to_raw(params: SensorParams) -> dict:
     return {
         "range_bias_m": params.range_bias_m,
@@ -276,13 +274,19 @@ _RAW_OF = {
 
 
 def scan_loss(params: SensorParams, sigma, poses, ranges, sensor: SensorConfig, resolution: float,
-              huber_delta: float = 2.0) -> jax.Array:
-    """float[]: the robust negative log-likelihood per valid return (see the module docstring)."""
+              outlier_logit: jax.Array = jnp.float32(-2.0)) -> jax.Array:
+    """float[]: the robust beam model's negative log-likelihood per valid return (module docstring).
+
+    ``outlier_logit`` is ``logit(eps)``, the outliers' share (default: 12 %).
+    """
     expected = expected_readings(sigma, poses, params, sensor, resolution)
     valid = valid_returns(ranges, sensor)
     z = jnp.where(valid, ranges, 0.0)
     noise = params.noise_std_m
-    per_beam = _huber((z - expected) / noise, huber_delta) + jnp.log(noise)
+    log_gauss = -0.5 * ((z - expected) / noise) ** 2 - jnp.log(noise) - 0.5 * math.log(2.0 * math.pi)
+    log_uniform = -math.log(sensor.range_max_m)
+    log_eps, log_keep = jax.nn.log_sigmoid(outlier_logit), jax.nn.log_sigmoid(-outlier_logit)
+    per_beam = -jnp.logaddexp(log_keep + log_gauss, log_eps + log_uniform)
     return jnp.sum(jnp.where(valid, per_beam, 0.0)) / jnp.maximum(jnp.sum(valid), 1)
 
 
@@ -294,6 +298,7 @@ class FitResult:
     initial: SensorParams  # where the fit started
     loss: np.ndarray  # float64[steps]: the loss at every step
     fields: tuple[str, ...]  # the fitted parameters' names
+    outlier_share: float = float("nan")  # the fitted eps of the beam model
 
 
 def fit(
@@ -306,7 +311,6 @@ def fit(
     fields: Sequence[str] = FIT_FIELDS,
     steps: int = 200,
     learning_rate: float = 3e-3,
-    huber_delta: float = 2.0,
     initial_noise_m: float = 0.05,
     progress: Callable[[int, float], None] | None = None,
 ) -> FitResult:
@@ -320,7 +324,6 @@ def fit(
             the initial residuals when it is fitted or 0; ``initial_noise_m`` if there are none).
         fields: the parameters to fit (the others stay at ``init``); names of ``FIT_FIELDS``.
         steps, learning_rate: Adam steps; the rate decays by a cosine to 1 % of itself.
-        huber_delta: the loss's quadratic zone, in noise standard deviations.
         progress: called as ``progress(step, loss)`` after every step (e.g. a tqdm update).
 
     Raises:
@@ -336,8 +339,8 @@ def fit(
     unknown = set(fields) - set(FIT_FIELDS)
     if unknown:
         raise ValueError(f"unknown parameters to fit: {sorted(unknown)} (choose from {list(FIT_FIELDS)})")
-    if steps < 1 or not learning_rate > 0 or not huber_delta > 0:
-        raise ValueError("need steps >= 1, learning_rate > 0 and huber_delta > 0")
+    if steps < 1 or not learning_rate > 0:
+        raise ValueError("need steps >= 1 and learning_rate > 0")
     if not np.any(np.asarray(valid_returns(scans.ranges, sensor))):
         raise ValueError("no valid returns to fit (all readings are no returns, invalid or beyond range_max)")
     if np.shape(scans.ranges)[-1] != sensor.num_beams:
@@ -355,13 +358,14 @@ def fit(
     poses = jnp.asarray(scans.poses, jnp.float32)
     ranges = jnp.asarray(scans.ranges, jnp.float32)
     mask = {raw: jnp.float32(name in fields) for name, raw in _RAW_OF.items()}
-    raw0 = _to_raw(init)
+    mask["outlier_logit"] = jnp.float32(1.0)
+    raw0 = {**_to_raw(init), "outlier_logit": jnp.float32(-2.0)}
 
     schedule = optax.cosine_decay_schedule(learning_rate, steps, alpha=0.01)
     optimiser = optax.adam(schedule)
 
     def loss_fn(raw):
-        return scan_loss(_from_raw(raw), sigma, poses, ranges, sensor, float(resolution), huber_delta)
+        return scan_loss(_from_raw(raw), sigma, poses, ranges, sensor, float(resolution), raw["outlier_logit"])
 
     @jax.jit
     def step(raw, state):
@@ -377,7 +381,8 @@ def fit(
         losses.append(float(value))
         if progress is not None:
             progress(i, losses[-1])
-    return FitResult(params=_from_raw(raw), initial=init, loss=np.asarray(losses), fields=tuple(fields))
+    return FitResult(params=_from_raw(raw), initial=init, loss=np.asarray(losses), fields=tuple(fields),
+                     outlier_share=float(jax.nn.sigmoid(raw["outlier_logit"])))
 
 
 def residuals(prob, scans: ScanSet, params: SensorParams, sensor: SensorConfig, resolution: float,
