@@ -182,8 +182,9 @@ def _merge(beliefs: jax.Array, marks: jax.Array, r0: jax.Array, c0: jax.Array, i
     """
     size = (1,) + marks.shape[1:]
 
-    def body(j, carry):
-        beliefs, gains = carry
+    # Loops carry only values derived from the inputs and emit the rest, so that they also trace
+    # inside ``shard_map`` (a constant-initialised carry would not match its device-varying update).
+    def body(beliefs, j):
         b = ids[j]
         old = jax.lax.dynamic_slice(beliefs, (b, r0[j], c0[j]), size)[0]
         # Read the old window into its own buffer first: if XLA fused this read into both the gain
@@ -191,9 +192,9 @@ def _merge(beliefs: jax.Array, marks: jax.Array, r0: jax.Array, c0: jax.Array, i
         old = materialise(old, r0[j])
         new = jnp.maximum(old, marks[j])
         gain = _count((old == UNKNOWN) & (marks[j] != UNKNOWN))
-        return jax.lax.dynamic_update_slice(beliefs, new[None], (b, r0[j], c0[j])), gains.at[j].set(gain)
+        return jax.lax.dynamic_update_slice(beliefs, new[None], (b, r0[j], c0[j])), gain
 
-    return jax.lax.fori_loop(0, marks.shape[0], body, (beliefs, jnp.zeros((marks.shape[0],), jnp.int32)))
+    return jax.lax.scan(body, beliefs, jnp.arange(marks.shape[0], dtype=jnp.int32))
 
 
 def _scan_integrate_chunk(occupied, beliefs, poses, ranges, keys, ids, sensor: SensorConfig, resolution: float):
@@ -225,24 +226,18 @@ def _run_batch(occupied, beliefs, poses, ranges, keys, sensor: SensorConfig, res
     total = poses.shape[0]
     chunk = min(CHUNK, total)
     n_chunks = -(-total // chunk)
-    n = sensor.num_beams
-    if ranges is None:
-        ranges = jnp.zeros((total, n), jnp.float32)
 
-    def body(i, carry):
-        beliefs, gains, out_ranges = carry
-        slots = i * chunk + jnp.arange(chunk, dtype=jnp.int32)
-        ids = jnp.minimum(slots, total - 1)
+    def body(beliefs, i):
+        ids = jnp.minimum(i * chunk + jnp.arange(chunk, dtype=jnp.int32), total - 1)
         pick = lambda a: None if a is None else jnp.take(a, ids, axis=0)  # noqa: E731
-        beliefs, g, r = _scan_integrate_chunk(
+        beliefs, gains, out = _scan_integrate_chunk(
             occupied, beliefs, pick(poses), pick(ranges), pick(keys), ids, sensor, resolution
         )
-        keep = slots < total
-        drop = jnp.where(keep, slots, total)  # out of bounds: dropped
-        return beliefs, gains.at[drop].set(g, mode="drop"), out_ranges.at[drop].set(r, mode="drop")
+        return beliefs, (gains, out)
 
-    init = (beliefs, jnp.zeros((total,), jnp.int32), ranges)
-    return jax.lax.fori_loop(0, n_chunks, body, init)
+    beliefs, (gains, out) = jax.lax.scan(body, beliefs, jnp.arange(n_chunks, dtype=jnp.int32))
+    flat = lambda a: a.reshape((n_chunks * chunk,) + a.shape[2:])[:total]  # noqa: E731
+    return beliefs, flat(gains), flat(out)
 
 
 def _broadcast(args, in_batched, axis_size):
