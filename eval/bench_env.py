@@ -1,0 +1,756 @@
+"""Benchmark of full decisions per second: choose, drive, scan, update the belief, re-plan.
+
+One decision is what ``ExplorationEnv.step`` does after the nearest-frontier baseline chose a
+candidate: extract the path to it, drive along it scanning every ``scan_spacing_m`` of travel and
+on arrival (exact ray cast + belief update per scan), then the passable grid, the distance field,
+the frontier mask, the clustered candidates with their gains and distances, coverage and
+termination for the next decision. The default setting is the paper's (``EnvConfig.paper()``: a
+40 x 40 m world at 0.1 m, 400 x 400 cells, 171-beam decimated URG-04LX, a scan every 0.5 m).
+
+What is timed, per batch size ``B`` (``--batches``, default 1 4 16 64 256):
+
+* ``jax.jit(jax.vmap(lambda s: env.step(s, baselines.nearest(s))))``, compiled ahead of time
+  (``lower().compile()``, its time reported apart), every call ended by ``block_until_ready``.
+* States come from real resets: ``B`` worlds from ``jaxplore.worlds.generate_batch`` (generated
+  once for the largest batch and sliced; a vmapped ``generate`` is much slower) passed to
+  ``env.reset(key, world)`` under ``vmap``.
+* A repeat is a trajectory of ``--steps`` consecutive decisions from those reset states; every
+  repeat replays the same trajectory (same worlds, same keys, so the same work), and the figure is
+  the median over ``--repeats`` of ``active decisions / wall time``. Only decisions of environments
+  whose episode had not ended count (an ended environment still costs compute inside the batch but
+  is not a decision). CPU time of this process is recorded too: on a shared machine the wall time
+  grows with other people's load, the CPU time much less.
+
+Next to it, a plain numpy/scipy/scikit-learn implementation of the same decision for a single
+environment, written here (``NumpyExplorer``): a numpy ray march for every scan along the path,
+a numpy belief update, a ``scipy.ndimage`` frontier mask and inflation, ``scipy.sparse.csgraph
+.dijkstra`` on the 8-connected no-corner-cutting graph (rebuilt each decision, as the belief
+changed) with its predecessors for the path, scikit-learn ``KMeans`` seeded the same way as
+``jaxplore.frontiers`` (one seed per boundary, plus k-means++ restarts), and numpy disc counts for
+the information gain. It runs in the same process on the same worlds (the first ``--numpy-worlds``
+of the batch), timed per decision with each stage timed separately, and the ratio JAX / numpy is
+reported at batch 1 and at the best batch.
+
+``--profile`` (default on) times the parts of a JAX decision on its own, jitted and vmapped the
+same way, on states halfway along the trajectory: path extraction (passable grid + descent), the
+drive (every scan and belief update along the path), the passable grid + distance field, the
+frontier mask, ``find_candidates``, and the rest (the whole step minus the parts).
+
+``--sizes 20 40 60 80`` adds the growth of a decision's cost with the world size, at batch 1 and
+at the best batch of the main table (capped by ``--sizes-max-batch``), with the numpy version on
+one world of each size.
+
+The 2 cores of the development machine are shared by a whole team: the load average
+(``os.getloadavg()``) before and after is recorded in the JSON next to the figures. Prints a table
+and writes JSON (default ``results/bench_env.json``).
+
+    python eval/bench_env.py [--batches 1 4 16 64 256] [--resolution 0.1] [--size 40]
+                             [--sizes 20 40 60 80] [--steps 8] [--repeats 3] [--quick]
+                             [--out results/bench_env.json] [--one-thread]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+if "--one-thread" in sys.argv:
+    os.environ["XLA_FLAGS"] = (
+        os.environ.get("XLA_FLAGS", "") + " --xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
+    ).strip()
+    os.environ.setdefault("OMP_NUM_THREADS", "1")  # scikit-learn's KMeans
+    try:
+        os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
+    except (AttributeError, OSError):
+        pass
+
+import numpy as np  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+if str(REPO) not in sys.path:
+    sys.path.insert(0, str(REPO))
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+from scipy import ndimage  # noqa: E402
+from scipy.sparse import csr_matrix  # noqa: E402
+from scipy.sparse.csgraph import dijkstra  # noqa: E402
+from threadpoolctl import threadpool_limits  # noqa: E402
+
+from jaxplore import baselines, frontiers, grid, planning, worlds  # noqa: E402
+from jaxplore.config import EnvConfig, FrontierConfig, SensorConfig  # noqa: E402
+from jaxplore.env import ExplorationEnv  # noqa: E402
+
+SQRT2 = math.sqrt(2.0)
+UNKNOWN, FREE, OCCUPIED = grid.UNKNOWN, grid.FREE, grid.OCCUPIED
+
+
+# ================================================================================ numpy version
+def disc_structure(radius_cells: float) -> np.ndarray:
+    """bool[2r+1, 2r+1]: cells whose centres lie within ``radius_cells`` of the middle one."""
+    r = int(np.floor(radius_cells))
+    d = np.arange(-r, r + 1)
+    return d[:, None] ** 2 + d[None, :] ** 2 <= radius_cells**2 + 1e-9
+
+
+def grid_graph(passable: np.ndarray) -> csr_matrix:
+    """The 8-connected grid graph over passable cells (1 straight, sqrt 2 diagonal, no corner cutting)."""
+    h, w = passable.shape
+    index = np.arange(h * w).reshape(h, w)
+    rows, cols, weights = [], [], []
+    for dr, dc in ((0, 1), (1, 0), (1, 1), (1, -1)):
+        r0, r1 = max(0, -dr), h - max(0, dr)
+        c0, c1 = max(0, -dc), w - max(0, dc)
+        ok = passable[r0:r1, c0:c1] & passable[r0 + dr : r1 + dr, c0 + dc : c1 + dc]
+        if dr and dc:
+            ok &= passable[r0 + dr : r1 + dr, c0:c1] & passable[r0:r1, c0 + dc : c1 + dc]
+        i = index[r0:r1, c0:c1][ok]
+        j = index[r0 + dr : r1 + dr, c0 + dc : c1 + dc][ok]
+        rows += [i, j]
+        cols += [j, i]
+        weights += [np.full(i.size, SQRT2 if dr and dc else 1.0)] * 2
+    return csr_matrix((np.concatenate(weights), (np.concatenate(rows), np.concatenate(cols))), shape=(h * w, h * w))
+
+
+class NumpyExplorer:
+    """One environment, the same decision as ``ExplorationEnv.step`` in plain numpy/scipy/sklearn.
+
+    Not bit-identical to the JAX environment (a ray march instead of the exact traversal, scikit-
+    learn's k-means instead of the JAX one), but the same algorithm doing the same work: the same
+    scans along the same kind of path, the same belief rule, frontier rule, graph, candidate
+    method (boundary-seeded k-means with k-means++ restarts on a 256-point prefix, refined on all
+    points) and gain disc. ``timings`` accumulates seconds per stage.
+    """
+
+    STAGES = ("choose+path", "drive (scans)", "passable+field", "frontier mask", "candidates", "rest")
+
+    def __init__(self, cfg: EnvConfig, occupied: np.ndarray, start: np.ndarray, explorable: np.ndarray, seed: int = 0):
+        self.cfg = cfg
+        self.res = cfg.resolution_m
+        self.occupied = np.asarray(occupied, bool)
+        self.explorable = np.asarray(explorable, bool)
+        self.n_explorable = max(int(self.explorable.sum()), 1)
+        self.rng = np.random.default_rng(seed)
+        sensor = cfg.sensor
+        self.beam_angles = sensor.beam_angles().astype(np.float64)
+        self.range_max = sensor.range_max_m
+        step = sensor.step_fraction * self.res
+        self.march = np.arange(1, int(np.ceil(self.range_max / step)) + 1) * step  # metres along a beam
+        self.window = int(np.ceil(self.range_max / self.res)) + 1
+        inflation = cfg.planning.inflation_m
+        self.inflation_cells = (cfg.robot_radius_m if inflation is None else inflation) / self.res
+        self.inflate = disc_structure(self.inflation_cells)
+        self.body = disc_structure(cfg.robot_radius_m / self.res)
+        self.visit_disc = disc_structure(cfg.visited_radius_m / self.res)
+        fc = cfg.frontier
+        radius_m = fc.gain_radius_m if fc.gain_radius_m is not None else sensor.range_max_m
+        self.gain_disc = disc_structure(radius_m / self.res).astype(np.int32)
+        self.max_path = int(math.ceil(cfg.max_scans_per_step * cfg.scan_spacing_m / self.res)) + 2
+        self.timings = dict.fromkeys(self.STAGES, 0.0)
+        self.scans = 0
+
+        h, w = self.occupied.shape
+        self.pose = np.asarray(start, np.float64).copy()
+        self.belief = np.full((h, w), UNKNOWN, np.int8)
+        rc = self.cell(self.pose[:2])
+        body = self.stamp(rc, self.body)
+        self.belief[body & ~self.occupied] = FREE
+        self.scan_and_integrate(self.pose)
+        self.visited = self.stamp(rc, self.visit_disc)
+        self.step_count, self.travelled, self.total_gain = 0, 0.0, 0.0
+        self.observe()
+
+    # ------------------------------------------------------------------------------- helpers
+    def cell(self, xy) -> tuple[int, int]:
+        return int(np.floor(xy[1] / self.res)), int(np.floor(xy[0] / self.res))
+
+    def stamp(self, rc, structure: np.ndarray) -> np.ndarray:
+        """bool[H, W]: ``structure`` centred on cell ``rc``, clipped to the grid."""
+        h, w = self.occupied.shape
+        out = np.zeros((h, w), bool)
+        r = structure.shape[0] // 2
+        r0, r1, c0, c1 = rc[0] - r, rc[0] + r + 1, rc[1] - r, rc[1] + r + 1
+        out[max(r0, 0) : min(r1, h), max(c0, 0) : min(c1, w)] = structure[
+            max(0, -r0) : structure.shape[0] - max(0, r1 - h), max(0, -c0) : structure.shape[1] - max(0, c1 - w)
+        ]
+        return out
+
+    # ------------------------------------------------------------------------ scan + update
+    def scan_and_integrate(self, pose) -> int:
+        """Ray-march every beam from ``pose`` and write free / occupied cells; returns the gain."""
+        self.scans += 1
+        h, w = self.occupied.shape
+        angles = pose[2] + self.beam_angles
+        dx, dy = np.cos(angles)[:, None], np.sin(angles)[:, None]
+        col = np.floor((pose[0] + dx * self.march) / self.res).astype(np.int64)  # [beams, samples]
+        row = np.floor((pose[1] + dy * self.march) / self.res).astype(np.int64)
+        inside = (row >= 0) & (row < h) & (col >= 0) & (col < w)
+        hit = np.zeros(row.shape, bool)
+        hit[inside] = self.occupied[row[inside], col[inside]]
+        any_hit = hit.any(axis=1)
+        first = np.where(any_hit, hit.argmax(axis=1), row.shape[1])
+        before = (np.arange(row.shape[1])[None, :] < first[:, None]) & inside
+
+        rc = self.cell(pose)
+        r0, c0 = max(rc[0] - self.window, 0), max(rc[1] - self.window, 0)
+        r1, c1 = min(rc[0] + self.window + 1, h), min(rc[1] + self.window + 1, w)
+        old = self.belief[r0:r1, c0:c1].copy()
+        free_r, free_c = row[before], col[before]
+        self.belief[free_r, free_c] = np.maximum(self.belief[free_r, free_c], FREE)
+        if 0 <= rc[0] < h and 0 <= rc[1] < w:
+            self.belief[rc] = max(self.belief[rc], FREE)
+        beams = np.flatnonzero(any_hit)
+        self.belief[row[beams, first[beams]], col[beams, first[beams]]] = OCCUPIED
+        return int(np.count_nonzero((old == UNKNOWN) & (self.belief[r0:r1, c0:c1] != UNKNOWN)))
+
+    # ----------------------------------------------------------------------------- planning
+    def passable(self) -> np.ndarray:
+        blocked = ndimage.binary_dilation(self.belief == OCCUPIED, structure=self.inflate)
+        p = (self.belief == FREE) & ~blocked
+        rc = self.cell(self.pose)
+        p[rc] |= self.belief[rc] == FREE
+        return p
+
+    def observe(self) -> None:
+        """Field, frontiers, candidates, coverage and done for the current belief and pose."""
+        t0 = time.perf_counter()
+        h, w = self.belief.shape
+        rc = self.cell(self.pose)
+        p = self.passable()
+        if p[rc]:
+            dist, pred = dijkstra(grid_graph(p), directed=False, indices=rc[0] * w + rc[1], return_predecessors=True)
+        else:
+            dist, pred = np.full(h * w, np.inf), np.full(h * w, -9999)
+        self.field, self.pred = dist.reshape(h, w), pred
+        t1 = time.perf_counter()
+        unknown = self.belief == UNKNOWN
+        frontier = ndimage.binary_dilation(unknown, structure=np.ones((3, 3), bool)) & (self.belief == FREE)
+        frontier &= ~self.visited
+        reach = frontier & np.isfinite(self.field)
+        self.frontier_left = bool(reach.any())
+        t2 = time.perf_counter()
+        self.candidates = self.find_candidates(reach, unknown)
+        t3 = time.perf_counter()
+        known = self.belief != UNKNOWN
+        self.coverage = float(np.count_nonzero(known & self.explorable)) / self.n_explorable
+        self.done = (not self.frontier_left) or self.coverage >= self.cfg.coverage_done or self.step_count >= self.cfg.i_max
+        t4 = time.perf_counter()
+        self.timings["passable+field"] += t1 - t0
+        self.timings["frontier mask"] += t2 - t1
+        self.timings["candidates"] += t3 - t2
+        self.timings["rest"] += t4 - t3
+
+    def find_candidates(self, reach: np.ndarray, unknown: np.ndarray) -> dict:
+        """Boundary-seeded k-means over reachable frontier cells (as ``jaxplore.frontiers``)."""
+        from sklearn.cluster import KMeans
+
+        fc: FrontierConfig = self.cfg.frontier
+        empty = {"rc": np.zeros((0, 2), int), "gain": np.zeros(0), "distance": np.zeros(0)}
+        points = np.argwhere(reach)
+        n_frontier = len(points)
+        if n_frontier == 0:
+            return empty
+        points = points[self.rng.permutation(n_frontier)[: fc.max_frontier_points]]
+        scale = n_frontier / len(points)
+        block = fc.link_cells
+        labels, n_labels = ndimage.label(_coarse(reach, block), structure=np.ones((3, 3), bool))
+        point_label = labels[points[:, 0] // block, points[:, 1] // block]
+        counts = np.bincount(point_label, minlength=n_labels + 1)
+        keep_label = counts * scale >= fc.min_cluster_cells
+        keep_label[0] = False
+        points = points[keep_label[point_label]]
+        point_label = point_label[keep_label[point_label]]
+        kept = np.flatnonzero(keep_label)
+        if len(kept) == 0:
+            return empty
+        top = kept[np.argsort(-counts[kept], kind="stable")][: fc.k_max]
+        k = len(top)
+        seeds = np.stack([points[point_label == lab].mean(axis=0) for lab in top])
+        fpoints = points.astype(np.float64)
+        sub = fpoints[:256]
+        start = seeds
+        if fc.kmeans_inits > 1 and len(sub) >= k:
+            seeded = KMeans(k, init=seeds, n_init=1, max_iter=fc.kmeans_iters).fit(sub)
+            restart = KMeans(k, init="k-means++", n_init=fc.kmeans_inits - 1, max_iter=fc.kmeans_iters,
+                             random_state=int(self.rng.integers(2**31))).fit(sub)
+            start = (restart if restart.inertia_ < seeded.inertia_ else seeded).cluster_centers_
+        km = KMeans(k, init=start, n_init=1, max_iter=fc.kmeans_iters).fit(fpoints)
+        assign, centres = km.labels_, km.cluster_centers_
+        rc, sizes = [], []
+        for j in range(k):
+            members = points[assign == j]
+            if len(members):
+                rc.append(members[np.argmin(np.sum((members - centres[j]) ** 2, axis=1))])
+                sizes.append(len(members))
+        rc = np.asarray(rc)[np.argsort(-np.asarray(sizes), kind="stable")]
+        r = self.gain_disc.shape[0] // 2
+        padded = np.pad(unknown.astype(np.int32), r)
+        gain = np.array([np.sum(padded[a : a + 2 * r + 1, b : b + 2 * r + 1] * self.gain_disc) for a, b in rc], float)
+        distance = self.field[rc[:, 0], rc[:, 1]] * self.res
+        return {"rc": rc, "gain": gain, "distance": distance}
+
+    # -------------------------------------------------------------------------------- step
+    def path_to(self, goal) -> np.ndarray:
+        """int[L, 2] cells from the robot to ``goal`` (its first ``max_path`` cells), by predecessors."""
+        h, w = self.belief.shape
+        node, nodes = goal[0] * w + goal[1], []
+        while node >= 0:
+            nodes.append(node)
+            node = self.pred[node]
+        nodes = np.asarray(nodes[::-1][: self.max_path])
+        return np.stack([nodes // w, nodes % w], axis=-1)
+
+    def step(self) -> dict:
+        """One decision with the nearest-frontier rule; returns its distance (m), gain and scans."""
+        cfg = self.cfg
+        t0 = time.perf_counter()
+        cand = self.candidates
+        if self.done or len(cand["rc"]) == 0:
+            return {"active": False, "distance": 0.0, "gain": 0.0, "scans": 0}
+        goal = cand["rc"][int(np.argmin(cand["distance"]))]
+        path = self.path_to(goal)
+        centres = np.stack([(path[:, 1] + 0.5) * self.res, (path[:, 0] + 0.5) * self.res], axis=-1)
+        centres[0] = self.pose[:2]
+        arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(centres, axis=0), axis=-1))])
+        drive = min(arc[-1], cfg.max_scans_per_step * cfg.scan_spacing_m)
+        n_scans = int(np.ceil(drive / cfg.scan_spacing_m - 1e-6))
+        t1 = time.perf_counter()
+        gain, yaw = 0, self.pose[2]
+        for k in range(n_scans):
+            s = min((k + 1) * cfg.scan_spacing_m, drive)
+            i = int(np.clip(np.searchsorted(arc, s, side="left") - 1, 0, len(arc) - 2))
+            seg = max(arc[i + 1] - arc[i], 1e-9)
+            t = np.clip((s - arc[i]) / seg, 0.0, 1.0)
+            delta = centres[i + 1] - centres[i]
+            if np.linalg.norm(delta) > 1e-9:
+                yaw = math.atan2(delta[1], delta[0])
+            self.pose = np.array([*(centres[i] + t * delta), yaw])
+            gain += self.scan_and_integrate(self.pose)
+        t2 = time.perf_counter()
+        self.visited |= self.stamp(self.cell(self.pose), self.visit_disc)
+        self.step_count += 1
+        self.travelled += drive
+        self.total_gain += gain
+        self.timings["choose+path"] += t1 - t0
+        self.timings["drive (scans)"] += t2 - t1
+        self.timings["rest"] += time.perf_counter() - t2
+        self.observe()
+        return {"active": True, "distance": float(drive), "gain": float(gain), "scans": n_scans}
+
+
+def _coarse(mask: np.ndarray, block: int) -> np.ndarray:
+    """bool[ceil(H / block), ceil(W / block)]: whether any cell of each block is set."""
+    h, w = mask.shape
+    padded = np.pad(mask, ((0, -h % block), (0, -w % block)))
+    return padded.reshape(padded.shape[0] // block, block, padded.shape[1] // block, block).any(axis=(1, 3))
+
+
+# ==================================================================================== JAX side
+def step_fn(env: ExplorationEnv):
+    """The benchmarked decision: nearest frontier, then ``env.step``, vmapped and jitted."""
+    return jax.jit(jax.vmap(lambda s: env.step(s, baselines.nearest(s))))
+
+
+def compiled(fn, *args):
+    """(compiled ``fn`` for these argument shapes, compile seconds)."""
+    t0 = time.perf_counter()
+    c = fn.lower(*args).compile()
+    return c, time.perf_counter() - t0
+
+
+def take(tree, n: int):
+    return jax.tree.map(lambda x: x[:n], tree)
+
+
+def timed(fn, *args, repeats: int):
+    """(output, median wall s, median CPU s) over ``repeats`` calls after one untimed warm-up call,
+    each ended by ``block_until_ready``."""
+    out = jax.block_until_ready(fn(*args))
+    wall, cpu = [], []
+    for _ in range(repeats):
+        t0, c0 = time.perf_counter(), time.process_time()
+        out = jax.block_until_ready(fn(*args))
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+    return out, float(np.median(wall)), float(np.median(cpu))
+
+
+def scans_of(distance: np.ndarray, cfg: EnvConfig) -> np.ndarray:
+    """int[...]: scans a drive of ``distance`` metres takes (as ``ExplorationEnv._drive``)."""
+    return np.ceil(np.asarray(distance) / cfg.scan_spacing_m - 1e-6).astype(int).clip(0)
+
+
+def run_trajectories(step, states, cfg: EnvConfig, steps: int, repeats: int) -> dict:
+    """Replay ``steps`` decisions from ``states`` ``repeats`` times; rates from active decisions.
+
+    Returns the per-repeat rates, their median, the states halfway along (for the profile), and
+    what the decisions did (mean distance, gain, scans; the scans the batch executed: under
+    ``vmap`` the drive loop runs as many scans as the longest drive of the batch, for everyone).
+    """
+    rates, cpu_rates, walls, cpus = [], [], [], []
+    middle, work = states, None
+    for rep in range(repeats):
+        s, active_total, wall, cpu = states, 0, 0.0, 0.0
+        dist, gain, scans, executed = [], [], [], 0
+        for t in range(steps):
+            if rep == 0 and t == steps // 2:
+                middle = s
+            t0, c0 = time.perf_counter(), time.process_time()
+            s_next, info = jax.block_until_ready(step(s))
+            wall += time.perf_counter() - t0
+            cpu += time.process_time() - c0
+            active = np.asarray(s_next.step_count - s.step_count) > 0
+            active_total += int(active.sum())
+            if rep == 0:
+                d = np.asarray(info.distance)
+                n = scans_of(d, cfg)
+                dist += d[active].tolist()
+                gain += np.asarray(info.gain)[active].tolist()
+                scans += n[active].tolist()
+                executed += int(n.max(initial=0)) * len(n)
+            s = s_next
+        rates.append(active_total / wall if wall > 0 else 0.0)
+        cpu_rates.append(active_total / cpu if cpu > 0 else 0.0)
+        walls.append(wall)
+        cpus.append(cpu)
+        if rep == 0:
+            work = {
+                "active_decisions": active_total,
+                "decisions_slots": steps * int(np.shape(states.done)[0]),
+                "mean_distance_m": float(np.mean(dist)) if dist else 0.0,
+                "mean_gain_cells": float(np.mean(gain)) if gain else 0.0,
+                "mean_scans": float(np.mean(scans)) if scans else 0.0,
+                "scans_needed": int(np.sum(scans)),
+                "scans_executed": executed,
+            }
+    return {
+        "decisions_per_s": float(np.median(rates)),
+        "decisions_per_cpu_s": float(np.median(cpu_rates)),
+        "rates": rates,
+        "wall_s": walls,
+        "cpu_s": cpus,
+        **work,
+        "middle": middle,
+    }
+
+
+def component_fns(env: ExplorationEnv):
+    """The parts of a decision, each ``jit(vmap(...))`` over a batch of states (module docstring)."""
+    cfg = env.cfg
+    res = cfg.resolution_m
+
+    def path(s):
+        chosen = baselines.nearest(s)
+        return planning.extract_path(s.field, env._passable(s.belief, s.pose), s.candidates.rc[chosen], env.max_path_cells)
+
+    def drive(s, path_rc, n_path):
+        active = ~s.done
+        return env._drive(s, path_rc, n_path, active, s.key)[:2]
+
+    def field(belief, pose):
+        rc = grid.world_to_cell(pose[:2], res)
+        return planning.distance_field(env._passable(belief, pose), rc, max_sweeps=cfg.planning.max_sweeps)
+
+    def mask(belief, visited, fld):
+        f = frontiers.frontier_mask(belief) & ~visited
+        return f, jnp.any(f & jnp.isfinite(fld))
+
+    def candidates(belief, f, fld, key):
+        return frontiers.find_candidates(belief, f, fld, key, cfg.frontier, res, cfg.sensor.range_max_m)
+
+    return {name: jax.jit(jax.vmap(fn)) for name, fn in
+            (("path", path), ("drive", drive), ("field", field), ("frontier_mask", mask), ("candidates", candidates))}
+
+
+def profile(env: ExplorationEnv, step, states, repeats: int) -> dict:
+    """Median wall and CPU ms per decision of each part, on ``states`` (compile times apart)."""
+    fns = component_fns(env)
+    b = int(np.shape(states.done)[0])
+    out, comp = {}, {}
+
+    def run(name, *args):
+        c, comp[name] = compiled(fns[name], *args)
+        res, wall, cpu = timed(c, *args, repeats=repeats)
+        out[name] = {"wall_ms": wall / b * 1e3, "cpu_ms": cpu / b * 1e3}
+        return res
+
+    path_rc, n_path = run("path", states)
+    belief, pose = run("drive", states, path_rc, n_path)
+    fld = run("field", belief, pose)
+    f, _ = run("frontier_mask", belief, states.visited, fld)
+    run("candidates", belief, f, fld, jax.vmap(lambda k: jax.random.split(k)[0])(states.key))
+    _, wall, cpu = timed(step, states, repeats=repeats)
+    total = {"wall_ms": wall / b * 1e3, "cpu_ms": cpu / b * 1e3}
+    parts = sum(v["cpu_ms"] for v in out.values())
+    out["rest"] = {"wall_ms": max(total["wall_ms"] - sum(v["wall_ms"] for v in out.values()), 0.0),
+                   "cpu_ms": max(total["cpu_ms"] - parts, 0.0)}
+    out["step"] = total
+    return {"batch": b, "parts": out, "compile_s": comp}
+
+
+def run_numpy(cfg: EnvConfig, world, n_worlds: int, steps: int, seed: int) -> dict:
+    """The numpy explorer on the first ``n_worlds`` worlds, ``steps`` decisions each."""
+    occupied, start, explorable = (np.asarray(x) for x in (world.occupied, world.start, world.explorable))
+    times, cpu_total, wall_total = [], 0.0, 0.0
+    timings = dict.fromkeys(NumpyExplorer.STAGES, 0.0)
+    dist, gain, scans, reset_s = [], [], [], []
+    for i in range(min(n_worlds, occupied.shape[0])):
+        t0 = time.perf_counter()
+        ex = NumpyExplorer(cfg, occupied[i], start[i], explorable[i], seed=seed + i)
+        reset_s.append(time.perf_counter() - t0)
+        ex.timings = dict.fromkeys(NumpyExplorer.STAGES, 0.0)
+        for _ in range(steps):
+            t0, c0 = time.perf_counter(), time.process_time()
+            info = ex.step()
+            wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+            if not info["active"]:
+                continue
+            times.append(wall)
+            wall_total += wall
+            cpu_total += cpu
+            dist.append(info["distance"])
+            gain.append(info["gain"])
+            scans.append(info["scans"])
+        for k, v in ex.timings.items():
+            timings[k] += v
+    n = len(times)
+    return {
+        "decisions": n,
+        "decisions_per_s": n / wall_total if wall_total else 0.0,
+        "decisions_per_cpu_s": n / cpu_total if cpu_total else 0.0,
+        "median_ms": float(np.median(times) * 1e3) if n else 0.0,
+        "mean_distance_m": float(np.mean(dist)) if n else 0.0,
+        "mean_gain_cells": float(np.mean(gain)) if n else 0.0,
+        "mean_scans": float(np.mean(scans)) if n else 0.0,
+        "reset_s": float(np.mean(reset_s)) if reset_s else 0.0,
+        "parts_ms": {k: v / max(n, 1) * 1e3 for k, v in timings.items()},
+    }
+
+
+# ======================================================================================= driver
+def quick_config(size_m: float, resolution_m: float) -> EnvConfig:
+    """A tiny setting for smoke runs: small grid, few candidates, short drives."""
+    return EnvConfig.paper(
+        size_m=size_m, resolution_m=resolution_m, max_scans_per_step=8,
+        sensor=SensorConfig.hokuyo_urg04lx(decimation=16),
+        frontier=FrontierConfig(k_max=8, max_frontier_points=128, kmeans_inits=2),
+    )
+
+
+def bench_setting(cfg: EnvConfig, batches, args, *, numpy_worlds: int, profile_batches=()) -> dict:
+    """Every measurement of one config: worlds, resets, the batch table, profile, numpy."""
+    env = ExplorationEnv(cfg)
+    n_max = max(batches)
+    keys = jax.random.split(jax.random.key(args.seed), n_max)
+    print(f"[{cfg.size_m:g} m at {cfg.resolution_m:g} m, {cfg.grid_cells}^2 cells] generating {n_max} worlds ...", flush=True)
+    t0 = time.perf_counter()
+    world = jax.block_until_ready(worlds.generate_batch(keys, cfg))
+    gen_s = time.perf_counter() - t0
+    reset = jax.jit(jax.vmap(env.reset))
+    reset_c, reset_compile = compiled(reset, keys, world)
+    t0 = time.perf_counter()
+    states_all = jax.block_until_ready(reset_c(keys, world))
+    reset_s = time.perf_counter() - t0
+    print(f"  worlds {gen_s:.1f} s (compile included), reset compile {reset_compile:.1f} s, reset {reset_s / n_max * 1e3:.1f} ms/env", flush=True)
+
+    step = step_fn(env)
+    rows, steppers = [], {}
+    for b in batches:
+        states = take(states_all, b)
+        c, compile_s = compiled(step, states)
+        steppers[b] = (c, states)
+        traj = run_trajectories(c, states, cfg, args.steps, args.repeats)
+        steppers[b] = (c, traj.pop("middle"))
+        row = {"batch": b, "compile_s": compile_s, **traj}
+        rows.append(row)
+        print(f"  B={b:4d}  {row['decisions_per_s']:8.2f} decisions/s wall, {row['decisions_per_cpu_s']:8.2f} per CPU s "
+              f"({row['active_decisions']}/{row['decisions_slots']} active, {row['mean_scans']:.1f} scans/decision, "
+              f"{row['scans_executed']} scans run for {row['scans_needed']} needed; compile {compile_s:.1f} s)", flush=True)
+    best = max(rows, key=lambda r: r["decisions_per_s"])
+
+    profiles = []
+    for b in dict.fromkeys(best["batch"] if p == "best" else p for p in profile_batches):
+        if b not in steppers:
+            continue
+        c, middle = steppers[b]
+        print(f"  profiling the parts of a decision at B={b} ...", flush=True)
+        profiles.append(profile(env, c, middle, max(args.repeats, 3)))
+
+    np_result = None
+    if numpy_worlds > 0:
+        print(f"  numpy/scipy/sklearn version on {numpy_worlds} world(s), {args.steps} decisions each ...", flush=True)
+        # One thread, as a plain single-environment implementation runs. On a loaded machine
+        # scikit-learn's OpenMP threads spin against each other: KMeans then costs 20 to 80 times
+        # more CPU than on one thread, which would flatter the JAX side absurdly.
+        with threadpool_limits(limits=1):
+            np_result = run_numpy(cfg, world, numpy_worlds, args.steps, args.seed)
+        print(f"  numpy: {np_result['decisions_per_s']:.2f} decisions/s wall, {np_result['decisions_per_cpu_s']:.2f} per CPU s "
+              f"(median {np_result['median_ms']:.0f} ms, {np_result['mean_scans']:.1f} scans/decision)", flush=True)
+    return {
+        "config": {"size_m": cfg.size_m, "resolution_m": cfg.resolution_m, "grid": list(cfg.shape),
+                   "beams": cfg.sensor.num_beams, "scan_spacing_m": cfg.scan_spacing_m,
+                   "max_scans_per_step": cfg.max_scans_per_step, "k_max": cfg.frontier.k_max,
+                   "max_frontier_points": cfg.frontier.max_frontier_points, "kmeans_inits": cfg.frontier.kmeans_inits,
+                   "kmeans_iters": cfg.frontier.kmeans_iters, "planning_cell_m": cfg.planning.cell_m},
+        "worlds_s": gen_s, "reset_compile_s": reset_compile, "reset_ms_per_env": reset_s / n_max * 1e3,
+        "rows": rows, "best_batch": best["batch"], "profiles": profiles, "numpy": np_result,
+    }
+
+
+def ratios(setting: dict) -> dict:
+    npr = setting["numpy"]
+    if not npr or not npr["decisions_per_s"]:
+        return {}
+    by_batch = {r["batch"]: r for r in setting["rows"]}
+    best = by_batch[setting["best_batch"]]
+    out = {"best_vs_numpy_wall": best["decisions_per_s"] / npr["decisions_per_s"],
+           "best_vs_numpy_cpu": best["decisions_per_cpu_s"] / npr["decisions_per_cpu_s"]}
+    if 1 in by_batch:
+        out["batch1_vs_numpy_wall"] = by_batch[1]["decisions_per_s"] / npr["decisions_per_s"]
+        out["batch1_vs_numpy_cpu"] = by_batch[1]["decisions_per_cpu_s"] / npr["decisions_per_cpu_s"]
+    return out
+
+
+def machine_info() -> dict:
+    try:
+        affinity = len(os.sched_getaffinity(0))
+    except AttributeError:
+        affinity = None
+    import jaxlib
+
+    return {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
+            "python": platform.python_version(), "cpu_count": os.cpu_count(), "cpus_usable": affinity,
+            "jax": jax.__version__, "jaxlib": jaxlib.__version__, "backend": jax.default_backend(),
+            "device": str(jax.devices()[0]), "xla_flags": os.environ.get("XLA_FLAGS", "")}
+
+
+def print_report(result: dict) -> None:
+    main = result["main"]
+    cfg = main["config"]
+    print()
+    print(f"Decisions per second, {cfg['size_m']:g} x {cfg['size_m']:g} m at {cfg['resolution_m']:g} m "
+          f"({cfg['grid'][0]} x {cfg['grid'][1]}), {cfg['beams']} beams, a scan every {cfg['scan_spacing_m']:g} m")
+    print(f"{'version':10s} {'batch':>5s} {'dec/s':>9s} {'dec/CPU s':>10s} {'ms/dec':>8s} {'compile s':>9s} "
+          f"{'active':>9s} {'scans/dec':>9s} {'scan pad':>8s}")
+    for r in main["rows"]:
+        pad = r["scans_executed"] / max(r["scans_needed"], 1)
+        print(f"{'jax':10s} {r['batch']:5d} {r['decisions_per_s']:9.2f} {r['decisions_per_cpu_s']:10.2f} "
+              f"{1e3 / max(r['decisions_per_s'], 1e-9):8.1f} {r['compile_s']:9.1f} "
+              f"{r['active_decisions']:4d}/{r['decisions_slots']:<4d} {r['mean_scans']:9.1f} {pad:7.2f}x")
+    npr = main["numpy"]
+    if npr:
+        print(f"{'numpy':10s} {1:5d} {npr['decisions_per_s']:9.2f} {npr['decisions_per_cpu_s']:10.2f} "
+              f"{1e3 / max(npr['decisions_per_s'], 1e-9):8.1f} {0.0:9.1f} {npr['decisions']:>9d} {npr['mean_scans']:9.1f}")
+    for k, v in result["ratios"].items():
+        print(f"  {k}: {v:.2f}x")
+    print(f"  best batch {main['best_batch']}; targets (issue 3): 500 decisions/s at the best batch, 20x numpy")
+
+    for prof in main["profiles"]:
+        print(f"\nParts of a decision at batch {prof['batch']} (ms per decision; wall / CPU)")
+        step_cpu = prof["parts"]["step"]["cpu_ms"]
+        for name, v in prof["parts"].items():
+            share = v["cpu_ms"] / step_cpu * 100 if step_cpu else 0.0
+            print(f"  {name:14s} {v['wall_ms']:9.2f} {v['cpu_ms']:9.2f}  {share:5.1f} %")
+    if npr:
+        total = sum(npr["parts_ms"].values())
+        print("\nParts of a numpy decision (ms per decision, wall)")
+        for name, v in npr["parts_ms"].items():
+            print(f"  {name:14s} {v:9.2f}  {v / total * 100 if total else 0:5.1f} %")
+
+    if result.get("sizes"):
+        print("\nCost of a decision vs world size (ms per decision, wall / CPU)")
+        print(f"{'size m':>6s} {'cells':>8s} {'B=1 wall':>9s} {'B=1 CPU':>8s} {'best B':>6s} {'wall':>8s} {'CPU':>8s} "
+              f"{'numpy wall':>10s} {'numpy CPU':>9s} {'CPU ratio':>9s}")
+        for s in result["sizes"]:
+            def ms(rate):
+                return 1e3 / rate if rate else float("nan")
+            print(f"{s['size_m']:6g} {s['cells']:8d} {ms(s['batch1']['decisions_per_s']):9.1f} {ms(s['batch1']['decisions_per_cpu_s']):8.1f} "
+                  f"{s['best']['batch']:6d} {ms(s['best']['decisions_per_s']):8.1f} {ms(s['best']['decisions_per_cpu_s']):8.1f} "
+                  f"{ms(s['numpy']['decisions_per_s']) if s['numpy'] else float('nan'):10.1f} "
+                  f"{ms(s['numpy']['decisions_per_cpu_s']) if s['numpy'] else float('nan'):9.1f} "
+                  f"{(s['best']['decisions_per_cpu_s'] / s['numpy']['decisions_per_cpu_s']) if s['numpy'] else float('nan'):8.1f}x")
+    print(f"\nload average before {result['load_before']}, after {result['load_after']} "
+          f"({result['machine']['cpu_count']} CPUs); CPU = this process's CPU time, all threads")
+
+
+def size_summary(setting: dict, best_batch: int) -> dict:
+    by_batch = {r["batch"]: r for r in setting["rows"]}
+    best = by_batch.get(best_batch) or max(setting["rows"], key=lambda r: r["decisions_per_s"])
+
+    def brief(r):
+        return {k: r[k] for k in ("batch", "decisions_per_s", "decisions_per_cpu_s", "compile_s", "active_decisions", "mean_scans")}
+
+    npr = setting["numpy"]
+    return {"size_m": setting["config"]["size_m"], "cells": setting["config"]["grid"][0] * setting["config"]["grid"][1],
+            "batch1": brief(by_batch[1]), "best": brief(best),
+            "numpy": None if not npr else {k: npr[k] for k in ("decisions", "decisions_per_s", "decisions_per_cpu_s", "median_ms")}}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                 formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__.split("\n\n", 1)[1])
+    ap.add_argument("--batches", type=int, nargs="+", default=[1, 4, 16, 64, 256], help="batch sizes (default 1 4 16 64 256)")
+    ap.add_argument("--size", type=float, default=40.0, help="world side in metres (default 40, the paper's training size)")
+    ap.add_argument("--resolution", type=float, default=0.1, help="cell size in metres (default 0.1; e.g. 0.2 for a coarser grid)")
+    ap.add_argument("--sizes", type=float, nargs="*", default=[], help="also measure these world sizes, e.g. 20 40 60 80")
+    ap.add_argument("--sizes-max-batch", type=int, default=64, help="cap on the best batch used in --sizes (default 64)")
+    ap.add_argument("--steps", type=int, default=8, help="decisions per timed trajectory (default 8)")
+    ap.add_argument("--repeats", type=int, default=3, help="trajectories replayed; the median is reported (default 3)")
+    ap.add_argument("--numpy-worlds", type=int, default=2, help="worlds the numpy version runs on (default 2)")
+    ap.add_argument("--no-profile", action="store_true", help="skip the per-part profile")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--quick", action="store_true", help="tiny 10 m worlds at 0.2 m, batch 1, two decisions, one repeat: a smoke run")
+    ap.add_argument("--one-thread", action="store_true", help="pin XLA and this process to one core")
+    ap.add_argument("--out", type=Path, default=REPO / "results" / "bench_env.json", help="JSON output (default results/bench_env.json)")
+    args = ap.parse_args(argv)
+    if min(args.batches) < 1 or args.steps < 1 or args.repeats < 1:
+        ap.error("--batches, --steps and --repeats must be >= 1")
+    if args.resolution <= 0 or args.size <= 0:
+        ap.error("--size and --resolution must be > 0")
+
+    load_before = list(os.getloadavg())
+    if args.quick:
+        make_cfg = lambda size: quick_config(size, 0.2 if args.resolution == 0.1 else args.resolution)  # noqa: E731
+        args.size = 10.0 if args.size == 40.0 else args.size
+        if args.batches == ap.get_default("batches"):
+            args.batches = [1]
+        args.steps, args.repeats, args.numpy_worlds = min(args.steps, 2), 1, min(args.numpy_worlds, 1)
+    else:
+        make_cfg = lambda size: EnvConfig.paper(size_m=size, resolution_m=args.resolution)  # noqa: E731
+    batches = sorted(set(args.batches))
+    if 1 not in batches:
+        batches = [1] + batches  # the ratio at batch 1 and the --sizes table need it
+
+    t_start = time.perf_counter()
+    main_setting = bench_setting(make_cfg(args.size), batches, args, numpy_worlds=args.numpy_worlds,
+                                 profile_batches=() if args.no_profile else (1, "best"))
+    result = {"machine": machine_info(), "load_before": load_before, "args": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()},
+              "main": main_setting, "ratios": ratios(main_setting)}
+
+    if args.sizes:
+        best = min(main_setting["best_batch"], args.sizes_max_batch)
+        sizes = []
+        for size in args.sizes:
+            if size == args.size:
+                setting = main_setting
+            else:
+                setting = bench_setting(make_cfg(size), sorted({1, best}), args, numpy_worlds=min(args.numpy_worlds, 1))
+            sizes.append(size_summary(setting, best))
+        result["sizes"] = sizes
+    result["load_after"] = list(os.getloadavg())
+    result["total_s"] = time.perf_counter() - t_start
+    print_report(result)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(result, indent=2))
+    print(f"\nwrote {args.out} ({result['total_s']:.0f} s in all)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
