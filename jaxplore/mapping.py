@@ -142,11 +142,14 @@ def window_marks(geom: dict, cross: dict, ranges: jax.Array, shape, sensor: Sens
     trash = base + (slots - 1)
 
     def flat_index(row, col, keep):
-        """One flat index over the whole batch: XLA's CPU scatter is 3x faster without batch indices."""
+        """One flat index over the whole batch: XLA's CPU scatter is 3x faster without batch indices.
+
+        Every cell within range of the sensor lies in its window, so checking the grid bounds
+        suffices (the same test as the scan's, which XLA then computes once).
+        """
         expand = (slice(None),) + (None,) * (row.ndim - 1)
-        lr, lc = row - r0[expand], col - c0[expand]
-        keep = keep & (lr >= 0) & (lr < win_r) & (lc >= 0) & (lc < win_c)
-        return jnp.where(keep, base[expand] + lr * win_c + lc, trash[expand])
+        keep = keep & (row >= 0) & (row < shape[0]) & (col >= 0) & (col < shape[1])
+        return jnp.where(keep, base[expand] + (row - r0[expand]) * win_c + (col - c0[expand]), trash[expand])
 
     ranges = jnp.asarray(ranges, jnp.float32)
     hit, _, invalid = classify_ranges(ranges, sensor)
