@@ -1,4 +1,4 @@
-"""``python -m train``: help, argument errors, and a run killed with SIGKILL then resumed."""
+"""``python -m train``: help, argument errors, and runs killed (SIGKILL) or interrupted (SIGINT) then resumed."""
 
 from __future__ import annotations
 
@@ -53,7 +53,8 @@ def _rows(path):
 
 
 @pytest.mark.slow
-def test_sigkill_then_resume_ends_like_an_uninterrupted_run(tmp_path):
+def test_killed_or_interrupted_then_resumed_ends_like_an_uninterrupted_run(tmp_path):
+    """SIGKILL (no chance to save) and SIGINT (Ctrl-C: saves the last update, exit 130)."""
     env = dict(os.environ)
     # One persistent compilation cache for the three processes: only the first one compiles.
     env.update(
@@ -68,35 +69,37 @@ def test_sigkill_then_resume_ends_like_an_uninterrupted_run(tmp_path):
     ref = subprocess.run(base + ["--out", str(tmp_path / "ref")], cwd=REPO, env=env, capture_output=True, text=True, timeout=600)
     assert ref.returncode == 0, ref.stderr[-2000:]
 
-    killed = tmp_path / "killed"
-    proc = subprocess.Popen(base + ["--out", str(killed)], cwd=REPO, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    deadline = time.time() + 300
-    try:
-        while time.time() < deadline and proc.poll() is None:
-            try:
-                if load_checkpoint(killed).update >= 4:
-                    break
-            except (FileNotFoundError, ValueError):
-                pass
-            time.sleep(0.01)
-        assert proc.poll() is None, "the run finished before it could be killed"
-        os.kill(proc.pid, signal.SIGKILL)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-        proc.wait()
-    assert proc.returncode == -signal.SIGKILL
-    at_kill = load_checkpoint(killed).update
-    assert 4 <= at_kill < updates
+    for sig, code in ((signal.SIGKILL, -signal.SIGKILL), (signal.SIGINT, 130)):
+        run = tmp_path / sig.name
+        proc = subprocess.Popen(base + ["--out", str(run)], cwd=REPO, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        deadline = time.time() + 300
+        try:
+            while time.time() < deadline and proc.poll() is None:
+                try:
+                    if load_checkpoint(run).update >= 4:
+                        break
+                except (FileNotFoundError, ValueError):
+                    pass
+                time.sleep(0.01)
+            assert proc.poll() is None, "the run finished before it could be stopped"
+            os.kill(proc.pid, sig)
+            proc.wait(timeout=120)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+        assert proc.returncode == code, proc.stderr.read()[-2000:]
+        at_stop = load_checkpoint(run).update
+        assert 4 <= at_stop < updates
 
-    resumed = subprocess.run(base + ["--out", str(killed), "--resume"], cwd=REPO, env=env, capture_output=True, text=True, timeout=600)
-    assert resumed.returncode == 0, resumed.stderr[-2000:]
-    assert f"from update {at_kill}" in resumed.stdout
+        resumed = subprocess.run(base + ["--out", str(run), "--resume"], cwd=REPO, env=env, capture_output=True, text=True, timeout=600)
+        assert resumed.returncode == 0, resumed.stderr[-2000:]
+        assert f"from update {at_stop}" in resumed.stdout
 
-    a, b = load_checkpoint(tmp_path / "ref"), load_checkpoint(killed)
-    assert a.update == b.update == updates
-    for x, y in zip(jax.tree.leaves(a.params), jax.tree.leaves(b.params)):
-        np.testing.assert_array_equal(x, y)
-    ra, rb = _rows(tmp_path / "ref" / "train.csv"), _rows(killed / "train.csv")
-    assert [int(r["update"]) for r in rb] == list(range(1, updates + 1))
-    assert [r["loss"] for r in ra] == [r["loss"] for r in rb]
+        a, b = load_checkpoint(tmp_path / "ref"), load_checkpoint(run)
+        assert a.update == b.update == updates
+        for x, y in zip(jax.tree.leaves(a.params), jax.tree.leaves(b.params)):
+            np.testing.assert_array_equal(x, y)
+        ra, rb = _rows(tmp_path / "ref" / "train.csv"), _rows(run / "train.csv")
+        assert [int(r["update"]) for r in rb] == list(range(1, updates + 1))
+        assert [r["loss"] for r in ra] == [r["loss"] for r in rb]

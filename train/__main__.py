@@ -32,7 +32,8 @@ only if tensorboardX is installed).
 world seeds: training uses [0, 10**6) (the test agent [999000, 10**6)); evaluate on seeds >= 10**6.
 
 exit status: 0 done (or wall-time budget spent), 2 bad arguments or configuration, 3 NaN/inf in
-the loss or parameters (the last good checkpoint is kept).
+the loss or parameters (the last good checkpoint is kept), 130 interrupted by Ctrl-C (the last
+completed update is checkpointed first).
 """
 
 _FLAG_FIELDS = {
@@ -165,7 +166,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 2
     s = result.summary
-    how = "wall-time budget spent" if result.stopped_by == "minutes" else "done"
+    how = {"minutes": "wall-time budget spent", "interrupted": "interrupted (checkpoint saved; --resume continues)"}.get(
+        result.stopped_by, "done"
+    )
     print(f"{how}: {result.update} updates, {s['wall_s_session']:.1f} s this session "
           f"(compile {s['compile_s'] or 0:.1f} s), {s['decisions_per_s']:.1f} decisions/s, {s['updates_per_s']:.2f} updates/s")  # fmt: skip
     if s.get("thread_updates"):
@@ -173,7 +176,7 @@ def main(argv: list[str] | None = None) -> int:
     print("wrote:")
     for name, path in result.files.items():
         print(f"  {name:10s} {path}")
-    return 0
+    return 130 if result.stopped_by == "interrupted" else 0
 
 
 if __name__ == "__main__":

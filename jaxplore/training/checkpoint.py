@@ -177,15 +177,6 @@ def _read(path: Path) -> Checkpoint:
     )
 
 
-def find_checkpoint(run_dir) -> Path | None:
-    """The newest readable checkpoint file of a run folder, or None."""
-    run_dir = Path(run_dir)
-    for name in (CHECKPOINT, PREVIOUS, f".{CHECKPOINT}.new"):
-        if (run_dir / name).is_file():
-            return run_dir / name
-    return None
-
-
 def load_checkpoint(path) -> Checkpoint:
     """Read a checkpoint file, or the newest good one of a run folder.
 

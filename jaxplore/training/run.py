@@ -130,7 +130,8 @@ def check_resume_compatible(ck, cfg: TrainConfig, env_config: dict, env_factory:
 
 @dataclass
 class RunResult:
-    """What a run produced. ``stopped_by``: ``"updates"`` (done) or ``"minutes"`` (budget spent)."""
+    """What a run produced. ``stopped_by``: ``"updates"`` (done), ``"minutes"`` (budget spent) or
+    ``"interrupted"`` (Ctrl-C; the last completed update was checkpointed)."""
 
     run_dir: Path
     update: int
@@ -239,6 +240,8 @@ def run_training(
 
     stopped_by = "updates"
     u = start
+    good = (ts, runner, u)
+    a3c = None
     try:
         if cfg.mode == "a2c":
             # The same two compiled functions as the A3C threads (one compile serves both modes);
@@ -259,7 +262,8 @@ def run_training(
                         f"non-finite loss, gradient or parameters at update {u + 1} (loss={float(m['loss'])}); "
                         f"stopped without saving: {_last_good(run_dir)}"
                     )
-                ts, runner, u = new_ts, new_runner, u + 1
+                good = (new_ts, new_runner, u + 1)  # one assignment: Ctrl-C never sees half of it
+                ts, runner, u = good
                 if stats["t_first"] is None:
                     stats["t_first"], stats["n_first"] = time.perf_counter(), u
                     stats["compile_s"] = stats["t_first"] - t0
@@ -272,7 +276,6 @@ def run_training(
                     checkpoint(ts.params, ts.opt_state, u, runner.key, runner if cfg.exact_resume else None)
                 stats["paused"] += time.perf_counter() - t_pause
                 bar.update(1)
-            params, opt_state, final_runner, final_key = ts.params, ts.opt_state, (runner if cfg.exact_resume else None), runner.key
         else:
             key = jax.random.fold_in(base_key, start)
             a3c = A3C(env, cfg, ts.params, ts.opt_state, start, key, cfg.updates)
@@ -299,7 +302,12 @@ def run_training(
                     log_eval(eu, res)
 
             while a3c.alive():
-                time.sleep(0.05)
+                try:
+                    time.sleep(0.05)
+                except KeyboardInterrupt:
+                    stopped_by = "interrupted"
+                    a3c.stop()
+                    continue
                 drain()
                 stats["thread_updates"] = [int(x) for x in a3c.thread_updates]
                 if bar.n != min(a3c.update, cfg.updates):
@@ -323,12 +331,25 @@ def run_training(
             bar.refresh()
             if a3c.error is not None:
                 raise a3c.error
+    except KeyboardInterrupt:  # keep the last completed update
+        stopped_by = "interrupted"
+        if cfg.mode == "a2c":
+            ts, runner, u = good
+        elif a3c is None:
+            params, opt_state, final_runner, final_key = ts.params, ts.opt_state, None, jax.random.fold_in(base_key, u)
+        else:
+            a3c.stop()
+            a3c.join()
+            params, opt_state, u = a3c.snapshot()
+            final_runner, final_key = None, jax.random.fold_in(base_key, u)
     except NonFiniteError as e:
         if "stopped without saving" not in str(e):
             e = NonFiniteError(f"{e}; stopped without saving: {_last_good(run_dir)}")
         bar.close()
         logger.close()
         raise e
+    if cfg.mode == "a2c":
+        params, opt_state, final_runner, final_key = ts.params, ts.opt_state, (runner if cfg.exact_resume else None), runner.key
     bar.close()
     checkpoint(params, opt_state, u, final_key, final_runner)
     logger.close()
