@@ -149,6 +149,12 @@ class ExplorationEnv:
             return self._world_fn(key)
         return worlds.generate(key, self.cfg)
 
+    def make_worlds(self, keys: jax.Array) -> World:
+        """A batch of worlds for ``keys[B]`` (the generator's batched path when it is the source)."""
+        if self._world_fn is not None:
+            return jax.vmap(self._world_fn)(keys)
+        return worlds.generate_batch(keys, self.cfg)
+
     def reset(self, key: jax.Array, world: Optional[World] = None) -> EnvState:
         """A new episode: a world (``world`` or a generated one), the robot at its start, one scan."""
         key_world, key_scan, key_state = jax.random.split(key, 3)

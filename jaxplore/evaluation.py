@@ -203,7 +203,8 @@ def run_technique(
         hi = min(lo + batch_size, n)
         batch_keys = keys[lo:hi]
         if worlds is None:
-            batch_worlds = jax.vmap(env.make_world)(batch_keys)
+            # Every technique gets the same world for the same episode key.
+            batch_worlds = env.make_worlds(jax.vmap(lambda k: jax.random.split(k, 4)[0])(batch_keys))
         else:
             batch_worlds = jax.tree.map(lambda x: x[lo:hi], worlds)
         pad = batch_size - (hi - lo)

@@ -1,0 +1,5 @@
+import sys
+
+from jaxplore.cli import main
+
+sys.exit(main())

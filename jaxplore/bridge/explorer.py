@@ -1,0 +1,325 @@
+"""Deciding on a real robot: occupancy map + pose in, an exploration goal out.
+
+``Explorer.decide(grid, resolution, origin, pose)`` runs the simulator's own JAX core on the CPU -
+``frontiers.frontier_mask``, ``planning.passable`` / ``distance_field``, ``frontiers.find_candidates``
+and the observation - then a technique (the shipped policy by default, or any baseline by name)
+and returns the goal in the map frame with its diagnostics. There is no second implementation of
+any of it.
+
+Choices (all ``ExplorerConfig`` fields):
+
+- Planning grid: the map (0.05 m cells by default from ``LogOddsMap``) is reduced to
+  ``planning_resolution_m`` (0.1 m, the simulator's resolution) conservatively: a coarse cell is
+  occupied if any cell it covers is occupied, free only if all of them are free, else unknown.
+  It is then padded with unknown cells to a square whose side is a multiple of ``bucket_cells``, so
+  a growing map recompiles the core only when it crosses a bucket, not at every scan.
+- The LSTM state of the learned policy is kept across decisions (``reset()`` starts over).
+- Goals the caller reports as unreachable (``report_failure``) are blacklisted: candidates within
+  ``blacklist_radius_m`` of one are not chosen. If that leaves none while frontiers remain, the
+  blacklist is cleared (the map has changed since) with a warning.
+- If the chosen goal repeats (within ``repeat_radius_m`` of the previous goal) while the map
+  gained fewer than ``min_progress_cells`` known cells since that goal was sent, the explorer falls
+  back to the nearest candidate not near that goal.
+- ``done`` is True only when no frontier cell is reachable from the robot.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+import warnings
+from dataclasses import dataclass, field
+from functools import partial
+from typing import Optional
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxplore import frontiers, grid, planning
+from jaxplore.bridge.messages import BridgeWarning, Pose2D
+from jaxplore.config import EnvConfig, FrontierConfig, SensorConfig
+
+
+@dataclass(frozen=True)
+class ExplorerConfig:
+    """How the explorer decides (see the module docstring).
+
+    Attributes:
+        technique: ``"learned"`` or a built-in baseline name (``jaxplore.baselines.BASELINES``).
+        policy_path: policy checkpoint for ``learned`` (None = the shipped policy).
+        planning_resolution_m: cell of the grid the JAX core runs on, metres.
+        bucket_cells: the planning grid's side is padded to a multiple of this.
+        robot_radius_m: obstacles are inflated by this for planning.
+        sensor_range_m: gain radius default (what one scan could reveal), metres.
+        k_max: candidate slots.
+        blacklist_radius_m: candidates this close to a failed goal are skipped.
+        repeat_radius_m: a goal this close to the previous one counts as a repeat.
+        min_progress_cells: known cells the map must gain between repeats (planning-grid cells).
+        seed: PRNG seed of the random parts (k-means seeding, random baselines).
+    """
+
+    technique: str = "learned"
+    policy_path: Optional[str] = None
+    planning_resolution_m: float = 0.1
+    bucket_cells: int = 128
+    robot_radius_m: float = 0.18
+    sensor_range_m: float = 5.6
+    k_max: int = 32
+    blacklist_radius_m: float = 0.5
+    repeat_radius_m: float = 0.3
+    min_progress_cells: int = 20
+    seed: int = 0
+
+    def __post_init__(self):
+        if self.planning_resolution_m <= 0:
+            raise ValueError(f"ExplorerConfig.planning_resolution_m must be > 0, got {self.planning_resolution_m}")
+        if self.bucket_cells < 16:
+            raise ValueError(f"ExplorerConfig.bucket_cells must be >= 16, got {self.bucket_cells}")
+
+    def env_config(self, side_cells: int) -> EnvConfig:
+        """The simulator config whose core functions the explorer runs on a ``side_cells`` grid."""
+        return EnvConfig(
+            size_m=side_cells * self.planning_resolution_m,
+            resolution_m=self.planning_resolution_m,
+            robot_radius_m=self.robot_radius_m,
+            sensor=SensorConfig(range_max_m=self.sensor_range_m),
+            frontier=FrontierConfig(k_max=self.k_max),
+        )
+
+
+@dataclass
+class Decision:
+    """One decision: the goal (map frame) or ``done``, and why, with every candidate's numbers."""
+
+    goal: Optional[Pose2D]
+    done: bool
+    reason: str
+    chosen: int
+    candidates_xy: np.ndarray  # float[K, 2] map-frame positions of the valid candidates
+    distance_m: np.ndarray  # float[K] path distances
+    gain: np.ndarray  # float[K] unknown cells around each candidate
+    cost: np.ndarray  # float[K] filter-layer cost at w (NaN for rule-based techniques)
+    w: float
+    decision_time_s: float
+    planning_shape: tuple = field(default_factory=tuple)
+
+
+def reduce_to_planning_grid(occupancy: np.ndarray, factor: int) -> np.ndarray:
+    """int8[h, w]: an OccupancyGrid-coded map reduced ``factor`` x ``factor`` conservatively.
+
+    Occupied if any covered cell is occupied (>= 50), free if all are free (0 <= v < 50), else
+    unknown. The far edges are padded with unknown to a multiple of ``factor``.
+    """
+    occupancy = np.asarray(occupancy)
+    if factor == 1:
+        known_free = (occupancy >= 0) & (occupancy < 50)
+        return np.where(occupancy >= 50, grid.OCCUPIED, np.where(known_free, grid.FREE, grid.UNKNOWN)).astype(np.int8)
+    h, w = occupancy.shape
+    ph, pw = -h % factor, -w % factor
+    padded = np.pad(occupancy, ((0, ph), (0, pw)), constant_values=grid.UNKNOWN)
+    blocks = padded.reshape(padded.shape[0] // factor, factor, padded.shape[1] // factor, factor)
+    occupied = (blocks >= 50).any(axis=(1, 3))
+    free = ((blocks >= 0) & (blocks < 50)).all(axis=(1, 3))
+    return np.where(occupied, grid.OCCUPIED, np.where(free, grid.FREE, grid.UNKNOWN)).astype(np.int8)
+
+
+class Explorer:
+    """Chooses exploration goals for a real robot from its occupancy map and pose."""
+
+    def __init__(self, config: ExplorerConfig | None = None, **overrides):
+        self.config = config if config is not None else ExplorerConfig(**overrides)
+        from jaxplore.baselines import BASELINES
+
+        names = ("learned",) + BASELINES
+        if self.config.technique not in names:
+            raise ValueError(f"unknown technique {self.config.technique!r}; choose from: {', '.join(names)}")
+        self._key = jax.random.PRNGKey(self.config.seed)
+        self._blacklist: list[tuple[float, float]] = []
+        self._last_goal: Optional[tuple[float, float]] = None
+        self._known_at_last_goal = 0
+        self._choosers: dict[int, object] = {}
+        self._carry = None
+        self.decisions = 0
+        self._technique = None
+        if self.config.technique != "learned":
+            from jaxplore.baselines import get_technique
+
+            # Built once: a jitted technique compiles per function object.
+            self._technique = get_technique(self.config.technique, self.config.planning_resolution_m)
+
+    # ------------------------------------------------------------------ caller's feedback
+    def report_failure(self, goal: Pose2D) -> None:
+        """The robot could not reach ``goal``: never choose near it again (until the map changes)."""
+        goal = Pose2D.coerce(goal)
+        self._blacklist.append((goal.x, goal.y))
+
+    def reset(self) -> None:
+        """Forget the blacklist, the last goal and the policy's memory (a new exploration)."""
+        self._blacklist.clear()
+        self._last_goal = None
+        self._carry = None
+        self.decisions = 0
+
+    # --------------------------------------------------------------------------- decide
+    def decide(self, occupancy: np.ndarray, resolution: float, origin, pose) -> Decision:
+        """A goal for the robot at ``pose`` in the map ``occupancy`` (OccupancyGrid codes).
+
+        Args:
+            occupancy: int8[H, W] with -1 unknown, 0..100 occupancy (>= 50 counts as occupied),
+                row 0 at the lowest y (``LogOddsMap.to_occupancy_grid`` gives this).
+            resolution: map cell size in metres.
+            origin: ``(x, y, yaw)`` of cell (0, 0)'s corner in the map frame; yaw must be 0.
+            pose: the robot's ``Pose2D`` (or ``(x, y, theta)``) in the map frame.
+        """
+        t0 = time.perf_counter()
+        cfg = self.config
+        occupancy = np.asarray(occupancy)
+        grid.require_positive_resolution(resolution)
+        if occupancy.ndim != 2 or occupancy.size == 0:
+            raise ValueError(f"occupancy must be a non-empty 2-D grid, got shape {occupancy.shape}")
+        ox, oy = float(origin[0]), float(origin[1])
+        if len(origin) > 2 and abs(float(origin[2])) > 1e-9:
+            raise ValueError(f"map origin yaw must be 0 (an axis-aligned map), got {origin[2]}")
+        pose = Pose2D.coerce(pose)
+        if not pose.is_finite():
+            raise ValueError(f"robot pose is not finite: {pose}")
+        ratio = cfg.planning_resolution_m / float(resolution)
+        factor = int(round(ratio))
+        if factor < 1 or abs(ratio - factor) > 1e-6:
+            raise ValueError(
+                f"planning_resolution_m {cfg.planning_resolution_m} must be a whole multiple of the map resolution {resolution}"
+            )
+        belief = reduce_to_planning_grid(occupancy, factor)
+        res = cfg.planning_resolution_m
+        rx, ry = pose.x - ox, pose.y - oy
+        robot_rc = (int(math.floor(ry / res)), int(math.floor(rx / res)))
+        if not (0 <= robot_rc[0] < belief.shape[0] and 0 <= robot_rc[1] < belief.shape[1]):
+            raise ValueError(f"robot pose ({pose.x:.2f}, {pose.y:.2f}) lies outside the map")
+        side = int(math.ceil(max(belief.shape) / cfg.bucket_cells) * cfg.bucket_cells)
+        square = np.full((side, side), grid.UNKNOWN, np.int8)
+        square[: belief.shape[0], : belief.shape[1]] = belief
+        # The robot stands on free floor, whatever the map says about its cell.
+        square[robot_rc] = grid.FREE
+
+        core = _core(cfg.env_config(side))
+        self._key, key = jax.random.split(self._key)
+        local_pose = jnp.array([rx, ry, pose.theta], jnp.float32)
+        state = core(jnp.asarray(square), local_pose, key)
+        known = int(np.sum(square != grid.UNKNOWN))
+
+        valid = np.asarray(state.candidates.valid).copy()
+        xy_local = (np.asarray(state.candidates.rc)[:, ::-1] + 0.5) * res
+        xy = xy_local + np.array([ox, oy])
+        if not bool(state.frontier_left):
+            return self._decision(None, True, "done: no reachable frontier left", -1, state, xy, valid, np.nan, t0, side)
+
+        allowed = valid & ~self._near(xy, self._blacklist, cfg.blacklist_radius_m)
+        if valid.any() and not allowed.any():
+            warnings.warn("every candidate is near a blacklisted goal; clearing the blacklist", BridgeWarning, stacklevel=2)
+            self._blacklist.clear()
+            allowed = valid
+        if not allowed.any():
+            # Frontier cells are reachable but too few to form a candidate: go to the nearest one.
+            field = np.asarray(state.field)
+            frontier = np.asarray(frontiers.frontier_mask(jnp.asarray(square))) & np.isfinite(field)
+            r, c = np.unravel_index(np.argmin(np.where(frontier, field, np.inf)), field.shape)
+            goal = Pose2D((c + 0.5) * res + ox, (r + 0.5) * res + oy, pose.theta)
+            return self._decision(goal, False, "nearest frontier cell (no candidate cluster)", -1, state, xy, valid, np.nan, t0, side)
+
+        state = state.replace(candidates=state.candidates.replace(valid=jnp.asarray(allowed)))
+        slot, w, reason = self._choose(state, key, side)
+        if self._is_repeat(xy[slot], known):
+            near_last = self._near(xy, [self._last_goal], cfg.repeat_radius_m)
+            others = allowed & ~near_last
+            if others.any():
+                dist = np.where(others, np.asarray(state.candidates.distance), np.inf)
+                slot, reason = int(np.argmin(dist)), "fallback: nearest (goal repeated without progress)"
+        if self._last_goal is None or math.dist(self._last_goal, xy[slot]) > cfg.repeat_radius_m:
+            self._known_at_last_goal = known
+        self._last_goal = (float(xy[slot, 0]), float(xy[slot, 1]))
+        self.decisions += 1
+        offset = xy[slot] - np.array([pose.x, pose.y])
+        goal = Pose2D(float(xy[slot, 0]), float(xy[slot, 1]), math.atan2(offset[1], offset[0]))
+        return self._decision(goal, False, reason, slot, state, xy, allowed, w, t0, side)
+
+    # ---------------------------------------------------------------------------- helpers
+    def _is_repeat(self, goal_xy, known: int) -> bool:
+        if self._last_goal is None:
+            return False
+        close = math.dist(self._last_goal, goal_xy) <= self.config.repeat_radius_m
+        return close and known - self._known_at_last_goal < self.config.min_progress_cells
+
+    @staticmethod
+    def _near(xy: np.ndarray, points, radius: float) -> np.ndarray:
+        if not points:
+            return np.zeros(len(xy), bool)
+        pts = np.asarray(points, np.float64)
+        return (np.linalg.norm(xy[:, None, :] - pts[None, :, :], axis=-1) <= radius).any(axis=1)
+
+    def _choose(self, state, key, side: int):
+        cfg = self.config
+        if cfg.technique == "learned":
+            chooser = self._learned(side)
+            if self._carry is None:
+                self._carry = chooser.init(key)
+            slot, self._carry, w = _run_chooser(chooser, state, self._carry, key)
+            return int(slot), float(w), "learned policy"
+        slot = _run_technique(self._technique, state, key)
+        weights = {"hybrid_75_25": 0.75, "hybrid_50_50": 0.5, "hybrid_25_75": 0.25, "cost": 1.0, "utility": 0.0}
+        return int(slot), weights.get(cfg.technique, float("nan")), cfg.technique
+
+    def _learned(self, side: int):
+        if side not in self._choosers:
+            from jaxplore.env import ExplorationEnv
+            from jaxplore.learned import default_policy_path, load_chooser
+
+            path = self.config.policy_path or default_policy_path()
+            self._choosers[side] = load_chooser(path, env=ExplorationEnv(self.config.env_config(side)))
+        return self._choosers[side]
+
+    def _decision(self, goal, done, reason, slot, state, xy, valid, w, t0, side) -> Decision:
+        from jaxplore.env import filter_costs
+
+        distance = np.asarray(state.candidates.distance)
+        cost = np.asarray(filter_costs(state.candidates, jnp.float32(w))) if np.isfinite(w) else np.full(len(xy), np.nan)
+        keep = np.asarray(valid)
+        return Decision(
+            goal=goal, done=done, reason=reason, chosen=int(np.flatnonzero(keep).tolist().index(slot)) if slot >= 0 and keep[slot] else -1,
+            candidates_xy=xy[keep], distance_m=distance[keep], gain=np.asarray(state.candidates.gain)[keep],
+            cost=cost[keep], w=float(w), decision_time_s=time.perf_counter() - t0, planning_shape=(side, side),
+        )
+
+
+@partial(jax.jit, static_argnums=0)
+def _run_technique(technique, state, key):
+    return technique(state, key)
+
+
+@partial(jax.jit, static_argnums=0)
+def _run_chooser(chooser, state, carry, key):
+    return chooser.choose(state, carry, key)
+
+
+_CORES: dict = {}
+
+
+def _core(env_cfg: EnvConfig):
+    """The jitted map -> (field, frontiers, candidates) function for one planning-grid shape."""
+    if env_cfg not in _CORES:
+        from jaxplore.env import ExplorationEnv
+
+        env = ExplorationEnv(env_cfg)
+
+        @jax.jit
+        def core(belief, pose, key):
+            dummy = jnp.zeros(env_cfg.shape, bool)
+            from jaxplore.worlds import World
+
+            world = World(occupied=dummy, start=pose, explorable=dummy)
+            # No stop history on a real robot: repeats are handled by the explorer's fallback.
+            return env._observe_belief(world, belief, pose, dummy, key, step_count=jnp.int32(0), travelled=jnp.float32(0.0),
+                                       total_gain=jnp.float32(0.0), weighted_gain=jnp.float32(0.0))
+
+        _CORES[env_cfg] = core
+    return _CORES[env_cfg]

@@ -1,0 +1,295 @@
+"""The ``jaxplore`` command line: run, compare, scale (and replay for real logs).
+
+Examples::
+
+    jaxplore run                               # the shipped policy vs the baselines in one fresh 40 m world
+    jaxplore compare --worlds 50 --out results/compare
+    jaxplore compare --maps ../shared/data/maps/dungeon --worlds 10 --out results/dungeon
+    jaxplore scale --worlds 30 --sizes 20 40 60 80 --out results/scale
+    jaxplore replay ../shared/data/lidar/intel-corrected.log.gz --out results/replay_intel
+
+Every command prints where it wrote its results; long ones show a progress bar with an ETA.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+DEFAULT_TECHNIQUES = ("learned", "cost", "utility", "hybrid_75_25", "hybrid_50_50", "hybrid_25_75", "policy",
+                      "explore_lite", "random")
+
+PAPER_COVERAGE = {20.0: 0.984, 60.0: 0.981, 80.0: 0.976}
+
+
+def _env_config(size_m: float, resolution_m: float, beams_decimation: int):
+    from jaxplore.config import EnvConfig, SensorConfig
+
+    return EnvConfig(size_m=size_m, resolution_m=resolution_m, sensor=SensorConfig.hokuyo_urg04lx(decimation=beams_decimation))
+
+
+def _techniques(names, cfg, policy_path):
+    """Choosers by name; ``learned`` loads the policy (shipped one by default) if it is asked for.
+
+    The policy observes through an environment of the evaluation's own config, so its 3 x 64 x 64
+    input is built at the resolution it runs at.
+    """
+    from jaxplore import evaluation
+
+    extra = {}
+    if "learned" in names:
+        from jaxplore import learned
+        from jaxplore.env import ExplorationEnv
+
+        path = Path(policy_path) if policy_path else learned.default_policy_path()
+        if not path.exists():
+            raise SystemExit(f"error: no policy checkpoint at {path}; train one (README) or pass --policy PATH")
+        extra["learned"] = learned.load_chooser(path, env=ExplorationEnv(cfg))
+    return evaluation.resolve_techniques(names, cfg.resolution_m, extra)
+
+
+def _progress(total: int, desc: str):
+    from tqdm import tqdm
+
+    bar = tqdm(total=total, desc=desc, unit="episode", dynamic_ncols=True, file=sys.stderr)
+    return bar, bar.update
+
+
+def _default_names(args) -> list[str]:
+    if args.techniques:
+        return list(args.techniques)
+    names = list(DEFAULT_TECHNIQUES)
+    if args.reference != "learned" and args.policy is None:
+        from jaxplore import learned
+
+        if not learned.default_policy_path().exists():
+            names.remove("learned")
+    return names
+
+
+def cmd_compare(args) -> int:
+    from jaxplore import evaluation, report, worlds
+
+    names = _default_names(args)
+    reference = args.reference if args.reference in names else names[0]
+    if args.reference not in names:
+        print(f"note: reference {args.reference!r} not evaluated; using {reference!r}", file=sys.stderr)
+    if args.maps:
+        map_paths = worlds.maps.find_maps(args.maps)
+        cfg = _env_config(args.map_size_m, args.resolution, args.decimation)
+        loaded = [worlds.maps.load_map_for(p, cfg) for p in map_paths[: args.worlds or None]]
+        world_list, world_names = [w for w, _ in loaded], [n for _, n in loaded]
+        seeds = None
+    else:
+        cfg = _env_config(args.size, args.resolution, args.decimation)
+        seeds = evaluation.check_eval_seeds(evaluation.default_eval_seeds(args.worlds, args.seed_start))
+        world_list, world_names = None, None
+    choosers = _techniques(names, cfg, args.policy)
+    n_worlds = len(world_list) if world_list is not None else len(seeds)
+    bar, update = _progress(n_worlds * len(choosers), "compare")
+    t0 = time.perf_counter()
+    study = evaluation.compare(
+        cfg, choosers, reference, seeds=seeds, worlds=world_list, world_names=world_names,
+        max_decisions=args.max_decisions, n_victims=args.victims, batch_size=args.batch, progress=update,
+        n_resamples=args.bootstrap,
+    )
+    bar.close()
+    study.config["wall_s"] = time.perf_counter() - t0
+    paths = report.write_study(study, Path(args.out))
+    print(report.study_markdown(study))
+    print(f"took {study.config['wall_s']:.0f} s; wrote:")
+    for path in paths.values():
+        print(f"  {path}")
+    return 0
+
+
+def cmd_run(args) -> int:
+    """The main job: every technique in one fresh world, with a picture of the reference's run."""
+    from jaxplore import evaluation, report
+
+    names = _default_names(args)
+    reference = "learned" if "learned" in names else "hybrid_75_25"
+    cfg = _env_config(args.size, args.resolution, args.decimation)
+    seed = args.seed if args.seed is not None else evaluation.EVAL_SEED_START + int(time.time()) % 1_000_000
+    seeds = evaluation.check_eval_seeds([seed])
+    choosers = _techniques(names, cfg, args.policy)
+    bar, update = _progress(len(choosers), f"run (world seed {seed})")
+    study = evaluation.compare(cfg, choosers, reference, seeds=seeds, max_decisions=args.max_decisions,
+                               n_victims=args.victims, batch_size=1, progress=update, n_resamples=200)
+    bar.close()
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    figure = out / "exploration.png"
+    report.plot_exploration(study, figure, cfg)
+    report.plot_coverage_vs_distance(study, out / "coverage_vs_distance.png")
+    report.atomic_write_text(out / "results.json", json.dumps(study.to_dict(), indent=1))
+    rows = report.summary_rows(study)
+    print(f"world seed {seed}, {cfg.size_m:.0f} x {cfg.size_m:.0f} m at {cfg.resolution_m} m; D_h = {reference}'s distance")
+    print(f"{'technique':<14} {'objective':>9} {'coverage':>9} {'distance':>9} {'decisions':>9}")
+    for row, name in zip(rows, study.techniques):
+        ep = study.results[name][0]
+        print(f"{name:<14} {ep.normalised_objective:9.3f} {100 * row['final_coverage']:8.1f}% {row['travelled_m']:8.1f}m "
+              f"{row['decisions']:9.0f}")
+    print(f"wrote {figure}, {out / 'coverage_vs_distance.png'}, {out / 'results.json'}")
+    return 0
+
+
+def cmd_scale(args) -> int:
+    from jaxplore import evaluation, report
+
+    technique = args.technique
+    rows = []
+    for size in args.sizes:
+        cfg = _env_config(size, args.resolution, args.decimation)
+        choosers = _techniques([technique], cfg, args.policy)
+        seeds = evaluation.default_eval_seeds(args.worlds, args.seed_start + int(size) * 10_000)
+        bar, update = _progress(len(seeds), f"scale {size:.0f} m")
+        study = evaluation.compare(cfg, choosers, technique, seeds=seeds, max_decisions=args.max_decisions,
+                                   n_victims=args.victims, batch_size=args.batch, progress=update, n_resamples=200)
+        bar.close()
+        eps = study.results[technique]
+        decisions = sum(e.n_steps for e in eps)
+        rows.append({
+            "size_m": size,
+            "worlds": len(eps),
+            "final_coverage": float(sum(e.final_coverage for e in eps) / len(eps)),
+            "paper_coverage": PAPER_COVERAGE.get(float(size)),
+            "travelled_m": float(sum(e.travelled_m for e in eps) / len(eps)),
+            "decisions": decisions / len(eps),
+            "wall_s_per_decision": sum(e.wall_s for e in eps) / max(decisions, 1),
+        })
+    out = Path(args.out)
+    lines = [f"| world | worlds | coverage ({technique}) | paper (A3C) | distance (m) | decisions | wall s / decision |",
+             "|---|---:|---:|---:|---:|---:|---:|"]
+    for r in rows:
+        paper = "-" if r["paper_coverage"] is None else f"{100 * r['paper_coverage']:.1f} %"
+        lines.append(f"| {r['size_m']:.0f} x {r['size_m']:.0f} m | {r['worlds']} | {100 * r['final_coverage']:.1f} % | {paper} "
+                     f"| {r['travelled_m']:.1f} | {r['decisions']:.1f} | {r['wall_s_per_decision']:.4f} |")
+    table = "\n".join(lines) + "\n"
+    report.atomic_write_text(out / "scale.json", json.dumps({"technique": technique, "rows": rows}, indent=1))
+    report.atomic_write_text(out / "scale.md", table)
+    print(table)
+    print(f"wrote {out / 'scale.json'} and {out / 'scale.md'}")
+    return 0
+
+
+def cmd_replay(args) -> int:
+    from tqdm import tqdm
+
+    from jaxplore.bridge.replay import replay
+
+    technique = args.technique
+    if technique == "learned" and args.policy is None:
+        from jaxplore import learned
+
+        if not learned.default_policy_path().exists():
+            print("note: no shipped policy yet; replaying with the 'cost' technique", file=sys.stderr)
+            technique = "cost"
+    bar = tqdm(desc=f"replay {Path(args.log).name}", unit="scan", dynamic_ncols=True, file=sys.stderr)
+    result = replay(args.log, args.out, decide_every=args.every, technique=technique, policy_path=args.policy,
+                    resolution_m=args.map_resolution, max_scans=args.max_scans, progress=bar.update)
+    bar.close()
+    lat = np.median(result.latencies_s[1:]) if len(result.latencies_s) > 1 else float("nan")
+    print(f"{result.scans} scans, {result.integrated} mapped, {result.decisions} decisions "
+          f"(median {1000 * lat:.1f} ms after the first), {len(result.goals)} goals")
+    print("wrote:")
+    for path in result.paths.values():
+        print(f"  {path}")
+    return 0
+
+
+def _add_common(p, *, size=True):
+    if size:
+        p.add_argument("--size", type=float, default=40.0, help="world side in metres (default 40, the paper's training size)")
+    p.add_argument("--resolution", type=float, default=0.1, help="grid cell in metres (default 0.1)")
+    p.add_argument("--decimation", type=int, default=4, help="simulate every k-th of the Hokuyo's 682 beams (default 4: 171 beams)")
+    p.add_argument("--max-decisions", type=int, default=300, help="cap on decisions per episode (default 300)")
+    p.add_argument("--victims", type=int, default=10, help="victims placed per world (default 10)")
+    p.add_argument("--policy", default=None, help="policy checkpoint for the 'learned' technique (default: the shipped one)")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="jaxplore", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+
+    p = sub.add_parser("run", help="the main job: shipped policy vs baselines in one fresh world, with figures",
+                       description="Explore one fresh random world with the shipped policy and every baseline "
+                                   "from the same start; write a picture of the run and print the results.\n\n"
+                                   "example: jaxplore run --size 40 --seed 1000123 --out out/run",
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    _add_common(p)
+    p.add_argument("--seed", type=int, default=None, help=">= 1000000 (evaluation range); default: from the clock")
+    p.add_argument("--techniques", nargs="+", default=None, help="technique names (default: all)")
+    p.add_argument("--reference", default="learned", help=argparse.SUPPRESS)
+    p.add_argument("--out", default="out/run", help="output folder (default out/run)")
+    p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("compare", help="the paper's comparison study with statistics and figures",
+                       description="Run every technique in the same worlds from the same start poses and write "
+                                   "JSON, a Markdown table and the paper's figures.\n\n"
+                                   "examples:\n  jaxplore compare --worlds 50 --out results/compare\n"
+                                   "  jaxplore compare --techniques cost hybrid_75_25 --reference hybrid_75_25 --worlds 10\n"
+                                   "  jaxplore compare --maps ../shared/data/maps/dungeon --out results/dungeon",
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    _add_common(p)
+    p.add_argument("--worlds", type=int, default=50, help="number of worlds (default 50; with --maps: at most this many maps)")
+    p.add_argument("--seed-start", type=int, default=1_000_000, help="first evaluation seed (>= 1000000)")
+    p.add_argument("--techniques", nargs="+", default=None, help="technique names (default: learned if shipped + all baselines)")
+    p.add_argument("--reference", default="learned", help="technique whose distance is D_h (default learned)")
+    p.add_argument("--maps", nargs="+", default=None, help="map files or folders instead of random worlds")
+    p.add_argument("--map-size-m", type=float, default=80.0, help="square simulator world that maps are padded into (default 80)")
+    p.add_argument("--batch", type=int, default=16, help="episodes run together (default 16)")
+    p.add_argument("--bootstrap", type=int, default=10_000, help="bootstrap resamples for the CIs (default 10000)")
+    p.add_argument("--out", default="results/compare", help="output folder (default results/compare)")
+    p.set_defaults(func=cmd_compare)
+
+    p = sub.add_parser("scale", help="the scalability study: coverage on 20-80 m worlds",
+                       description="Coverage, distance and decisions of one technique on worlds of several sizes, "
+                                   "next to the paper's numbers.\n\nexample: jaxplore scale --worlds 30 --sizes 20 40 60 80",
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    _add_common(p, size=False)
+    p.add_argument("--sizes", type=float, nargs="+", default=[20.0, 40.0, 60.0, 80.0], help="world sides in metres")
+    p.add_argument("--worlds", type=int, default=30, help="worlds per size (default 30)")
+    p.add_argument("--seed-start", type=int, default=2_000_000, help="first evaluation seed (>= 1000000)")
+    p.add_argument("--technique", default="learned", help="technique to run (default learned)")
+    p.add_argument("--batch", type=int, default=8, help="episodes run together (default 8)")
+    p.add_argument("--out", default="results/scale", help="output folder (default results/scale)")
+    p.set_defaults(func=cmd_scale)
+
+    p = sub.add_parser("replay", help="stream a real laser log through mapping and decisions",
+                       description="Map a real log (CARMEN, Mines .dat, ROS1/ROS2 bag) with the log-odds mapper and "
+                                   "ask the explorer every N scans where it would send the robot; write the map "
+                                   "(PNG, map_server YAML + PGM), an overlay of trajectory and goals, and a JSON "
+                                   "of decision latencies.\n\nexample: jaxplore replay "
+                                   "../shared/data/lidar/intel-corrected.log.gz --out results/replay_intel --every 20",
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("log", help="the log file (or ROS2 bag folder)")
+    p.add_argument("--out", default="results/replay", help="output folder (default results/replay)")
+    p.add_argument("--every", type=int, default=20, help="decide every N mapped scans (default 20)")
+    p.add_argument("--technique", default="learned", help="learned (default, the shipped policy) or a baseline name")
+    p.add_argument("--policy", default=None, help="policy checkpoint for 'learned'")
+    p.add_argument("--map-resolution", type=float, default=0.05, help="map cell in metres (default 0.05)")
+    p.add_argument("--max-scans", type=int, default=None, help="stop after this many scans")
+    p.set_defaults(func=cmd_replay)
+    return parser
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.command is None:
+        args = parser.parse_args(["run"] + list(argv or []))
+    try:
+        return args.func(args)
+    except ValueError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

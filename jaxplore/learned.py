@@ -1,0 +1,55 @@
+"""The learned technique: a trained CNN-LSTM policy as a ``Chooser`` for the evaluation suite.
+
+At every decision the policy sees the 3 x 64 x 64 observation of the current state, outputs the
+deterministic weight w (the mean of its Beta distribution) and the filter layer picks the frontier.
+The LSTM state is carried from decision to decision within an episode, starting from zeros.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+
+from jaxplore.rollout import Chooser
+
+POLICY_DIR = Path(__file__).resolve().parent / "policies"
+
+
+def default_policy_path() -> Path:
+    """The policy shipped with the package (trained by the README's training command)."""
+    return POLICY_DIR / "default.msgpack"
+
+
+def chooser_from_apply(apply_fn, params, env) -> Chooser:
+    """A ``Chooser`` running ``apply_fn`` (``training.checkpoint.PolicyApply``) with ``params`` in ``env``."""
+
+    def init(key):
+        c, h = apply_fn.initial_carry(1)
+        return (c[0], h[0])
+
+    def choose(state, carry, key):
+        obs = env.observe(state)[None]
+        batch_carry = jax.tree.map(lambda x: x[None], carry)
+        first = state.step_count == 0
+        new_carry, dist, _ = apply_fn(params, batch_carry, obs, first[None])
+        w = dist.mean()[0]
+        return env.select(state, w), jax.tree.map(lambda x: x[0], new_carry), w
+
+    return Chooser(init=init, choose=choose)
+
+
+def load_chooser(path, env=None) -> Chooser:
+    """A ``Chooser`` for the policy at ``path`` (a policy file, a checkpoint, or a run folder).
+
+    ``env`` defaults to an ``ExplorationEnv`` of the policy's own training config; the observation
+    depends only on the belief, the robot and the candidates, so the chooser also works in
+    environments of other sizes (pass one, or let the evaluation's env call ``observe``).
+    """
+    from jaxplore.env import ExplorationEnv
+    from jaxplore.training.checkpoint import load_policy
+
+    apply_fn, params, env_cfg = load_policy(path)
+    params = jax.tree.map(jnp.asarray, params)
+    return chooser_from_apply(apply_fn, params, env if env is not None else ExplorationEnv(env_cfg))

@@ -1,0 +1,30 @@
+# The shipped policy (jaxplore/policies/default.msgpack): random cluttered 40 x 40 m worlds,
+# i_max = 30 decisions per episode, the paper's reward (6), gamma 0.99, batched A2C.
+# Trained at 0.2 m cells for speed (4x fewer cells than 0.1 m); region_cells = 5 keeps the
+# observation's regions at 1 m, exactly as 10 cells of 0.1 m, so the 3x64x64 input has the same
+# geometry at 0.1 m evaluation. lr 3e-4 instead of the paper's 1e-4: the paper trained for
+# 35,700 episodes, this run fits in one hour on 2 CPU cores.
+env:
+  size_m: 40.0
+  resolution_m: 0.2
+  i_max: 30
+  sensor:
+    decimation: 4
+  observation:
+    region_cells: 5
+train:
+  mode: a2c
+  n_envs: 8
+  n_steps: null
+  updates: 100000
+  minutes: 55
+  gamma: 0.99
+  lr: 3.0e-4
+  optimizer: adam
+  entropy_coef: 0.01
+  value_coef: 0.5
+  max_grad_norm: 0.5
+  log_every: 1
+  checkpoint_every: 25
+  eval_every: 100
+  n_eval_worlds: 4
