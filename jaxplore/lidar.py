@@ -4,15 +4,20 @@ A beam is a half-line from the sensor origin. Instead of marching in small steps
 described by the grid lines it crosses: the ``k``-th vertical line it crosses lies at a distance
 that is linear in ``k``, and so does the ``k``-th horizontal one, and every crossing enters exactly
 one new cell. So the cells a beam passes through, with the distance at which it enters each, come
-in closed form with no loop and no sort (Amanatides & Woo's traversal, unrolled into two static
-arrays per scan). The range is the smallest entry distance among occupied cells (a ``min``), which
+in closed form with no loop and no sort (Amanatides & Woo's traversal, unrolled into one static
+array of ``crossings_per_beam`` slots per beam: first its vertical-line crossings, then its
+horizontal ones). The range is the smallest entry distance among occupied cells (a ``min``), which
 is exact: the reading lies on the boundary of the first occupied cell the beam meets, even where
-the beam only clips that cell's corner (a fine ray march misses such clips).
+the beam only clips that cell's corner (a ray march with steps of a twentieth of a cell misses
+such clips: it is off by more than a cell on about 0.1 % of beams on box-and-disc maps and 0.8 %
+on salt-and-pepper clutter; tested against it and against a float64 grid walk). ``SensorConfig.step_fraction`` is therefore
+not used here (it is the step of sampled approximations and references).
 
 Conventions and choices (DESIGN.md section 3, REP 117):
 
 - Ranges are metres from the sensor origin, ``pose[:2] + R(yaw) @ (mount_x_m, mount_y_m)``. Beam
-  ``i`` points at ``yaw + sensor.beam_angles()[i]`` counter-clockwise.
+  ``i`` points at ``yaw + sensor.beam_angles()[i]`` counter-clockwise (``angle_offset_rad`` is in
+  ``beam_angles``).
 - ``+inf``: nothing occupied within ``range_max_m`` (no return). ``NaN``: an invalid reading, i.e.
   a dropout, or a reading below ``range_min_m`` (for example a sensor origin inside an obstacle,
   whose true range is 0).
@@ -24,6 +29,15 @@ Conventions and choices (DESIGN.md section 3, REP 117):
   systematic error; the mapper takes ranges at face value, as a real robot's mapper does.
 - The sensor origin is kept at least ``ORIGIN_NUDGE`` cells (2 mm at 0.1 m) from cell boundaries,
   so that no beam starts on a grid line.
+
+API: ``scan`` (checked at the edge, jit/vmap-able), ``scan_unchecked`` (for your own jitted code),
+``true_ranges`` (exact distances before the sensor model), ``validate_scan_inputs``,
+``sensor_origin``; ``beam_geometry`` / ``beam_crossings`` are the traversal that
+``jaxplore.mapping`` shares. Everything takes any leading batch shape or works under ``vmap``.
+
+Speed notes (XLA on CPU): per-beam values are ``materialise``-d before being broadcast over the
+crossings (otherwise XLA recomputes them, cosines included, for every crossing), and grid lookups
+are one flat gather (batched gathers are several times slower).
 """
 
 from __future__ import annotations

@@ -21,10 +21,16 @@ conservative under noise. With a noise-free ideal sensor (``jaxplore.lidar.scan`
 ``range_scale = 1``, ``range_bias_m = 0``) a cell that is occupied in ground truth is never marked
 free: every cell marked free was examined by the same traversal before the beam's hit.
 
+API: ``integrate_scan`` (checked at the edge), ``integrate_scan_unchecked``, ``scan_and_integrate``
+(``jaxplore.lidar.scan`` then ``integrate_scan`` in one pass over the shared traversal: the fast path
+for simulation), ``known_mask``, ``count_known``, ``validate_integrate_inputs``.
+
 Speed: only a window of ``2 ceil(range_max / resolution) + 3`` cells around the sensor is read and
-written. Under ``vmap`` the update runs as a loop over the batch (``jax.custom_batching``): XLA's CPU
-scatter and windowed updates are several times faster unbatched, and the loop updates the batch
-of beliefs in place.
+written, and the marks are one flat scatter of the beams' crossings into that window. Under ``vmap``
+both functions switch (``jax.custom_batching.custom_vmap``) to a hand-batched version that works
+through the batch ``CHUNK`` scans at a time and updates the beliefs in place: XLA's CPU gathers and
+scatters are several times faster without batch indices, and vmapped windowed updates would become
+scatters too. Results equal an unbatched loop (tested), also under nested ``vmap`` and ``shard_map``.
 """
 
 from __future__ import annotations
@@ -333,8 +339,11 @@ def integrate_scan(belief, pose, ranges, sensor: SensorConfig, resolution: float
 def scan_and_integrate(occupied, belief, pose, sensor: SensorConfig, resolution: float, key=None):
     """``jaxplore.lidar.scan`` then ``integrate_scan``, sharing the ray traversal (unchecked).
 
-    Jit it with ``sensor`` and ``resolution`` static; under ``vmap`` it loops over the batch.
-    Same result as the two calls. Returns ``(belief, gain, ranges)``.
+    Args: ``occupied`` bool[H, W] ground truth, ``belief`` int8[H, W], ``pose`` float32[3], the
+    static ``sensor`` and ``resolution``, and an optional ``key`` for noise and dropout. Same result
+    as the two calls; under ``vmap`` the ground truth may be shared or per environment. Returns
+    ``(belief int8[H, W], gain int32[], ranges float32[num_beams])``. Not differentiable (it is
+    batched by a custom rule): for gradients of ranges use ``jaxplore.lidar`` or ``soft_lidar``.
     """
     fn = _scan_integrate_fn(sensor, float(resolution), key is not None)
     dummy = jnp.zeros((), jnp.uint32) if key is None else key

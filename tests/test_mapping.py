@@ -301,6 +301,24 @@ def test_vmap_with_shared_world_unbatched_belief_and_nested_batches():
         assert int(n_gains.reshape(6)[i]) == int(gain) == int(gains[i])
 
 
+@pytest.mark.skipif(not hasattr(jax, "shard_map"), reason="jax.shard_map not available")
+def test_works_inside_shard_map():
+    """As in data-parallel training: each device runs the vmapped update on its shard."""
+    from jax.sharding import Mesh, PartitionSpec
+
+    rng = np.random.default_rng(8)
+    occs, poses, beliefs = _batch(rng, 3)
+    mesh = Mesh(np.array(jax.devices()[:1]), ("b",))
+    spec = PartitionSpec("b")
+    step = jax.vmap(lambda o, b, p: mapping.scan_and_integrate(o, b, p, SHORT, RES)[:2])
+    sharded = jax.jit(jax.shard_map(step, mesh=mesh, in_specs=(spec,) * 3, out_specs=(spec, spec)))
+    out, gains = sharded(occs, beliefs, poses)
+    for i in range(3):
+        one, gain, _ = _fused(jnp.asarray(occs[i]), jnp.asarray(beliefs[i]), jnp.asarray(poses[i]), SHORT, RES)
+        np.testing.assert_array_equal(out[i], one)
+        assert int(gains[i]) == int(gain)
+
+
 def test_one_compile_per_shape():
     @jax.jit
     @chex.assert_max_traces(n=1)
