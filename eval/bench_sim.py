@@ -205,13 +205,14 @@ def bench_jax(worlds, rng, batch, scans, repeats, sensor, res, fused):
 def bench_numpy(worlds, rng, scans, repeats, sensor, res):
     occ = worlds[0]
     poses = free_poses(rng, occ, scans, res)
-    times = []
+    times, cpus = [], []
     for _ in range(repeats):
         belief = np.full(occ.shape, UNKNOWN, np.int8)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         for p in poses:
             numpy_scan_integrate(occ, belief, p, sensor, res)
         times.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)
     wall = statistics.median(times)
     # The same scans through the JAX path must build the same belief.
     belief_j = jnp.full(occ.shape, UNKNOWN, jnp.int8)
@@ -219,7 +220,13 @@ def bench_numpy(worlds, rng, scans, repeats, sensor, res):
     for p in poses:
         belief_j = step(belief_j, jnp.asarray(p))
     agree = float(np.mean(np.asarray(belief_j) == belief))
-    return {"scans": scans, "median_s": wall, "scans_per_s": scans / wall, "belief_agreement": agree}
+    return {
+        "scans": scans,
+        "median_s": wall,
+        "scans_per_s": scans / wall,
+        "cpu_us_per_scan": statistics.median(cpus) / scans * 1e6,
+        "belief_agreement": agree,
+    }
 
 
 def main(argv=None):
@@ -259,7 +266,9 @@ def main(argv=None):
     for path, rs in rows.items():
         for r in rs:
             print(f"{path:10s}{r['batch']:7d}{r['scans_per_s']:12.0f}{r['scans_per_s'] / ref['scans_per_s']:9.1f}{r['cpu_us_per_scan']:13.1f}{r['compile_s']:11.2f}")
-    print(f"{'numpy':10s}{1:7d}{ref['scans_per_s']:12.0f}{1.0:9.1f}{'':13s}{'':11s}")
+    print(f"{'numpy':10s}{1:7d}{ref['scans_per_s']:12.0f}{1.0:9.1f}{ref['cpu_us_per_scan']:13.1f}{'':11s}")
+    lean = min(rows["fused"] + rows["composed"], key=lambda r: r["cpu_us_per_scan"])
+    print(f"CPU time per scan: numpy / JAX = {ref['cpu_us_per_scan'] / lean['cpu_us_per_scan']:.1f}x (less sensitive to other jobs than wall time)")
     print(f"best: {best['scans_per_s']:.0f} scans/s (target 20000), {best['scans_per_s'] / ref['scans_per_s']:.1f}x numpy (target 20x); "
           f"numpy and JAX beliefs agree on {100 * ref['belief_agreement']:.3f}% of cells; load average {load_before[0]:.1f} -> {load_after[0]:.1f}")
 
@@ -274,6 +283,7 @@ def main(argv=None):
         "best_scans_per_s": best["scans_per_s"],
         "best": {"path": "fused" if best in rows["fused"] else "composed", "batch": best["batch"]},
         "speedup_vs_numpy": best["scans_per_s"] / ref["scans_per_s"],
+        "cpu_time_ratio_numpy_over_jax": ref["cpu_us_per_scan"] / min(r["cpu_us_per_scan"] for r in rows["fused"] + rows["composed"]),
         "machine": {
             "platform": platform.platform(),
             "cpus": os.cpu_count(),

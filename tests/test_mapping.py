@@ -145,6 +145,16 @@ def test_scan_ranges_mark_the_reference_cells():
         assert int(gain) == np.sum(belief != UNKNOWN)
 
 
+def test_grid_smaller_than_the_window():
+    rng = np.random.default_rng(2)
+    occ = random_map(rng, n=24, density=0.05, boxes=2)
+    pose = random_free_pose(rng, occ)
+    ranges = np.asarray(_scan(jnp.asarray(occ), jnp.asarray(pose), SHORT, RES))
+    belief, gain = _integrate(unknown_belief(occ.shape), jnp.asarray(pose), jnp.asarray(ranges), SHORT, RES)
+    assert_same_marks(np.asarray(belief), pose, ranges, SHORT)
+    assert not np.any((np.asarray(belief) == FREE) & occ)
+
+
 def test_arbitrary_ranges_mark_the_reference_cells():
     """Ranges as a real laser gives them: anywhere inside cells, with every REP 117 code."""
     rng = np.random.default_rng(1)
