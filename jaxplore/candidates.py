@@ -36,6 +36,17 @@ def coarse_mask(mask: jax.Array, block: int) -> jax.Array:
     return out > 0
 
 
+def block_stats(mask: jax.Array, block: int) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """Per ``block x block`` block of ``mask``: (int32 count, int32 sum of rows, int32 sum of cols)
+    of its set cells, each ``[ceil(H / block), ceil(W / block)]``."""
+    h, w = mask.shape
+    m = jnp.pad(mask.astype(jnp.int32), ((0, -h % block), (0, -w % block)))
+    rows = jax.lax.broadcasted_iota(jnp.int32, m.shape, 0)
+    cols = jax.lax.broadcasted_iota(jnp.int32, m.shape, 1)
+    window = lambda a: jax.lax.reduce_window(a, 0, jax.lax.add, (block, block), (block, block), "VALID")
+    return window(m), window(m * rows), window(m * cols)
+
+
 def label_components(mask: jax.Array, max_iters: int | None = None) -> jax.Array:
     """int32[h, w]: for each set cell, the smallest flat index of its 8-connected component; ``h * w``
     elsewhere (so the labels of two cells are equal exactly when they are connected)."""
@@ -71,8 +82,8 @@ def label_components(mask: jax.Array, max_iters: int | None = None) -> jax.Array
 class KMeansResult:
     centroids: jax.Array  # float32[K, 2]: cluster means (row, col); stale for inactive or empty clusters
     assign: jax.Array  # int32[P]: cluster of each point (meaningless where the point is masked)
-    counts: jax.Array  # int32[K]: points in each cluster
-    inertia: jax.Array  # float32: sum of squared distances of the valid points to their centroid
+    mass: jax.Array  # float32[K]: total weight of the points in each cluster
+    inertia: jax.Array  # float32: weighted sum of squared distances of the points to their centroid
 
 
 def _sq_dists(points, centroids):
@@ -80,19 +91,19 @@ def _sq_dists(points, centroids):
     return (points[:, 0:1] - centroids[None, :, 0]) ** 2 + (points[:, 1:2] - centroids[None, :, 1]) ** 2
 
 
-def _assign(points, point_mask, centroids, active):
+def _assign(points, weights, centroids, active):
     d2 = jnp.where(active[None, :], _sq_dists(points, centroids), jnp.inf)
     assign = jnp.argmin(d2, axis=1).astype(jnp.int32)
-    best = jnp.where(point_mask, jnp.min(d2, axis=1), 0.0)
+    best = jnp.where(weights > 0, weights * jnp.min(d2, axis=1), 0.0)
     return assign, best
 
 
-def kmeans(points: jax.Array, point_mask: jax.Array, centroids: jax.Array, active: jax.Array, iters: int) -> KMeansResult:
-    """Lloyd's algorithm from ``centroids`` over the masked points.
+def kmeans(points: jax.Array, weights: jax.Array, centroids: jax.Array, active: jax.Array, iters: int) -> KMeansResult:
+    """Weighted Lloyd's algorithm from ``centroids``.
 
     Args:
         points: float32[P, 2].
-        point_mask: bool[P], which points take part.
+        weights: float32[P] >= 0 (0 = the point does not take part; a bool mask works too).
         centroids: float32[K, 2], the initial centroids.
         active: bool[K], which centroid slots are in use (k = ``active.sum()``).
         iters: static number of update steps; an empty cluster keeps its previous centroid.
@@ -100,53 +111,59 @@ def kmeans(points: jax.Array, point_mask: jax.Array, centroids: jax.Array, activ
     The update steps find each point's cluster by comparing with the row minimum instead of an
     ``argmin`` (several times cheaper on a CPU); a point exactly equidistant from two centroids then
     pulls both, which does not change where Lloyd's algorithm converges in practice. The returned
-    assignment, counts and inertia use a strict ``argmin``.
+    assignment, weights and inertia use a strict ``argmin``.
     """
     points = points.astype(jnp.float32)
+    weights = jnp.asarray(weights).astype(jnp.float32)
     k = centroids.shape[0]
     px, py = points[:, 0:1], points[:, 1:2]
+    w = weights[:, None]
 
     def update(_, c):
         d2 = jnp.where(active[None, :], _sq_dists(points, c), jnp.inf)
-        member = ((d2 <= jnp.min(d2, axis=1, keepdims=True)) & point_mask[:, None]).astype(jnp.float32)
-        counts = jnp.sum(member, axis=0)
+        member = jnp.where(d2 <= jnp.min(d2, axis=1, keepdims=True), w, 0.0)
+        mass = jnp.sum(member, axis=0)
         means = jnp.stack([jnp.sum(member * px, axis=0), jnp.sum(member * py, axis=0)], axis=-1)
-        return jnp.where((counts > 0)[:, None], means / jnp.maximum(counts, 1.0)[:, None], c)
+        return jnp.where((mass > 0)[:, None], means / jnp.maximum(mass, 1e-30)[:, None], c)
 
     centroids = jax.lax.fori_loop(0, int(iters), update, centroids.astype(jnp.float32))
-    assign, best = _assign(points, point_mask, centroids, active)
-    onehot = (assign[:, None] == jnp.arange(k)[None, :]) & point_mask[:, None]
-    counts = jnp.sum(onehot.astype(jnp.int32), axis=0)
-    return KMeansResult(centroids=centroids, assign=assign, counts=counts, inertia=jnp.sum(best))
+    assign, best = _assign(points, weights, centroids, active)
+    onehot = (assign[:, None] == jnp.arange(k)[None, :]) & (weights > 0)[:, None]
+    mass = jnp.sum(jnp.where(onehot, w, 0.0), axis=0)
+    return KMeansResult(centroids=centroids, assign=assign, mass=mass, inertia=jnp.sum(best))
 
 
-def kmeans_plus_plus(key: jax.Array, points: jax.Array, point_mask: jax.Array, active: jax.Array, trials: int = 0) -> jax.Array:
-    """float32[K, 2]: greedy k-means++ seeds (Arthur and Vassilvitskii 2007, as in scikit-learn).
+def kmeans_plus_plus(key: jax.Array, points: jax.Array, weights: jax.Array, active: jax.Array, trials: int = 0) -> jax.Array:
+    """float32[K, 2]: greedy weighted k-means++ seeds (Arthur and Vassilvitskii 2007, as scikit-learn).
 
-    The first seed is a uniform pick; each next one is the best, by the remaining potential (sum of
-    squared distances to the nearest seed), of ``trials`` candidates drawn with probability ~ D^2
-    (``trials=0``: scikit-learn's ``2 + floor(log k)``). Only the ``active`` slots get seeds, in slot
-    order; the others copy the first. Sampling uses the Gumbel-max trick with the noise drawn at once.
+    The first seed is drawn with probability ~ weight; each next one is the best, by the remaining
+    potential (weighted sum of squared distances to the nearest seed), of ``trials`` candidates
+    drawn with probability ~ weight * D^2 (``trials=0``: scikit-learn's ``2 + floor(log k)``). Only
+    the ``active`` slots get seeds, in slot order; the others copy the first. Sampling uses the
+    Gumbel-max trick with all the noise drawn at once.
     """
     points = points.astype(jnp.float32)
+    weights = jnp.asarray(weights).astype(jnp.float32)
+    point_mask = weights > 0
+    log_w = jnp.log(jnp.where(point_mask, weights, 1.0))
     k, n = active.shape[0], points.shape[0]
     trials = int(trials) if trials else 2 + int(np.log(k))
     trials = max(1, min(trials, n))
     key_first, key_rest = jax.random.split(key)
-    uniform = jnp.where(point_mask, 0.0, -jnp.inf)
-    first = points[jnp.argmax(uniform + jax.random.gumbel(key_first, (n,)))]
+    by_weight = jnp.where(point_mask, log_w, -jnp.inf)
+    first = points[jnp.argmax(by_weight + jax.random.gumbel(key_first, (n,)))]
     d2 = jnp.where(point_mask, jnp.sum((points - first) ** 2, axis=-1), 0.0)
     gumbel = jax.random.gumbel(key_rest, (k, n))
 
     def body(j, carry):
         seeds, d2 = carry
-        logits = jnp.where(point_mask & (d2 > 0), jnp.log(jnp.maximum(d2, 1e-30)), -jnp.inf)
-        # All remaining points coincide with seeds: fall back to uniform picks.
-        logits = jnp.where(jnp.any(jnp.isfinite(logits)), logits, uniform)
+        logits = jnp.where(point_mask & (d2 > 0), log_w + jnp.log(jnp.maximum(d2, 1e-30)), -jnp.inf)
+        # All remaining points coincide with seeds: fall back to picks by weight.
+        logits = jnp.where(jnp.any(jnp.isfinite(logits)), logits, by_weight)
         _, picks = jax.lax.top_k(logits + gumbel[j], trials)
         cand = points[picks]  # [T, 2]
         new_d2 = jnp.minimum(d2[None, :], _sq_dists(cand, points))  # [T, n]
-        potential = jnp.sum(jnp.where(point_mask[None, :], new_d2, 0.0), axis=1)
+        potential = jnp.sum(weights[None, :] * new_d2, axis=1)
         best = jnp.argmin(potential)
         seed = jnp.where(active[j], cand[best], first)
         d2 = jnp.where(active[j], new_d2[best], d2)
@@ -156,10 +173,10 @@ def kmeans_plus_plus(key: jax.Array, points: jax.Array, point_mask: jax.Array, a
     return seeds
 
 
-def best_of_restarts(key: jax.Array, points: jax.Array, point_mask: jax.Array, active: jax.Array, iters: int, restarts: int) -> KMeansResult:
-    """The lowest-inertia k-means run over ``restarts`` greedy k-means++ starts (vmapped)."""
+def best_of_restarts(key: jax.Array, points: jax.Array, weights: jax.Array, active: jax.Array, iters: int, restarts: int) -> KMeansResult:
+    """The lowest-inertia weighted k-means run over ``restarts`` greedy k-means++ starts (vmapped)."""
     keys = jax.random.split(key, int(restarts))
-    runs = jax.vmap(lambda kk: kmeans(points, point_mask, kmeans_plus_plus(kk, points, point_mask, active), active, iters))(keys)
+    runs = jax.vmap(lambda kk: kmeans(points, weights, kmeans_plus_plus(kk, points, weights, active), active, iters))(keys)
     best = jnp.argmin(runs.inertia)
     return jax.tree.map(lambda x: x[best], runs)
 

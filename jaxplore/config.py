@@ -192,20 +192,21 @@ class FrontierConfig:
     Attributes:
         k_max: static number of candidate slots (invalid slots are masked).
         kmeans_iters: Lloyd iterations of the JAX k-means.
-        max_frontier_points: static cap on frontier cells fed to k-means (a stratified subsample
-            beyond it).
+        max_frontier_points: static cap on the k-means points: frontier blocks of ``link_cells``
+            cells a side, each weighted by its frontier cells (a uniform random subset beyond it).
         gain_radius_m: radius around a candidate in which unknown cells count as its gain g;
             ``None`` = the sensor's ``range_max_m`` (what one scan from there could reveal at most).
         min_cluster_cells: boundaries with fewer frontier cells than this are dropped as noise.
-        link_cells: frontier boundaries are labelled on blocks of this many cells a side (pieces
-            of a boundary closer than about one block are one boundary; ``jaxplore.frontiers``).
-        kmeans_inits: k-means runs per decision: the first seeded one per boundary, the others
-            k-means++ with the same k; the lowest within-cluster inertia wins.
+        link_cells: side of the frontier blocks, in cells: the k-means points, and the grid on
+            which boundaries are labelled (pieces closer than about one block are one boundary).
+        kmeans_inits: k-means starts per decision: one seeded per boundary plus ``kmeans_inits - 1``
+            greedy k-means++ restarts with the same k (run on a random subset of at most 256
+            points); the start with the lowest within-cluster inertia is refined on all points.
     """
 
     k_max: int = 32
     kmeans_iters: int = 10
-    max_frontier_points: int = 2048
+    max_frontier_points: int = 512
     gain_radius_m: float | None = None
     min_cluster_cells: int = 3
     link_cells: int = 4

@@ -10,17 +10,25 @@ not say how k was chosen; here k comes from the boundaries themselves (``find_ca
 
 1. Only *reachable* frontier cells take part (finite robot distance field): a boundary the robot
    cannot get to is no choice at all, and leaving it out keeps the ``K`` slots for real options.
-2. At most ``max_frontier_points`` of them are used, a uniform random subset (by ``key``) when
-   there are more (``size`` is scaled back to cells).
-3. Connected boundaries are labelled on blocks of ``link_cells`` cells (``candidates.coarse_mask`` + ``candidates.label_components``).
-   Boundaries with fewer than ``min_cluster_cells`` cells are dropped as noise; the ``k_max`` largest
-   give k and seed one centroid each at their mean; the points of boundaries beyond ``k_max`` stay
-   and join the nearest cluster.
-4. k-means (Lloyd, ``kmeans_iters`` steps) from those seeds; with ``kmeans_inits > 1`` further
-   k-means++ starts with the same k run too and the lowest within-cluster inertia wins (plain
-   k-means practice; the boundary seeding alone usually wins or ties).
-5. Each location is snapped to the frontier cell of its cluster nearest the centroid (a cell the
-   robot can reach and stand on; a centroid of a curved boundary may lie in an obstacle).
+2. The grid is cut into blocks of ``link_cells x link_cells`` cells; each block holding frontier
+   cells becomes one k-means point at the centroid of those cells, weighted by their number. For
+   k-means this is the same objective up to the (constant) scatter inside the blocks, at a fraction
+   of the points: a boundary is a thin line, so a 4 x 4 block holds about 4 of its cells. At most
+   ``max_frontier_points`` blocks are used, a uniform random subset (by ``key``) when there are
+   more (``size`` is then scaled back to cells).
+3. Connected boundaries = 8-connected frontier blocks (``candidates.label_components``), so pieces
+   of one boundary closer than about a block are one boundary. Boundaries with fewer than
+   ``min_cluster_cells`` cells are dropped as noise; the ``k_max`` largest give k and seed one
+   centroid each at their mean; the blocks of boundaries beyond ``k_max`` stay and join the nearest
+   cluster.
+4. Weighted k-means (Lloyd, ``kmeans_iters`` steps) from those seeds; with ``kmeans_inits > 1``,
+   greedy k-means++ restarts with the same k compete on a random subset of the blocks and the
+   start with the lowest within-cluster inertia is refined on all of them (plain k-means practice:
+   one seed per boundary is a good start, but a long curved boundary next to several small ones
+   is a local minimum that the restarts get out of).
+5. Each location is snapped to a frontier cell of its cluster: the one nearest the centroid inside
+   the member block nearest the centroid (a cell the robot can reach and stand on; the centroid of a
+   curved boundary may lie in an obstacle).
 
 **Information gain g** of a location: the number of unknown cells whose centres lie within
 ``gain_radius_m`` of it (a disc; default the sensor's maximum range, what one scan from there could
@@ -48,7 +56,12 @@ def frontier_mask(belief: jax.Array) -> jax.Array:
     Args:
         belief: int8[H, W] with the codes of ``jaxplore.grid``.
     """
-    return grid.dilate_box(belief == grid.UNKNOWN, 1) & (belief == grid.FREE)
+    # The 3 x 3 dilation as two separable passes of shifted ORs: the same result as
+    # ``grid.dilate_box(unknown, 1)``, several times cheaper than a reduce_window on a CPU.
+    unknown = belief == grid.UNKNOWN
+    rows = unknown | grid.shift(unknown, 1, 0) | grid.shift(unknown, -1, 0)
+    dilated = rows | grid.shift(rows, 0, 1) | grid.shift(rows, 0, -1)
+    return dilated & (belief == grid.FREE)
 
 
 @struct.dataclass
@@ -68,14 +81,20 @@ class Candidates:
 
 @struct.dataclass
 class Clustering:
-    """What ``cluster_frontier`` found: the points and the k-means over them (for tests and plots)."""
+    """What ``cluster_frontier`` found: the block points and the k-means over them (tests, plots)."""
 
-    points: jax.Array  # int32[P, 2]: the frontier cells used, (row, col)
-    point_valid: jax.Array  # bool[P]: which of the P slots hold a point that takes part
+    points: jax.Array  # float32[P, 2]: centroid (row, col) of the frontier cells of each used block
+    weights: jax.Array  # float32[P]: frontier cells in each block; 0 = slot unused (or noise)
+    blocks: jax.Array  # int32[P]: flat index of the block on the coarse grid of link_cells blocks
     k: jax.Array  # int32: number of clusters (boundaries kept, at most K)
     active: jax.Array  # bool[K]: cluster slots in use
-    result: cand.KMeansResult  # the winning k-means run
-    scale: jax.Array  # float32: frontier cells per point (>= 1; 1 when nothing was subsampled)
+    result: cand.KMeansResult  # the winning (weighted) k-means run
+    scale: jax.Array  # float32: frontier cells per selected cell (>= 1; 1 when no block was left out)
+
+    @property
+    def point_valid(self) -> jax.Array:
+        """bool[P]: slots holding a block that takes part."""
+        return self.weights > 0
 
 
 def gain_radius_cells(cfg: FrontierConfig, resolution: float, sensor_range_m: float) -> float:
@@ -91,69 +110,75 @@ def information_gain(belief: jax.Array, rc: jax.Array, radius_cells: float) -> j
 
 def cluster_frontier(frontier: jax.Array, key: jax.Array, cfg: FrontierConfig) -> Clustering:
     """Steps 2-4 of the module docstring on a mask of (reachable) frontier cells."""
-    h, w = frontier.shape
-    p_max, k_max = cfg.max_frontier_points, cfg.k_max
+    block, k_max = cfg.link_cells, cfg.k_max
     key_sample, key_init = jax.random.split(key)
 
-    # 2. A uniform random subset of at most P cells: the P largest random scores among frontier cells.
-    flat = frontier.reshape(-1)
-    score = jnp.where(flat, 1.0 + jax.random.uniform(key_sample, flat.shape), 0.0)
-    p_take = min(p_max, h * w)
-    top, index = jax.lax.top_k(score, p_take)
-    point_valid = top > 0
-    points = jnp.stack([index // w, index % w], axis=-1).astype(jnp.int32)
-    n_frontier = jnp.sum(flat.astype(jnp.int32))
-    n_points = jnp.sum(point_valid.astype(jnp.int32))
-    scale = n_frontier.astype(jnp.float32) / jnp.maximum(n_points, 1).astype(jnp.float32)
+    # 2. Blocks as weighted points; at most P of them (a uniform random subset beyond).
+    count, sum_r, sum_c = cand.block_stats(frontier, block)
+    occupied = count > 0
+    n_blocks = count.size
+    p_take = min(cfg.max_frontier_points, n_blocks)
+    score = jnp.where(occupied.reshape(-1), 1.0 + jax.random.uniform(key_sample, (n_blocks,)), 0.0)
+    top, blocks = jax.lax.top_k(score, p_take)
+    blocks = blocks.astype(jnp.int32)
+    taken = top > 0
+    cells = jnp.where(taken, count.reshape(-1)[blocks], 0)
+    weights = cells.astype(jnp.float32)
+    points = jnp.stack([sum_r.reshape(-1)[blocks], sum_c.reshape(-1)[blocks]], axis=-1).astype(jnp.float32)
+    points = points / jnp.maximum(cells, 1)[:, None].astype(jnp.float32)
+    scale = jnp.sum(count).astype(jnp.float32) / jnp.maximum(jnp.sum(cells), 1).astype(jnp.float32)
 
-    # 3. Boundaries on coarse blocks; sizes in (estimated) frontier cells.
-    block = cfg.link_cells
-    labels = cand.label_components(cand.coarse_mask(frontier, block))
-    n_blocks = labels.size
-    point_label = labels[points[:, 0] // block, points[:, 1] // block]
-    point_label = jnp.where(point_valid, point_label, n_blocks)
-    counts = jax.ops.segment_sum(point_valid.astype(jnp.int32), point_label, num_segments=n_blocks + 1)[:n_blocks]
-    cells = counts.astype(jnp.float32) * scale
-    big_enough = cells >= cfg.min_cluster_cells
-    point_valid = point_valid & big_enough[jnp.minimum(point_label, n_blocks - 1)]
-    ranked = jnp.where(big_enough, counts, 0)
-    top_counts, top_labels = jax.lax.top_k(ranked, min(k_max, n_blocks))
-    if top_counts.shape[0] < k_max:  # fewer blocks than slots: pad the slot arrays
-        pad = k_max - top_counts.shape[0]
-        top_counts = jnp.pad(top_counts, (0, pad))
-        top_labels = jnp.pad(top_labels, (0, pad))
-    active = top_counts > 0
+    # 3. Boundaries = connected occupied blocks; sizes in (estimated) frontier cells.
+    labels = cand.label_components(occupied).reshape(-1)
+    point_label = jnp.where(taken, labels[blocks], n_blocks)
+    boundary_cells = jax.ops.segment_sum(weights, point_label, num_segments=n_blocks + 1)[:n_blocks] * scale
+    big_enough = boundary_cells >= cfg.min_cluster_cells
+    weights = jnp.where(taken & big_enough[jnp.minimum(point_label, n_blocks - 1)], weights, 0.0)
+    top_cells, top_labels = jax.lax.top_k(jnp.where(big_enough, boundary_cells, 0.0), min(k_max, n_blocks))
+    if top_cells.shape[0] < k_max:  # fewer blocks than slots: pad the slot arrays
+        top_cells = jnp.pad(top_cells, (0, k_max - top_cells.shape[0]))
+        top_labels = jnp.pad(top_labels, (0, k_max - top_labels.shape[0]))
+    active = top_cells > 0
     k = jnp.sum(active.astype(jnp.int32))
-
-    fpoints = points.astype(jnp.float32)
-    sums = jax.ops.segment_sum(fpoints * point_valid[:, None], point_label, num_segments=n_blocks + 1)
-    seeds = sums[top_labels] / jnp.maximum(top_counts, 1)[:, None].astype(jnp.float32)
+    sums = jax.ops.segment_sum(points * weights[:, None], point_label, num_segments=n_blocks + 1)
+    seeds = sums[top_labels] / jnp.maximum(top_cells / scale, 1e-30)[:, None]
 
     # 4. Lloyd from the boundary seeds and from several greedy k-means++ starts with the same k, all
     # on a prefix of the points (``top_k`` returned them in random order, valid ones first, so the
     # prefix is a uniform random subset, and all of them when there are few); the start with the
     # lowest inertia there is then refined on all points.
     n_seed = min(p_take, _SEED_POINTS)
-    sub_points, sub_valid = fpoints[:n_seed], point_valid[:n_seed]
     start = seeds
     if cfg.kmeans_inits > 1:
-        boundary = cand.kmeans(sub_points, sub_valid, seeds, active, cfg.kmeans_iters)
-        restart = cand.best_of_restarts(key_init, sub_points, sub_valid, active, cfg.kmeans_iters, cfg.kmeans_inits - 1)
+        sub_points, sub_weights = points[:n_seed], weights[:n_seed]
+        boundary = cand.kmeans(sub_points, sub_weights, seeds, active, cfg.kmeans_iters)
+        restart = cand.best_of_restarts(key_init, sub_points, sub_weights, active, cfg.kmeans_iters, cfg.kmeans_inits - 1)
         start = jnp.where(restart.inertia < boundary.inertia, restart.centroids, boundary.centroids)
-    result = cand.kmeans(fpoints, point_valid, start, active, cfg.kmeans_iters)
-    return Clustering(points=points, point_valid=point_valid, k=k, active=active, result=result, scale=scale)
+    result = cand.kmeans(points, weights, start, active, cfg.kmeans_iters)
+    return Clustering(points=points, weights=weights, blocks=blocks, k=k, active=active, result=result, scale=scale)
 
 
-def _snap(clustering: Clustering) -> tuple[jax.Array, jax.Array]:
-    """(int32[K, 2] member point nearest each centroid, bool[K] cluster has a member)."""
+def _snap(frontier: jax.Array, clustering: Clustering, block: int) -> tuple[jax.Array, jax.Array]:
+    """(int32[K, 2] frontier cell nearest each centroid within its nearest member block, bool[K])."""
     res = clustering.result
     k_max = res.centroids.shape[0]
-    pts = clustering.points.astype(jnp.float32)
-    d2 = jnp.sum((pts[:, None, :] - res.centroids[None, :, :]) ** 2, axis=-1)  # [P, K]
+    d2 = cand._sq_dists(clustering.points, res.centroids)  # [P, K]
     member = clustering.point_valid[:, None] & (res.assign[:, None] == jnp.arange(k_max)[None, :])
-    nearest = jnp.argmin(jnp.where(member, d2, jnp.inf), axis=0)
+    nearest = clustering.blocks[jnp.argmin(jnp.where(member, d2, jnp.inf), axis=0)]
     has = jnp.any(member, axis=0) & clustering.active
-    return clustering.points[nearest], has
+    h, w = frontier.shape
+    wb = -(-w // block)
+    padded = jnp.pad(frontier, ((0, -h % block), (0, -w % block)))
+    offsets = np.stack(np.meshgrid(np.arange(block), np.arange(block), indexing="ij"), -1).reshape(-1, 2)
+
+    def in_block(b, centroid):
+        corner = jnp.stack([b // wb, b % wb]) * block
+        cells = corner[None, :] + offsets
+        window = jax.lax.dynamic_slice(padded, (corner[0], corner[1]), (block, block)).reshape(-1)
+        dist = jnp.sum((cells.astype(jnp.float32) - centroid) ** 2, axis=-1)
+        return cells[jnp.argmin(jnp.where(window, dist, jnp.inf))]
+
+    return jax.vmap(in_block)(nearest, res.centroids).astype(jnp.int32), has
 
 
 def _check_inputs(belief, frontier, field, cfg, resolution, sensor_range_m) -> None:
@@ -202,9 +227,9 @@ def find_candidates(
     field = jnp.asarray(distance_field_cells, jnp.float32)
     reach = jnp.asarray(frontier, bool) & jnp.isfinite(field)
     clustering = cluster_frontier(reach, key, cfg)
-    rc, valid = _snap(clustering)
+    rc, valid = _snap(reach, clustering, cfg.link_cells)
     # Valid first (k-means can empty a cluster that lies between two others), the largest first.
-    counts = jnp.where(valid, clustering.result.counts, -1)
+    counts = jnp.where(valid, clustering.result.mass, -1.0)
     order = jnp.argsort(-counts, stable=True)
     rc, valid, counts = rc[order], valid[order], counts[order]
     rc = jnp.where(valid[:, None], rc, 0).astype(jnp.int32)

@@ -63,55 +63,82 @@ def test_coarse_mask_matches_numpy():
 
 
 # ------------------------------------------------------------------------------------- k-means
-def test_lloyd_matches_sklearn_from_the_same_start():
+@pytest.mark.parametrize("weighted", [False, True])
+def test_lloyd_matches_sklearn_from_the_same_start(weighted):
     rng = np.random.default_rng(4)
     pts = np.concatenate([rng.normal(c, 3.0, (60, 2)) for c in [(10, 10), (40, 15), (25, 45), (60, 60)]]).astype(np.float32)
+    w = rng.integers(1, 9, len(pts)).astype(np.float32) if weighted else np.ones(len(pts), np.float32)
     init = pts[rng.choice(len(pts), 4, replace=False)]
     padded = np.zeros((300, 2), np.float32)
     padded[: len(pts)] = pts
-    mask = np.arange(300) < len(pts)
+    weights = np.zeros(300, np.float32)
+    weights[: len(pts)] = w
     active = np.array([True] * 4 + [False] * 4)
     centroids = np.zeros((8, 2), np.float32)
     centroids[:4] = init
-    out = cand.kmeans(jnp.asarray(padded), jnp.asarray(mask), jnp.asarray(centroids), jnp.asarray(active), 50)
-    ref = KMeans(n_clusters=4, init=init, n_init=1, max_iter=50, tol=0, algorithm="lloyd").fit(pts)
+    out = _kmeans(jnp.asarray(padded), jnp.asarray(weights), jnp.asarray(centroids), jnp.asarray(active))
+    ref = KMeans(n_clusters=4, init=init, n_init=1, max_iter=50, tol=0, algorithm="lloyd").fit(pts, sample_weight=w)
     np.testing.assert_allclose(np.asarray(out.centroids)[:4], ref.cluster_centers_, atol=1e-3)
     assert float(out.inertia) == pytest.approx(ref.inertia_, rel=1e-4)
-    assert int(np.asarray(out.counts)[4:].sum()) == 0
-    assert (np.asarray(out.assign)[mask] < 4).all()
+    np.testing.assert_allclose(np.asarray(out.mass)[:4], np.bincount(ref.labels_, weights=w, minlength=4), rtol=1e-6)
+    assert float(np.asarray(out.mass)[4:].sum()) == 0
+    assert (np.asarray(out.assign)[: len(pts)] < 4).all()
+
+
+_kmeans = jax.jit(lambda p, w, c, a: cand.kmeans(p, w, c, a, 50))
 
 
 def test_kmeans_plus_plus_seeds_are_valid_points():
     rng = np.random.default_rng(5)
     pts = rng.uniform(0, 100, (64, 2)).astype(np.float32)
-    mask = np.arange(64) < 20
+    weights = (np.arange(64) < 20).astype(np.float32) * rng.integers(1, 5, 64)
     active = np.arange(8) < 5
-    seeds = np.asarray(jax.jit(cand.kmeans_plus_plus)(jax.random.key(0), pts, mask, active))
-    members = {tuple(p) for p in pts[mask]}
+    seeds = np.asarray(jax.jit(cand.kmeans_plus_plus)(jax.random.key(0), pts, weights, active))
+    members = {tuple(p) for p in pts[:20]}
     assert all(tuple(s) in members for s in seeds[:5])
     assert len({tuple(s) for s in seeds[:5]}) == 5  # D^2 sampling never repeats a seed
     np.testing.assert_array_equal(seeds[5:], np.broadcast_to(seeds[0], (3, 2)))
 
 
 _cluster = jax.jit(frontiers.cluster_frontier, static_argnums=2)
-SMALL = FrontierConfig(k_max=4, max_frontier_points=256)  # one compile for the hand-built cases
+SMALL = FrontierConfig(k_max=4, max_frontier_points=128)  # one compile for the hand-built cases
 
 
-@pytest.mark.parametrize("seed", range(10))
+def block_points(mask: np.ndarray, block: int):
+    """numpy: centroid and cell count of every block of ``mask`` holding set cells."""
+    cells = np.argwhere(mask)
+    keys = (cells[:, 0] // block) * (-(-mask.shape[1] // block)) + cells[:, 1] // block
+    uniq, inv, counts = np.unique(keys, return_inverse=True, return_counts=True)
+    centroids = np.stack([np.bincount(inv, weights=cells[:, d]) / counts for d in (0, 1)], axis=-1)
+    return uniq, centroids, counts
+
+
+@pytest.mark.parametrize("seed", range(8))
 def test_inertia_within_ten_percent_of_sklearn(seed):
     rng = np.random.default_rng(seed)
     belief, start = explored_belief(rng, building(rng, 96), radius=rng.uniform(20, 80))
     reach = reachable_frontier(belief, start)
     clustering = _cluster(jnp.asarray(reach), jax.random.key(seed), FrontierConfig())
-    pts = np.asarray(clustering.points)[np.asarray(clustering.point_valid)].astype(np.float64)
+    valid = np.asarray(clustering.point_valid)
+    pts = np.asarray(clustering.points)[valid].astype(np.float64)
+    w = np.asarray(clustering.weights)[valid].astype(np.float64)
     k = int(clustering.k)
     assert k >= 1 and len(pts) >= k
-    ref = KMeans(n_clusters=k, n_init=10, random_state=seed).fit(pts)
+    # the points are the blocks' frontier centroids, weighted by their cells (numpy, directly)
+    uniq, centroids, counts = block_points(reach, FrontierConfig().link_cells)
+    used = np.isin(uniq, np.asarray(clustering.blocks)[valid])
+    np.testing.assert_allclose(np.sort(w), np.sort(counts[used]))
+    ref = KMeans(n_clusters=k, n_init=10, random_state=seed).fit(pts, sample_weight=w)
     assert float(clustering.result.inertia) <= 1.10 * ref.inertia_ + 1e-3
-    # the inertia reported is that of the reported assignment
     c = np.asarray(clustering.result.centroids)
-    a = np.asarray(clustering.result.assign)[np.asarray(clustering.point_valid)]
-    assert float(clustering.result.inertia) == pytest.approx(((pts - c[a]) ** 2).sum(), rel=1e-4)
+    a = np.asarray(clustering.result.assign)[valid]
+    assert float(clustering.result.inertia) == pytest.approx((w * ((pts - c[a]) ** 2).sum(-1)).sum(), rel=1e-4)
+    # and on the frontier cells themselves, against scikit-learn run on the cells
+    cells = np.argwhere(reach).astype(np.float64)
+    cells = cells[np.isin((cells[:, 0] // 4) * 24 + cells[:, 1] // 4, np.asarray(clustering.blocks)[valid])]
+    ours = (((cells[:, None, :] - c[None, np.asarray(clustering.active)]) ** 2).sum(-1)).min(1).sum()
+    ref_cells = KMeans(n_clusters=k, n_init=10, random_state=seed).fit(cells)
+    assert ours <= 1.10 * ref_cells.inertia_ + 1e-3
 
 
 def test_one_cluster_per_separate_boundary():
@@ -132,25 +159,36 @@ def test_boundaries_beyond_k_max_join_a_cluster_and_noise_is_dropped():
     mask = np.zeros((64, 64), bool)
     for i in range(6):
         mask[5 + 10 * i, 5:15] = True  # six boundaries of 10 cells
-    mask[60, 60] = True  # a single cell: noise (min_cluster_cells = 3)
+    mask[62, 62] = True  # a single cell: noise (min_cluster_cells = 3)
     clustering = _cluster(jnp.asarray(mask), jax.random.key(1), SMALL)
     assert int(clustering.k) == 4
-    valid = np.asarray(clustering.point_valid)
-    assert valid.sum() == 60  # all boundary cells, not the noise cell
-    assert int(np.asarray(clustering.result.counts).sum()) == 60
+    assert float(np.asarray(clustering.weights).sum()) == 60  # all boundary cells, not the noise cell
+    assert float(np.asarray(clustering.result.mass).sum()) == 60
 
 
-def test_subsampling_when_more_points_than_the_cap():
+def test_subsampling_when_more_blocks_than_the_cap():
     mask = np.zeros((64, 64), bool)
-    mask[::2, :] = True  # 2048 frontier cells
+    mask[::2, :] = True  # 2048 frontier cells in 256 blocks of 8
     clustering = _cluster(jnp.asarray(mask), jax.random.key(2), SMALL)
     valid = np.asarray(clustering.point_valid)
-    assert valid.sum() == 256
-    pts = np.asarray(clustering.points)[valid]
-    assert mask[pts[:, 0], pts[:, 1]].all() and len({tuple(p) for p in pts}) == 256
-    assert float(clustering.scale) == pytest.approx(2048 / 256)
+    assert valid.sum() == 128
+    blocks = np.asarray(clustering.blocks)[valid]
+    assert len(set(blocks.tolist())) == 128
+    np.testing.assert_array_equal(np.asarray(clustering.weights)[valid], 8)
+    assert float(clustering.scale) == pytest.approx(2.0)
     again = _cluster(jnp.asarray(mask), jax.random.key(2), SMALL)
-    np.testing.assert_array_equal(np.asarray(again.points), np.asarray(clustering.points))
+    np.testing.assert_array_equal(np.asarray(again.blocks), np.asarray(clustering.blocks))
+    other = _cluster(jnp.asarray(mask), jax.random.key(3), SMALL)
+    assert set(np.asarray(other.blocks).tolist()) != set(blocks.tolist())
+
+
+def test_block_stats_match_numpy():
+    mask = np.random.default_rng(1).random((37, 42)) > 0.8
+    count, sr, sc = (np.asarray(a) for a in cand.block_stats(jnp.asarray(mask), 4))
+    uniq, centroids, counts = block_points(mask, 4)
+    np.testing.assert_array_equal(count.reshape(-1)[uniq], counts)
+    assert count.sum() == mask.sum()
+    np.testing.assert_allclose(np.stack([sr.reshape(-1)[uniq], sc.reshape(-1)[uniq]], -1) / counts[:, None], centroids)
 
 
 # ---------------------------------------------------------------------------------- disc counts

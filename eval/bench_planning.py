@@ -1,0 +1,261 @@
+"""Benchmark of the distance field (and the candidate step) on the paper's 400 x 400 grids.
+
+Workload: generated 40 x 40 m worlds at 0.1 m (``EnvConfig.paper()``), fully known, obstacles
+inflated by the robot radius: the worst case for a field (the whole building is passable and every
+shortest path has all its turns). Start = the world's start cell.
+
+Variants, all checked against scipy in the same run (max relative error over finite cells, and the
+reachable sets must agree exactly):
+
+* ``scipy``: ``scipy.sparse.csgraph.dijkstra`` on the same 8-connected graph, one field at a
+  time, graph construction included (what a numpy implementation has to do per decision).
+* ``sweeps``: ``jaxplore.planning.distance_field`` (directional Gauss-Seidel sweeps; under ``vmap``
+  a ``sequential_vmap``: the batch runs field by field).
+* ``sweeps-batched``: the same solver under a plain ``jax.vmap`` (all fields sweep together and the
+  while loop runs until the slowest has converged), to show why ``sequential_vmap`` was chosen.
+* ``scan-jacobi``: the first idea of the design notes: rows and columns relaxed with
+  ``lax.associative_scan`` in the min-plus semiring, plus one diagonal step per iteration,
+  repeated until nothing changes (exact too, but diagonal runs advance one cell per iteration).
+
+Also: ``candidates`` (frontier mask + ``find_candidates``) on a half-explored belief.
+
+Timings: compile separately, then over ``--repeats`` calls with ``block_until_ready`` the median
+wall time and the median CPU time of this process (``time.process_time``); ms per field = time /
+batch. By default XLA runs on one pinned thread, so the CPU time is the cost on one core and does
+not grow when other work shares the machine (wall time does); ``--all-threads`` lets XLA use every
+core. Prints a table and writes JSON (default ``results/bench_planning.json``).
+
+    python eval/bench_planning.py [--batches 1 64] [--repeats 3] [--out results/bench_planning.json] [--quick]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+if "--all-threads" not in sys.argv:
+    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1").strip()
+    try:
+        os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
+    except (AttributeError, OSError):
+        pass
+
+import numpy as np  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+from scipy.sparse import coo_matrix  # noqa: E402
+from scipy.sparse.csgraph import dijkstra  # noqa: E402
+
+from jaxplore import frontiers, grid, planning, worlds  # noqa: E402
+from jaxplore.config import EnvConfig  # noqa: E402
+
+SQRT2 = math.sqrt(2.0)
+
+
+# ---------------------------------------------------------------------------------- reference
+def grid_graph(passable: np.ndarray):
+    h, w = passable.shape
+    index = np.arange(h * w).reshape(h, w)
+    rows, cols, weights = [], [], []
+    for dr, dc in [(0, 1), (1, 0), (1, 1), (1, -1)]:
+        r0, r1 = max(0, -dr), h - max(0, dr)
+        c0, c1 = max(0, -dc), w - max(0, dc)
+        ok = passable[r0:r1, c0:c1] & passable[r0 + dr : r1 + dr, c0 + dc : c1 + dc]
+        if dr and dc:
+            ok &= passable[r0 + dr : r1 + dr, c0:c1] & passable[r0:r1, c0 + dc : c1 + dc]
+        i = index[r0:r1, c0:c1][ok]
+        j = index[r0 + dr : r1 + dr, c0 + dc : c1 + dc][ok]
+        rows += [i, j]
+        cols += [j, i]
+        weights += [np.full(i.size, SQRT2 if dr and dc else 1.0)] * 2
+    return coo_matrix((np.concatenate(weights), (np.concatenate(rows), np.concatenate(cols))), shape=(h * w, h * w)).tocsr()
+
+
+def scipy_field(passable: np.ndarray, start) -> np.ndarray:
+    h, w = passable.shape
+    if not passable[start[0], start[1]]:
+        return np.full((h, w), np.inf)
+    return dijkstra(grid_graph(passable), directed=False, indices=start[0] * w + start[1]).reshape(h, w)
+
+
+# ------------------------------------------------------------------------------ scan-jacobi
+def _minplus_scan(values, steps, axis, reverse):
+    def combine(left, right):
+        a1, b1 = left
+        a2, b2 = right
+        return a1 + a2, jnp.minimum(b1 + a2, b2)
+
+    return jax.lax.associative_scan(combine, (steps, values), axis=axis, reverse=reverse)[1]
+
+
+def scan_jacobi_field(passable, start, max_iters=100_000):
+    """Rows/columns by min-plus associative scans, one diagonal step per iteration (exact, slow)."""
+    p = passable.astype(bool)
+    field = planning._initial_field(p, jnp.asarray(start, jnp.int32))
+    step = jnp.where(p, 1.0, jnp.inf).astype(jnp.float32)
+
+    def iterate(f):
+        for axis in (0, 1):
+            for reverse in (False, True):
+                f = _minplus_scan(f, step, axis, reverse)
+        best = f
+        for dr in (-1, 1):
+            for dc in (-1, 1):
+                ok = p & grid.shift(p, dr, 0) & grid.shift(p, 0, dc)
+                best = jnp.minimum(best, jnp.where(ok, grid.shift(f, dr, dc, fill=jnp.inf) + np.float32(SQRT2), jnp.inf))
+        return jnp.where(p, best, jnp.inf)
+
+    def body(carry):
+        i, f, _ = carry
+        g = iterate(f)
+        return i + 1, g, jnp.any(g != f)
+
+    _, f, _ = jax.lax.while_loop(lambda c: c[2] & (c[0] < max_iters), body, (0, field, True))
+    return f
+
+
+# ----------------------------------------------------------------------------------- helpers
+def timed(fn, *args, repeats):
+    """(output, compile s, median wall s, median CPU s) over ``repeats`` calls after a first one."""
+    t0 = time.perf_counter()
+    jax.block_until_ready(fn(*args))
+    compile_s = time.perf_counter() - t0
+    wall, cpu = [], []
+    for _ in range(repeats):
+        t0, c0 = time.perf_counter(), time.process_time()
+        out = jax.block_until_ready(fn(*args))
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+    return out, compile_s, float(np.median(wall)), float(np.median(cpu))
+
+
+def max_rel_error(field, ref) -> float:
+    field = np.asarray(field)
+    if not np.array_equal(np.isfinite(field), np.isfinite(ref)):
+        return float("inf")
+    finite = np.isfinite(ref)
+    return float(np.max(np.abs(field[finite] - ref[finite]) / np.maximum(ref[finite], 1.0)))
+
+
+def make_worlds(n: int, seed: int, cfg: EnvConfig):
+    keys = jax.random.split(jax.random.key(seed), n)
+    w = worlds.generate_batch(keys, cfg)
+    inflated = jax.vmap(lambda o: grid.dilate(o, cfg.robot_radius_m / cfg.resolution_m))(w.occupied)
+    passable = np.asarray(~inflated)
+    starts = np.asarray(grid.world_to_cell(w.start[:, :2], cfg.resolution_m)).astype(np.int32)
+    return passable, starts, np.asarray(w.occupied)
+
+
+def half_explored(occupied: np.ndarray, start, radius_cells: int) -> np.ndarray:
+    """Belief with the free cells within a box of ``radius_cells`` of the start known."""
+    belief = np.full(occupied.shape, grid.UNKNOWN, np.int8)
+    r0, c0 = max(start[0] - radius_cells, 0), max(start[1] - radius_cells, 0)
+    window = (slice(r0, start[0] + radius_cells), slice(c0, start[1] + radius_cells))
+    belief[window] = np.where(occupied[window], grid.OCCUPIED, grid.FREE)
+    return belief
+
+
+# -------------------------------------------------------------------------------------- main
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--batches", type=int, nargs="+", default=[1, 64])
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--check", type=int, default=4, help="fields per batch checked against scipy")
+    ap.add_argument("--quick", action="store_true", help="smaller grids (20 m) and batches (1, 4): a smoke run")
+    ap.add_argument("--out", type=Path, default=REPO / "results" / "bench_planning.json")
+    ap.add_argument("--all-threads", action="store_true", help="let XLA use every core (default: one pinned thread)")
+    args = ap.parse_args(argv)
+
+    cfg = EnvConfig.paper(size_m=20.0) if args.quick else EnvConfig.paper()
+    batches = [1, 4] if args.quick else args.batches
+    n_max = max(batches)
+    print(f"building {n_max} worlds of {cfg.size_m:g} m at {cfg.resolution_m} m ({cfg.grid_cells}^2 cells) ...", flush=True)
+    passable, starts, occupied = make_worlds(n_max, args.seed, cfg)
+
+    n_check = min(args.check, n_max)
+    t0, c0 = time.perf_counter(), time.process_time()
+    refs = [scipy_field(passable[i], starts[i]) for i in range(n_check)]
+    scipy_ms = (time.perf_counter() - t0) / n_check * 1e3
+    scipy_cpu_ms = (time.process_time() - c0) / n_check * 1e3
+
+    rows = [{"variant": "scipy", "batch": 1, "ms_per_field": scipy_ms, "cpu_ms_per_field": scipy_cpu_ms,
+             "compile_s": 0.0, "max_rel_err": 0.0, "cycles": None}]
+    variants = {
+        "sweeps": jax.jit(jax.vmap(planning.distance_field_with_cycles)),
+        "sweeps-batched": jax.jit(jax.vmap(lambda p, s: planning._single_field(p, s, 1024))),
+        "scan-jacobi": jax.jit(jax.vmap(scan_jacobi_field)),
+    }
+    for name, fn in variants.items():
+        for b in batches:
+            if name == "scan-jacobi" and b > (4 if args.quick else 1):
+                continue  # far too slow to be worth the machine time
+            p, s = jnp.asarray(passable[:b]), jnp.asarray(starts[:b])
+            out, compile_s, wall, cpu = timed(fn, p, s, repeats=args.repeats if name != "scan-jacobi" else 1)
+            field, cycles = out if isinstance(out, tuple) else (out, None)
+            err = max(max_rel_error(field[i], refs[i]) for i in range(min(b, n_check)))
+            rows.append({"variant": name, "batch": b, "ms_per_field": wall / b * 1e3, "cpu_ms_per_field": cpu / b * 1e3,
+                         "compile_s": compile_s, "max_rel_err": err,
+                         "cycles": None if cycles is None else [int(c) for c in np.asarray(cycles)]})
+            print(f"  {name:15s} B={b:3d}  {wall / b * 1e3:8.2f} ms/field wall, {cpu / b * 1e3:8.2f} CPU (compile {compile_s:.1f} s, err {err:.1e})", flush=True)
+
+    # The candidate step on half-explored beliefs.
+    beliefs = np.stack([half_explored(occupied[i], starts[i], cfg.grid_cells // 4) for i in range(n_max)])
+    inflation = cfg.robot_radius_m / cfg.resolution_m
+
+    def decide(belief, start, key):
+        field = planning.distance_field(planning.passable(belief, inflation), start)
+        mask = frontiers.frontier_mask(belief)
+        return frontiers.find_candidates(belief, mask, field, key, cfg.frontier, cfg.resolution_m, cfg.sensor.range_max_m)
+
+    def candidates_only(belief, field, key):
+        mask = frontiers.frontier_mask(belief)
+        return frontiers.find_candidates(belief, mask, field, key, cfg.frontier, cfg.resolution_m, cfg.sensor.range_max_m)
+
+    cand_rows = []
+    for b in batches:
+        bl, st = jnp.asarray(beliefs[:b]), jnp.asarray(starts[:b])
+        keys = jax.random.split(jax.random.key(1), b)
+        fields = jax.jit(jax.vmap(lambda x, s: planning.distance_field(planning.passable(x, inflation), s)))(bl, st)
+        for name, fn, fargs in [("candidates", jax.jit(jax.vmap(candidates_only)), (bl, fields, keys)),
+                                ("field+candidates", jax.jit(jax.vmap(decide)), (bl, st, keys))]:
+            out, compile_s, wall, cpu = timed(fn, *fargs, repeats=args.repeats)
+            n_valid = float(np.mean(np.asarray(out.valid).sum(axis=-1)))
+            cand_rows.append({"variant": name, "batch": b, "ms_per_field": wall / b * 1e3, "cpu_ms_per_field": cpu / b * 1e3,
+                              "compile_s": compile_s, "mean_valid_candidates": n_valid})
+            print(f"  {name:17s} B={b:3d}  {wall / b * 1e3:8.2f} ms/belief wall, {cpu / b * 1e3:8.2f} CPU (compile {compile_s:.1f} s, {n_valid:.1f} candidates)", flush=True)
+
+    print()
+    print(f"{'variant':17s} {'batch':>5s} {'wall ms':>9s} {'CPU ms':>8s} {'compile s':>9s} {'max rel err':>11s} {'CPU vs scipy':>12s}")
+    for r in rows:
+        print(f"{r['variant']:17s} {r['batch']:5d} {r['ms_per_field']:9.2f} {r['cpu_ms_per_field']:8.2f} {r['compile_s']:9.1f} "
+              f"{r['max_rel_err']:11.1e} {scipy_cpu_ms / r['cpu_ms_per_field']:11.1f}x")
+    for r in cand_rows:
+        print(f"{r['variant']:17s} {r['batch']:5d} {r['ms_per_field']:9.2f} {r['cpu_ms_per_field']:8.2f} {r['compile_s']:9.1f}")
+    print("(ms per field or per belief; CPU = this process's CPU time)")
+
+    result = {
+        "grid": list(cfg.shape), "resolution_m": cfg.resolution_m, "size_m": cfg.size_m, "repeats": args.repeats,
+        "xla_threads": "all" if args.all_threads else 1,
+        "machine": {"platform": platform.platform(), "processor": platform.processor(), "cpus": os.cpu_count(),
+                    "jax": jax.__version__, "device": str(jax.devices()[0])},
+        "fields": rows, "candidates": cand_rows,
+    }
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(result, indent=2))
+    print(f"\nwrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
