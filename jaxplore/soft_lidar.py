@@ -318,6 +318,22 @@ def soft_scan_from_extinction(sigma, pose, params: SensorParams, sensor: SensorC
     return _scan_from_distribution(dist, params, sensor, resolution)
 
 
+def soft_scan_batch(sigma, poses, params: SensorParams, sensor: SensorConfig, resolution: float,
+                    chunk: int = 4) -> SoftScan:
+    """``soft_scan_from_extinction`` for a batch of poses, ``chunk`` robots at a time (unchecked).
+
+    ``sigma`` is float[H, W] (one world for all) or float[B, H, W] (a world per robot); ``poses``
+    float[B, 3]. ``lax.map`` over chunks keeps the working set of a large batch in cache: on a CPU
+    it is up to twice as fast as one ``vmap`` over 64-256 robots (``eval/bench_soft.py``). Returns
+    a ``SoftScan`` with float[B, num_beams] fields.
+    """
+    shared = sigma.ndim == 2
+    one = lambda s, p: soft_scan_from_extinction(s, p, params, sensor, resolution)  # noqa: E731
+    if shared:
+        return jax.lax.map(lambda p: one(sigma, p), poses, batch_size=min(chunk, poses.shape[0]))
+    return jax.lax.map(lambda x: one(x[0], x[1]), (sigma, poses), batch_size=min(chunk, poses.shape[0]))
+
+
 def _soft_scan(prob, pose, params: SensorParams, sensor: SensorConfig, resolution: float) -> SoftScan:
     return soft_scan_from_extinction(extinction(prob), pose, params, sensor, resolution)
 

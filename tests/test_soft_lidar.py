@@ -265,6 +265,10 @@ def test_vmap_equals_loop_and_one_compile():
     loop = np.stack([np.asarray(one(p)) for p in poses])
     batched = np.asarray(jax.jit(jax.vmap(lambda p: soft_lidar._soft_scan(prob, p, params, sensor, RES).expected_m))(poses))
     np.testing.assert_allclose(batched, loop, rtol=1e-6, atol=1e-6)
+    sigma = soft_lidar.extinction(prob)
+    for grids in (sigma, jnp.stack([sigma] * len(poses))):  # shared, and one world per robot
+        chunked = soft_lidar.soft_scan_batch(grids, poses, params, sensor, RES, chunk=3).expected_m
+        np.testing.assert_allclose(np.asarray(chunked), loop, rtol=1e-6, atol=1e-6)
 
 
 @pytest.mark.parametrize(

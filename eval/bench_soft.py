@@ -1,0 +1,201 @@
+"""Benchmark: the soft (expected-range) laser against the hard one, at the same batch sizes.
+
+Target (issue 9): the soft scan costs at most 3 times the hard scan at the same batch size.
+
+Workload: the paper's setting, a generated 40 x 40 m world at 0.1 m (400 x 400 cells) and the
+171-beam decimated URG-04LX (5.6 m), ``B`` robots at random free poses, each with its own world
+(as in the batched environment). Measured per batch size, interleaved so that load from other
+processes hits both alike, with ``block_until_ready`` and the compile time apart:
+
+* ``hard``: ``jax.vmap(lidar.scan_unchecked)`` over the bool worlds;
+* ``soft``: ``jax.vmap(soft_lidar.soft_scan_from_extinction)`` over the worlds' extinction grids,
+  computed once per world (as a simulator that uses the soft laser would store them);
+* ``soft, chunked``: ``soft_lidar.soft_scan_batch``, the same in ``lax.map`` chunks of 4 robots;
+* ``soft from bool``: converting each bool world to extinctions inside every call;
+* ``soft + grad``: the soft scan's value and gradient with respect to the poses;
+* a plain numpy version of the soft scan (the same closed-form traversal, vectorised over the
+  beams, one robot at a time), checked against the JAX result.
+
+XLA runs on one thread pinned to one core unless ``--threads all`` (the machine this was written
+on has 2 cores shared with other jobs; one pinned thread makes the ratio reproducible there).
+Prints a table and writes JSON (default ``results/bench_soft.json``).
+
+    python eval/bench_soft.py [--batches 1,16,64,256] [--repeats 15] [--threads 1|all] [--out results/bench_soft.json]
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+
+if "all" not in sys.argv:  # before jax is imported
+    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_cpu_multi_thread_eigen=false"
+                               " intra_op_parallelism_threads=1").strip()
+    try:
+        os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
+    except (AttributeError, OSError):
+        pass
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import math  # noqa: E402
+import platform  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+from jaxplore import lidar, soft_lidar, worlds  # noqa: E402
+from jaxplore.config import EnvConfig  # noqa: E402
+from jaxplore.soft_lidar import SensorParams  # noqa: E402
+
+
+def numpy_soft_scan(sigma: np.ndarray, pose, sensor, resolution: float) -> np.ndarray:
+    """Plain numpy: the soft laser's expected readings for one pose (ideal calibration)."""
+    reach = sensor.range_max_m / resolution
+    ox, oy = pose[0] / resolution, pose[1] / resolution
+    angles = pose[2] + soft_lidar.base_beam_angles(sensor) + sensor.angle_offset_rad
+    c, s = np.cos(angles)[:, None], np.sin(angles)[:, None]
+    cx, cy = math.floor(ox), math.floor(oy)
+    fx, fy = ox - cx, oy - cy
+    first_x = np.where(c >= 0, 1 - fx, fx)
+    first_y = np.where(s >= 0, 1 - fy, fy)
+    inv_x = 1 / np.maximum(np.abs(c), 1e-12)
+    inv_y = 1 / np.maximum(np.abs(s), 1e-12)
+    t = np.abs(s) * inv_x
+    a = (first_x - 1) * t - first_y
+    i = np.arange(soft_lidar.slots_per_beam(sensor, resolution))[None, :]
+    k = np.clip(np.floor((i - a) / (1 + t)), 0, i)
+    m = i - k
+    entry = np.maximum(np.maximum((first_x + k - 1) * inv_x, (first_y + m - 1) * inv_y), 0)
+    exit_ = np.minimum(np.minimum((first_x + k) * inv_x, (first_y + m) * inv_y), reach)
+    chord = np.maximum(exit_ - entry, 0)
+    row = cy + np.where(s >= 0, 1, -1) * m.astype(int)
+    col = cx + np.where(c >= 0, 1, -1) * k.astype(int)
+    h, w = sigma.shape
+    inside = (row >= 0) & (row < h) & (col >= 0) & (col < w)
+    depth = np.where(inside, sigma[np.clip(row, 0, h - 1), np.clip(col, 0, w - 1)], 0) * chord
+    after = np.cumsum(depth, axis=1)
+    before = np.exp(depth - after)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        frac = np.where(depth < 1e-4, 1 - 0.5 * depth, -np.expm1(-depth) / depth)
+    integral = np.sum(before * chord * frac, axis=1)
+    t_end = np.exp(-after[:, -1])
+    return (integral - t_end * reach) * resolution + t_end * sensor.range_max_m
+
+
+def timed(fn, *args):
+    t0 = time.perf_counter()
+    jax.block_until_ready(fn(*args))
+    return time.perf_counter() - t0
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--batches", default="1,16,64,256")
+    ap.add_argument("--repeats", type=int, default=15)
+    ap.add_argument("--worlds", type=int, default=4, help="distinct worlds, repeated over the batch")
+    ap.add_argument("--threads", choices=("1", "all"), default="1", help="XLA threads (default one, pinned)")
+    ap.add_argument("--out", type=Path, default=REPO / "results" / "bench_soft.json")
+    args = ap.parse_args(argv)
+    batches = [int(b) for b in args.batches.split(",")]
+
+    cfg = EnvConfig.paper()
+    sensor, res = cfg.sensor, cfg.resolution_m
+    params = SensorParams.from_config(sensor)
+    t0 = time.perf_counter()
+    made = [worlds.generate(jax.random.PRNGKey(1000 + i), cfg) for i in range(args.worlds)]
+    print(f"{args.worlds} worlds of {cfg.shape[0]} x {cfg.shape[1]} cells in {time.perf_counter() - t0:.1f} s; "
+          f"{sensor.num_beams} beams, {soft_lidar.slots_per_beam(sensor, res)} slots per soft beam, "
+          f"{lidar.crossings_per_beam(sensor, res)} per hard beam; jax {jax.__version__} on {jax.devices()[0].platform}")
+    occ_all = jnp.stack([w.occupied for w in made])
+    sig_all = jax.vmap(soft_lidar.extinction)(occ_all.astype(jnp.float32))
+
+    hard = jax.jit(jax.vmap(lambda o, p: lidar.scan_unchecked(o, p, sensor, res)))
+    soft = jax.jit(jax.vmap(lambda s, p: soft_lidar.soft_scan_from_extinction(s, p, params, sensor, res).expected_m))
+    soft_bool = jax.jit(jax.vmap(lambda o, p: soft_lidar._soft_scan(o, p, params, sensor, res).expected_m))
+
+    soft_chunked = jax.jit(lambda sig, poses: soft_lidar.soft_scan_batch(sig, poses, params, sensor, res).expected_m)
+
+    @jax.jit
+    def soft_grad(sig, poses):
+        def total(p):
+            return jnp.sum(jax.vmap(lambda s, q: soft_lidar.soft_scan_from_extinction(s, q, params, sensor, res)
+                                    .expected_m)(sig, p))
+        return jax.value_and_grad(total)(poses)
+
+    variants = {"hard": (hard, False), "soft": (soft, True), "soft, chunked": (soft_chunked, True),
+                "soft from bool": (soft_bool, False), "soft + grad": (soft_grad, True)}
+    rng = np.random.default_rng(0)
+    rows = []
+    for b in batches:
+        pick = np.arange(b) % args.worlds
+        occ, sig = occ_all[pick], sig_all[pick]
+        poses = []
+        for j in pick:
+            free = np.argwhere(np.asarray(made[j].explorable) & ~np.asarray(made[j].occupied))
+            cell = free[rng.integers(len(free))]
+            poses.append([(cell[1] + 0.5) * res, (cell[0] + 0.5) * res, rng.uniform(-np.pi, np.pi)])
+        poses = jnp.asarray(poses, jnp.float32)
+        compile_s = {}
+        for name, (fn, on_sigma) in variants.items():
+            compile_s[name] = timed(fn, sig if on_sigma else occ, poses)
+        times = {name: [] for name in variants}
+        for _ in range(args.repeats if b < 256 else max(3, args.repeats // 2)):
+            for name, (fn, on_sigma) in variants.items():
+                times[name].append(timed(fn, sig if on_sigma else occ, poses))
+        med = {name: float(np.median(v)) for name, v in times.items()}
+        best = {name: float(np.min(v)) for name, v in times.items()}
+        row = dict(batch=b, median_ms={k: 1e3 * v for k, v in med.items()}, min_ms={k: 1e3 * v for k, v in best.items()},
+                   compile_s=compile_s,
+                   ratio_median={k: med[k] / med["hard"] for k in variants if k != "hard"},
+                   ratio_min={k: best[k] / best["hard"] for k in variants if k != "hard"})
+        if b == 1:
+            sig_np = np.asarray(sig[0], np.float64)
+            ref = numpy_soft_scan(sig_np, np.asarray(poses[0], np.float64), sensor, res)
+            got = np.asarray(soft(sig, poses))[0]
+            numpy_times = []
+            for _ in range(max(3, args.repeats // 3)):
+                t1 = time.perf_counter()
+                numpy_soft_scan(sig_np, np.asarray(poses[0], np.float64), sensor, res)
+                numpy_times.append(time.perf_counter() - t1)
+            row["numpy_soft_ms"] = 1e3 * float(np.median(numpy_times))
+            row["numpy_max_abs_diff_m"] = float(np.max(np.abs(ref - got)))
+        rows.append(row)
+
+    names = [k for k in variants if k != "hard"]
+    header = f"{'batch':>5} {'hard ms':>9} " + " ".join(f"{n + ' ms':>16} {'x':>5}" for n in names)
+    print(header)
+    print("-" * len(header))
+    for r in rows:
+        print(f"{r['batch']:>5} {r['median_ms']['hard']:>9.3f} "
+              + " ".join(f"{r['median_ms'][n]:>16.3f} {r['ratio_median'][n]:>5.2f}" for n in names))
+    first = rows[0]
+    if "numpy_soft_ms" in first:
+        print(f"\nplain numpy soft scan, one robot: {first['numpy_soft_ms']:.3f} ms "
+              f"({first['numpy_soft_ms'] / first['median_ms']['soft']:.1f}x the JAX soft scan); "
+              f"max |numpy - jax| = {first['numpy_max_abs_diff_m']:.2e} m")
+    worst = max(min(r["ratio_median"]["soft"], r["ratio_median"]["soft, chunked"]) for r in rows)
+    print(f"target: soft <= 3x hard at every batch size; worst (best soft variant per batch, medians) "
+          f"{worst:.2f}x -> {'PASS' if worst <= 3.0 else 'FAIL'}  (compile times in the JSON)")
+    payload = dict(
+        benchmark="soft vs hard laser scan, per batch of robots (40 m world, 0.1 m, 171 beams)",
+        machine=dict(platform=platform.platform(), processor=platform.processor(), cpus=os.cpu_count(),
+                     threads=args.threads,
+                     python=platform.python_version(), jax=jax.__version__, device=str(jax.devices()[0])),
+        target_ratio=3.0,
+        rows=rows,
+    )
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(payload, indent=2))
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
