@@ -14,7 +14,10 @@ What is timed, per batch size ``B`` (``--batches``, default 1 4 16 64 256):
 * States come from real resets: ``B`` worlds from ``jaxplore.worlds.generate_batch`` (generated
   once for the largest batch and sliced; a vmapped ``generate`` is much slower) passed to
   ``env.reset(key, world)`` under ``vmap``.
-* A repeat is a trajectory of ``--steps`` consecutive decisions from those reset states; every
+* A repeat is a trajectory of ``--steps`` consecutive decisions from those reset states (default
+  30, a whole training episode: timing only the first decisions would misrepresent both sides,
+  as the numpy graph search grows with the explored area while the JAX distance field sweeps the
+  whole grid from the first decision on); every
   repeat replays the same trajectory (same worlds, same keys, so the same work), and the figure is
   the median over ``--repeats`` of ``active decisions / wall time``. Only decisions of environments
   whose episode had not ended count (an ended environment still costs compute inside the batch but
@@ -37,15 +40,16 @@ drive (every scan and belief update along the path), the passable grid + distanc
 frontier mask, ``find_candidates``, and the rest (the whole step minus the parts).
 
 ``--sizes 20 40 60 80`` adds the growth of a decision's cost with the world size, at batch 1 and
-at the best batch of the main table (capped by ``--sizes-max-batch``), with the numpy version on
-one world of each size.
+at the best batch of the main table (capped by ``--sizes-max-batch``, default 16, and timed over
+``--sizes-repeats`` trajectories, default 1, to keep the run short; the main size reuses the main
+table), with the numpy version on one world of each size.
 
 The 2 cores of the development machine are shared by a whole team: the load average
 (``os.getloadavg()``) before and after is recorded in the JSON next to the figures. Prints a table
 and writes JSON (default ``results/bench_env.json``).
 
     python eval/bench_env.py [--batches 1 4 16 64 256] [--resolution 0.1] [--size 40]
-                             [--sizes 20 40 60 80] [--steps 8] [--repeats 3] [--quick]
+                             [--sizes 20 40 60 80] [--steps 30] [--repeats 3] [--quick]
                              [--out results/bench_env.json] [--one-thread]
 """
 
@@ -81,9 +85,11 @@ import jax.numpy as jnp  # noqa: E402
 from scipy import ndimage  # noqa: E402
 from scipy.sparse import csr_matrix  # noqa: E402
 from scipy.sparse.csgraph import dijkstra  # noqa: E402
+from sklearn.cluster import KMeans  # noqa: E402
 from threadpoolctl import threadpool_limits  # noqa: E402
 
 from jaxplore import baselines, frontiers, grid, planning, worlds  # noqa: E402
+from jaxplore import candidates as cand  # noqa: E402
 from jaxplore.config import EnvConfig, FrontierConfig, SensorConfig  # noqa: E402
 from jaxplore.env import ExplorationEnv  # noqa: E402
 
@@ -248,8 +254,6 @@ class NumpyExplorer:
 
     def find_candidates(self, reach: np.ndarray, unknown: np.ndarray) -> dict:
         """Boundary-seeded k-means over reachable frontier cells (as ``jaxplore.frontiers``)."""
-        from sklearn.cluster import KMeans
-
         fc: FrontierConfig = self.cfg.frontier
         empty = {"rc": np.zeros((0, 2), int), "gain": np.zeros(0), "distance": np.zeros(0)}
         points = np.argwhere(reach)
@@ -441,9 +445,10 @@ def run_trajectories(step, states, cfg: EnvConfig, steps: int, repeats: int) -> 
 
 
 def component_fns(env: ExplorationEnv):
-    """The parts of a decision, each ``jit(vmap(...))`` over a batch of states (module docstring)."""
+    """The parts of a decision, each ``jit(vmap(...))`` over a batch of states (module docstring),
+    and the pieces of ``find_candidates`` (the ``cand_*`` entries)."""
     cfg = env.cfg
-    res = cfg.resolution_m
+    res, fc = cfg.resolution_m, cfg.frontier
 
     def path(s):
         chosen = baselines.nearest(s)
@@ -455,43 +460,72 @@ def component_fns(env: ExplorationEnv):
 
     def field(belief, pose):
         rc = grid.world_to_cell(pose[:2], res)
-        return planning.distance_field(env._passable(belief, pose), rc, max_sweeps=cfg.planning.max_sweeps)
+        return planning.distance_field_with_cycles(env._passable(belief, pose), rc, max_sweeps=cfg.planning.max_sweeps)
 
     def mask(belief, visited, fld):
         f = frontiers.frontier_mask(belief) & ~visited
         return f, jnp.any(f & jnp.isfinite(fld))
 
     def candidates(belief, f, fld, key):
-        return frontiers.find_candidates(belief, f, fld, key, cfg.frontier, res, cfg.sensor.range_max_m)
+        return frontiers.find_candidates(belief, f, fld, key, fc, res, cfg.sensor.range_max_m)
 
-    return {name: jax.jit(jax.vmap(fn)) for name, fn in
-            (("path", path), ("drive", drive), ("field", field), ("frontier_mask", mask), ("candidates", candidates))}
+    def cand_sample(reach, key):
+        # Step 2 of find_candidates: the random subset of frontier cells by a top-k over the grid.
+        flat = reach.reshape(-1)
+        score = jnp.where(flat, 1.0 + jax.random.uniform(key, flat.shape), 0.0)
+        return jax.lax.top_k(score, min(fc.max_frontier_points, flat.size))
+
+    def cand_boundaries(reach):
+        return cand.label_components(cand.coarse_mask(reach, fc.link_cells))
+
+    def cand_cluster(reach, key):
+        return frontiers.cluster_frontier(reach, key, fc)
+
+    def cand_gain(belief, rc):
+        return frontiers.information_gain(belief, rc, frontiers.gain_radius_cells(fc, res, cfg.sensor.range_max_m))
+
+    fns = {"path": path, "drive": drive, "field": field, "frontier_mask": mask, "candidates": candidates,
+           "cand_sample": cand_sample, "cand_boundaries": cand_boundaries, "cand_cluster": cand_cluster, "cand_gain": cand_gain}
+    return {name: jax.jit(jax.vmap(fn)) for name, fn in fns.items()}
 
 
 def profile(env: ExplorationEnv, step, states, repeats: int) -> dict:
-    """Median wall and CPU ms per decision of each part, on ``states`` (compile times apart)."""
+    """Median wall and CPU ms per decision of each part, on ``states`` (compile times apart).
+
+    ``parts`` add up to the step (``rest`` is the step minus the others: the state bookkeeping);
+    ``candidate_parts`` split ``candidates``: the frontier subsample (a top-k over every cell),
+    the boundary labelling, ``cluster_frontier`` as a whole (subsample + labelling + k-means), and
+    the gain discs; what ``cluster`` leaves over after the first two is the k-means.
+    """
     fns = component_fns(env)
     b = int(np.shape(states.done)[0])
-    out, comp = {}, {}
+    out, sub, comp = {}, {}, {}
 
-    def run(name, *args):
+    def run(name, *args, into=out):
         c, comp[name] = compiled(fns[name], *args)
         res, wall, cpu = timed(c, *args, repeats=repeats)
-        out[name] = {"wall_ms": wall / b * 1e3, "cpu_ms": cpu / b * 1e3}
+        into[name] = {"wall_ms": wall / b * 1e3, "cpu_ms": cpu / b * 1e3}
         return res
 
     path_rc, n_path = run("path", states)
     belief, pose = run("drive", states, path_rc, n_path)
-    fld = run("field", belief, pose)
+    fld, cycles = run("field", belief, pose)
     f, _ = run("frontier_mask", belief, states.visited, fld)
-    run("candidates", belief, f, fld, jax.vmap(lambda k: jax.random.split(k)[0])(states.key))
+    key = jax.vmap(lambda k: jax.random.split(k)[0])(states.key)
+    found = run("candidates", belief, f, fld, key)
+    reach = f & jnp.isfinite(fld)
+    run("cand_sample", reach, key, into=sub)
+    run("cand_boundaries", reach, into=sub)
+    run("cand_cluster", reach, key, into=sub)
+    run("cand_gain", belief, found.rc, into=sub)
     _, wall, cpu = timed(step, states, repeats=repeats)
     total = {"wall_ms": wall / b * 1e3, "cpu_ms": cpu / b * 1e3}
-    parts = sum(v["cpu_ms"] for v in out.values())
-    out["rest"] = {"wall_ms": max(total["wall_ms"] - sum(v["wall_ms"] for v in out.values()), 0.0),
-                   "cpu_ms": max(total["cpu_ms"] - parts, 0.0)}
+    out["rest"] = {key: max(total[key] - sum(v[key] for v in out.values()), 0.0) for key in ("wall_ms", "cpu_ms")}
     out["step"] = total
-    return {"batch": b, "parts": out, "compile_s": comp}
+    return {"batch": b, "parts": out, "candidate_parts": sub, "compile_s": comp,
+            "field_cycles_mean": float(np.mean(np.asarray(cycles))),
+            "frontier_cells_mean": float(np.mean(np.asarray(jnp.sum(reach, axis=(-2, -1))))),
+            "valid_candidates_mean": float(np.mean(np.asarray(jnp.sum(found.valid, axis=-1))))}
 
 
 def run_numpy(cfg: EnvConfig, world, n_worlds: int, steps: int, seed: int) -> dict:
@@ -654,9 +688,11 @@ def print_report(result: dict) -> None:
     for prof in main["profiles"]:
         print(f"\nParts of a decision at batch {prof['batch']} (ms per decision; wall / CPU)")
         step_cpu = prof["parts"]["step"]["cpu_ms"]
-        for name, v in prof["parts"].items():
+        for name, v in list(prof["parts"].items()) + [("  " + k, v) for k, v in prof["candidate_parts"].items()]:
             share = v["cpu_ms"] / step_cpu * 100 if step_cpu else 0.0
-            print(f"  {name:14s} {v['wall_ms']:9.2f} {v['cpu_ms']:9.2f}  {share:5.1f} %")
+            print(f"  {name:17s} {v['wall_ms']:9.2f} {v['cpu_ms']:9.2f}  {share:5.1f} %")
+        print(f"  (field: {prof['field_cycles_mean']:.1f} sweep cycles; {prof['frontier_cells_mean']:.0f} reachable frontier cells, "
+              f"{prof['valid_candidates_mean']:.1f} candidates; cand_cluster includes cand_sample and cand_boundaries)")
     if npr:
         total = sum(npr["parts_ms"].values())
         print("\nParts of a numpy decision (ms per decision, wall)")
@@ -699,8 +735,9 @@ def main(argv=None) -> int:
     ap.add_argument("--size", type=float, default=40.0, help="world side in metres (default 40, the paper's training size)")
     ap.add_argument("--resolution", type=float, default=0.1, help="cell size in metres (default 0.1; e.g. 0.2 for a coarser grid)")
     ap.add_argument("--sizes", type=float, nargs="*", default=[], help="also measure these world sizes, e.g. 20 40 60 80")
-    ap.add_argument("--sizes-max-batch", type=int, default=64, help="cap on the best batch used in --sizes (default 64)")
-    ap.add_argument("--steps", type=int, default=8, help="decisions per timed trajectory (default 8)")
+    ap.add_argument("--sizes-max-batch", type=int, default=16, help="cap on the best batch used in --sizes (default 16)")
+    ap.add_argument("--sizes-repeats", type=int, default=1, help="trajectories per batch in --sizes (default 1)")
+    ap.add_argument("--steps", type=int, default=30, help="decisions per timed trajectory (default 30: a whole training episode, i_max)")
     ap.add_argument("--repeats", type=int, default=3, help="trajectories replayed; the median is reported (default 3)")
     ap.add_argument("--numpy-worlds", type=int, default=2, help="worlds the numpy version runs on (default 2)")
     ap.add_argument("--no-profile", action="store_true", help="skip the per-part profile")
@@ -740,7 +777,8 @@ def main(argv=None) -> int:
             if size == args.size:
                 setting = main_setting
             else:
-                setting = bench_setting(make_cfg(size), sorted({1, best}), args, numpy_worlds=min(args.numpy_worlds, 1))
+                size_args = argparse.Namespace(**{**vars(args), "repeats": args.sizes_repeats})
+                setting = bench_setting(make_cfg(size), sorted({1, best}), size_args, numpy_worlds=min(args.numpy_worlds, 1))
             sizes.append(size_summary(setting, best))
         result["sizes"] = sizes
     result["load_after"] = list(os.getloadavg())

@@ -97,6 +97,7 @@ def test_quick_mode_writes_json(tmp_path):
     assert result["ratios"]["best_vs_numpy_wall"] > 0
     (prof,) = main["profiles"]
     assert set(prof["parts"]) == {"path", "drive", "field", "frontier_mask", "candidates", "rest", "step"}
+    assert set(prof["candidate_parts"]) == {"cand_sample", "cand_boundaries", "cand_cluster", "cand_gain"}
     assert all(v["cpu_ms"] >= 0 for v in prof["parts"].values())
     assert result["sizes"][0]["size_m"] == 10 and result["sizes"][0]["batch1"]["decisions_per_s"] > 0
     assert result["machine"]["cpu_count"] >= 1 and result["machine"]["jax"]
