@@ -82,7 +82,16 @@ def cmd_compare(args) -> int:
     if args.maps:
         map_paths = worlds.maps.find_maps(args.maps)
         cfg = _env_config(args.map_size_m, args.resolution, args.decimation)
-        loaded = [worlds.maps.load_map_for(p, cfg) for p in map_paths[: args.worlds or None]]
+        loaded = []
+        for path in map_paths:
+            if args.worlds and len(loaded) >= args.worlds:
+                break
+            try:
+                loaded.append(worlds.maps.load_map_for(path, cfg))
+            except ValueError as err:
+                print(f"warning: skipping {path}: {err}", file=sys.stderr)
+        if not loaded:
+            raise ValueError(f"none of the maps in {' '.join(args.maps)} could be loaded into a {cfg.size_m} m world")
         world_list, world_names = [w for w, _ in loaded], [n for _, n in loaded]
         seeds = None
     else:

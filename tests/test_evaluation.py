@@ -1,0 +1,113 @@
+"""The comparison study: seeds, alignment by world, objectives against the reference, outputs."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from jaxplore import evaluation, metrics, report
+from jaxplore.config import EnvConfig, FrontierConfig, SensorConfig, WorldConfig
+
+TINY = EnvConfig(
+    size_m=8.0,
+    resolution_m=0.25,
+    max_scans_per_step=16,
+    sensor=SensorConfig.lidar_360(n_beams=48, range_max_m=2.5),
+    world=WorldConfig(room_min_m=2.5, max_splits=2, clutter_density=0.02),
+    frontier=FrontierConfig(k_max=4, max_frontier_points=128),
+)
+
+
+@pytest.fixture(scope="module")
+def study():
+    choosers = evaluation.resolve_techniques(["cost", "hybrid_75_25"], TINY.resolution_m)
+    seeds = evaluation.default_eval_seeds(3)
+    return evaluation.compare(TINY, choosers, "hybrid_75_25", seeds=seeds, max_decisions=20, n_victims=4,
+                              batch_size=3, n_resamples=100, keep_examples=3)
+
+
+def test_seed_ranges_are_checked():
+    with pytest.raises(ValueError, match="overlap the training seeds"):
+        evaluation.check_eval_seeds([5, 1_000_001])
+    with pytest.raises(ValueError, match="repeat"):
+        evaluation.check_eval_seeds([1_000_001, 1_000_001])
+    assert evaluation.check_eval_seeds([1_000_000]) == [1_000_000]
+
+
+def test_unknown_technique_is_named():
+    with pytest.raises(ValueError, match="unknown technique 'a3c'"):
+        evaluation.resolve_techniques(["cost", "a3c"], 0.1)
+
+
+def test_same_world_and_start_for_every_technique(study):
+    for i in range(len(study.worlds)):
+        a, b = (study.results[t][i] for t in ("cost", "hybrid_75_25"))
+        assert a.world == b.world
+        np.testing.assert_array_equal(a.example["poses"][0], b.example["poses"][0])
+        assert a.explorable_cells == b.explorable_cells
+        np.testing.assert_array_equal(a.example["victims_rc"], b.example["victims_rc"])
+
+
+def test_objectives_use_the_reference_distance(study):
+    for i, ref in enumerate(study.results["hybrid_75_25"]):
+        for name in study.techniques:
+            ep = study.results[name][i]
+            assert ep.horizon_m == pytest.approx(ref.travelled_m)
+            expected = float(metrics.objective(ep.gains, ep.distances, ref.travelled_m))
+            assert ep.objective == pytest.approx(expected, rel=1e-5)
+            total = sum(ep.gains)
+            assert ep.normalised_objective == pytest.approx(expected / (ref.travelled_m * total), rel=1e-5)
+            assert ep.area_normalised_objective == pytest.approx(expected / (ref.travelled_m * ep.explorable_cells), rel=1e-5)
+        # The reference's own Fig. 6 value is its episode reward at its own distance.
+        assert ref.normalised_objective == pytest.approx(
+            float(metrics.episode_reward(ref.gains, ref.distances, ref.travelled_m)), rel=1e-5)
+
+
+def test_episode_records_are_consistent(study):
+    for eps in study.results.values():
+        for ep in eps:
+            assert ep.n_steps == len(ep.gains) == len(ep.distances)
+            assert ep.travelled_m == pytest.approx(sum(ep.distances), rel=1e-5)
+            assert np.all(np.diff(ep.coverage) >= -1e-7)
+            assert np.all(np.diff(ep.victims_found) >= 0) and ep.victims_found[-1] <= ep.n_victims
+            assert ep.final_coverage == pytest.approx(ep.coverage[-1])
+            d95 = ep.distance_to["95"]
+            assert (d95 == float("inf")) == (max(ep.coverage) < 0.95)
+
+
+def test_study_outputs(study, tmp_path):
+    paths = report.write_study(study, tmp_path)
+    for path in paths.values():
+        assert path.exists() and path.stat().st_size > 0
+    data = json.loads(paths["json"].read_text())
+    assert set(data["episodes"]) == {"cost", "hybrid_75_25"}
+    assert len(data["episodes"]["cost"]) == 3
+    table = paths["table"].read_text()
+    assert "hybrid_75_25** (reference)" in table and "Friedman" not in table  # 2 techniques: no Friedman
+    report.plot_exploration(study, tmp_path / "explore.png", TINY)
+    assert (tmp_path / "explore.png").stat().st_size > 0
+
+
+def test_cli_rejects_bad_technique(capsys):
+    from jaxplore.cli import main
+
+    assert main(["compare", "--techniques", "cost", "nope", "--reference", "cost", "--worlds", "2"]) == 2
+    assert "unknown technique 'nope'" in capsys.readouterr().err
+
+
+def test_cli_rejects_training_seeds(capsys):
+    from jaxplore.cli import main
+
+    assert main(["compare", "--techniques", "cost", "--reference", "cost", "--seed-start", "10", "--worlds", "2"]) == 2
+    assert "overlap the training seeds" in capsys.readouterr().err
+
+
+def test_cli_rejects_empty_map_folder(tmp_path, capsys):
+    from jaxplore.cli import main
+
+    (tmp_path / "notes.txt").write_text("not a map")
+    code = main(["compare", "--techniques", "cost", "--reference", "cost", "--maps", str(tmp_path)])
+    assert code == 2
+    assert str(tmp_path) in capsys.readouterr().err
