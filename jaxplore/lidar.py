@@ -90,15 +90,24 @@ def materialise(arrays, token: jax.Array):
     times over: per-beam values broadcast over a beam's crossings were recomputed for every
     crossing (a cosine each time), which made the scan several times slower. Routing the arrays
     through a while loop whose trip count XLA cannot know (it is ``min(token, -1) + 1 <= 0``, so
-    the body never runs) forces them into memory once.
+    the body never runs) forces them into memory once. Differentiable (the identity).
     """
-    stop = jnp.minimum(jnp.asarray(token, jnp.int32), -1) + 1
+    return _through_loop(arrays, jnp.minimum(jnp.asarray(token, jnp.int32), -1) + 1)
 
+
+@jax.custom_jvp
+def _through_loop(arrays, stop):
     def body(carry):
         i, xs = carry
         return i + 1, jax.tree.map(lambda x: ~x if x.dtype == jnp.bool_ else x + jnp.ones((), x.dtype), xs)
 
     return jax.lax.while_loop(lambda carry: carry[0] < stop, body, (jnp.int32(0), arrays))[1]
+
+
+@_through_loop.defjvp
+def _through_loop_jvp(primals, tangents):
+    # A while loop has no reverse-mode rule; this one is the identity, and so is its derivative.
+    return _through_loop(*primals), tangents[0]
 
 
 def wrap_angle(a: jax.Array) -> jax.Array:

@@ -217,6 +217,16 @@ def test_mount_offset_moves_the_sensor_origin():
     np.testing.assert_allclose(np.asarray(lidar.sensor_origin(jnp.array([1.0, 2.0, math.pi / 2]), sensor)), [0.9, 2.2], atol=1e-6)
 
 
+def test_ranges_are_differentiable_in_the_pose():
+    """Exact ranges move with the pose: straight at a wall, d range / d x = -1 / cos(bearing)."""
+    occ = np.zeros((60, 60), bool)
+    occ[:, 40] = True
+    grad = jax.jacobian(lambda p: lidar.true_ranges(jnp.asarray(occ), p, HOKUYO, RES))(jnp.array([1.05, 3.05, 0.0]))
+    for angle in (0.0, 0.3, -0.5):
+        i = beam_index(HOKUYO, angle)
+        assert float(grad[i, 0]) == pytest.approx(-1.0 / math.cos(HOKUYO.beam_angles()[i]), rel=1e-4)
+
+
 def test_range_limits_and_rep117_codes():
     occ = np.zeros((60, 60), bool)
     occ[:, 40] = True
