@@ -1,0 +1,136 @@
+"""The robot-side Explorer: map reduction, goals, done, blacklist, repeat fallback, bad input, replay."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from jaxplore import grid
+from jaxplore.bridge import Pose2D
+from jaxplore.bridge.explorer import Explorer, ExplorerConfig, reduce_to_planning_grid
+
+RES = 0.05
+
+
+def reduce_reference(occ: np.ndarray, f: int) -> np.ndarray:
+    h, w = occ.shape
+    out = np.full(((h + f - 1) // f, (w + f - 1) // f), grid.UNKNOWN, np.int8)
+    for r in range(out.shape[0]):
+        for c in range(out.shape[1]):
+            block = np.full((f, f), grid.UNKNOWN)
+            part = occ[r * f:(r + 1) * f, c * f:(c + 1) * f]
+            block[: part.shape[0], : part.shape[1]] = part
+            if (block >= 50).any():
+                out[r, c] = grid.OCCUPIED
+            elif ((block >= 0) & (block < 50)).all():
+                out[r, c] = grid.FREE
+    return out
+
+
+@pytest.mark.parametrize("factor", [1, 2, 3])
+def test_reduce_to_planning_grid_matches_reference(factor):
+    rng = np.random.default_rng(factor)
+    occ = rng.choice(np.array([-1, 0, 0, 0, 30, 70, 100], np.int8), size=(23, 17))
+    np.testing.assert_array_equal(reduce_to_planning_grid(occ, factor), reduce_reference(occ, factor))
+
+
+def room_map(open_side: bool) -> np.ndarray:
+    """A 5.4 x 4 m known room at 0.05 m; with ``open_side`` its east wall has a 1 m gap to unknown."""
+    occ = np.full((100, 120), grid.UNKNOWN, np.int8)
+    occ[10:90, 10:118] = grid.OCCUPIED
+    occ[12:88, 12:116] = grid.FREE
+    if open_side:
+        occ[40:60, 116:118] = grid.FREE  # the gap; beyond it (cols >= 118) is unknown
+    return occ
+
+
+@pytest.fixture(scope="module")
+def explorer_cfg():
+    return ExplorerConfig(technique="cost", bucket_cells=64, k_max=4)
+
+
+def test_goal_at_the_only_frontier(explorer_cfg):
+    ex = Explorer(explorer_cfg)
+    d = ex.decide(room_map(True), RES, (0.0, 0.0, 0.0), Pose2D(2.0, 2.5, 0.0))
+    assert not d.done and d.goal is not None
+    # The frontier is the gap at x = 5.8-5.9 m, y = 2.0-3.0 m.
+    assert 5.4 <= d.goal.x <= 6.0 and 1.9 <= d.goal.y <= 3.1
+    assert len(d.candidates_xy) >= 1 and np.all(np.isfinite(d.distance_m))
+    assert d.decision_time_s > 0 and d.planning_shape == (64, 64)
+    # The path distance is at least the straight line.
+    assert d.distance_m[d.chosen] >= np.hypot(d.goal.x - 2.0, d.goal.y - 2.5) - 0.2
+
+
+def test_done_only_without_reachable_frontier(explorer_cfg):
+    ex = Explorer(explorer_cfg)
+    d = ex.decide(room_map(False), RES, (0.0, 0.0, 0.0), Pose2D(2.0, 2.5, 0.0))
+    assert d.done and d.goal is None and "no reachable frontier" in d.reason
+
+
+def test_origin_offsets_the_goal(explorer_cfg):
+    ex = Explorer(explorer_cfg)
+    d = ex.decide(room_map(True), RES, (-10.0, 5.0, 0.0), Pose2D(-8.0, 7.5, 0.0))
+    assert -4.6 <= d.goal.x <= -4.0 and 6.9 <= d.goal.y <= 8.1
+
+
+def two_frontier_map() -> np.ndarray:
+    occ = room_map(True)
+    occ[88:90, 30:50] = grid.FREE  # a second gap in the north wall, at x = 1.5-2.5 m
+    return occ
+
+
+def test_blacklist_and_repeat_fallback(explorer_cfg):
+    ex = Explorer(explorer_cfg)
+    occ = two_frontier_map()
+    pose = Pose2D(2.0, 3.6, 0.0)  # near the north gap
+    first = ex.decide(occ, RES, (0, 0, 0), pose)
+    assert first.goal.y > 4.0  # nearest: the north gap
+    # The same map again: the goal repeats without progress -> the other frontier.
+    second = ex.decide(occ, RES, (0, 0, 0), pose)
+    assert "fallback" in second.reason and second.goal.x > 5.4
+    # Reporting the north goal as unreachable keeps it out afterwards.
+    ex.reset()
+    ex.report_failure(first.goal)
+    third = ex.decide(occ, RES, (0, 0, 0), pose)
+    assert third.goal.x > 5.4
+
+
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        (dict(pose=Pose2D(float("nan"), 1.0, 0.0)), "not finite"),
+        (dict(pose=Pose2D(50.0, 1.0, 0.0)), "outside the map"),
+        (dict(origin=(0.0, 0.0, 0.5)), "yaw must be 0"),
+        (dict(resolution=0.03), "whole multiple"),
+        (dict(resolution=0.0), "resolution"),
+        (dict(occupancy=np.zeros((0, 0), np.int8)), "non-empty"),
+    ],
+)
+def test_bad_input_is_named(explorer_cfg, kwargs, message):
+    ex = Explorer(explorer_cfg)
+    args = dict(occupancy=room_map(True), resolution=RES, origin=(0.0, 0.0, 0.0), pose=Pose2D(2.0, 2.5, 0.0))
+    args.update(kwargs)
+    with pytest.raises(ValueError, match=message):
+        ex.decide(args["occupancy"], args["resolution"], args["origin"], args["pose"])
+
+
+def test_unknown_technique():
+    with pytest.raises(ValueError, match="unknown technique"):
+        Explorer(technique="astar")
+
+
+def test_replay_real_hokuyo_log(data_dir, tmp_path):
+    from jaxplore.bridge.replay import replay
+
+    result = replay(data_dir / "lidar" / "mines-exp1.dat", tmp_path, decide_every=40, technique="cost", max_scans=160)
+    assert result.scans == 160 and result.decisions == result.integrated // 40 >= 3
+    for path in result.paths.values():
+        assert path.exists() and path.stat().st_size > 0
+    summary = json.loads(result.paths["json"].read_text())
+    assert summary["decisions"] == result.decisions and summary["latency_s"]["median"] > 0
+    from jaxplore.worlds.maps import read_map
+
+    back = read_map(result.paths["yaml"])
+    assert back.occupied.shape[0] > 10
