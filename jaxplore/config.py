@@ -227,11 +227,12 @@ class PlanningConfig:
     """Path planning on the belief.
 
     Attributes:
-        cell_m: planning-grid cell size in metres; ``None`` = plan on the belief grid itself. A
-            coarser grid is conservative: a planning cell is passable only if every belief cell it
-            covers is known free after inflation.
-        inflation_m: obstacles (occupied and unknown) are inflated by this radius; ``None`` = the
-            robot radius.
+        cell_m: planning-grid cell size in metres (a whole multiple of the belief resolution);
+            ``None`` = plan exactly on the belief grid. A coarser grid is conservative: a planning
+            cell is passable only if every belief cell it covers is passable, and distances are
+            upper bounds (``jaxplore.planning.distance_field_coarse``, ``plan_field``).
+        inflation_m: occupied cells are inflated by this radius; ``None`` = the robot radius.
+            Unknown cells are impassable but not inflated (``jaxplore.planning.passable``).
         max_sweeps: static cap on the sweeps of the wavefront (it stops earlier when converged).
     """
 

@@ -20,6 +20,12 @@ approximation); the number of cycles grows with how often the shortest paths tur
 (6 to 11 cycles on 40 m generated worlds), not with their length. Each sweep is a ``fori_loop`` over
 rows that updates the field in place, so a sweep costs about one pass over the grid.
 
+Faster and conservative: ``distance_field_coarse`` (``PlanningConfig.cell_m``, ``plan_field``) solves
+the same problem exactly on a grid of ``factor x factor`` blocks (a block is passable only if all
+its cells are), maps the result back to the belief grid as upper bounds (lengths of real paths) and
+finishes with one sweep cycle on the belief grid; about 2x faster at ``factor=2`` on 40 m worlds,
+typically 1 % longer distances, but a passage narrower than a block is closed.
+
 Batching: ``distance_field`` is a ``jax.custom_batching.sequential_vmap`` function: under
 ``jax.vmap`` the batch runs field by field in a ``lax.map``. That is faster on a CPU than a
 batched sweep, because one 400 x 400 field stays in cache and each field stops after its own number
@@ -120,10 +126,10 @@ def _initial_field(p: jax.Array, start_rc: jax.Array) -> jax.Array:
     return jnp.where(at_start, jnp.float32(0.0), _INF)
 
 
-def _single_field(p: jax.Array, start_rc: jax.Array, max_cycles: int) -> tuple[jax.Array, jax.Array]:
-    """The sweeping solver for one grid: (float32[H, W] field, int32 number of cycles run)."""
+def _solve(p: jax.Array, init: jax.Array, max_cycles: int) -> tuple[jax.Array, jax.Array]:
+    """Sweep cycles from the field ``init`` (sources hold their value, the rest ``inf``) until a
+    cycle changes nothing: (float32[H, W] field, int32 cycles run). Multi-source Bellman-Ford."""
     p = p.astype(bool)
-    start_rc = jnp.asarray(start_rc, jnp.int32)
     pt = p.T
     down, up = _sweep_codes(p, False), _sweep_codes(p, True)
     right, left = _sweep_codes(pt, False), _sweep_codes(pt, True)
@@ -141,8 +147,15 @@ def _single_field(p: jax.Array, start_rc: jax.Array, max_cycles: int) -> tuple[j
         g = cycle(f)
         return n + 1, g, jnp.any(g != f)
 
-    n, field, _ = jax.lax.while_loop(cond, body, (jnp.int32(0), _initial_field(p, start_rc), jnp.bool_(True)))
+    init = jnp.where(p, init.astype(jnp.float32), _INF)
+    n, field, _ = jax.lax.while_loop(cond, body, (jnp.int32(0), init, jnp.bool_(True)))
     return field, n
+
+
+def _single_field(p: jax.Array, start_rc: jax.Array, max_cycles: int) -> tuple[jax.Array, jax.Array]:
+    """The sweeping solver for one grid: (float32[H, W] field, int32 number of cycles run)."""
+    p = p.astype(bool)
+    return _solve(p, _initial_field(p, jnp.asarray(start_rc, jnp.int32)), max_cycles)
 
 
 @functools.lru_cache(maxsize=None)
@@ -188,6 +201,119 @@ def distance_field(passable: jax.Array, start_rc: jax.Array, max_sweeps: int = 4
     jit- and vmap-able; under ``vmap`` the fields are solved one after another (module docstring).
     """
     return distance_field_with_cycles(passable, start_rc, max_sweeps)[0]
+
+
+# ------------------------------------------------------------------------ coarse planning grid
+def coarsen_passable(passable: jax.Array, factor: int) -> jax.Array:
+    """bool[ceil(H / f), ceil(W / f)]: a planning cell is passable only if every belief cell it covers
+    is (cells beyond the grid's edge count as impassable). Conservative: see ``distance_field_coarse``."""
+    factor = int(factor)
+    if factor < 1:
+        raise ValueError(f"coarsen_passable: factor must be >= 1, got {factor}")
+    h, w = passable.shape
+    blocked = jnp.pad(~passable.astype(bool), ((0, -h % factor), (0, -w % factor)), constant_values=True)
+    any_blocked = jax.lax.reduce_window(blocked.astype(jnp.int8), jnp.int8(0), jax.lax.max, (factor, factor), (factor, factor), "VALID")
+    return any_blocked == 0
+
+
+def planning_factor(cell_m: float | None, resolution: float) -> int:
+    """Belief cells per planning cell for ``PlanningConfig.cell_m`` (1 = plan on the belief grid)."""
+    if cell_m is None:
+        return 1
+    factor = int(round(float(cell_m) / float(resolution)))
+    if factor < 1 or abs(factor * float(resolution) - float(cell_m)) > 1e-6 * max(float(cell_m), 1.0):
+        raise ValueError(f"PlanningConfig.cell_m = {cell_m} m must be a whole multiple of the belief resolution {resolution} m")
+    return factor
+
+
+def _octile(dr, dc):
+    dr, dc = np.abs(dr), np.abs(dc)
+    return np.maximum(dr, dc) + (SQRT2 - 1.0) * np.minimum(dr, dc)
+
+
+def _coarse_fine_field(p: jax.Array, start_rc: jax.Array, factor: int, max_cycles: int, refine_cycles: int) -> jax.Array:
+    f = factor
+    h, w = p.shape
+    p = p.astype(bool)
+    start_rc = jnp.asarray(start_rc, jnp.int32)
+    # 1. Exact distances near the start, in a window of 2f cells around it (on the belief grid), so
+    #    that a robot standing next to an obstacle (its own planning cell blocked) can still plan.
+    half = 2 * f
+    pad = half + f
+    pp = jnp.pad(p, pad, constant_values=False)
+    corner = start_rc + pad - half
+    window = jax.lax.dynamic_slice(pp, (corner[0], corner[1]), (2 * half + 1, 2 * half + 1))
+    local, _ = _solve(window, _initial_field(window, jnp.array([half, half], jnp.int32)), 8 * half)
+    inside = grid.in_bounds(start_rc, (h, w))
+    local = jnp.where(inside, local, _INF)
+    near = jax.lax.dynamic_update_slice(jnp.full(pp.shape, _INF), local, (corner[0], corner[1]))[pad : pad + h, pad : pad + w]
+    # 2. Exact distances on the planning grid, in belief cells, from every planning cell whose
+    #    reference (top-left) belief cell got a distance in step 1.
+    coarse = coarsen_passable(p, f)
+    hc, wc = coarse.shape
+    near_padded = jnp.pad(near, ((0, hc * f - h), (0, wc * f - w)), constant_values=_INF)
+    seeds = near_padded[::f, ::f] / f
+    d_coarse, _ = _solve(coarse, seeds, max_cycles)
+    # 3. Back on the belief grid: reference cell + the octile distance inside the planning cell,
+    #    which is all passable. Every finite value is the length of a real path (module docstring).
+    offsets = np.mgrid[:f, :f]
+    inner = jnp.asarray(_octile(offsets[0], offsets[1]), jnp.float32)
+    up = jnp.repeat(jnp.repeat(d_coarse * f, f, axis=0), f, axis=1) + jnp.tile(inner, (hc, wc))
+    field = jnp.minimum(up[:h, :w], near)
+    # 4. Sweep cycles on the belief grid: reach the cells of blocked planning cells (frontier cells
+    #    next to unknown space, cells near obstacles) and make the field consistent for descent.
+    field, _ = _solve(p, field, refine_cycles)
+    return field
+
+
+@functools.lru_cache(maxsize=None)
+def _coarse_fn(factor: int, max_cycles: int, refine_cycles: int):
+    return jax.custom_batching.sequential_vmap(
+        functools.partial(_coarse_fine_field, factor=factor, max_cycles=max_cycles, refine_cycles=refine_cycles)
+    )
+
+
+def distance_field_coarse(passable: jax.Array, start_rc: jax.Array, factor: int, max_sweeps: int = 4096, refine_cycles: int = 1) -> jax.Array:
+    """float32[H, W]: distances in belief cells from ``start_rc``, planned on a coarser grid.
+
+    A faster, conservative stand-in for ``distance_field`` (``PlanningConfig.cell_m``; ``factor``
+    belief cells per planning cell a side). The planning grid is ``coarsen_passable(passable,
+    factor)``; on it the distance is exact (the same sweeps), seeded from exact belief-grid
+    distances in a small window around the start. Each belief cell inside a passable planning cell
+    then gets the distance of its planning cell's reference (top-left) cell plus the octile distance
+    to it, and ``refine_cycles`` sweep cycles on the belief grid carry the distances into the
+    remaining passable belief cells nearby (frontier cells border unknown space, so their planning
+    cells are blocked) and make the field consistent for ``extract_path``.
+
+    Guarantees: every finite value is the length of a real path on the belief grid, so it is
+    never below ``distance_field`` (an upper bound, usually within a few cells); a cell is finite
+    only if it is reachable on the belief grid; ``extract_path`` on it returns valid belief-grid
+    paths whose ``path_length`` is at most the field at the goal. Not guaranteed: a passage
+    narrower than one planning cell (in the passable belief cells) is closed, so cells beyond it can
+    be ``inf`` (unreachable) although ``distance_field`` reaches them.
+
+    Args:
+        passable: bool[H, W] on the belief grid.
+        start_rc: int32[2] belief cell.
+        factor: static int >= 1 (1 gives ``distance_field`` with one extra refinement cycle).
+        max_sweeps: static cap on the sweeps on the planning grid (as in ``distance_field``).
+        refine_cycles: static number of belief-grid sweep cycles after upsampling.
+    """
+    _check_field_inputs(passable, start_rc, max_sweeps)
+    if int(factor) < 1:
+        raise ValueError(f"distance_field_coarse: factor must be >= 1, got {factor}")
+    if int(refine_cycles) < 1:
+        raise ValueError(f"distance_field_coarse: refine_cycles must be >= 1, got {refine_cycles}")
+    return _coarse_fn(int(factor), max(1, -(-int(max_sweeps) // 4)), int(refine_cycles))(passable, start_rc)
+
+
+def plan_field(passable: jax.Array, start_rc: jax.Array, cfg, resolution: float) -> jax.Array:
+    """The robot's distance field as ``PlanningConfig`` ``cfg`` asks: exact ``distance_field`` on the
+    belief grid when ``cfg.cell_m`` is None, else ``distance_field_coarse``. In belief cells."""
+    factor = planning_factor(cfg.cell_m, resolution)
+    if factor == 1:
+        return distance_field(passable, start_rc, cfg.max_sweeps)
+    return distance_field_coarse(passable, start_rc, factor, cfg.max_sweeps)
 
 
 # --------------------------------------------------------------------------------------- paths

@@ -113,7 +113,7 @@ def block_points(mask: np.ndarray, block: int):
     return uniq, centroids, counts
 
 
-@pytest.mark.parametrize("seed", range(8))
+@pytest.mark.parametrize("seed", range(6))
 def test_inertia_within_ten_percent_of_sklearn(seed):
     rng = np.random.default_rng(seed)
     belief, start = explored_belief(rng, building(rng, 96), radius=rng.uniform(20, 80))

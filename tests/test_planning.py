@@ -246,6 +246,9 @@ def test_bad_inputs_raise():
 
 
 # ------------------------------------------------------------------------------------- passable
+_passable = jax.jit(planning.passable, static_argnums=1)
+
+
 @pytest.mark.parametrize("radius", [0.0, 1.0, 1.8, 3.2])
 def test_passable_matches_scipy(radius):
     rng = np.random.default_rng(3)
@@ -255,13 +258,13 @@ def test_passable_matches_scipy(radius):
     disc = np.zeros((2 * r + 1, 2 * r + 1), bool)
     disc[offsets[:, 0] + r, offsets[:, 1] + r] = True
     expected = (belief == grid.FREE) & ~ndimage.binary_dilation(belief == grid.OCCUPIED, structure=disc)
-    np.testing.assert_array_equal(np.asarray(planning.passable(jnp.asarray(belief), radius)), expected)
+    np.testing.assert_array_equal(np.asarray(_passable(jnp.asarray(belief), radius)), expected)
 
 
 def test_unknown_is_impassable_but_not_inflated():
     belief = np.full((32, 32), grid.FREE, np.int8)
     belief[:, 20:] = grid.UNKNOWN
-    p = np.asarray(planning.passable(jnp.asarray(belief), 3.0))
+    p = np.asarray(_passable(jnp.asarray(belief), 3.2))
     assert p[:, :20].all()  # the frontier column 19 stays passable
     assert not p[:, 20:].any()
 
@@ -331,3 +334,73 @@ def test_path_vmap_equals_loop(field_fn):
         path, n = jax.jit(f)(goals[k])
         np.testing.assert_array_equal(np.asarray(paths[k]), np.asarray(path))
         assert int(ns[k]) == int(n)
+
+
+# -------------------------------------------------------------------------------- coarse planning
+_coarse = jax.jit(planning.distance_field_coarse, static_argnums=(2,))
+
+
+def test_coarsen_passable_matches_numpy():
+    p = np.random.default_rng(2).random((37, 42)) > 0.1
+    padded = np.zeros((39, 42), bool)
+    padded[:37] = p
+    expected = padded.reshape(13, 3, 14, 3).all(axis=(1, 3))
+    np.testing.assert_array_equal(np.asarray(planning.coarsen_passable(jnp.asarray(p), 3)), expected)
+
+
+@pytest.mark.parametrize("seed,factor", [(0, 2), (1, 3), (2, 2)])
+def test_coarse_field_is_a_reachable_upper_bound(field_fn, path_fn, seed, factor):
+    rng = np.random.default_rng(300 + seed)
+    p = rooms(rng, 96)
+    start = random_start(rng, p)
+    exact = np.asarray(field_fn(p, start))
+    coarse = np.asarray(_coarse(p, start, factor))
+    finite = np.isfinite(coarse)
+    assert not (finite & ~np.isfinite(exact)).any()
+    assert (coarse[finite] >= exact[finite] - 1e-4).all()
+    assert finite.sum() >= 0.8 * np.isfinite(exact).sum()
+    # paths on it are valid belief-grid paths no longer than the field says
+    cells = np.argwhere(finite)
+    for goal in cells[rng.choice(len(cells), 3, replace=False)]:
+        path, n = path_fn(coarse, p, goal.astype(np.int32), 1200)
+        path, n = np.asarray(path), int(n)
+        assert tuple(path[0]) == tuple(start) and tuple(path[n - 1]) == tuple(goal)
+        for a, b in zip(path[: n - 1], path[1:n]):
+            d = b - a
+            assert np.abs(d).max() == 1 and p[tuple(b)]
+            if d[0] and d[1]:
+                assert p[a[0] + d[0], a[1]] and p[a[0], a[1] + d[1]]
+        assert float(planning.path_length(jnp.asarray(path), n)) <= coarse[tuple(goal)] + 1e-3
+
+
+def test_coarse_field_on_open_grid_is_close():
+    p = np.ones((48, 48), bool)
+    start = np.array([5, 7], np.int32)
+    coarse = np.asarray(_coarse(p, start, 3))
+    dr, dc = np.abs(np.mgrid[:48, :48] - start[:, None, None])
+    octile = np.maximum(dr, dc) + (SQRT2 - 1) * np.minimum(dr, dc)
+    assert (coarse >= octile - 1e-4).all()
+    assert (coarse - octile).max() <= 2 * 3 * SQRT2  # at most the detours through two reference cells
+
+
+def test_coarse_start_next_to_an_obstacle_still_plans():
+    p = np.ones((48, 48), bool)
+    p[10, 11] = False  # the start's planning cell (3 x 3) is blocked
+    start = np.array([10, 10], np.int32)
+    coarse = np.asarray(_coarse(p, start, 3))
+    assert np.isfinite(coarse[p]).mean() > 0.99
+
+
+def test_plan_field_dispatch():
+    from jaxplore.config import PlanningConfig
+
+    p = serpentine(33, 47)
+    start = np.array([1, 1], np.int32)
+    exact = planning.plan_field(p, start, PlanningConfig(), 0.1)
+    np.testing.assert_array_equal(np.asarray(exact), np.asarray(_field3347(p, start)))
+    assert planning.planning_factor(None, 0.1) == 1
+    assert planning.planning_factor(0.2, 0.1) == 2
+    with pytest.raises(ValueError, match="multiple"):
+        planning.planning_factor(0.25, 0.1)
+    with pytest.raises(ValueError, match="factor"):
+        planning.distance_field_coarse(p, start, 0)
