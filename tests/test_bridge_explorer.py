@@ -134,3 +134,25 @@ def test_replay_real_hokuyo_log(data_dir, tmp_path):
 
     back = read_map(result.paths["yaml"])
     assert back.occupied.shape[0] > 10
+
+
+def test_ros2_node_is_optional_and_converts_messages():
+    from types import SimpleNamespace as NS
+
+    from jaxplore.bridge import ros2_node
+
+    try:
+        import rclpy  # noqa: F401
+    except ImportError:
+        with pytest.raises(ImportError, match="source a ROS 2 installation"):
+            ros2_node.require_rclpy()
+    header = NS(stamp=NS(sec=12, nanosec=500_000_000), frame_id="laser")
+    msg = NS(header=header, angle_min=-1.0, angle_max=1.0, angle_increment=0.5, time_increment=0.0, scan_time=0.1,
+             range_min=0.02, range_max=5.6, ranges=[1.0, float("inf"), 0.0, 2.0, 3.0], intensities=[])
+    scan = ros2_node.scan_from_msg(msg).validate()
+    assert scan.num_beams == 5 and scan.stamp == pytest.approx(12.5) and scan.frame_id == "laser"
+    yaw = 0.7
+    odom = NS(pose=NS(pose=NS(position=NS(x=1.0, y=-2.0, z=0.0),
+                              orientation=NS(x=0.0, y=0.0, z=np.sin(yaw / 2), w=np.cos(yaw / 2)))))
+    pose = ros2_node.pose_from_odometry(odom)
+    assert (pose.x, pose.y) == (1.0, -2.0) and pose.theta == pytest.approx(yaw)
