@@ -112,7 +112,8 @@ def main(argv=None) -> int:
     made = [worlds.generate(jax.random.PRNGKey(1000 + i), cfg) for i in range(args.worlds)]
     print(f"{args.worlds} worlds of {cfg.shape[0]} x {cfg.shape[1]} cells in {time.perf_counter() - t0:.1f} s; "
           f"{sensor.num_beams} beams, {soft_lidar.slots_per_beam(sensor, res)} slots per soft beam, "
-          f"{lidar.crossings_per_beam(sensor, res)} per hard beam; jax {jax.__version__} on {jax.devices()[0].platform}")
+          f"{lidar.crossings_per_beam(sensor, res)} per hard beam; jax {jax.__version__} on "
+          f"{jax.devices()[0].platform}")
     occ_all = jnp.stack([w.occupied for w in made])
     sig_all = jax.vmap(soft_lidar.extinction)(occ_all.astype(jnp.float32))
 
@@ -151,7 +152,8 @@ def main(argv=None) -> int:
                 times[name].append(timed(fn, sig if on_sigma else occ, poses))
         med = {name: float(np.median(v)) for name, v in times.items()}
         best = {name: float(np.min(v)) for name, v in times.items()}
-        row = dict(batch=b, median_ms={k: 1e3 * v for k, v in med.items()}, min_ms={k: 1e3 * v for k, v in best.items()},
+        row = dict(batch=b, median_ms={k: 1e3 * v for k, v in med.items()},
+                   min_ms={k: 1e3 * v for k, v in best.items()},
                    compile_s=compile_s,
                    ratio_median={k: med[k] / med["hard"] for k in variants if k != "hard"},
                    ratio_min={k: best[k] / best["hard"] for k in variants if k != "hard"})

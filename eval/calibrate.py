@@ -37,7 +37,8 @@ from jaxplore.soft_lidar import SensorParams  # noqa: E402
 
 def residual_table(rows: dict[str, dict[str, float]]) -> str:
     lines = [
-        "| scans | params | median abs error (m) | mean error, inliers (m) | RMS, inliers (m) | share > 0.5 m | returns |",
+        "| scans | params | median abs error (m) | mean error, inliers (m) | RMS, inliers (m) | share > 0.5 m "
+        "| returns |",
         "|---|---|---:|---:|---:|---:|---:|",
     ]
     for key, s in rows.items():

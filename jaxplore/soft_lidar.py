@@ -10,33 +10,36 @@ offset, noise).
 The model (DESIGN.md conventions: metres, radians, ``grid[row, col]``, row 0 = lowest y):
 
 - **Exact traversal.** A beam passes through a sequence of cells; for each it has an entry
-  distance ``d_j`` and a chord ``c_j`` (the length of beam inside the cell, truncated at
-  ``range_max``), in closed form from the grid lines it crosses (as ``lidar``: the ``k``-th
-  vertical crossing lies at a distance linear in ``k``; no loop, no sort). Both are continuous in
-  the pose and the beam angle, which is where the pose gradient comes from: moving the robot moves
-  the entry point into the wall. A cell that enters or leaves a beam's path does so with a chord
-  of 0, so nothing jumps on a probability grid.
+  distance ``d_j`` and a chord ``c_j`` (the length of beam inside the cell, truncated at the
+  range), in closed form and in order (``traverse``: the ``i``-th cell of a beam follows from how
+  many of its first ``i`` grid-line crossings are vertical, a ``floor`` of a linear function of
+  ``i``; no loop, no sort, no merge). ``d_j`` and ``c_j`` are continuous in the pose and the beam
+  angle, which is where the pose gradient comes from: moving the robot moves the entry point into
+  the wall. A cell that enters or leaves a beam's path does so with a chord of 0, so nothing
+  jumps on a probability grid.
 - **Attenuation (Beer-Lambert).** A cell of occupancy probability ``p`` stops a beam crossing one
   full cell length of it with probability ``p``: its extinction is ``sigma = -log(1 - p)`` per
   cell, so a chord ``c`` stops the beam with probability ``1 - exp(-sigma c)``. ``sigma`` is capped
   at ``SIGMA_MAX`` (a certainly occupied cell), which keeps everything finite at ``p = 1``.
-- **Transmittance.** ``T_j = exp(-sum of sigma c over the cells before j)``: the probability that
-  the beam reaches cell ``j``. It first stops in cell ``j`` with probability ``w_j = T_j (1 -
-  exp(-sigma_j c_j))`` and passes the whole range with ``T_end`` (a no return). The cells before
-  a cell are known from its row and column offsets (a cell ``a`` rows from the origin cell comes
-  after exactly ``a`` horizontal crossings), so the prefix sums need no merge of the two
-  crossing sequences.
-- **Readings.** The beam stops at a continuous distance ``s``; a stop reads ``range_scale * s +
-  range_bias_m``, a no return reads ``range_max_m``. ``expected_m`` is the expectation of that,
-  in closed form: ``E[min(s, R)] = integral_0^R T(t) dt = sum_j T_j (1 - exp(-sigma_j c_j)) /
-  sigma_j``. ``hit_prob = 1 - T_end``; ``hit_range_m`` is the expected reading given a hit.
+- **Transmittance.** ``T_j = exp(-sum of sigma c over the cells before j)`` (a prefix sum along
+  the beam, done as a matmul with a triangular matrix, which XLA's CPU backend runs several times
+  faster than ``cumsum``): the probability that the beam reaches cell ``j``. It first stops in
+  cell ``j`` with probability ``w_j = T_j (1 - exp(-sigma_j c_j))`` and passes the whole range
+  with ``T_end`` (a no return).
+- **Readings.** The beam stops at a continuous true distance ``s``; a stop reads ``range_scale * s
+  + range_bias_m``, and a reading above ``range_max_m`` is a no return, as in ``lidar.scan`` (so
+  the range in true distance is ``R' = (range_max - bias) / scale``, see ``true_reach_cells``).
+  A no return reads ``range_max_m``; ``expected_m`` is the expectation of the reading, in closed
+  form: ``E[min(s, R')] = integral_0^R' T(t) dt = sum_j T_j (1 - exp(-sigma_j c_j)) / sigma_j``.
+  ``hit_prob = 1 - T_end``; ``hit_range_m`` is the expected reading given a hit.
 - **Noise.** Gaussian, ``noise_std_m``. Zero-mean noise does not move the expected reading; it
   enters ``beam_log_likelihood`` (a mixture over the cells, each at its mean stop distance), which
   is differentiable with respect to it.
 
 On a 0/1 grid a beam stops within ``1 / SIGMA_MAX`` (0.04) cells of where ``lidar.scan`` says it
 hits, except for a corner clipped by a chord of a few hundredths of a cell, which stops it only
-partly; the two agree to within one cell on more than 99.5 % of beams (tested).
+partly; the two agree to within one cell on more than 99.5 % of beams (tested: 99.8 % on
+generated 12 m worlds, 99.76 % on maps of rotated boxes and discs, robots 0.2 m from obstacles).
 
 Why not sample the beam at fixed steps and interpolate the grid bilinearly (the usual "soft ray
 marching")? It was tried: the bilinear field rounds every convex corner of the grid by about a
@@ -51,6 +54,11 @@ division is guarded (``1/|cos|``, ``(1 - exp(-x)) / x`` near 0, ``hit_range_m`` 
 (open space, inside an obstacle, an empty or a full grid, axis-aligned beams).
 
 Outside the grid is empty space, as in ``lidar``. Grids may be rectangular here (real maps).
+
+Cost: about ``sqrt(2) R' / resolution`` cells per beam (as ``lidar.scan``), each with a lookup,
+two exponentials and the prefix sum; precompute ``extinction(prob)`` once per world and call
+``soft_scan_from_extinction``, or ``soft_scan_batch`` for many robots (``eval/bench_soft.py``
+compares it with ``lidar.scan`` at the same batch sizes).
 """
 
 from __future__ import annotations
@@ -410,12 +418,14 @@ def soft_scan(prob, pose, sensor: SensorConfig, resolution: float, params: Senso
     return soft_scan_unchecked(prob, pose, params, sensor, float(resolution))
 
 
-def expected_ranges(prob, pose, sensor: SensorConfig, resolution: float, params: SensorParams | None = None) -> jax.Array:
+def expected_ranges(prob, pose, sensor: SensorConfig, resolution: float,
+                    params: SensorParams | None = None) -> jax.Array:
     """float[num_beams]: ``soft_scan(...).expected_m`` (a no return reads ``range_max_m``)."""
     return soft_scan(prob, pose, sensor, resolution, params).expected_m
 
 
-def beam_log_likelihood(measured, prob, pose, sensor: SensorConfig, resolution: float, params: SensorParams | None = None):
+def beam_log_likelihood(measured, prob, pose, sensor: SensorConfig, resolution: float,
+                        params: SensorParams | None = None):
     """float[num_beams]: log-likelihood of measured ranges (metres) under the soft laser.
 
     A hit (``range_min <= z <= range_max``) has the density ``sum_j w_j N(z; reading_j, sigma)``,

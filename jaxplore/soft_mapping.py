@@ -29,8 +29,9 @@ taken (``jax.grad(expected_gain, argnums=pose)``), for analysis, active-sensing 
 differentiable surrogate of the paper's g. What it is not: a replacement for the hard mapper in
 the simulator (its cells are fractional and it does not reproduce the OCCUPIED > FREE precedence
 exactly), nor a mapper for real scans (use ``jaxplore.bridge.LogOddsMap``). On a 0/1 world from a
-free pose its thresholded known set matches ``integrate_scan``'s (tested, Jaccard >= 0.9) and
-its expected gain is close to the hard gain.
+free pose its thresholded known set matches ``integrate_scan``'s (Jaccard 0.99, tested >= 0.98),
+its classes agree on the cells both know, and its expected gain is within about 1 % of the hard
+gain (tested within 3 %; it is a little lower, as clipped corners count only in part).
 """
 
 from __future__ import annotations
@@ -184,7 +185,8 @@ def expected_update(belief: SoftBelief, world_prob, pose, sensor: SensorConfig, 
     validate_soft_inputs(world_prob, pose, sensor, resolution)
     if np.shape(belief.log_odds) != np.shape(world_prob) or np.shape(belief.known) != np.shape(world_prob):
         raise ValueError(
-            f"belief fields {np.shape(belief.log_odds)}, {np.shape(belief.known)} must match the world {np.shape(world_prob)}"
+            f"belief fields {np.shape(belief.log_odds)}, {np.shape(belief.known)} must match the world "
+            f"{np.shape(world_prob)}"
         )
     world_prob = jnp.asarray(world_prob)
     dtype = jnp.asarray(belief.known).dtype

@@ -7,7 +7,6 @@ import json
 import math
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 import pytest
 from test_soft_lidar import RES, random_map, random_poses

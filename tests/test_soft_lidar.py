@@ -99,7 +99,8 @@ def reference_expected_range(prob, pose, sensor: SensorConfig, dt_cells=5e-5):
     reach = (sensor.range_max_m - sensor.range_bias_m) / sensor.range_scale / RES
     t = (np.arange(int(round(reach / dt_cells))) + 0.5) * dt_cells
     out = []
-    for a in pose[2] + sensor.angle_offset_rad - math.radians(sensor.fov_deg) / 2 + np.arange(sensor.num_beams) * sensor.angle_increment_rad:
+    start = pose[2] + sensor.angle_offset_rad - math.radians(sensor.fov_deg) / 2
+    for a in start + np.arange(sensor.num_beams) * sensor.angle_increment_rad:
         col = np.floor(x0 / RES + t * math.cos(a)).astype(int)
         row = np.floor(y0 / RES + t * math.sin(a)).astype(int)
         inside = (row >= 0) & (row < h) & (col >= 0) & (col < w)
@@ -109,7 +110,8 @@ def reference_expected_range(prob, pose, sensor: SensorConfig, dt_cells=5e-5):
         integral = np.sum(trans) * dt_cells
         t_end = np.exp(-tau[-1])
         hit_cells = integral - t_end * reach
-        out.append(sensor.range_scale * hit_cells * RES + sensor.range_bias_m * (1 - t_end) + t_end * sensor.range_max_m)
+        hit_reading = sensor.range_scale * hit_cells * RES + sensor.range_bias_m * (1 - t_end)
+        out.append(hit_reading + t_end * sensor.range_max_m)
     return np.array(out)
 
 
@@ -263,7 +265,8 @@ def test_vmap_equals_loop_and_one_compile():
         return soft_lidar._soft_scan(prob, pose, params, sensor, RES).expected_m
 
     loop = np.stack([np.asarray(one(p)) for p in poses])
-    batched = np.asarray(jax.jit(jax.vmap(lambda p: soft_lidar._soft_scan(prob, p, params, sensor, RES).expected_m))(poses))
+    vmapped = jax.jit(jax.vmap(lambda p: soft_lidar._soft_scan(prob, p, params, sensor, RES).expected_m))
+    batched = np.asarray(vmapped(poses))
     np.testing.assert_allclose(batched, loop, rtol=1e-6, atol=1e-6)
     sigma = soft_lidar.extinction(prob)
     for grids in (sigma, jnp.stack([sigma] * len(poses))):  # shared, and one world per robot
