@@ -20,7 +20,8 @@ not say how k was chosen; here k comes from the boundaries themselves (``find_ca
    of one boundary closer than about a block are one boundary. Boundaries with fewer than
    ``min_cluster_cells`` cells are dropped as noise; the ``k_max`` largest give k and seed one
    centroid each at their mean; the blocks of boundaries beyond ``k_max`` stay and join the nearest
-   cluster.
+   cluster. (When every boundary is below ``min_cluster_cells``, they are all kept: they are then
+   the remaining frontier, not noise next to it.)
 4. Weighted k-means (Lloyd, ``kmeans_iters`` steps) from those seeds; with ``kmeans_inits > 1``,
    greedy k-means++ restarts with the same k compete on a random subset of the blocks and the
    start with the lowest within-cluster inertia is refined on all of them (plain k-means practice:
@@ -133,6 +134,9 @@ def cluster_frontier(frontier: jax.Array, key: jax.Array, cfg: FrontierConfig) -
     point_label = jnp.where(taken, labels[blocks], n_blocks)
     boundary_cells = jax.ops.segment_sum(weights, point_label, num_segments=n_blocks + 1)[:n_blocks] * scale
     big_enough = boundary_cells >= cfg.min_cluster_cells
+    # Small boundaries are noise only while a real one exists: when nothing else is left they are
+    # the remaining frontier, and dropping them would leave a robot with no candidate at all.
+    big_enough = jnp.where(jnp.any(big_enough), big_enough, boundary_cells > 0)
     weights = jnp.where(taken & big_enough[jnp.minimum(point_label, n_blocks - 1)], weights, 0.0)
     top_cells, top_labels = jax.lax.top_k(jnp.where(big_enough, boundary_cells, 0.0), min(k_max, n_blocks))
     if top_cells.shape[0] < k_max:  # fewer blocks than slots: pad the slot arrays

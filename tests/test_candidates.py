@@ -166,6 +166,14 @@ def test_boundaries_beyond_k_max_join_a_cluster_and_noise_is_dropped():
     assert float(np.asarray(clustering.result.mass).sum()) == 60
 
 
+def test_small_boundaries_are_kept_when_nothing_else_is_left():
+    mask = np.zeros((64, 64), bool)
+    mask[20, 20] = mask[40, 50:52] = True  # two specks below min_cluster_cells = 3
+    clustering = _cluster(jnp.asarray(mask), jax.random.key(1), SMALL)
+    assert int(clustering.k) == 2
+    assert float(np.asarray(clustering.weights).sum()) == 3
+
+
 def test_subsampling_when_more_blocks_than_the_cap():
     mask = np.zeros((64, 64), bool)
     mask[::2, :] = True  # 2048 frontier cells in 256 blocks of 8

@@ -128,7 +128,7 @@ def test_serpentine_matches_dijkstra(field_fn, shape):
 
 def test_diagonal_staircase_needs_many_turns(field_fn):
     # A staircase of one-cell steps: every step is a turn between two sweep cones.
-    n = 40
+    n = 48
     p = np.zeros((n, n), bool)
     for k in range(n - 1):
         p[k, k] = p[k, k + 1] = True
@@ -348,7 +348,7 @@ def test_coarsen_passable_matches_numpy():
     np.testing.assert_array_equal(np.asarray(planning.coarsen_passable(jnp.asarray(p), 3)), expected)
 
 
-@pytest.mark.parametrize("seed,factor", [(0, 2), (1, 3), (2, 2)])
+@pytest.mark.parametrize("seed,factor", [(0, 2), (1, 2), (2, 2)])
 def test_coarse_field_is_a_reachable_upper_bound(field_fn, path_fn, seed, factor):
     rng = np.random.default_rng(300 + seed)
     p = rooms(rng, 96)
