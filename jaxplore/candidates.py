@@ -1,19 +1,21 @@
-"""The machinery behind frontier candidates: boundary labelling, a masked k-means, disc counts.
+"""The machinery behind frontier candidates: frontier blocks, boundary labels, a weighted k-means,
+disc counts.
 
 ``jaxplore.frontiers.find_candidates`` strings these together; they are public so tests and
-notebooks can look inside. Everything has static shapes (masks instead of variable lengths) and is
-jit- and vmap-able.
+notebooks can look inside. Everything has static shapes (masks and weights instead of variable
+lengths) and is jit- and vmap-able.
 
-- ``coarse_mask`` + ``label_components``: connected frontier boundaries, found on a coarse grid of
-  ``link_cells x link_cells`` blocks (a block is on a boundary when any of its cells is a frontier
-  cell; 8-connected blocks belong to the same boundary). Coarse blocks keep the labelling cheap
-  and join pieces of one boundary that a single missing cell, a thin obstacle or sensor noise
-  would split. Labels are found by min-label propagation with pointer jumping (each iteration
-  takes the smallest label among the 3 x 3 neighbours, then jumps to the label's own label), which
-  converges in about log(boundary length) iterations instead of its length.
-- ``kmeans``: Lloyd's algorithm over masked points with a masked set of active centroids.
-- ``kmeans_plus_plus``: D^2-weighted seeding for extra restarts.
+- ``block_stats``: per block of ``link_cells x link_cells`` cells, the number of frontier cells and
+  the sums of their coordinates (the k-means points are the blocks' centroids, weighted).
+- ``label_components``: 8-connected components of a mask (here: of the frontier blocks, so pieces of
+  one boundary that a missing cell, a thin obstacle or sensor noise would split stay one boundary),
+  by min-label propagation with pointer jumping (each iteration takes the smallest label among the
+  3 x 3 neighbours, then jumps to that label's own label), which converges in about
+  log(boundary length) iterations instead of its length.
+- ``kmeans``: weighted Lloyd's algorithm over masked points with a masked set of active centroids.
+- ``kmeans_plus_plus`` / ``best_of_restarts``: greedy weighted k-means++ seeding and restarts.
 - ``disc_counts``: how many cells of a mask lie within a disc around each of K cells.
+- ``coarse_mask``: any-cell-set per block.
 """
 
 from __future__ import annotations
