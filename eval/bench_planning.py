@@ -13,11 +13,15 @@ reachable sets must agree exactly):
   a ``sequential_vmap``: the batch runs field by field).
 * ``sweeps-batched``: the same solver under a plain ``jax.vmap`` (all fields sweep together and the
   while loop runs until the slowest has converged), to show why ``sequential_vmap`` was chosen.
+* ``coarse-2`` / ``coarse-4``: ``planning.distance_field_coarse`` with 0.2 m / 0.4 m planning cells
+  (not exact: the error column is the mean relative excess over the exact distance, and
+  ``reach`` the fraction of the exactly reachable cells it reaches).
 * ``scan-jacobi``: the first idea of the design notes: rows and columns relaxed with
   ``lax.associative_scan`` in the min-plus semiring, plus one diagonal step per iteration,
   repeated until nothing changes (exact too, but diagonal runs advance one cell per iteration).
 
-Also: ``candidates`` (frontier mask + ``find_candidates``) on a half-explored belief.
+Also: ``candidates`` (frontier mask + ``find_candidates``) on a half-explored belief, and how the
+exact field's cost grows with the world size (20, 40, 80 m at 0.1 m, batch 1, against scipy).
 
 Timings: compile separately, then over ``--repeats`` calls with ``block_until_ready`` the median
 wall time and the median CPU time of this process (``time.process_time``); ms per field = time /
@@ -147,6 +151,16 @@ def max_rel_error(field, ref) -> float:
     return float(np.max(np.abs(field[finite] - ref[finite]) / np.maximum(ref[finite], 1.0)))
 
 
+def mean_excess(field, ref) -> tuple[float, float]:
+    """(mean relative excess over the exact distance, fraction of exactly reachable cells reached)."""
+    field = np.asarray(field)
+    both = np.isfinite(field) & np.isfinite(ref)
+    if (np.isfinite(field) & ~np.isfinite(ref)).any() or (field[both] < ref[both] - 1e-3).any():
+        return float("inf"), 0.0  # would be a bug: never below the exact distance, never beyond reach
+    excess = (field[both] - ref[both]) / np.maximum(ref[both], 1.0)
+    return float(excess.mean()), float(both.sum() / max(np.isfinite(ref).sum(), 1))
+
+
 def make_worlds(n: int, seed: int, cfg: EnvConfig):
     keys = jax.random.split(jax.random.key(seed), n)
     w = worlds.generate_batch(keys, cfg)
@@ -194,6 +208,8 @@ def main(argv=None) -> int:
     variants = {
         "sweeps": jax.jit(jax.vmap(planning.distance_field_with_cycles)),
         "sweeps-batched": jax.jit(jax.vmap(lambda p, s: planning._single_field(p, s, 1024))),
+        "coarse-2": jax.jit(jax.vmap(lambda p, s: planning.distance_field_coarse(p, s, 2))),
+        "coarse-4": jax.jit(jax.vmap(lambda p, s: planning.distance_field_coarse(p, s, 4))),
         "scan-jacobi": jax.jit(jax.vmap(scan_jacobi_field)),
     }
     for name, fn in variants.items():
@@ -203,10 +219,17 @@ def main(argv=None) -> int:
             p, s = jnp.asarray(passable[:b]), jnp.asarray(starts[:b])
             out, compile_s, wall, cpu = timed(fn, p, s, repeats=args.repeats if name != "scan-jacobi" else 1)
             field, cycles = out if isinstance(out, tuple) else (out, None)
-            err = max(max_rel_error(field[i], refs[i]) for i in range(min(b, n_check)))
-            rows.append({"variant": name, "batch": b, "ms_per_field": wall / b * 1e3, "cpu_ms_per_field": cpu / b * 1e3,
-                         "compile_s": compile_s, "max_rel_err": err,
-                         "cycles": None if cycles is None else [int(c) for c in np.asarray(cycles)]})
+            checked = range(min(b, n_check))
+            row = {"variant": name, "batch": b, "ms_per_field": wall / b * 1e3, "cpu_ms_per_field": cpu / b * 1e3,
+                   "compile_s": compile_s, "cycles": None if cycles is None else [int(c) for c in np.asarray(cycles)]}
+            if name.startswith("coarse"):
+                excess = [mean_excess(field[i], refs[i]) for i in checked]
+                err = float(np.mean([e for e, _ in excess]))
+                row.update(mean_rel_excess=err, reach=float(np.mean([r for _, r in excess])), max_rel_err=None)
+            else:
+                err = max(max_rel_error(field[i], refs[i]) for i in checked)
+                row["max_rel_err"] = err
+            rows.append(row)
             print(f"  {name:15s} B={b:3d}  {wall / b * 1e3:8.2f} ms/field wall, {cpu / b * 1e3:8.2f} CPU (compile {compile_s:.1f} s, err {err:.1e})", flush=True)
 
     # The candidate step on half-explored beliefs.
@@ -235,21 +258,44 @@ def main(argv=None) -> int:
                               "compile_s": compile_s, "mean_valid_candidates": n_valid})
             print(f"  {name:17s} B={b:3d}  {wall / b * 1e3:8.2f} ms/belief wall, {cpu / b * 1e3:8.2f} CPU (compile {compile_s:.1f} s, {n_valid:.1f} candidates)", flush=True)
 
+    # How the exact field's cost grows with the world size (batch 1).
+    size_rows = []
+    for size in ([10.0, 20.0] if args.quick else [20.0, 40.0, 80.0]):
+        scfg = EnvConfig.paper(size_m=size)
+        sp, ss, _ = make_worlds(2, args.seed + 1, scfg)
+        t0, c0 = time.perf_counter(), time.process_time()
+        sref = [scipy_field(sp[i], ss[i]) for i in range(2)]
+        s_cpu = (time.process_time() - c0) / 2 * 1e3
+        fn = jax.jit(planning.distance_field_with_cycles)
+        cpus, cyc = [], []
+        for i in range(2):
+            (field, cycles), _, _, cpu = timed(fn, jnp.asarray(sp[i]), jnp.asarray(ss[i]), repeats=args.repeats)
+            assert max_rel_error(field, sref[i]) < 1e-4
+            cpus.append(cpu * 1e3)
+            cyc.append(int(cycles))
+        size_rows.append({"size_m": size, "cells": scfg.grid_cells, "cpu_ms_per_field": float(np.mean(cpus)),
+                          "scipy_cpu_ms": s_cpu, "cycles": cyc})
+        print(f"  size {size:4.0f} m  {np.mean(cpus):8.2f} ms/field CPU, scipy {s_cpu:8.2f} ms, cycles {cyc}", flush=True)
+
     print()
     print(f"{'variant':17s} {'batch':>5s} {'wall ms':>9s} {'CPU ms':>8s} {'compile s':>9s} {'max rel err':>11s} {'CPU vs scipy':>12s}")
     for r in rows:
+        err = f"{r['max_rel_err']:11.1e}" if r.get("max_rel_err") is not None else f"+{100 * r['mean_rel_excess']:4.1f}% r{r['reach']:.2f}"
         print(f"{r['variant']:17s} {r['batch']:5d} {r['ms_per_field']:9.2f} {r['cpu_ms_per_field']:8.2f} {r['compile_s']:9.1f} "
-              f"{r['max_rel_err']:11.1e} {scipy_cpu_ms / r['cpu_ms_per_field']:11.1f}x")
+              f"{err:>11s} {scipy_cpu_ms / r['cpu_ms_per_field']:11.1f}x")
     for r in cand_rows:
         print(f"{r['variant']:17s} {r['batch']:5d} {r['ms_per_field']:9.2f} {r['cpu_ms_per_field']:8.2f} {r['compile_s']:9.1f}")
-    print("(ms per field or per belief; CPU = this process's CPU time)")
+    print("(ms per field or per belief; CPU = this process's CPU time; coarse: mean excess over exact, r = reach)")
+    print(f"\n{'world':>6s} {'cells':>6s} {'sweeps CPU ms':>13s} {'scipy CPU ms':>12s} {'cycles':>8s}")
+    for r in size_rows:
+        print(f"{r['size_m']:5.0f}m {r['cells']:5d}^2 {r['cpu_ms_per_field']:13.2f} {r['scipy_cpu_ms']:12.2f} {str(r['cycles']):>8s}")
 
     result = {
         "grid": list(cfg.shape), "resolution_m": cfg.resolution_m, "size_m": cfg.size_m, "repeats": args.repeats,
         "xla_threads": "all" if args.all_threads else 1,
         "machine": {"platform": platform.platform(), "processor": platform.processor(), "cpus": os.cpu_count(),
                     "jax": jax.__version__, "device": str(jax.devices()[0])},
-        "fields": rows, "candidates": cand_rows,
+        "fields": rows, "candidates": cand_rows, "sizes": size_rows,
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2))
