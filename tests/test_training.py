@@ -251,14 +251,18 @@ def test_a3c_two_threads_both_apply_updates(learned, tmp_path):
     rows = _rows(result.files["train_csv"])
     assert sorted(int(r["update"]) for r in rows) == list(range(1, 17))
     assert {r["thread"] for r in rows} == {"0", "1"}
-    assert {int(r["update"]) for r in _rows(result.files["test_csv"])} >= {8}
+    # The test agent evaluated the shared parameters once they had passed update 8 (when exactly
+    # depends on thread timing).
+    evaluated = {int(r["update"]) for r in _rows(result.files["test_csv"])}
+    assert evaluated and min(evaluated) >= 8, evaluated
     assert load_checkpoint(tmp_path).update == 16
     # Resume: the update count continues from the checkpoint and ends at the new target.
     resumed = _run(cfg.replace(updates=24), tmp_path, resume=True)
     assert resumed.update == 24 and sum(resumed.summary["thread_updates"]) == 8
-    # Parameters moved away from the start: updates were applied to the shared network.
-    ck0 = load_checkpoint(tmp_path)
-    assert ck0.update == 24
+    assert load_checkpoint(tmp_path).update == 24
+    # The shared parameters moved: the threads' updates were applied to them.
+    moved = [float(np.max(np.abs(a - b))) for a, b in zip(jax.tree.leaves(resumed.params), jax.tree.leaves(result.params))]
+    assert max(moved) > 0
 
 
 def test_a3c_nan_guard(learned):

@@ -14,6 +14,7 @@
 from jaxplore.training.checkpoint import load_checkpoint, load_policy, save_checkpoint
 from jaxplore.training.config import EVAL_SEED_START, TRAIN_SEEDS, TrainConfig, world_key
 from jaxplore.training.learner import NonFiniteError
+from jaxplore.training.run import load_run_config, make_env, run_training
 
 __all__ = [
     "EVAL_SEED_START",
@@ -22,6 +23,9 @@ __all__ = [
     "TrainConfig",
     "load_checkpoint",
     "load_policy",
+    "load_run_config",
+    "make_env",
+    "run_training",
     "save_checkpoint",
     "world_key",
 ]

@@ -3,9 +3,10 @@
 ``make_train(env, cfg)`` returns ``train(key)``: a pure function, jit-compiled whole, that scans
 ``cfg.updates`` updates, each a ``lax.scan`` over the decisions of a rollout of ``cfg.n_envs``
 vmapped, auto-resetting environments followed by one optimiser step. ``make_update`` gives the
-same update on its own (jitted), so a Python loop can drive it and show progress, log and
-checkpoint between updates (what ``jaxplore.training.run`` and the CLI do); both produce the same
-numbers for the same key.
+same update on its own, so a Python loop can drive it and show progress, log and checkpoint
+between updates. ``jaxplore.training.run`` (and the CLI) drive the same computation as two
+compiled halves, rollout-and-gradient then optimiser step, which the A3C threads share; the
+results agree with ``make_train`` to float rounding (tested).
 """
 
 from __future__ import annotations
