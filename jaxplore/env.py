@@ -38,7 +38,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from jaxplore import frontiers, grid, lidar, mapping, observation, planning, worlds
+from jaxplore import frontiers, grid, mapping, observation, planning, worlds
 from jaxplore.config import EnvConfig
 from jaxplore.frontiers import Candidates
 from jaxplore.worlds import World
@@ -242,8 +242,9 @@ class ExplorationEnv:
 
     def _sense(self, occupied, belief, pose, key):
         cfg = self.cfg
-        ranges = lidar.scan(occupied, pose, cfg.sensor, cfg.resolution_m, key=key)
-        return mapping.integrate_scan(belief, pose, ranges, cfg.sensor, cfg.resolution_m)
+        # The fused path traces every beam once for both the ranges and the belief update.
+        belief, gain, _ = mapping.scan_and_integrate(occupied, belief, pose, cfg.sensor, cfg.resolution_m, key=key)
+        return belief, gain
 
     def _passable(self, belief, pose):
         passable = planning.passable(belief, self.planning_inflation_cells)

@@ -164,13 +164,46 @@ def score_against_reference(results: dict[str, list[EpisodeResult]], reference: 
             )
 
 
-def make_episode_runner(env: ExplorationEnv, chooser: Chooser, max_decisions: int, n_victims: int):
-    """A jitted ``runner(keys[B], worlds or None) -> EpisodeLog[B]`` for one technique."""
+def make_episode_runner(env: ExplorationEnv, choosers: Sequence[Chooser], max_decisions: int, n_victims: int):
+    """A jitted ``runner(keys[B], worlds, index) -> EpisodeLog[B]`` for a group of techniques.
 
-    def one(key, world):
+    ``index`` (a traced int) picks the technique inside one compiled program through
+    ``lax.switch``, so every technique of the group shares one compile (they must carry the same
+    recurrent-state structure: the built-in baselines carry nothing).
+    """
+    choosers = list(choosers)
+
+    def switch_choose(state, carry, key):
+        index, inner = carry
+        branches = [lambda s, c, k, ch=ch: ch.choose(s, c, k) for ch in choosers]
+        slot, inner, w = jax.lax.switch(index, branches, state, inner, key)
+        return slot, (index, inner), jnp.asarray(w, jnp.float32)
+
+    def one(key, world, index):
+        chooser = Chooser(init=lambda k: (index, choosers[0].init(k)), choose=switch_choose)
         return run_episode(env, chooser, key, world, max_decisions=max_decisions, n_victims=n_victims)
 
-    return jax.jit(jax.vmap(one, in_axes=(0, 0)))
+    return jax.jit(jax.vmap(one, in_axes=(0, 0, None)))
+
+
+def _same_carry(a: Chooser, b: Chooser) -> bool:
+    key = jax.random.PRNGKey(0)
+    sa, sb = jax.eval_shape(a.init, key), jax.eval_shape(b.init, key)
+    return jax.tree.structure(sa) == jax.tree.structure(sb) and all(
+        x.shape == y.shape and x.dtype == y.dtype for x, y in zip(jax.tree.leaves(sa), jax.tree.leaves(sb)))
+
+
+def group_techniques(techniques: dict[str, Chooser]) -> list[list[str]]:
+    """Technique names grouped so that each group's choosers share a carry (one compile a group)."""
+    groups: list[list[str]] = []
+    for name, chooser in techniques.items():
+        for group in groups:
+            if _same_carry(techniques[group[0]], chooser):
+                group.append(name)
+                break
+        else:
+            groups.append([name])
+    return groups
 
 
 def _stack_worlds(worlds: Sequence[World]) -> World:
@@ -179,7 +212,8 @@ def _stack_worlds(worlds: Sequence[World]) -> World:
 
 def run_technique(
     env: ExplorationEnv,
-    chooser: Chooser,
+    runner,
+    index: int,
     name: str,
     keys: jax.Array,
     world_names: Sequence[str],
@@ -191,12 +225,12 @@ def run_technique(
     progress: Optional[Callable[[int], None]] = None,
     keep_examples: int = 0,
 ) -> list[EpisodeResult]:
-    """Run ``chooser`` in every world (batched ``batch_size`` at a time) and summarise each episode.
+    """Run technique ``index`` of ``runner`` (``make_episode_runner``) in every world, batched
+    ``batch_size`` at a time, and summarise each episode.
 
     ``worlds`` (a batched ``World``) gives fixed worlds; ``None`` generates one per key.
-    Wall time per episode = batch wall time / batch size (compile excluded after the first batch).
+    Wall time per episode = batch wall time / batch size (the first batch includes the compile).
     """
-    runner = make_episode_runner(env, chooser, max_decisions, n_victims)
     n = keys.shape[0]
     results: list[EpisodeResult] = []
     for lo in range(0, n, batch_size):
@@ -213,7 +247,7 @@ def run_technique(
             batch_keys = jnp.concatenate([batch_keys, jnp.repeat(batch_keys[:1], pad, axis=0)])
             batch_worlds = jax.tree.map(lambda x: jnp.concatenate([x, jnp.repeat(x[:1], pad, axis=0)]), batch_worlds)
         t0 = time.perf_counter()
-        logs = jax.block_until_ready(runner(batch_keys, batch_worlds))
+        logs = jax.block_until_ready(runner(batch_keys, batch_worlds, jnp.int32(index)))
         wall = (time.perf_counter() - t0) / max(hi - lo, 1)
         logs = jax.device_get(logs)
         for j in range(hi - lo):
@@ -321,12 +355,15 @@ def compare(
     env = ExplorationEnv(eval_cfg)
     keys = jnp.stack([jax.random.PRNGKey(s) for s in seeds])
     results = {}
-    for name, chooser in techniques.items():
-        results[name] = run_technique(
-            env, chooser, name, keys, names, stacked,
-            max_decisions=max_decisions, n_victims=n_victims, batch_size=min(batch_size, len(seeds)), progress=progress,
-            keep_examples=keep_examples,
-        )
+    for group in group_techniques(techniques):
+        runner = make_episode_runner(env, [techniques[n] for n in group], max_decisions, n_victims)
+        for index, name in enumerate(group):
+            results[name] = run_technique(
+                env, runner, index, name, keys, names, stacked,
+                max_decisions=max_decisions, n_victims=n_victims, batch_size=min(batch_size, len(seeds)),
+                progress=progress, keep_examples=keep_examples,
+            )
+    results = {name: results[name] for name in techniques}
     study = StudyResult(
         techniques=list(techniques), reference=reference, worlds=names, results=results,
         config={"size_m": cfg.size_m, "resolution_m": cfg.resolution_m, "max_decisions": max_decisions,

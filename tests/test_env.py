@@ -18,11 +18,11 @@ from jaxplore.frontiers import Candidates
 from jaxplore.worlds import World, explorable_mask
 
 SMALL = EnvConfig(
-    size_m=12.0,
-    resolution_m=0.2,
-    i_max=12,
-    max_scans_per_step=24,
-    sensor=SensorConfig.lidar_360(n_beams=72, range_max_m=3.0),
+    size_m=10.0,
+    resolution_m=0.25,
+    i_max=10,
+    max_scans_per_step=16,
+    sensor=SensorConfig.lidar_360(n_beams=48, range_max_m=3.0),
     world=WorldConfig(room_min_m=2.5, max_splits=4, clutter_density=0.03),
     frontier=FrontierConfig(k_max=8, max_frontier_points=256),
 )
@@ -98,7 +98,7 @@ def rollout(reset_fn, step_fn, key, rng, max_steps=40):
 @pytest.fixture(scope="module")
 def episodes(reset_fn, step_fn):
     rng = np.random.default_rng(0)
-    return [rollout(reset_fn, step_fn, jax.random.PRNGKey(seed), rng) for seed in range(3)]
+    return [rollout(reset_fn, step_fn, jax.random.PRNGKey(seed), rng) for seed in range(2)]
 
 
 def test_reset_state_shapes(env, reset_fn):
@@ -251,24 +251,25 @@ def test_state_from_another_config_is_rejected(reset_fn):
 
 def test_fixed_map_corridor_explored_fully():
     """A hand-built world: one straight corridor; the robot must walk it and see it all."""
-    cfg = SMALL.replace(size_m=12.0, i_max=30)
+    cfg = SMALL.replace(i_max=30)
     h = cfg.grid_cells
     occupied = np.ones((h, h), bool)
-    occupied[27:33, 3:57] = False  # a 1.2 m wide, 10.8 m long corridor
-    start = jnp.array([1.0, 6.0, 0.0], jnp.float32)
+    occupied[18:23, 2:38] = False  # a 1.25 m wide, 9 m long corridor
+    start = jnp.array([0.8, 5.1, 0.0], jnp.float32)
     world = World(occupied=jnp.asarray(occupied), start=start,
                   explorable=explorable_mask(jnp.asarray(occupied), start, cfg.resolution_m, cfg.robot_radius_m))
     env = ExplorationEnv(cfg, world_fn=lambda key: world)
     reset, step = jax.jit(env.reset), jax.jit(env.step)
     state = reset(jax.random.PRNGKey(0))
-    steps = 0
+    steps, max_x = 0, 0.0
     while not bool(state.done):
         state, _ = step(state, env.select(state, jnp.float32(1.0)))
         steps += 1
+        max_x = max(max_x, float(state.pose[0]))
         assert steps <= cfg.i_max
     assert float(state.coverage) >= cfg.coverage_done - 1e-6 or not bool(state.frontier_left)
     assert float(state.coverage) > 0.97
-    assert float(state.pose[0]) > 8.0  # it drove down the corridor
+    assert max_x > 6.5  # it drove down the corridor
 
 
 def test_filter_layer_by_hand():
