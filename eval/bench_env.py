@@ -21,7 +21,8 @@ What is timed, per batch size ``B`` (``--batches``, default 1 4 16 64 256):
   repeat replays the same trajectory (same worlds, same keys, so the same work), and the figure is
   the median over ``--repeats`` of ``active decisions / wall time``. Only decisions of environments
   whose episode had not ended count (an ended environment still costs compute inside the batch but
-  is not a decision). CPU time of this process is recorded too: on a shared machine the wall time
+  is not a decision); a trajectory stops early once every episode of the batch has ended. CPU
+  time of this process is recorded too: on a shared machine the wall time
   grows with other people's load, the CPU time much less.
 
 Next to it, a plain numpy/scipy/scikit-learn implementation of the same decision for a single
@@ -405,6 +406,8 @@ def run_trajectories(step, states, cfg: EnvConfig, steps: int, repeats: int) -> 
         for t in range(steps):
             if rep == 0 and t == steps // 2:
                 middle = s
+            if bool(np.all(np.asarray(s.done))):
+                break  # every episode of the batch has ended: further steps would be no-ops
             t0, c0 = time.perf_counter(), time.process_time()
             s_next, info = jax.block_until_ready(step(s))
             wall += time.perf_counter() - t0
@@ -424,7 +427,12 @@ def run_trajectories(step, states, cfg: EnvConfig, steps: int, repeats: int) -> 
         walls.append(wall)
         cpus.append(cpu)
         if rep == 0:
+            # Episodes that ended with frontier cells left unreached before i_max and below the
+            # coverage threshold: the env found no reachable frontier (worth a look when > 0).
+            ended = np.asarray(s.done & ~s.frontier_left & (s.step_count < cfg.i_max) & (s.coverage < cfg.coverage_done))
             work = {
+                "ended_no_reachable_frontier": int(ended.sum()),
+                "final_coverage_mean": float(np.mean(np.asarray(s.coverage))),
                 "active_decisions": active_total,
                 "decisions_slots": steps * int(np.shape(states.done)[0]),
                 "mean_distance_m": float(np.mean(dist)) if dist else 0.0,
@@ -671,12 +679,13 @@ def print_report(result: dict) -> None:
     print(f"Decisions per second, {cfg['size_m']:g} x {cfg['size_m']:g} m at {cfg['resolution_m']:g} m "
           f"({cfg['grid'][0]} x {cfg['grid'][1]}), {cfg['beams']} beams, a scan every {cfg['scan_spacing_m']:g} m")
     print(f"{'version':10s} {'batch':>5s} {'dec/s':>9s} {'dec/CPU s':>10s} {'ms/dec':>8s} {'compile s':>9s} "
-          f"{'active':>9s} {'scans/dec':>9s} {'scan pad':>8s}")
+          f"{'active':>9s} {'scans/dec':>9s} {'scan pad':>8s} {'ended':>5s} {'coverage':>8s}")
     for r in main["rows"]:
         pad = r["scans_executed"] / max(r["scans_needed"], 1)
         print(f"{'jax':10s} {r['batch']:5d} {r['decisions_per_s']:9.2f} {r['decisions_per_cpu_s']:10.2f} "
               f"{1e3 / max(r['decisions_per_s'], 1e-9):8.1f} {r['compile_s']:9.1f} "
-              f"{r['active_decisions']:4d}/{r['decisions_slots']:<4d} {r['mean_scans']:9.1f} {pad:7.2f}x")
+              f"{r['active_decisions']:4d}/{r['decisions_slots']:<4d} {r['mean_scans']:9.1f} {pad:7.2f}x "
+              f"{r['ended_no_reachable_frontier']:5d} {r['final_coverage_mean'] * 100:6.1f} %")
     npr = main["numpy"]
     if npr:
         print(f"{'numpy':10s} {1:5d} {npr['decisions_per_s']:9.2f} {npr['decisions_per_cpu_s']:10.2f} "
@@ -684,6 +693,9 @@ def print_report(result: dict) -> None:
     for k, v in result["ratios"].items():
         print(f"  {k}: {v:.2f}x")
     print(f"  best batch {main['best_batch']}; targets (issue 3): 500 decisions/s at the best batch, 20x numpy")
+    print("  (active: decisions of episodes not yet ended / batch slots stepped; scan pad: scans the vmapped drive"
+          " loop ran / scans needed; ended: episodes that stopped with no reachable frontier before i_max and"
+          " below coverage_done; coverage: mean at the end of the trajectory)")
 
     for prof in main["profiles"]:
         print(f"\nParts of a decision at batch {prof['batch']} (ms per decision; wall / CPU)")

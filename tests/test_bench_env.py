@@ -92,6 +92,7 @@ def test_quick_mode_writes_json(tmp_path):
     assert row["batch"] == 1 and row["compile_s"] > 0
     assert row["active_decisions"] >= 1 and row["decisions_per_s"] > 0 and row["decisions_per_cpu_s"] > 0
     assert row["scans_executed"] >= row["scans_needed"] >= 1
+    assert 0 < row["final_coverage_mean"] <= 1 and row["ended_no_reachable_frontier"] >= 0
     numpy_row = main["numpy"]
     assert numpy_row["decisions"] >= 1 and numpy_row["decisions_per_s"] > 0
     assert result["ratios"]["best_vs_numpy_wall"] > 0
