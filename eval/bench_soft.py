@@ -8,11 +8,14 @@ Workload: the paper's setting, a generated 40 x 40 m world at 0.1 m (400 x 400 c
 processes hits both alike, with ``block_until_ready`` and the compile time apart:
 
 * ``hard``: ``jax.vmap(lidar.scan_unchecked)`` over the bool worlds;
-* ``soft``: ``jax.vmap(soft_lidar.soft_scan_from_extinction)`` over the worlds' extinction grids,
-  computed once per world (as a simulator that uses the soft laser would store them);
+* ``soft``: ``jax.vmap`` of the soft scan (``soft_scan_unchecked``'s function) over the same bool
+  worlds, read as 0 / 1 probabilities;
 * ``soft, chunked``: ``soft_lidar.soft_scan_batch``, the same in ``lax.map`` chunks of 4 robots;
-* ``soft from bool``: converting each bool world to extinctions inside every call;
+* ``soft, float grid``: ``soft_scan_from_extinction`` over float32 extinction grids (what a
+  probabilistic world costs: four times the bytes of a bool world per cell read);
 * ``soft + grad``: the soft scan's value and gradient with respect to the poses;
+* ``soft, vectorised``: the per-cell form (``stop_distribution``, which the likelihood and the soft
+  mapper use: every cell of every beam at once, prefix sum as a matmul);
 * a plain numpy version of the soft scan (the same closed-form traversal, vectorised over the
   beams, one robot at a time), checked against the JAX result.
 
@@ -118,20 +121,28 @@ def main(argv=None) -> int:
     sig_all = jax.vmap(soft_lidar.extinction)(occ_all.astype(jnp.float32))
 
     hard = jax.jit(jax.vmap(lambda o, p: lidar.scan_unchecked(o, p, sensor, res)))
-    soft = jax.jit(jax.vmap(lambda s, p: soft_lidar.soft_scan_from_extinction(s, p, params, sensor, res).expected_m))
-    soft_bool = jax.jit(jax.vmap(lambda o, p: soft_lidar._soft_scan(o, p, params, sensor, res).expected_m))
-
-    soft_chunked = jax.jit(lambda sig, poses: soft_lidar.soft_scan_batch(sig, poses, params, sensor, res).expected_m)
+    soft = jax.jit(jax.vmap(lambda o, p: soft_lidar._soft_scan(o, p, params, sensor, res).expected_m))
+    soft_chunked = jax.jit(lambda o, p: soft_lidar.soft_scan_batch(o, p, params, sensor, res).expected_m)
+    soft_sigma = jax.jit(jax.vmap(lambda s, p: soft_lidar.soft_scan_from_extinction(s, p, params, sensor, res)
+                                  .expected_m))
 
     @jax.jit
-    def soft_grad(sig, poses):
+    def soft_grad(occ, poses):
         def total(p):
-            return jnp.sum(jax.vmap(lambda s, q: soft_lidar.soft_scan_from_extinction(s, q, params, sensor, res)
-                                    .expected_m)(sig, p))
+            return jnp.sum(jax.vmap(lambda o, q: soft_lidar._soft_scan(o, q, params, sensor, res).expected_m)(occ, p))
         return jax.value_and_grad(total)(poses)
 
-    variants = {"hard": (hard, False), "soft": (soft, True), "soft, chunked": (soft_chunked, True),
-                "soft from bool": (soft_bool, False), "soft + grad": (soft_grad, True)}
+    # name: (function, takes the extinction grids rather than the bool worlds)
+    @jax.jit
+    def soft_vectorised(occ, poses):
+        def one(o, p):
+            dist = soft_lidar.stop_distribution(o, p, params, sensor, res)
+            return soft_lidar._scan_from_distribution(dist, params, sensor, res).expected_m
+        return jax.vmap(one)(occ, poses)
+
+    variants = {"hard": (hard, False), "soft": (soft, False), "soft, chunked": (soft_chunked, False),
+                "soft, float grid": (soft_sigma, True), "soft, vectorised": (soft_vectorised, False),
+                "soft + grad": (soft_grad, False)}
     rng = np.random.default_rng(0)
     rows = []
     for b in batches:
@@ -160,7 +171,7 @@ def main(argv=None) -> int:
         if b == 1:
             sig_np = np.asarray(sig[0], np.float64)
             ref = numpy_soft_scan(sig_np, np.asarray(poses[0], np.float64), sensor, res)
-            got = np.asarray(soft(sig, poses))[0]
+            got = np.asarray(soft(occ, poses))[0]
             numpy_times = []
             for _ in range(max(3, args.repeats // 3)):
                 t1 = time.perf_counter()
@@ -182,9 +193,10 @@ def main(argv=None) -> int:
         print(f"\nplain numpy soft scan, one robot: {first['numpy_soft_ms']:.3f} ms "
               f"({first['numpy_soft_ms'] / first['median_ms']['soft']:.1f}x the JAX soft scan); "
               f"max |numpy - jax| = {first['numpy_max_abs_diff_m']:.2e} m")
-    worst = max(min(r["ratio_median"]["soft"], r["ratio_median"]["soft, chunked"]) for r in rows)
-    print(f"target: soft <= 3x hard at every batch size; worst (best soft variant per batch, medians) "
-          f"{worst:.2f}x -> {'PASS' if worst <= 3.0 else 'FAIL'}  (compile times in the JSON)")
+    worst = max(r["ratio_median"]["soft"] for r in rows)
+    worst_min = max(r["ratio_min"]["soft"] for r in rows)
+    print(f"target: soft <= 3x hard at every batch size; worst ratio of medians {worst:.2f}x, of minima "
+          f"{worst_min:.2f}x -> {'PASS' if worst <= 3.0 else 'FAIL'}  (compile times in the JSON)")
     payload = dict(
         benchmark="soft vs hard laser scan, per batch of robots (40 m world, 0.1 m, 171 beams)",
         machine=dict(platform=platform.platform(), processor=platform.processor(), cpus=os.cpu_count(),

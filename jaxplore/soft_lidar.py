@@ -55,16 +55,17 @@ division is guarded (``1/|cos|``, ``(1 - exp(-x)) / x`` near 0, ``hit_range_m`` 
 
 Outside the grid is empty space, as in ``lidar``. Grids may be rectangular here (real maps).
 
-Cost: about ``sqrt(2) R' / resolution`` cells per beam (as ``lidar.scan``), each with a lookup,
-two exponentials and the prefix sum; precompute ``extinction(prob)`` once per world and call
-``soft_scan_from_extinction``, or ``soft_scan_batch`` for many robots (``eval/bench_soft.py``
-compares it with ``lidar.scan`` at the same batch sizes).
+Cost: about ``sqrt(2) R' / resolution`` cells per beam (as ``lidar.scan``), each with a lookup
+(the probability is read at the cell and turned into an extinction there; a bool world is read as
+bytes), two exponentials and the prefix sum; ``soft_scan_batch`` for many robots
+(``eval/bench_soft.py`` compares it with ``lidar.scan`` at the same batch sizes).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+from functools import partial
 
 import jax
 import jax.numpy as jnp
@@ -186,6 +187,57 @@ def beam_angles(pose: jax.Array, params: SensorParams, sensor: SensorConfig) -> 
     return pose[2] + params.angle_offset_rad + jnp.asarray(base_beam_angles(sensor), _float_dtype(pose))
 
 
+@struct.dataclass
+class BeamGeometry:
+    """Per-beam constants of the closed-form traversal (see ``traverse``), in cell units."""
+
+    first_x: jax.Array  # float[n_beams, 1]: distance along x to the first vertical line, in cells of x
+    first_y: jax.Array  # float[n_beams, 1]: the same along y
+    inv_x: jax.Array  # float[n_beams, 1]: 1 / |cos|, beam length per cell of x
+    inv_y: jax.Array  # float[n_beams, 1]: 1 / |sin|
+    offset: jax.Array  # float[n_beams, 1]: a = (first_x - 1) |tan| - first_y
+    inv_slope: jax.Array  # float[n_beams, 1]: 1 / (1 + |tan|)
+    step_x: jax.Array  # int32[n_beams, 1]: column step, +1 or -1
+    step_y: jax.Array  # int32[n_beams, 1]: row step
+    origin_cell: jax.Array  # int32[2]: (row, col) of the sensor origin
+    reach: jax.Array  # float[]: true range, cells (``true_reach_cells``)
+
+
+def beam_geometry(pose: jax.Array, params: SensorParams, sensor: SensorConfig, resolution: float) -> BeamGeometry:
+    """The per-beam constants of one scan's traversal."""
+    origin = sensor_origin(pose, params) / resolution
+    angles = beam_angles(pose, params, sensor)[:, None]
+    cos, sin = jnp.cos(angles), jnp.sin(angles)
+    cell = jnp.floor(origin)
+    frac = origin - cell  # (u, v) inside the origin cell; gradients flow through it
+    first_x = jnp.where(cos >= 0, 1.0 - frac[0], frac[0])
+    first_y = jnp.where(sin >= 0, 1.0 - frac[1], frac[1])
+    inv_x = 1.0 / jnp.maximum(jnp.abs(cos), _TINY)
+    inv_y = 1.0 / jnp.maximum(jnp.abs(sin), _TINY)
+    t = jnp.abs(sin) * inv_x
+    return BeamGeometry(
+        first_x=first_x, first_y=first_y, inv_x=inv_x, inv_y=inv_y, offset=(first_x - 1.0) * t - first_y,
+        inv_slope=1.0 / (1.0 + t), step_x=jnp.where(cos >= 0, 1, -1).astype(jnp.int32),
+        step_y=jnp.where(sin >= 0, 1, -1).astype(jnp.int32),
+        origin_cell=jnp.stack([cell[1], cell[0]]).astype(jnp.int32), reach=true_reach_cells(params, sensor, resolution),
+    )
+
+
+def cells_at(geom: BeamGeometry, i) -> Traversal:
+    """The ``i``-th cell of every beam (``i``: int32 slot numbers, any shape broadcasting with [n_beams, 1])."""
+    fi = jnp.asarray(i).astype(geom.first_x.dtype)
+    k = jnp.clip(jnp.floor((fi - geom.offset) * geom.inv_slope), 0.0, fi)  # vertical crossings so far
+    m = fi - k
+    ex = (geom.first_x - 1.0 + k) * geom.inv_x  # d_x(k); <= 0 for k = 0, hence the max with 0
+    ey = (geom.first_y - 1.0 + m) * geom.inv_y
+    entry = jnp.maximum(jnp.maximum(ex, ey), 0.0)
+    exit_ = jnp.minimum(jnp.minimum(ex + geom.inv_x, ey + geom.inv_y), geom.reach)
+    chord = jax.nn.relu(exit_ - entry)  # 0 beyond the range, where entry >= reach >= exit
+    row = geom.origin_cell[0] + geom.step_y * m.astype(jnp.int32)
+    col = geom.origin_cell[1] + geom.step_x * k.astype(jnp.int32)
+    return Traversal(entry=entry, chord=chord, row=row, col=col)
+
+
 def traverse(pose: jax.Array, params: SensorParams, sensor: SensorConfig, resolution: float) -> Traversal:
     """The exact cell traversal of every beam of one scan, in order (see ``Traversal``).
 
@@ -197,39 +249,12 @@ def traverse(pose: jax.Array, params: SensorParams, sensor: SensorConfig, resolu
     ``min(d_x(k + 1), d_y(i - k + 1))``: Amanatides & Woo's traversal in closed form, with no loop,
     sort or gather.
     """
-    reach = true_reach_cells(params, sensor, resolution)
-    origin = sensor_origin(pose, params) / resolution
-    angles = beam_angles(pose, params, sensor)[:, None]
-    cos, sin = jnp.cos(angles), jnp.sin(angles)
-    cell = jnp.floor(origin)
-    frac = origin - cell  # (u, v) inside the origin cell; gradients flow through it
-
-    def axis(f, d):
-        sign = jnp.where(d >= 0, 1, -1).astype(jnp.int32)
-        first = jnp.where(d >= 0, 1.0 - f, f)
-        inv = 1.0 / jnp.maximum(jnp.abs(d), _TINY)
-        return sign, first, inv
-
-    sx, first_x, inv_x = axis(frac[0], cos)
-    sy, first_y, inv_y = axis(frac[1], sin)
-    t = jnp.abs(sin) * inv_x
-    a = (first_x - 1.0) * t - first_y
-    i = jnp.arange(slots_per_beam(sensor, resolution), dtype=jnp.int32)[None, :]
-    fi = i.astype(t.dtype)
-    k = jnp.clip(jnp.floor((fi - a) * (1.0 / (1.0 + t))), 0.0, fi)
-    m = fi - k
-    # d_x(0) = (first_x - 1) / |cos| <= 0, so the max with 0 makes the origin cell's entry 0.
-    entry = jnp.maximum(jnp.maximum((first_x + k - 1.0) * inv_x, (first_y + m - 1.0) * inv_y), 0.0)
-    exit_ = jnp.minimum(jnp.minimum((first_x + k) * inv_x, (first_y + m) * inv_y), reach)
-    chord = jax.nn.relu(exit_ - entry)  # 0 beyond the range, where entry >= reach >= exit
-    row = cell[1].astype(jnp.int32) + sy * m.astype(jnp.int32)
-    col = cell[0].astype(jnp.int32) + sx * k.astype(jnp.int32)
-    return Traversal(entry=entry, chord=chord, row=row, col=col)
+    geom = beam_geometry(pose, params, sensor, resolution)
+    return cells_at(geom, jnp.arange(slots_per_beam(sensor, resolution), dtype=jnp.int32)[None, :])
 
 
-def extinction(prob: jax.Array) -> jax.Array:
-    """float[H, W]: ``-log(1 - p)`` per cell length, capped at ``SIGMA_MAX`` (bool: 0 / SIGMA_MAX)."""
-    prob = jnp.asarray(prob)
+def _extinction_of(prob: jax.Array) -> jax.Array:
+    """``-log(1 - p)`` capped at ``SIGMA_MAX``, elementwise, for float or bool ``p``."""
     if prob.dtype == bool:
         return jnp.where(prob, SIGMA_MAX, 0.0).astype(jnp.asarray(0.0).dtype)
     room = 1.0 - prob
@@ -237,11 +262,19 @@ def extinction(prob: jax.Array) -> jax.Array:
     return jnp.where(ok, -jnp.log(jnp.where(ok, room, 1.0)), SIGMA_MAX)
 
 
+def extinction(prob: jax.Array) -> jax.Array:
+    """float[H, W]: ``-log(1 - p)`` per cell length, capped at ``SIGMA_MAX`` (bool: 0 / SIGMA_MAX)."""
+    return _extinction_of(jnp.asarray(prob))
+
+
 def _lookup(grid: jax.Array, row: jax.Array, col: jax.Array) -> jax.Array:
+    """``grid[row, col]``, and 0 (False) outside the grid (empty space)."""
     h, w = grid.shape
     inside = (row >= 0) & (row < h) & (col >= 0) & (col < w)
     flat = jnp.where(inside, row * w + col, 0)
-    return jnp.where(inside, jnp.take(grid.reshape(-1), flat, mode="clip"), 0.0)
+    # A 1-D index vector (as lidar does): XLA's CPU gather is much faster for it under vmap.
+    values = jnp.take(grid.reshape(-1), flat.reshape(-1), mode="clip").reshape(flat.shape)
+    return jnp.where(inside, values, jnp.zeros((), grid.dtype))
 
 
 def _mean_fraction(x):
@@ -280,17 +313,18 @@ def _inclusive_cumsum(x: jax.Array) -> jax.Array:
 
 def stop_distribution_from_extinction(sigma, pose, params: SensorParams, sensor: SensorConfig, resolution: float):
     """``(StopDistribution, Traversal)`` for a grid of extinctions (see ``extinction``)."""
+    return _stop_distribution(lambda r, c: _lookup(sigma, r, c), pose, params, sensor, resolution)
+
+
+def _stop_distribution(sigma_at, pose, params: SensorParams, sensor: SensorConfig, resolution: float):
     tr = traverse(pose, params, sensor, resolution)
-    s = _lookup(sigma, tr.row, tr.col)
+    s = sigma_at(tr.row, tr.col)
     depth = s * tr.chord
     after = _inclusive_cumsum(depth)
     t_before = jnp.exp(depth - after)
-    stops = -jnp.expm1(-depth)  # probability of stopping in the cell once reached
-    weight = t_before * stops
-    # integral of T over the cell: T_before c (1 - exp(-depth)) / depth, its series near depth 0.
-    thin = depth < _SERIES
-    fraction = jnp.where(thin, 1.0 - 0.5 * depth, stops / jnp.where(thin, 1.0, depth))
-    integral = t_before * tr.chord * fraction
+    e = jnp.exp(-depth)
+    weight = t_before * -jnp.expm1(-depth)  # expm1: exact for thin cells
+    integral = t_before * _cell_integral(tr.chord, depth, e)
     mean_stop = tr.entry + tr.chord * _mean_fraction(depth)
     dist = StopDistribution(
         weight=weight,
@@ -303,9 +337,19 @@ def stop_distribution_from_extinction(sigma, pose, params: SensorParams, sensor:
     return dist, tr
 
 
+def stop_distribution_and_traversal(prob, pose, params: SensorParams, sensor: SensorConfig, resolution: float):
+    """``(StopDistribution, Traversal)`` for a grid of occupancy probabilities (or a bool grid).
+
+    The probabilities are read at the traversed cells and turned into extinctions there, so a
+    call costs nothing per cell of the grid (and a bool world is read as bytes, as ``lidar``).
+    """
+    prob = jnp.asarray(prob)
+    return _stop_distribution(lambda r, c: _extinction_of(_lookup(prob, r, c)), pose, params, sensor, resolution)
+
+
 def stop_distribution(prob, pose, params: SensorParams, sensor: SensorConfig, resolution: float) -> StopDistribution:
     """Where each beam first stops, for a grid of occupancy probabilities (or a bool grid)."""
-    return stop_distribution_from_extinction(extinction(prob), pose, params, sensor, resolution)[0]
+    return stop_distribution_and_traversal(prob, pose, params, sensor, resolution)[0]
 
 
 def _scan_from_distribution(dist: StopDistribution, params: SensorParams, sensor: SensorConfig, resolution: float):
@@ -320,30 +364,90 @@ def _scan_from_distribution(dist: StopDistribution, params: SensorParams, sensor
     return SoftScan(expected_m=expected, hit_prob=hit_prob, hit_range_m=hit_range)
 
 
-def soft_scan_from_extinction(sigma, pose, params: SensorParams, sensor: SensorConfig, resolution: float) -> SoftScan:
-    """``soft_scan`` for a precomputed ``extinction(prob)`` grid (unchecked; jit it yourself)."""
-    dist, _ = stop_distribution_from_extinction(sigma, pose, params, sensor, resolution)
+def _cell_integral(chord, depth, e):
+    """The integral of T over a cell, per unit of ``T`` at its entry: ``c (1 - exp(-d)) / d``
+    (``e = exp(-d)``), with its series below ``d = 1e-3`` where the closed form cancels."""
+    small = depth < 1e-3
+    return chord * jnp.where(small, 1.0 - depth * (0.5 - depth / 6.0), (1.0 - e) / jnp.where(small, 1.0, depth))
+
+
+def _streamed(sigma_at, pose, params: SensorParams, sensor: SensorConfig, resolution: float, unroll: int = 8):
+    """``(integral, transmittance)``, float[n_beams] each, by a scan along the beams' cells.
+
+    The same numbers as ``stop_distribution`` (tested), without materialising a [beams, cells]
+    array: the transmittance is carried from cell to cell, so each cell costs one exponential
+    and nothing is stored. On a CPU this is 1.5 to 2 times faster than the vectorised form.
+    """
+    geom = beam_geometry(pose, params, sensor, resolution)
+    one = jnp.ones_like(geom.first_x[:, 0])
+
+    def step(carry, i):
+        trans, integral = carry
+        cell = cells_at(geom, i)
+        depth = sigma_at(cell.row, cell.col)[:, 0] * cell.chord[:, 0]
+        e = jnp.exp(-depth)
+        return (trans * e, integral + trans * _cell_integral(cell.chord[:, 0], depth, e)), None
+
+    slots = jnp.arange(slots_per_beam(sensor, resolution), dtype=jnp.int32)
+    (trans, integral), _ = jax.lax.scan(step, (one, 0.0 * one), slots, unroll=unroll)
+    return integral, trans
+
+
+def _sigma_reader(grid, kind: str):
+    """The per-cell extinction lookup of a grid of extinctions (``"sigma"``) or probabilities."""
+    if kind == "sigma":
+        return lambda r, c: _lookup(grid, r, c)
+    return lambda r, c: _extinction_of(_lookup(grid, r, c))
+
+
+@partial(jax.custom_jvp, nondiff_argnums=(3, 4, 5))
+def _integral_and_transmittance(grid, pose, params: SensorParams, sensor: SensorConfig, resolution: float, kind: str):
+    """``(E[min(stop, R')] in cells, T_end)`` per beam: streamed when evaluated, vectorised when
+    differentiated (its derivatives cost a third of the streamed form's, see ``custom_jvp`` below)."""
+    return _streamed(_sigma_reader(grid, kind), pose, params, sensor, resolution)
+
+
+@_integral_and_transmittance.defjvp
+def _integral_and_transmittance_jvp(sensor, resolution, kind, primals, tangents):
+    # Forward and reverse mode both go through the vectorised form (same function, tested);
+    # reverse mode through a 100-step scan would store and replay every step.
+    def vectorised(grid, pose, params):
+        dist, _ = _stop_distribution(_sigma_reader(grid, kind), pose, params, sensor, resolution)
+        return dist.integral, dist.transmittance
+
+    return jax.jvp(vectorised, primals, tangents)
+
+
+def _scan_from_integral(integral, trans, params: SensorParams, sensor: SensorConfig, resolution: float):
+    dist = StopDistribution(weight=None, reach=None, depth=None, mean_stop=None, integral=integral, transmittance=trans)
     return _scan_from_distribution(dist, params, sensor, resolution)
 
 
-def soft_scan_batch(sigma, poses, params: SensorParams, sensor: SensorConfig, resolution: float,
-                    chunk: int = 4) -> SoftScan:
-    """``soft_scan_from_extinction`` for a batch of poses, ``chunk`` robots at a time (unchecked).
+def soft_scan_from_extinction(sigma, pose, params: SensorParams, sensor: SensorConfig, resolution: float) -> SoftScan:
+    """``soft_scan`` for a precomputed ``extinction(prob)`` grid (unchecked; jit it yourself)."""
+    integral, trans = _integral_and_transmittance(sigma, pose, params, sensor, resolution, "sigma")
+    return _scan_from_integral(integral, trans, params, sensor, resolution)
 
-    ``sigma`` is float[H, W] (one world for all) or float[B, H, W] (a world per robot); ``poses``
-    float[B, 3]. ``lax.map`` over chunks keeps the working set of a large batch in cache: on a CPU
-    it is up to twice as fast as one ``vmap`` over 64-256 robots (``eval/bench_soft.py``). Returns
-    a ``SoftScan`` with float[B, num_beams] fields.
+
+def soft_scan_batch(prob, poses, params: SensorParams, sensor: SensorConfig, resolution: float,
+                    chunk: int = 4) -> SoftScan:
+    """The soft scans of a batch of poses, ``chunk`` robots at a time (unchecked; jit it yourself).
+
+    ``prob`` is float[H, W] probabilities or a bool[H, W] world shared by all, or [B, H, W] (a
+    world per robot); ``poses`` float[B, 3]. ``lax.map`` over chunks keeps the working set of a
+    large batch in cache, which on a CPU beats one ``vmap`` over 64-256 robots
+    (``eval/bench_soft.py``). Returns a ``SoftScan`` with float[B, num_beams] fields.
     """
-    shared = sigma.ndim == 2
-    one = lambda s, p: soft_scan_from_extinction(s, p, params, sensor, resolution)  # noqa: E731
-    if shared:
-        return jax.lax.map(lambda p: one(sigma, p), poses, batch_size=min(chunk, poses.shape[0]))
-    return jax.lax.map(lambda x: one(x[0], x[1]), (sigma, poses), batch_size=min(chunk, poses.shape[0]))
+    one = lambda g, p: _soft_scan(g, p, params, sensor, resolution)  # noqa: E731
+    size = min(chunk, poses.shape[0])
+    if prob.ndim == 2:
+        return jax.lax.map(lambda p: one(prob, p), poses, batch_size=size)
+    return jax.lax.map(lambda x: one(x[0], x[1]), (prob, poses), batch_size=size)
 
 
 def _soft_scan(prob, pose, params: SensorParams, sensor: SensorConfig, resolution: float) -> SoftScan:
-    return soft_scan_from_extinction(extinction(prob), pose, params, sensor, resolution)
+    integral, trans = _integral_and_transmittance(jnp.asarray(prob), pose, params, sensor, resolution, "prob")
+    return _scan_from_integral(integral, trans, params, sensor, resolution)
 
 
 soft_scan_unchecked = jax.jit(_soft_scan, static_argnames=("sensor", "resolution"))

@@ -129,6 +129,22 @@ def test_expected_range_matches_numpy_ray_march(seed):
     np.testing.assert_allclose(got, want, atol=2e-5)  # the march converges to it as dt -> 0
 
 
+def test_streamed_and_vectorised_forms_agree():
+    """``soft_scan`` streams along the beams; ``stop_distribution`` (likelihood, mapping) keeps
+    every cell. Same model, same numbers."""
+    rng = np.random.default_rng(7)
+    prob = rng.uniform(0, 1, (40, 40)) ** 3
+    sensor = SensorConfig(n_beams=33, fov_deg=360.0, range_max_m=2.5, range_scale=1.01, range_bias_m=-0.01)
+    params = SensorParams.from_config(sensor)
+    pose = jnp.array([2.03, 1.97, 0.3])
+    streamed = soft_lidar.soft_scan(prob, pose, sensor, RES)
+    dist = soft_lidar.stop_distribution(jnp.asarray(prob, jnp.float32), pose, params, sensor, RES)
+    vectorised = soft_lidar._scan_from_distribution(dist, params, sensor, RES)
+    np.testing.assert_allclose(np.asarray(streamed.expected_m), np.asarray(vectorised.expected_m), atol=2e-5)
+    np.testing.assert_allclose(np.asarray(streamed.hit_prob), np.asarray(vectorised.hit_prob), atol=1e-6)
+    np.testing.assert_allclose(np.asarray(jnp.sum(dist.weight, -1)), np.asarray(vectorised.hit_prob), atol=1e-5)
+
+
 def test_head_on_wall_derivatives():
     """A wall at x = 2 m, robot heading +x: d range / d x = -1, / d bias = 1, / d scale = range."""
     occ = np.zeros((40, 40), bool)
@@ -268,8 +284,7 @@ def test_vmap_equals_loop_and_one_compile():
     vmapped = jax.jit(jax.vmap(lambda p: soft_lidar._soft_scan(prob, p, params, sensor, RES).expected_m))
     batched = np.asarray(vmapped(poses))
     np.testing.assert_allclose(batched, loop, rtol=1e-6, atol=1e-6)
-    sigma = soft_lidar.extinction(prob)
-    for grids in (sigma, jnp.stack([sigma] * len(poses))):  # shared, and one world per robot
+    for grids in (prob, jnp.stack([prob] * len(poses))):  # shared, and one world per robot
         chunked = soft_lidar.soft_scan_batch(grids, poses, params, sensor, RES, chunk=3).expected_m
         np.testing.assert_allclose(np.asarray(chunked), loop, rtol=1e-6, atol=1e-6)
 
