@@ -248,10 +248,13 @@ class ExplorationEnv:
 
     def _passable(self, belief, pose):
         passable = planning.passable(belief, self.planning_inflation_cells)
-        # The cell under the robot is always passable, so a robot that stopped close to a newly
-        # seen obstacle can still plan its way out.
-        robot = _one_hot(grid.world_to_cell(pose[:2], self.cfg.resolution_m), self.cfg.shape)
-        return passable | (robot & (belief == grid.FREE))
+        # The free cells under the robot's own body are always passable: a robot whose path
+        # hugged a wall it had not seen yet (unknown cells are not inflated) stops within the
+        # inflation radius of it, and must still be able to plan its way out.
+        cfg = self.cfg
+        robot = _one_hot(grid.world_to_cell(pose[:2], cfg.resolution_m), cfg.shape)
+        body = grid.dilate(robot, max(cfg.robot_radius_m / cfg.resolution_m, 1.0))
+        return passable | (body & (belief == grid.FREE))
 
     def _stop_mask(self, pose):
         """bool[H, W]: the cells within ``visited_radius_m`` of where the robot stopped and scanned."""

@@ -60,7 +60,12 @@ def reachable_frontier_numpy(belief: np.ndarray, robot_rc, inflation_cells: floa
     structure[offsets[:, 0] + r, offsets[:, 1] + r] = True
     near_obstacle = ndimage.binary_dilation(belief == grid.OCCUPIED, structure=structure)
     passable = free & ~near_obstacle
-    passable[robot_rc] = free[robot_rc]
+    # The free cells under the robot's body stay passable (its way out from beside a wall).
+    body_r = max(SMALL.robot_radius_m / SMALL.resolution_m, 1.0)
+    for dr, dc in grid.disc_offsets(body_r):
+        r, c = robot_rc[0] + dr, robot_rc[1] + dc
+        if 0 <= r < belief.shape[0] and 0 <= c < belief.shape[1]:
+            passable[r, c] |= free[r, c]
     frontier = free & ndimage.binary_dilation(belief == grid.UNKNOWN, structure=np.ones((3, 3), bool)) & ~visited
     h, w = belief.shape
     seen = np.zeros_like(passable)

@@ -38,7 +38,7 @@ import numpy as np
 
 from jaxplore import frontiers, grid, planning
 from jaxplore.bridge.messages import BridgeWarning, Pose2D
-from jaxplore.config import EnvConfig, FrontierConfig, SensorConfig
+from jaxplore.config import EnvConfig, FrontierConfig, ObservationConfig, SensorConfig
 
 
 @dataclass(frozen=True)
@@ -85,6 +85,8 @@ class ExplorerConfig:
             robot_radius_m=self.robot_radius_m,
             sensor=SensorConfig(range_max_m=self.sensor_range_m),
             frontier=FrontierConfig(k_max=self.k_max),
+            # 1 m observation regions at any planning resolution, as the policy was trained with.
+            observation=ObservationConfig(region_cells=max(1, int(round(1.0 / self.planning_resolution_m)))),
         )
 
 
