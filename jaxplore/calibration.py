@@ -459,13 +459,37 @@ def load_params(path) -> dict[str, float]:
     return out
 
 
-def load_sensor_config(path, base: SensorConfig | None = None) -> SensorConfig:
+def load_sensor_config(path, base: SensorConfig | None = None, relative: bool = False) -> SensorConfig:
     """``base`` (default ``SensorConfig()``) with the calibration's parameters, e.g. for training.
 
+    ``relative=False``: the fitted values as they are (the file describes this very laser, e.g.
+    its ``angle_offset_rad`` includes the centring of a CARMEN scan's beams). ``relative=True``:
+    the fitted *corrections* relative to the fit's starting point (``initial`` in the file),
+    applied to ``base``'s own values: bias, angular and mounting offsets add, the scale
+    multiplies; the noise is taken as fitted. Use it to carry one laser's errors over to another
+    sensor geometry.
+
     Raises:
-        ValueError: a bad file, or values ``SensorConfig`` refuses (e.g. a scale <= 0).
+        ValueError: a bad file, a relative load from a file without ``initial``, or values
+            ``SensorConfig`` refuses (e.g. a scale <= 0).
     """
     values = load_params(path)
+    base = SensorConfig() if base is None else base
+    if relative:
+        doc = json.loads(Path(path).read_text())
+        initial = doc.get("initial")
+        if not isinstance(initial, dict) or set(values) - set(initial):
+            raise ValueError(f"{path}: a relative load needs the fit's 'initial' parameters in the file")
+        fitted = values
+        values = {}
+        for name, value in fitted.items():
+            start = float(initial[name])
+            if name == "range_scale":
+                values[name] = base.range_scale * value / start
+            elif name == "noise_std_m":
+                values[name] = value
+            else:
+                values[name] = getattr(base, name) + value - start
     if "noise_std_m" in values:
         values["noise_std_m"] = abs(values["noise_std_m"])
-    return dataclasses.replace(SensorConfig() if base is None else base, **values)
+    return dataclasses.replace(base, **values)

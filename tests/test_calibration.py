@@ -66,10 +66,15 @@ def test_real_log_held_back_residuals_improve(data_dir, tmp_path):
     assert abs(p["range_scale"] - 1.0) < 0.03
     assert abs(p["angle_offset_rad"] - data.sensor.angle_offset_rad) < 0.02
     assert abs(p["range_bias_m"]) < 2 * data.resolution  # mostly the map's discretisation (docstring)
-    path = calibration.save_params(tmp_path / "intel.json", result.params, data.sensor, held_back=after)
+    path = calibration.save_params(tmp_path / "intel.json", result.params, data.sensor, held_back=after,
+                                   initial=result.initial.as_dict())
     loaded = calibration.load_sensor_config(path, base=data.sensor)
     assert loaded.range_scale == pytest.approx(p["range_scale"], rel=1e-6)
     assert loaded.n_beams == data.sensor.n_beams
+    hokuyo = SensorConfig.hokuyo_urg04lx(decimation=4)
+    moved = calibration.load_sensor_config(path, base=hokuyo, relative=True)  # only the corrections
+    assert moved.angle_offset_rad == pytest.approx(p["angle_offset_rad"] - data.sensor.angle_offset_rad, abs=1e-6)
+    assert moved.range_scale == pytest.approx(p["range_scale"], rel=1e-6) and moved.n_beams == hokuyo.n_beams
 
 
 def test_sensor_from_carmen_scan_geometry():
@@ -105,6 +110,8 @@ def test_json_round_trip_into_sensor_config(tmp_path):
     for name, value in params.as_dict().items():
         assert getattr(loaded, name) == pytest.approx(value, rel=1e-6)
     assert calibration.load_sensor_config(path).fov_deg == SensorConfig().fov_deg
+    with pytest.raises(ValueError, match="initial"):
+        calibration.load_sensor_config(path, relative=True)
 
 
 @pytest.mark.parametrize(

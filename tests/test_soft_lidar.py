@@ -262,7 +262,8 @@ def test_likelihood_is_a_normalised_density():
     z = jnp.linspace(sensor.range_min_m, sensor.range_max_m, 4001)
     dens = jax.vmap(lambda r: jnp.exp(soft_lidar.beam_log_likelihood_unchecked(
         jnp.full((5,), r), prob, pose, params, sensor, RES)))(z)
-    mass = np.trapezoid(np.asarray(dens), np.asarray(z), axis=0)
+    trapezoid = getattr(np, "trapezoid", None) or np.trapz  # numpy < 2 has only trapz
+    mass = trapezoid(np.asarray(dens), np.asarray(z), axis=0)
     hit_prob = np.asarray(soft_lidar.soft_scan_unchecked(prob, pose, params, sensor, RES).hit_prob)
     assert np.all(hit_prob > 0.99)
     np.testing.assert_allclose(mass, hit_prob, atol=0.01)
