@@ -21,11 +21,9 @@ The model (DESIGN.md conventions: metres, radians, ``grid[row, col]``, row 0 = l
   full cell length of it with probability ``p``: its extinction is ``sigma = -log(1 - p)`` per
   cell, so a chord ``c`` stops the beam with probability ``1 - exp(-sigma c)``. ``sigma`` is capped
   at ``SIGMA_MAX`` (a certainly occupied cell), which keeps everything finite at ``p = 1``.
-- **Transmittance.** ``T_j = exp(-sum of sigma c over the cells before j)`` (a prefix sum along
-  the beam, done as a matmul with a triangular matrix, which XLA's CPU backend runs several times
-  faster than ``cumsum``): the probability that the beam reaches cell ``j``. It first stops in
-  cell ``j`` with probability ``w_j = T_j (1 - exp(-sigma_j c_j))`` and passes the whole range
-  with ``T_end`` (a no return).
+- **Transmittance.** ``T_j = exp(-sum of sigma c over the cells before j)``: the probability that
+  the beam reaches cell ``j``. It first stops in cell ``j`` with probability ``w_j = T_j (1 -
+  exp(-sigma_j c_j))`` and passes the whole range with ``T_end`` (a no return).
 - **Readings.** The beam stops at a continuous true distance ``s``; a stop reads ``range_scale * s
   + range_bias_m``, and a reading above ``range_max_m`` is a no return, as in ``lidar.scan`` (so
   the range in true distance is ``R' = (range_max - bias) / scale``, see ``true_reach_cells``).
@@ -57,8 +55,12 @@ Outside the grid is empty space, as in ``lidar``. Grids may be rectangular here 
 
 Cost: about ``sqrt(2) R' / resolution`` cells per beam (as ``lidar.scan``), each with a lookup
 (the probability is read at the cell and turned into an extinction there; a bool world is read as
-bytes), two exponentials and the prefix sum; ``soft_scan_batch`` for many robots
-(``eval/bench_soft.py`` compares it with ``lidar.scan`` at the same batch sizes).
+bytes) and one exponential. ``soft_scan`` streams along the beams (a ``lax.scan`` over the cells
+that carries the transmittance, nothing stored); its derivatives (``custom_jvp``) go through the
+vectorised per-cell form ``stop_distribution`` (every cell of every beam at once, the prefix sum
+a matmul with a triangular matrix), which is the same function and three times cheaper to
+differentiate than the scan. ``eval/bench_soft.py`` (40 m world, 0.1 m, 171 beams, one pinned
+CPU thread of a shared 2-core machine): 1.4 to 2.2 times the hard scan at 1 to 256 robots.
 """
 
 from __future__ import annotations
