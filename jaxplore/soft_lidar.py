@@ -436,9 +436,9 @@ def soft_scan_batch(prob, poses, params: SensorParams, sensor: SensorConfig, res
     """The soft scans of a batch of poses, ``chunk`` robots at a time (unchecked; jit it yourself).
 
     ``prob`` is float[H, W] probabilities or a bool[H, W] world shared by all, or [B, H, W] (a
-    world per robot); ``poses`` float[B, 3]. ``lax.map`` over chunks keeps the working set of a
-    large batch in cache, which on a CPU beats one ``vmap`` over 64-256 robots
-    (``eval/bench_soft.py``). Returns a ``SoftScan`` with float[B, num_beams] fields.
+    world per robot); ``poses`` float[B, 3]. ``lax.map`` over chunks bounds the memory of a large
+    batch (and its derivatives' per-cell arrays); forward it runs about as fast as one ``vmap``
+    on a CPU (``eval/bench_soft.py``). Returns a ``SoftScan`` with float[B, num_beams] fields.
     """
     one = lambda g, p: _soft_scan(g, p, params, sensor, resolution)  # noqa: E731
     size = min(chunk, poses.shape[0])
