@@ -114,6 +114,8 @@ def cmd_compare(args) -> int:
     bar.close()
     study.config["wall_s"] = time.perf_counter() - t0
     paths = report.write_study(study, Path(args.out))
+    paths["exploration"] = Path(args.out) / "exploration.png"
+    report.plot_exploration(study, paths["exploration"], cfg)
     print(report.study_markdown(study))
     print(f"took {study.config['wall_s']:.0f} s; wrote:")
     for path in paths.values():
