@@ -161,6 +161,7 @@ class ExplorationEnv:
         if world is None:
             world = self.make_world(key_world)
         self._check_shape(world.occupied.shape, "world")
+        _check_start(world, self.cfg)
         cfg = self.cfg
         pose = world.start.astype(jnp.float32)
         # The robot knows the floor under its own body is free.
@@ -350,6 +351,27 @@ class ExplorationEnv:
             raise ValueError(f"candidate index {index} is out of range: this config has {valid.shape[0]} candidate slots")
         if not valid[index]:
             raise ValueError(f"candidate index {index} is not a valid candidate (valid slots: {np.flatnonzero(valid).tolist()})")
+
+
+def _check_start(world: World, cfg: EnvConfig) -> None:
+    """``ValueError`` for a given (concrete) world whose start is off the map or in an obstacle.
+
+    Inside jit (a traced world) nothing can be checked; generated and loaded worlds always start
+    on a free cell with clearance.
+    """
+    if isinstance(world.start, jax.core.Tracer) or isinstance(world.occupied, jax.core.Tracer):
+        return
+    start = np.asarray(world.start, np.float64)
+    if start.shape != (3,) or not np.all(np.isfinite(start)):
+        raise ValueError(f"world start must be a finite (x, y, yaw), got {start.tolist()}")
+    occupied = np.asarray(world.occupied)
+    if not (~occupied).any():
+        raise ValueError("the world has no free space")
+    row, col = int(np.floor(start[1] / cfg.resolution_m)), int(np.floor(start[0] / cfg.resolution_m))
+    if not (0 <= row < occupied.shape[0] and 0 <= col < occupied.shape[1]):
+        raise ValueError(f"world start ({start[0]:.2f}, {start[1]:.2f}) m lies outside the {cfg.size_m} m map")
+    if occupied[row, col]:
+        raise ValueError(f"world start ({start[0]:.2f}, {start[1]:.2f}) m lies inside an obstacle")
 
 
 def _one_hot(rc: jax.Array, shape: tuple[int, int]) -> jax.Array:

@@ -277,6 +277,19 @@ def test_fixed_map_corridor_explored_fully():
     assert max_x > 6.5  # it drove down the corridor
 
 
+@pytest.mark.parametrize(
+    "start, fill, message",
+    [((5.0, 5.0, 0.0), True, "no free space"), ((0.1, 0.1, 0.0), False, "inside an obstacle"),
+     ((50.0, 5.0, 0.0), False, "outside"), ((float("nan"), 5.0, 0.0), False, "finite")],
+)
+def test_bad_worlds_are_rejected(env, start, fill, message):
+    h = SMALL.grid_cells
+    occupied = np.ones((h, h), bool) if fill else np.pad(np.zeros((h - 2, h - 2), bool), 1, constant_values=True)
+    world = World(occupied=jnp.asarray(occupied), start=jnp.asarray(start, jnp.float32), explorable=jnp.asarray(~occupied))
+    with pytest.raises(ValueError, match=message):
+        env.reset(jax.random.PRNGKey(0), world)
+
+
 def test_filter_layer_by_hand():
     cands = Candidates(
         rc=jnp.zeros((4, 2), jnp.int32),
