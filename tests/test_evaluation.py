@@ -111,3 +111,15 @@ def test_cli_rejects_empty_map_folder(tmp_path, capsys):
     code = main(["compare", "--techniques", "cost", "--reference", "cost", "--maps", str(tmp_path)])
     assert code == 2
     assert str(tmp_path) in capsys.readouterr().err
+
+
+def test_cli_run_main_job_small(tmp_path, capsys):
+    from jaxplore.cli import main
+
+    code = main(["run", "--size", "8", "--resolution", "0.25", "--decimation", "8", "--techniques", "cost", "random",
+                 "--max-decisions", "4", "--seed", "1000001", "--out", str(tmp_path)])
+    assert code == 0
+    for name in ("exploration.png", "coverage_vs_distance.png", "results.json"):
+        assert (tmp_path / name).stat().st_size > 0
+    out = capsys.readouterr().out
+    assert "cost" in out and "random" in out and str(tmp_path) in out
