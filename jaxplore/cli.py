@@ -128,7 +128,7 @@ def cmd_run(args) -> int:
     from jaxplore import evaluation, report
 
     names = _default_names(args)
-    reference = "learned" if "learned" in names else "hybrid_75_25"
+    reference = next((n for n in ("learned", "hybrid_75_25") if n in names), names[0])
     cfg = _env_config(args.size, args.resolution, args.decimation)
     seed = args.seed if args.seed is not None else evaluation.EVAL_SEED_START + int(time.time()) % 1_000_000
     seeds = evaluation.check_eval_seeds([seed])
