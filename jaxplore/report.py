@@ -16,13 +16,16 @@ import os
 import tempfile
 from pathlib import Path
 
-import matplotlib
+import numpy as np
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+from jaxplore import statistics
 
-from jaxplore import statistics  # noqa: E402
+
+def _subplots(figsize, rows: int = 1, cols: int = 1, squeeze: bool = True):
+    """A figure without pyplot (no global backend switch, so notebooks keep their inline plots)."""
+    fig = Figure(figsize=figsize)
+    return fig, fig.subplots(rows, cols, squeeze=squeeze)
 
 
 def atomic_write_text(path: Path, text: str) -> None:
@@ -104,7 +107,7 @@ def plot_objective_bars(study, path: Path) -> None:
     names = [r["technique"] for r in rows]
     means = np.array([r["mean"] for r in rows])
     err = np.array([[r["mean"] - r["ci_low"] for r in rows], [r["ci_high"] - r["mean"] for r in rows]])
-    fig, ax = plt.subplots(figsize=(1.0 + 0.9 * len(names), 3.6))
+    fig, ax = _subplots((1.0 + 0.9 * len(names), 3.6))
     colours = ["tab:red" if r["reference"] else "tab:blue" for r in rows]
     ax.bar(range(len(names)), means, yerr=err, capsize=4, color=colours)
     ax.set_xticks(range(len(names)), names, rotation=30, ha="right")
@@ -114,11 +117,10 @@ def plot_objective_bars(study, path: Path) -> None:
         ax.text(i, m, f"{m:.2f}", ha="center", va="bottom", fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
-    plt.close(fig)
 
 
 def plot_coverage_vs_distance(study, path: Path, world_index: int = 0) -> None:
-    fig, ax = plt.subplots(figsize=(6, 4))
+    fig, ax = _subplots((6, 4))
     for name in study.techniques:
         ep = study.results[name][world_index]
         ax.plot(ep.cumulative_m, 100 * np.asarray(ep.coverage), label=name, lw=2 if name == study.reference else 1.2)
@@ -129,7 +131,6 @@ def plot_coverage_vs_distance(study, path: Path, world_index: int = 0) -> None:
     ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
-    plt.close(fig)
 
 
 def plot_distance_to_95(study, path: Path) -> None:
@@ -137,17 +138,16 @@ def plot_distance_to_95(study, path: Path) -> None:
     for name in study.techniques:
         values = np.array([e.distance_to["95"] for e in study.results[name]], np.float64)
         data.append(values[np.isfinite(values)])
-    fig, ax = plt.subplots(figsize=(1.0 + 0.9 * len(data), 3.6))
+    fig, ax = _subplots((1.0 + 0.9 * len(data), 3.6))
     ax.boxplot(data)
     ax.set_xticks(range(1, len(data) + 1), study.techniques, rotation=30, ha="right")
     ax.set_ylabel("distance to 95 % coverage (m)")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
-    plt.close(fig)
 
 
 def plot_victims(study, path: Path) -> None:
-    fig, ax = plt.subplots(figsize=(6, 4))
+    fig, ax = _subplots((6, 4))
     max_d = max(max(e.cumulative_m[-1] for e in eps) for eps in study.results.values())
     grid = np.linspace(0.0, max(max_d, 1.0), 200)
     for name in study.techniques:
@@ -159,7 +159,6 @@ def plot_victims(study, path: Path) -> None:
     ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
-    plt.close(fig)
 
 
 def write_study(study, out_dir: Path) -> dict[str, Path]:
@@ -196,7 +195,7 @@ def plot_exploration(study, path: Path, cfg, world_index: int = 0) -> None:
         raise ValueError("no technique kept an example episode to draw (compare(..., keep_examples=1))")
     cols = min(3, len(names))
     rows = (len(names) + cols - 1) // cols
-    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 4.2 * rows), squeeze=False)
+    fig, axes = _subplots((4.2 * cols, 4.2 * rows), rows, cols, squeeze=False)
     cmap = ListedColormap(["#4a4a4a", "#e8e8e8", "#000000"])
     extent = (0.0, cfg.size_m, 0.0, cfg.size_m)
     for ax, name in zip(axes.flat, names):
@@ -216,4 +215,3 @@ def plot_exploration(study, path: Path, cfg, world_index: int = 0) -> None:
         ax.axis("off")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)

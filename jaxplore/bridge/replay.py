@@ -113,16 +113,14 @@ def replay(
 
 
 def _plot_overlay(path, grid, res, origin, trajectory, goals) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     from matplotlib.colors import ListedColormap
+    from matplotlib.figure import Figure
 
     h, w = grid.shape
     extent = (origin[0], origin[0] + w * res, origin[1], origin[1] + h * res)
     codes = np.where(grid < 0, 0, np.where(grid >= 50, 2, 1))
-    fig, ax = plt.subplots(figsize=(7, 7 * h / max(w, 1) + 0.5))
+    fig = Figure(figsize=(7, 7 * h / max(w, 1) + 0.5))
+    ax = fig.subplots()
     ax.imshow(codes, origin="lower", extent=extent, cmap=ListedColormap(["#4a4a4a", "#e8e8e8", "#000000"]),
               vmin=0, vmax=2, interpolation="nearest")
     if len(trajectory):
@@ -135,5 +133,4 @@ def _plot_overlay(path, grid, res, origin, trajectory, goals) -> None:
     ax.legend(loc="upper right", fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)
 
