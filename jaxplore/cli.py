@@ -221,7 +221,7 @@ def cmd_replay(args) -> int:
 def _add_common(p, *, size=True):
     if size:
         p.add_argument("--size", type=float, default=40.0, help="world side in metres (default 40, the paper's training size)")
-    p.add_argument("--resolution", type=float, default=0.1, help="grid cell in metres (default 0.1)")
+    p.add_argument("--resolution", type=float, default=0.1, help="grid cell in metres (default 0.1; run: 0.2)")
     p.add_argument("--decimation", type=int, default=4, help="simulate every k-th of the Hokuyo's 682 beams (default 4: 171 beams)")
     p.add_argument("--max-decisions", type=int, default=300, help="cap on decisions per episode (default 300)")
     p.add_argument("--victims", type=int, default=10, help="victims placed per world (default 10)")
@@ -242,7 +242,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--techniques", nargs="+", default=None, help="technique names (default: all)")
     p.add_argument("--reference", default="learned", help=argparse.SUPPRESS)
     p.add_argument("--out", default="out/run", help="output folder (default out/run)")
-    p.set_defaults(func=cmd_run)
+    # The shipped policy was trained at 0.2 m cells; the main job runs there by default (4x faster).
+    p.set_defaults(func=cmd_run, resolution=0.2)
 
     p = sub.add_parser("compare", help="the paper's comparison study with statistics and figures",
                        description="Run every technique in the same worlds from the same start poses and write "
