@@ -84,13 +84,13 @@ if str(REPO) not in sys.path:
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 from scipy import ndimage  # noqa: E402
-from scipy.sparse import csr_matrix  # noqa: E402
 from scipy.sparse.csgraph import dijkstra  # noqa: E402
 from sklearn.cluster import KMeans  # noqa: E402
 from threadpoolctl import threadpool_limits  # noqa: E402
 
 from jaxplore import baselines, frontiers, grid, planning, worlds  # noqa: E402
 from jaxplore import candidates as cand  # noqa: E402
+from jaxplore.planning_reference import grid_graph  # noqa: E402
 from jaxplore.config import EnvConfig, FrontierConfig, SensorConfig  # noqa: E402
 from jaxplore.env import ExplorationEnv  # noqa: E402
 
@@ -104,25 +104,6 @@ def disc_structure(radius_cells: float) -> np.ndarray:
     r = int(np.floor(radius_cells))
     d = np.arange(-r, r + 1)
     return d[:, None] ** 2 + d[None, :] ** 2 <= radius_cells**2 + 1e-9
-
-
-def grid_graph(passable: np.ndarray) -> csr_matrix:
-    """The 8-connected grid graph over passable cells (1 straight, sqrt 2 diagonal, no corner cutting)."""
-    h, w = passable.shape
-    index = np.arange(h * w).reshape(h, w)
-    rows, cols, weights = [], [], []
-    for dr, dc in ((0, 1), (1, 0), (1, 1), (1, -1)):
-        r0, r1 = max(0, -dr), h - max(0, dr)
-        c0, c1 = max(0, -dc), w - max(0, dc)
-        ok = passable[r0:r1, c0:c1] & passable[r0 + dr : r1 + dr, c0 + dc : c1 + dc]
-        if dr and dc:
-            ok &= passable[r0 + dr : r1 + dr, c0:c1] & passable[r0:r1, c0 + dc : c1 + dc]
-        i = index[r0:r1, c0:c1][ok]
-        j = index[r0 + dr : r1 + dr, c0 + dc : c1 + dc][ok]
-        rows += [i, j]
-        cols += [j, i]
-        weights += [np.full(i.size, SQRT2 if dr and dc else 1.0)] * 2
-    return csr_matrix((np.concatenate(weights), (np.concatenate(rows), np.concatenate(cols))), shape=(h * w, h * w))
 
 
 class NumpyExplorer:

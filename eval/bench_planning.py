@@ -57,39 +57,16 @@ sys.path.insert(0, str(REPO))
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
-from scipy.sparse import coo_matrix  # noqa: E402
-from scipy.sparse.csgraph import dijkstra  # noqa: E402
 
 from jaxplore import frontiers, grid, planning, worlds  # noqa: E402
+from jaxplore.planning_reference import dijkstra_field  # noqa: E402
 from jaxplore.config import EnvConfig  # noqa: E402
 
 SQRT2 = math.sqrt(2.0)
 
 
 # ---------------------------------------------------------------------------------- reference
-def grid_graph(passable: np.ndarray):
-    h, w = passable.shape
-    index = np.arange(h * w).reshape(h, w)
-    rows, cols, weights = [], [], []
-    for dr, dc in [(0, 1), (1, 0), (1, 1), (1, -1)]:
-        r0, r1 = max(0, -dr), h - max(0, dr)
-        c0, c1 = max(0, -dc), w - max(0, dc)
-        ok = passable[r0:r1, c0:c1] & passable[r0 + dr : r1 + dr, c0 + dc : c1 + dc]
-        if dr and dc:
-            ok &= passable[r0 + dr : r1 + dr, c0:c1] & passable[r0:r1, c0 + dc : c1 + dc]
-        i = index[r0:r1, c0:c1][ok]
-        j = index[r0 + dr : r1 + dr, c0 + dc : c1 + dc][ok]
-        rows += [i, j]
-        cols += [j, i]
-        weights += [np.full(i.size, SQRT2 if dr and dc else 1.0)] * 2
-    return coo_matrix((np.concatenate(weights), (np.concatenate(rows), np.concatenate(cols))), shape=(h * w, h * w)).tocsr()
-
-
-def scipy_field(passable: np.ndarray, start) -> np.ndarray:
-    h, w = passable.shape
-    if not passable[start[0], start[1]]:
-        return np.full((h, w), np.inf)
-    return dijkstra(grid_graph(passable), directed=False, indices=start[0] * w + start[1]).reshape(h, w)
+scipy_field = dijkstra_field  # the scipy reference (jaxplore.planning_reference)
 
 
 # ------------------------------------------------------------------------------ scan-jacobi

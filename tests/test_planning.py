@@ -10,39 +10,15 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy import ndimage
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import dijkstra
 
 from jaxplore import grid, planning
+from jaxplore.planning_reference import dijkstra_field
 
 SQRT2 = math.sqrt(2.0)
 
 
 # ------------------------------------------------------------------------------------ reference
-def grid_graph(passable: np.ndarray):
-    """The 8-connected grid graph: 1 straight, sqrt(2) diagonal, diagonals need both orthogonals."""
-    h, w = passable.shape
-    index = np.arange(h * w).reshape(h, w)
-    rows, cols, weights = [], [], []
-    for dr, dc in [(0, 1), (1, 0), (1, 1), (1, -1)]:
-        r0, r1 = max(0, -dr), h - max(0, dr)
-        c0, c1 = max(0, -dc), w - max(0, dc)
-        ok = passable[r0:r1, c0:c1] & passable[r0 + dr : r1 + dr, c0 + dc : c1 + dc]
-        if dr and dc:
-            ok &= passable[r0 + dr : r1 + dr, c0:c1] & passable[r0:r1, c0 + dc : c1 + dc]
-        i = index[r0:r1, c0:c1][ok]
-        j = index[r0 + dr : r1 + dr, c0 + dc : c1 + dc][ok]
-        rows += [i, j]
-        cols += [j, i]
-        weights += [np.full(i.size, SQRT2 if dr and dc else 1.0)] * 2
-    return coo_matrix((np.concatenate(weights), (np.concatenate(rows), np.concatenate(cols))), shape=(h * w, h * w)).tocsr()
-
-
-def reference_field(passable: np.ndarray, start) -> np.ndarray:
-    h, w = passable.shape
-    if not passable[start[0], start[1]]:
-        return np.full((h, w), np.inf)
-    return dijkstra(grid_graph(passable), directed=False, indices=start[0] * w + start[1]).reshape(h, w)
+reference_field = dijkstra_field  # scipy Dijkstra on the same graph (jaxplore.planning_reference)
 
 
 def assert_fields_equal(field, expected):
