@@ -31,8 +31,9 @@ def reward_loops(g, d, horizon):
 
 episodes = st.integers(1, 12).flatmap(
     lambda n: st.tuples(
-        st.lists(st.floats(0, 500, width=32), min_size=n, max_size=n),
-        st.lists(st.floats(0, 20, width=32), min_size=n, max_size=n),
+        # No subnormals: XLA on the CPU flushes them to zero, and gains are cell counts anyway.
+        st.lists(st.floats(0, 500, width=32, allow_subnormal=False), min_size=n, max_size=n),
+        st.lists(st.floats(0, 20, width=32, allow_subnormal=False), min_size=n, max_size=n),
         st.floats(0.5, 300, width=32),
     )
 )
