@@ -92,6 +92,8 @@ from jaxplore import baselines, frontiers, grid, planning, worlds  # noqa: E402
 from jaxplore import candidates as cand  # noqa: E402
 from jaxplore.planning_reference import grid_graph  # noqa: E402
 from jaxplore.config import EnvConfig, FrontierConfig, SensorConfig  # noqa: E402
+
+FOUR_NEIGHBOURS = ndimage.generate_binary_structure(2, 1)  # the default frontier rule (FrontierConfig.neighbourhood)
 from jaxplore.env import ExplorationEnv  # noqa: E402
 
 SQRT2 = math.sqrt(2.0)
@@ -218,7 +220,7 @@ class NumpyExplorer:
         self.field, self.pred = dist.reshape(h, w), pred
         t1 = time.perf_counter()
         unknown = self.belief == UNKNOWN
-        frontier = ndimage.binary_dilation(unknown, structure=np.ones((3, 3), bool)) & (self.belief == FREE)
+        frontier = ndimage.binary_dilation(unknown, structure=FOUR_NEIGHBOURS) & (self.belief == FREE)
         frontier &= ~self.visited
         reach = frontier & np.isfinite(self.field)
         self.frontier_left = bool(reach.any())
@@ -452,7 +454,7 @@ def component_fns(env: ExplorationEnv):
         return planning.distance_field_with_cycles(env._passable(belief, pose), rc, max_sweeps=cfg.planning.max_sweeps)
 
     def mask(belief, visited, fld):
-        f = frontiers.frontier_mask(belief) & ~visited
+        f = frontiers.frontier_mask(belief, fc.neighbourhood) & ~visited
         return f, jnp.any(f & jnp.isfinite(fld))
 
     def candidates(belief, f, fld, key):

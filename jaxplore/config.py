@@ -202,6 +202,10 @@ class FrontierConfig:
         kmeans_inits: k-means starts per decision: one seeded per boundary plus ``kmeans_inits - 1``
             greedy k-means++ restarts with the same k (run on a random subset of at most 256
             points); the start with the lowest within-cluster inertia is refined on all points.
+        neighbourhood: 4 = a frontier cell is a free cell with an unknown edge neighbour (default);
+            8 = also a corner neighbour (the paper's 3 x 3 dilation). Under 8, wall corners whose
+            unknown interior shows diagonally stay frontiers that no scan can ever clear, and the
+            end of an episode is spent visiting them (``jaxplore.frontiers.frontier_mask``).
     """
 
     k_max: int = 32
@@ -211,6 +215,7 @@ class FrontierConfig:
     min_cluster_cells: int = 3
     link_cells: int = 4
     kmeans_inits: int = 5
+    neighbourhood: int = 4
 
     def __post_init__(self):
         _check(self.k_max >= 1, f"FrontierConfig.k_max must be >= 1, got {self.k_max}")
@@ -220,6 +225,7 @@ class FrontierConfig:
         _check(self.min_cluster_cells >= 1, f"FrontierConfig.min_cluster_cells must be >= 1, got {self.min_cluster_cells}")
         _check(self.link_cells >= 1, f"FrontierConfig.link_cells must be >= 1, got {self.link_cells}")
         _check(self.kmeans_inits >= 1, f"FrontierConfig.kmeans_inits must be >= 1, got {self.kmeans_inits}")
+        _check(self.neighbourhood in (4, 8), f"FrontierConfig.neighbourhood must be 4 or 8, got {self.neighbourhood}")
 
 
 @dataclass(frozen=True)

@@ -272,7 +272,7 @@ class ExplorationEnv:
         # A frontier cell the robot has stood next to and scanned from, and that is still a
         # frontier, borders unknown cells no beam can reach (e.g. seen only diagonally between two
         # occupied corners): it is unobservable, and chasing it again would loop forever.
-        frontier = frontiers.frontier_mask(belief) & ~visited
+        frontier = frontiers.frontier_mask(belief, cfg.frontier.neighbourhood) & ~visited
         frontier_left = jnp.any(frontier & jnp.isfinite(field))
         candidates = frontiers.find_candidates(
             belief, frontier, field, key_cand, cfg.frontier, cfg.resolution_m, cfg.sensor.range_max_m

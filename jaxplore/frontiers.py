@@ -1,8 +1,10 @@
 """Frontiers and the candidate locations the robot chooses between (paper, section III-B1).
 
 **Frontier cells.** The paper splits the map into an open layer and an unknown layer, dilates the
-unknown layer and ANDs it with the open layer: ``frontier_mask`` does exactly that with a 3 x 3
-dilation, so a frontier cell is a free cell with an unknown 8-neighbour.
+unknown layer and ANDs it with the open layer: ``frontier_mask(belief, 8)`` does exactly that with a
+3 x 3 dilation, so a frontier cell is a free cell with an unknown 8-neighbour. The default is the
+4-neighbourhood (``FrontierConfig.neighbourhood``), which leaves out wall corners whose unknown
+interior shows only diagonally (see ``frontier_mask``).
 
 **Candidates, one location per boundary.** "Frontier boundaries are then clustered using k-means to
 represent individual locations, with each location representing a single boundary." The paper does
@@ -50,18 +52,32 @@ from jaxplore.config import FrontierConfig
 _SEED_POINTS = 256  # points the k-means++ restarts draw their seeds from
 
 
-def frontier_mask(belief: jax.Array) -> jax.Array:
-    """bool[H, W]: free cells with at least one unknown 8-neighbour (unknown layer dilated 3 x 3,
-    AND the free layer). Cells beyond the grid count as not unknown.
+def frontier_mask(belief: jax.Array, neighbourhood: int = 4) -> jax.Array:
+    """bool[H, W]: free cells with an unknown neighbour. Cells beyond the grid count as not unknown.
+
+    ``neighbourhood = 8`` is the paper's operation exactly (the unknown layer dilated 3 x 3, AND the
+    free layer). ``neighbourhood = 4`` (the default, as explore_lite does) counts only the four
+    edge neighbours. The difference is the free cells that touch the unknown only at a corner: in a
+    building those are almost all corners of walls whose unknown *interior* shows through
+    diagonally (``##?`` above ``F#``), which no beam can ever reach. Under the 8 rule they stay
+    frontiers for ever and robots spend most of a long episode driving to them for nothing; under
+    the 4 rule a real boundary loses nothing, because a diagonal unknown cell whose two in-between
+    cells are not both occupied is an edge neighbour of one of them (or of this cell).
 
     Args:
         belief: int8[H, W] with the codes of ``jaxplore.grid``.
+        neighbourhood: 4 or 8 (static).
     """
-    # The 3 x 3 dilation as two separable passes of shifted ORs: the same result as
-    # ``grid.dilate_box(unknown, 1)``, several times cheaper than a reduce_window on a CPU.
+    if neighbourhood not in (4, 8):
+        raise ValueError(f"frontier neighbourhood must be 4 or 8, got {neighbourhood}")
+    # Shifted ORs: the same result as a binary dilation, several times cheaper than a
+    # reduce_window on a CPU.
     unknown = belief == grid.UNKNOWN
     rows = unknown | grid.shift(unknown, 1, 0) | grid.shift(unknown, -1, 0)
-    dilated = rows | grid.shift(rows, 0, 1) | grid.shift(rows, 0, -1)
+    if neighbourhood == 8:
+        dilated = rows | grid.shift(rows, 0, 1) | grid.shift(rows, 0, -1)
+    else:
+        dilated = rows | grid.shift(unknown, 0, 1) | grid.shift(unknown, 0, -1)
     return dilated & (belief == grid.FREE)
 
 

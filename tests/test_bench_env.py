@@ -58,7 +58,7 @@ def test_numpy_explorer_explores_two_rooms():
     ex = bench_env.NumpyExplorer(CFG, occ, start, free, seed=0)
     # The frontier rule equals the library's on the explorer's own belief.
     unknown = ex.belief == grid.UNKNOWN
-    mask = bench_env.ndimage.binary_dilation(unknown, structure=np.ones((3, 3), bool)) & (ex.belief == grid.FREE)
+    mask = bench_env.ndimage.binary_dilation(unknown, structure=bench_env.FOUR_NEIGHBOURS) & (ex.belief == grid.FREE)
     np.testing.assert_array_equal(mask, np.asarray(frontiers.frontier_mask(jnp.asarray(ex.belief))))
 
     coverage, decisions = [ex.coverage], 0

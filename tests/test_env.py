@@ -66,7 +66,8 @@ def reachable_frontier_numpy(belief: np.ndarray, robot_rc, inflation_cells: floa
         r, c = robot_rc[0] + dr, robot_rc[1] + dc
         if 0 <= r < belief.shape[0] and 0 <= c < belief.shape[1]:
             passable[r, c] |= free[r, c]
-    frontier = free & ndimage.binary_dilation(belief == grid.UNKNOWN, structure=np.ones((3, 3), bool)) & ~visited
+    # The default 4-neighbourhood frontier rule (FrontierConfig.neighbourhood).
+    frontier = free & ndimage.binary_dilation(belief == grid.UNKNOWN, structure=ndimage.generate_binary_structure(2, 1)) & ~visited
     h, w = belief.shape
     seen = np.zeros_like(passable)
     if not passable[robot_rc]:

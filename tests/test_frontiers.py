@@ -73,30 +73,59 @@ def reachable_frontier(belief, start) -> np.ndarray:
 
 
 # ----------------------------------------------------------------------------- frontier mask
-def reference_frontier(belief: np.ndarray) -> np.ndarray:
+def reference_frontier(belief: np.ndarray, neighbourhood: int = 4) -> np.ndarray:
     unknown = belief == grid.UNKNOWN
-    return ndimage.binary_dilation(unknown, structure=np.ones((3, 3), bool)) & (belief == grid.FREE)
+    structure = np.ones((3, 3), bool) if neighbourhood == 8 else ndimage.generate_binary_structure(2, 1)
+    return ndimage.binary_dilation(unknown, structure=structure) & (belief == grid.FREE)
 
 
-_mask = jax.jit(frontiers.frontier_mask)
+_masks = {n: jax.jit(lambda b, n=n: frontiers.frontier_mask(b, n)) for n in (4, 8)}
+_mask = _masks[4]
 
 
+@pytest.mark.parametrize("neighbourhood", [4, 8])
 @settings(max_examples=20, deadline=None)
-@given(st.integers(0, 2**31 - 1), st.floats(0.0, 1.0))
-def test_frontier_mask_matches_scipy(seed, p_unknown):
+@given(seed=st.integers(0, 2**31 - 1), p_unknown=st.floats(0.0, 1.0))
+def test_frontier_mask_matches_scipy(neighbourhood, seed, p_unknown):
     rng = np.random.default_rng(seed)
     codes = np.array([grid.UNKNOWN, grid.FREE, grid.OCCUPIED], np.int8)
     rest = 1.0 - p_unknown
     belief = rng.choice(codes, size=(37, 45), p=[p_unknown, 0.8 * rest, 0.2 * rest])
-    np.testing.assert_array_equal(np.asarray(_mask(jnp.asarray(belief))), reference_frontier(belief))
+    out = np.asarray(_masks[neighbourhood](jnp.asarray(belief)))
+    np.testing.assert_array_equal(out, reference_frontier(belief, neighbourhood))
 
 
-def test_frontier_mask_on_explored_building():
+@pytest.mark.parametrize("neighbourhood", [4, 8])
+def test_frontier_mask_on_explored_building(neighbourhood):
     rng = np.random.default_rng(0)
     belief, _ = explored_belief(rng, building(rng, 96), 30)
-    out = np.asarray(_mask(jnp.asarray(belief)))
-    np.testing.assert_array_equal(out, reference_frontier(belief))
+    out = np.asarray(_masks[neighbourhood](jnp.asarray(belief)))
+    np.testing.assert_array_equal(out, reference_frontier(belief, neighbourhood))
     assert out.any()
+
+
+def test_four_neighbourhood_drops_wall_corners_seen_diagonally():
+    # A thick wall whose unknown interior shows at a corner: (1, 1) touches the unknown (2, 2) only
+    # diagonally, between two occupied cells, so no beam can reach it; the 8 rule keeps it a
+    # frontier for ever, the 4 rule does not.
+    belief = np.array(
+        [
+            [0, 0, 0, 0],
+            [0, 0, 100, 100],
+            [0, 100, -1, -1],
+            [0, 100, -1, -1],
+        ],
+        np.int8,
+    )
+    eight = np.asarray(_masks[8](jnp.asarray(belief)))
+    assert eight[1, 1] and eight.sum() == 1
+    assert not np.asarray(_masks[4](jnp.asarray(belief))).any()
+    # An opening in the wall is a real boundary under both rules.
+    belief[1, 2] = grid.FREE
+    for n in (4, 8):
+        assert np.asarray(_masks[n](jnp.asarray(belief)))[1, 2]
+    with pytest.raises(ValueError, match="neighbourhood"):
+        frontiers.frontier_mask(jnp.asarray(belief), 6)
 
 
 def test_frontier_hand_built():
@@ -106,6 +135,8 @@ def test_frontier_hand_built():
     expected = np.zeros((5, 5), bool)
     expected[1:4, 1:4] = True
     expected[2, 2] = False  # the unknown cell itself is not a frontier
+    np.testing.assert_array_equal(np.asarray(frontiers.frontier_mask(jnp.asarray(belief), 8)), expected)
+    expected[[1, 1, 3, 3], [1, 3, 1, 3]] = False  # the corner neighbours
     np.testing.assert_array_equal(np.asarray(frontiers.frontier_mask(jnp.asarray(belief))), expected)
     # the grid border is not unknown space
     assert not np.asarray(frontiers.frontier_mask(jnp.zeros((4, 4), jnp.int8))).any()
