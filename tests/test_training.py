@@ -133,6 +133,38 @@ def test_rollout_resets_and_masks(reset_at):
     assert np.all(traj.reward[4] > 0) and np.all(traj.reward[:4] == 0)
 
 
+def test_dense_reward_sums_to_the_area_normalised_objective():
+    # On the real environment: one rollout covering whole episodes; the dense rewards of an
+    # episode add up to objective (2) / (D_h x explorable cells), computed by jaxplore.metrics.
+    from jaxplore import metrics, policy
+    from jaxplore.env import ExplorationEnv
+    from jaxplore.training.rollout import dense_reward, init_runner, make_rollout
+
+    env = ExplorationEnv(EnvConfig(size_m=8.0, resolution_m=0.25, i_max=4))
+    runner = init_runner(env, NET, jax.random.PRNGKey(3), 2)
+    explorable = np.asarray(jnp.sum(runner.env_state.world.explorable, axis=(-2, -1)), np.float64)
+    params = policy.init_params(jax.random.PRNGKey(1), NET)
+    _, traj, _, _ = jax.jit(make_rollout(env, policy.ActorCritic(NET), 4, "rollout", "dense"))(params, runner)
+    assert traj.valid.any(axis=0).all()
+    for b in range(2):
+        valid = np.asarray(traj.valid[:, b])
+        objective = metrics.objective(traj.gain[:, b], traj.distance[:, b], env.cfg.horizon_m, mask=valid)
+        expected = float(objective) / (env.cfg.horizon_m * explorable[b])
+        np.testing.assert_allclose(float(jnp.sum(traj.reward[:, b])), expected, rtol=1e-4, atol=1e-7)
+        # The paper's eq. 6 is still what is logged, on the step that ends the episode.
+        ended = np.asarray(traj.ended[:, b])
+        if ended.any():
+            eq6 = metrics.episode_reward(traj.gain[:, b], traj.distance[:, b], env.cfg.horizon_m, mask=valid)
+            np.testing.assert_allclose(float(traj.episode_reward[:, b][ended][0]), float(eq6), rtol=1e-4)
+    # By hand: 10 cells revealed after 30 of a 50 m horizon, in a world of 200 explorable cells.
+    np.testing.assert_allclose(dense_reward(jnp.float32(10.0), jnp.float32(5.0), jnp.float32(35.0), 50.0, jnp.int32(200)),
+                               10.0 * 20.0 / (50.0 * 200.0), rtol=1e-6)
+    with pytest.raises(ValueError, match="reward"):
+        make_rollout(env, policy.ActorCritic(NET), 4, "rollout", "sparse")
+    with pytest.raises(ValueError, match="reward"):
+        TrainConfig(reward="sparse")
+
+
 def test_masked_loss_ignores_invalid_steps_even_if_nan():
     lp, ent, v, ret = (jnp.array([[0.5], [jnp.nan]]) for _ in range(4))
     mask = jnp.array([[True], [False]])

@@ -51,6 +51,10 @@ class TrainConfig:
             wait frozen, left out of the loss, and all restart when the rollout ends: one costly
             reset per rollout) or ``"step"`` (auto-reset at every decision). See
             ``rollout.make_rollout``.
+        reward: what the learner is paid: ``"episode"`` (the paper: eq. 6 on the last decision of
+            an episode) or ``"dense"`` (each decision's own term of objective (2), normalised by
+            D_h and the world's explorable cells; the same objective with immediate credit, see
+            ``rollout.dense_reward``). Logs always show eq. 6.
         updates: gradient updates in total (A3C: summed over all threads).
         minutes: optional wall-time budget; the run stops (and checkpoints) when it is spent.
         gamma: discount (paper: 0.99).
@@ -77,6 +81,7 @@ class TrainConfig:
     n_envs: int = 16
     n_steps: int | None = None
     reset_at: str = "rollout"
+    reward: str = "episode"
     updates: int = 1000
     minutes: float | None = None
     gamma: float = 0.99
@@ -104,6 +109,7 @@ class TrainConfig:
         check(self.mode in ("a2c", "a3c"), f"mode must be 'a2c' or 'a3c', got {self.mode!r}")
         check(self.optimizer in ("adam", "rmsprop"), f"optimizer must be 'adam' or 'rmsprop', got {self.optimizer!r}")
         check(self.reset_at in ("rollout", "step"), f"reset_at must be 'rollout' or 'step', got {self.reset_at!r}")
+        check(self.reward in ("episode", "dense"), f"reward must be 'episode' or 'dense', got {self.reward!r}")
         check(self.n_envs >= 1, f"n_envs must be >= 1, got {self.n_envs}")
         check(self.n_steps is None or self.n_steps >= 1, f"n_steps must be >= 1 or None, got {self.n_steps}")
         check(self.updates >= 0, f"updates must be >= 0, got {self.updates}")

@@ -46,7 +46,7 @@ def all_finite(tree) -> jax.Array:
 
 def make_grad_step(env, net: policy.ActorCritic, cfg: TrainConfig):
     """``grad_step(params, runner) -> (grads, runner, metrics)``: one rollout and its gradient."""
-    rollout = make_rollout(env, net, resolve_n_steps(env, cfg), cfg.reset_at)
+    rollout = make_rollout(env, net, resolve_n_steps(env, cfg), cfg.reset_at, cfg.reward)
 
     def loss_fn(params, traj, carry0, last_value):
         _, dist, values = net.apply({"params": params}, carry0, traj.obs, traj.reset)

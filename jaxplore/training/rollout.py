@@ -40,7 +40,8 @@ class Trajectory:
     w: jax.Array  # float32[T, B]: the weight w in (0, 1) that was sampled
     log_prob: jax.Array  # float32[T, B]: log pi(w | s) under the behaviour parameters
     value: jax.Array  # float32[T, B]: V(s) under the behaviour parameters
-    reward: jax.Array  # float32[T, B]: eq. 6 at an episode's last step, else 0
+    reward: jax.Array  # float32[T, B]: the training reward (``make_rollout``'s ``reward``)
+    episode_reward: jax.Array  # float32[T, B]: eq. 6 at an episode's last step, else 0 (logged whatever the training reward)
     done: jax.Array  # bool[T, B]: no bootstrapping past this step (episode ended, or invalid)
     ended: jax.Array  # bool[T, B]: this valid decision ended its episode
     distance: jax.Array  # float32[T, B]: d_i, metres
@@ -69,10 +70,29 @@ def init_runner(env, net_cfg: policy.NetworkConfig, key: jax.Array, n_envs: int)
 
 
 RESET_MODES = ("rollout", "step")
+REWARDS = ("episode", "dense")
 
 
-def make_rollout(env, net: policy.ActorCritic, n_steps: int, reset_at: str = "rollout"):
+def dense_reward(gain, distance, travelled_after, horizon_m, explorable_cells):
+    """float32[...]: one decision's share of objective (2), ``g_i (D_h - D_(i-1)) / (D_h E)``.
+
+    Objective (2) regrouped by step is ``sum_i g_i (D_h - D_(i-1))`` with ``D_(i-1)`` the distance
+    travelled before step ``i``'s drive, so these rewards sum over an episode to the objective
+    divided by ``D_h E``: the area-normalised objective of the comparison study, which ranks
+    techniques as the paper's Fig. 6 value does. ``E`` (the world's explorable cells) is fixed per
+    world, unlike eq. (6)'s own total gain, so each decision is paid for its own gain at once.
+    """
+    before = travelled_after - distance
+    scale = jnp.float32(horizon_m) * jnp.maximum(explorable_cells.astype(jnp.float32), 1.0)
+    return (gain * (horizon_m - before) / scale).astype(jnp.float32)
+
+
+def make_rollout(env, net: policy.ActorCritic, n_steps: int, reset_at: str = "rollout", reward: str = "episode"):
     """``rollout(params, runner) -> (runner, traj, carry0, last_value)``, pure and jit-able.
+
+    ``reward`` is what the learner is paid: ``"episode"`` (the paper) = eq. (6) on an episode's
+    last decision and 0 before it; ``"dense"`` = each decision's own term of objective (2)
+    (``dense_reward``): the same objective, with the credit for a decision given at the decision.
 
     ``reset_at`` says when finished episodes restart on a fresh world:
 
@@ -91,7 +111,10 @@ def make_rollout(env, net: policy.ActorCritic, n_steps: int, reset_at: str = "ro
     """
     if reset_at not in RESET_MODES:
         raise ValueError(f"reset_at must be one of {RESET_MODES}, got {reset_at!r}")
+    if reward not in REWARDS:
+        raise ValueError(f"reward must be one of {REWARDS}, got {reward!r}")
     per_step = reset_at == "step"
+    horizon_m = env.cfg.horizon_m if reward == "dense" else None
 
     def rollout(params, runner: Runner):
         def one_step(c, _):
@@ -109,6 +132,12 @@ def make_rollout(env, net: policy.ActorCritic, n_steps: int, reset_at: str = "ro
             ended = info.done & live
             distance = jnp.where(live, info.distance, 0.0).astype(jnp.float32)
             ep_distance = r.ep_distance + distance
+            paper_reward = jnp.where(live, info.reward, 0.0).astype(jnp.float32)
+            if reward == "dense":
+                explorable = jnp.sum(r.env_state.world.explorable, axis=(-2, -1))  # the world of this decision
+                paid = jnp.where(live, dense_reward(info.gain, info.distance, info.travelled_m, horizon_m, explorable), 0.0)
+            else:
+                paid = paper_reward
             step = Trajectory(
                 obs=obs,
                 reset=r.reset,
@@ -116,7 +145,8 @@ def make_rollout(env, net: policy.ActorCritic, n_steps: int, reset_at: str = "ro
                 w=w,
                 log_prob=log_prob,
                 value=value,
-                reward=jnp.where(live, info.reward, 0.0).astype(jnp.float32),
+                reward=paid.astype(jnp.float32),
+                episode_reward=paper_reward,
                 done=ended | ~live,
                 ended=ended,
                 distance=distance,
@@ -165,7 +195,7 @@ def episode_metrics(traj: Trajectory) -> dict:
     some = episodes > 0
     return {
         "episodes": episodes,
-        "ep_reward": jnp.where(some, _masked_mean(traj.reward, ended), nan),
+        "ep_reward": jnp.where(some, _masked_mean(traj.episode_reward, ended), nan),
         "ep_distance": jnp.where(some, _masked_mean(traj.ep_distance, ended), nan),
         "ep_coverage": jnp.where(some, _masked_mean(traj.coverage, ended), nan),
         "mean_w": _masked_mean(traj.w, traj.valid),
