@@ -158,7 +158,7 @@ def cmd_scale(args) -> int:
     from jaxplore import evaluation, report
 
     technique = args.technique
-    rows = []
+    rows, examples = [], []
     for size in args.sizes:
         cfg = _env_config(size, args.resolution, args.decimation)
         choosers = _techniques([technique], cfg, args.policy)
@@ -168,6 +168,7 @@ def cmd_scale(args) -> int:
                                    n_victims=args.victims, batch_size=args.batch, progress=update, n_resamples=200)
         bar.close()
         eps = study.results[technique]
+        examples.append((cfg, eps[0]))
         decisions = sum(e.n_steps for e in eps)
         rows.append({
             "size_m": size,
@@ -188,8 +189,9 @@ def cmd_scale(args) -> int:
     table = "\n".join(lines) + "\n"
     report.atomic_write_text(out / "scale.json", json.dumps({"technique": technique, "rows": rows}, indent=1))
     report.atomic_write_text(out / "scale.md", table)
+    report.plot_size_examples(examples, out / "examples.png", technique)
     print(table)
-    print(f"wrote {out / 'scale.json'} and {out / 'scale.md'}")
+    print(f"wrote {out / 'scale.json'}, {out / 'scale.md'} and {out / 'examples.png'} (one world of each size, paper Fig. 5)")
     return 0
 
 

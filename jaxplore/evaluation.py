@@ -293,8 +293,10 @@ def analyse(study: StudyResult, n_resamples: int = 10_000) -> StudyResult:
     score_against_reference(study.results, study.reference)
     names = study.techniques
     scores = study.scores("normalised_objective")
-    if scores.shape[0] < 2:
-        return study  # one world (``jaxplore run``): per-episode numbers only, no statistics
+    if scores.shape[0] < 2 or len(names) < 2:
+        # One world (``jaxplore run``) or one technique (``jaxplore scale``): per-episode
+        # numbers only, nothing to test.
+        return study
     study.table = statistics.comparison_table(scores, names, study.reference, n_resamples=n_resamples)
     study.area_table = statistics.comparison_table(study.scores("area_normalised_objective"), names, study.reference, n_resamples=n_resamples)
     if len(names) >= 3 and scores.shape[0] >= 2:

@@ -182,36 +182,57 @@ def write_study(study, out_dir: Path) -> dict[str, Path]:
     return paths
 
 
+def _draw_episode(ax, ep, size_m: float, resolution_m: float, title: str) -> None:
+    """One kept episode on ``ax``: its final belief, the path through its decision poses, the
+    chosen frontiers (dots) and the start (star)."""
+    from matplotlib.colors import ListedColormap
+
+    cmap = ListedColormap(["#4a4a4a", "#e8e8e8", "#000000"])
+    belief = ep.example["belief"]
+    codes = np.where(belief < 0, 0, np.where(belief >= 50, 2, 1))
+    ax.imshow(codes, origin="lower", cmap=cmap, vmin=0, vmax=2, extent=(0.0, size_m, 0.0, size_m), interpolation="nearest")
+    poses = ep.example["poses"]
+    ax.plot(poses[:, 0], poses[:, 1], "-", color="tab:blue", lw=1.2)
+    goals = (ep.example["goals_rc"][:, ::-1] + 0.5) * resolution_m
+    ax.plot(goals[:, 0], goals[:, 1], ".", color="tab:red", ms=4)
+    ax.plot(poses[0, 0], poses[0, 1], "*", color="gold", ms=12, mec="k")
+    ax.set_title(title, fontsize=9)
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+
+
+def _panel_grid(n: int, cols_max: int = 3):
+    cols = min(cols_max, n)
+    rows = (n + cols - 1) // cols
+    fig, axes = _subplots((4.2 * cols, 4.2 * rows), rows, cols, squeeze=False)
+    for ax in list(axes.flat)[n:]:
+        ax.axis("off")
+    return fig, list(axes.flat)[:n]
+
+
 def plot_exploration(study, path: Path, cfg, world_index: int = 0) -> None:
     """The explored map and path of every technique that kept an example (paper Fig. 5 / Fig. 9 style).
 
     Black = occupied, light grey = free, dark grey = unknown; the line is the path through the
     decision poses, dots are the chosen frontiers, the star the start.
     """
-    from matplotlib.colors import ListedColormap
-
     names = [n for n in study.techniques if study.results[n][world_index].example is not None]
     if not names:
         raise ValueError("no technique kept an example episode to draw (compare(..., keep_examples=1))")
-    cols = min(3, len(names))
-    rows = (len(names) + cols - 1) // cols
-    fig, axes = _subplots((4.2 * cols, 4.2 * rows), rows, cols, squeeze=False)
-    cmap = ListedColormap(["#4a4a4a", "#e8e8e8", "#000000"])
-    extent = (0.0, cfg.size_m, 0.0, cfg.size_m)
-    for ax, name in zip(axes.flat, names):
+    fig, axes = _panel_grid(len(names))
+    for ax, name in zip(axes, names):
         ep = study.results[name][world_index]
-        belief = ep.example["belief"]
-        codes = np.where(belief < 0, 0, np.where(belief >= 50, 2, 1))
-        ax.imshow(codes, origin="lower", cmap=cmap, vmin=0, vmax=2, extent=extent, interpolation="nearest")
-        poses = ep.example["poses"]
-        ax.plot(poses[:, 0], poses[:, 1], "-", color="tab:blue", lw=1.2)
-        goals = (ep.example["goals_rc"][:, ::-1] + 0.5) * cfg.resolution_m
-        ax.plot(goals[:, 0], goals[:, 1], ".", color="tab:red", ms=4)
-        ax.plot(poses[0, 0], poses[0, 1], "*", color="gold", ms=12, mec="k")
-        ax.set_title(f"{name}: {100 * ep.final_coverage:.1f} %, {ep.travelled_m:.0f} m", fontsize=9)
-        ax.set_xlabel("x (m)")
-        ax.set_ylabel("y (m)")
-    for ax in list(axes.flat)[len(names):]:
-        ax.axis("off")
+        _draw_episode(ax, ep, cfg.size_m, cfg.resolution_m, f"{name}: {100 * ep.final_coverage:.1f} %, {ep.travelled_m:.0f} m")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+
+
+def plot_size_examples(examples, path: Path, technique: str) -> None:
+    """The paper's Fig. 5: one explored world of each size, ``examples`` = [(cfg, episode)] with
+    the episode's example kept."""
+    fig, axes = _panel_grid(len(examples), cols_max=4)
+    for ax, (cfg, ep) in zip(axes, examples):
+        title = f"{cfg.size_m:.0f} x {cfg.size_m:.0f} m, {technique}: {100 * ep.final_coverage:.1f} %, {ep.travelled_m:.0f} m"
+        _draw_episode(ax, ep, cfg.size_m, cfg.resolution_m, title)
     fig.tight_layout()
     fig.savefig(path, dpi=110)

@@ -123,3 +123,18 @@ def test_cli_run_main_job_small(tmp_path, capsys):
         assert (tmp_path / name).stat().st_size > 0
     out = capsys.readouterr().out
     assert "cost" in out and "random" in out and str(tmp_path) in out
+
+
+def test_cli_scale_small(tmp_path, capsys):
+    # Two tiny sizes, two worlds each: the table next to the paper's numbers, the JSON and Fig. 5.
+    from jaxplore.cli import main
+
+    code = main(["scale", "--sizes", "8", "10", "--worlds", "2", "--resolution", "0.25", "--decimation", "8",
+                 "--technique", "cost", "--max-decisions", "4", "--batch", "2", "--out", str(tmp_path)])
+    assert code == 0
+    rows = json.loads((tmp_path / "scale.json").read_text())["rows"]
+    assert [r["size_m"] for r in rows] == [8.0, 10.0] and all(r["worlds"] == 2 for r in rows)
+    assert all(0.0 < r["final_coverage"] <= 1.0 and 1 <= r["decisions"] <= 4 for r in rows)
+    assert (tmp_path / "examples.png").stat().st_size > 0
+    out = capsys.readouterr().out
+    assert "| 8 x 8 m | 2 |" in out and str(tmp_path / "examples.png") in out
