@@ -36,6 +36,20 @@ def test_reduce_to_planning_grid_matches_reference(factor):
     np.testing.assert_array_equal(reduce_to_planning_grid(occ, factor), reduce_reference(occ, factor))
 
 
+@pytest.mark.parametrize("factor", [1, 4])
+def test_reduce_to_planning_grid_other_dtypes(factor):
+    # Values outside int8's codes keep their class: below 0 and NaN unknown, 50 and above occupied.
+    rng = np.random.default_rng(7)
+    values = np.array([-5, -1, -0.5, 0, 10, 49.5, 50, 99, 120, 300, np.nan])
+    wide = rng.choice(values, size=(21, 19))
+    as_codes = np.where(~(wide >= 0), -1, np.where(wide >= 50, 100, 0)).astype(np.int8)
+    expected = reduce_reference(as_codes, factor)
+    np.testing.assert_array_equal(reduce_to_planning_grid(wide, factor), expected)
+    ints = rng.choice(np.array([-7, -1, 0, 49, 50, 200], np.int64), size=(21, 19))
+    as_codes = np.where(ints < 0, -1, np.where(ints >= 50, 100, 0)).astype(np.int8)
+    np.testing.assert_array_equal(reduce_to_planning_grid(ints, factor), reduce_reference(as_codes, factor))
+
+
 def room_map(open_side: bool) -> np.ndarray:
     """A 5.4 x 4 m known room at 0.05 m; with ``open_side`` its east wall has a 1 m gap to unknown."""
     occ = np.full((100, 120), grid.UNKNOWN, np.int8)
@@ -59,6 +73,8 @@ def test_goal_at_the_only_frontier(explorer_cfg):
     assert 5.4 <= d.goal.x <= 6.0 and 1.9 <= d.goal.y <= 3.1
     assert len(d.candidates_xy) >= 1 and np.all(np.isfinite(d.distance_m))
     assert d.decision_time_s > 0 and d.planning_shape == (64, 64)
+    assert set(d.stage_s) == {"map", "core", "choose", "other"} and min(d.stage_s.values()) >= 0
+    assert sum(d.stage_s.values()) == pytest.approx(d.decision_time_s, rel=1e-6)
     # The path distance is at least the straight line.
     assert d.distance_m[d.chosen] >= np.hypot(d.goal.x - 2.0, d.goal.y - 2.5) - 0.2
 

@@ -9,10 +9,15 @@ any of it.
 Choices (all ``ExplorerConfig`` fields):
 
 - Planning grid: the map (0.05 m cells by default from ``LogOddsMap``) is reduced to
-  ``planning_resolution_m`` (0.1 m, the simulator's resolution) conservatively: a coarse cell is
-  occupied if any cell it covers is occupied, free only if all of them are free, else unknown.
-  It is then padded with unknown cells to a square whose side is a multiple of ``bucket_cells``, so
-  a growing map recompiles the core only when it crosses a bucket, not at every scan.
+  ``planning_resolution_m`` (default 0.2 m: the resolution the shipped policy was trained at, and
+  ``jaxplore run``'s) conservatively: a coarse cell is occupied if any cell it covers is occupied,
+  free only if all of them are free, else unknown, so no wall opens up and a 0.8 m door keeps at
+  least 3 free cells. 0.2 m is also what keeps a decision well inside the robot's time budget: on a
+  40 x 40 m map one decision costs about 4x less than at 0.1 m (``eval/bench_explorer.py``; the
+  distance field and the clustering scale with the cell count). Set 0.1 m for the simulator's
+  default resolution. The grid is then padded with unknown cells to a square whose side is a
+  multiple of ``bucket_cells``, so a growing map recompiles the core only when it crosses a bucket
+  (about 6 s of compile on one core), not at every scan.
 - The LSTM state of the learned policy is kept across decisions (``reset()`` starts over).
 - Goals the caller reports as unreachable (``report_failure``) are blacklisted: candidates within
   ``blacklist_radius_m`` of one are not chosen. If that leaves none while frontiers remain, the
@@ -61,7 +66,7 @@ class ExplorerConfig:
 
     technique: str = "learned"
     policy_path: Optional[str] = None
-    planning_resolution_m: float = 0.1
+    planning_resolution_m: float = 0.2
     bucket_cells: int = 128
     robot_radius_m: float = 0.18
     sensor_range_m: float = 5.6
@@ -105,25 +110,44 @@ class Decision:
     w: float
     decision_time_s: float
     planning_shape: tuple = field(default_factory=tuple)
+    # Seconds per stage: "map" (checks, reduction, padding: numpy), "core" (the jitted frontier,
+    # distance field and candidates, until their results are on the host), "choose" (the
+    # technique; for the policy also its observation), "other" (Python bookkeeping, diagnostics).
+    stage_s: dict = field(default_factory=dict)
 
 
 def reduce_to_planning_grid(occupancy: np.ndarray, factor: int) -> np.ndarray:
-    """int8[h, w]: an OccupancyGrid-coded map reduced ``factor`` x ``factor`` conservatively.
+    """int8[ceil(h / factor), ceil(w / factor)]: an OccupancyGrid-coded map reduced conservatively.
 
-    Occupied if any covered cell is occupied (>= 50), free if all are free (0 <= v < 50), else
-    unknown. The far edges are padded with unknown to a multiple of ``factor``.
+    Each ``factor`` x ``factor`` block becomes occupied if any of its cells is occupied (>= 50), free
+    if all are free (0 <= v < 50), else unknown. The far edges are padded with unknown to a multiple
+    of ``factor``. Block maximum and minimum are running ``np.maximum`` / ``np.minimum`` over the
+    ``factor**2`` strided views (an 800 x 800 map: about 0.6 ms, 15x less than reshaping into
+    blocks and reducing over the two small block axes).
     """
     occupancy = np.asarray(occupancy)
     if factor == 1:
         known_free = (occupancy >= 0) & (occupancy < 50)
         return np.where(occupancy >= 50, grid.OCCUPIED, np.where(known_free, grid.FREE, grid.UNKNOWN)).astype(np.int8)
+    if occupancy.dtype != np.int8:
+        # Same classes in int8: below 0 (or NaN) unknown, above 100 occupied.
+        wide = np.floor(np.nan_to_num(occupancy.astype(np.float64), nan=-1.0))
+        occupancy = np.clip(wide, -1, 100).astype(np.int8)
     h, w = occupancy.shape
     ph, pw = -h % factor, -w % factor
     padded = np.pad(occupancy, ((0, ph), (0, pw)), constant_values=grid.UNKNOWN)
-    blocks = padded.reshape(padded.shape[0] // factor, factor, padded.shape[1] // factor, factor)
-    occupied = (blocks >= 50).any(axis=(1, 3))
-    free = ((blocks >= 0) & (blocks < 50)).all(axis=(1, 3))
-    return np.where(occupied, grid.OCCUPIED, np.where(free, grid.FREE, grid.UNKNOWN)).astype(np.int8)
+    high = padded[::factor, ::factor].copy()
+    low = high.copy()
+    for i in range(factor):
+        for j in range(factor):
+            if i or j:
+                view = padded[i::factor, j::factor]
+                np.maximum(high, view, out=high)
+                np.minimum(low, view, out=low)
+    # Any unknown (-1) cell pulls the minimum below 0; any occupied one lifts the maximum to >= 50.
+    out = np.where(low >= 0, np.int8(grid.FREE), np.int8(grid.UNKNOWN))
+    out[high >= 50] = grid.OCCUPIED
+    return out
 
 
 class Explorer:
@@ -142,6 +166,7 @@ class Explorer:
         self._known_at_last_goal = 0
         self._choosers: dict[int, object] = {}
         self._carry = None
+        self._stages: dict = {}
         self.decisions = 0
         self._technique = None
         if self.config.technique != "learned":
@@ -204,6 +229,7 @@ class Explorer:
         # The robot stands on free floor, whatever the map says about its cell.
         square[robot_rc] = grid.FREE
 
+        t_map = time.perf_counter()
         core = _core(cfg.env_config(side))
         self._key, key = jax.random.split(self._key)
         local_pose = jnp.array([rx, ry, pose.theta], jnp.float32)
@@ -211,6 +237,7 @@ class Explorer:
         known = int(np.sum(square != grid.UNKNOWN))
 
         valid = np.asarray(state.candidates.valid).copy()
+        self._stages = {"map": t_map - t0, "core": time.perf_counter() - t_map}
         xy_local = (np.asarray(state.candidates.rc)[:, ::-1] + 0.5) * res
         xy = xy_local + np.array([ox, oy])
         if not bool(state.frontier_left):
@@ -230,7 +257,9 @@ class Explorer:
             return self._decision(goal, False, "nearest frontier cell (no candidate cluster)", -1, state, xy, valid, np.nan, t0, side)
 
         state = state.replace(candidates=state.candidates.replace(valid=jnp.asarray(allowed)))
+        t_choose = time.perf_counter()
         slot, w, reason = self._choose(state, key, side)
+        self._stages["choose"] = time.perf_counter() - t_choose
         if self._is_repeat(xy[slot], known):
             near_last = self._near(xy, [self._last_goal], cfg.repeat_radius_m)
             others = allowed & ~near_last
@@ -286,10 +315,15 @@ class Explorer:
         distance = np.asarray(state.candidates.distance)
         cost = np.asarray(filter_costs(state.candidates, jnp.float32(w))) if np.isfinite(w) else np.full(len(xy), np.nan)
         keep = np.asarray(valid)
+        total = time.perf_counter() - t0
+        stages = dict(self._stages)
+        stages.setdefault("choose", 0.0)
+        stages["other"] = max(0.0, total - sum(stages.values()))
         return Decision(
             goal=goal, done=done, reason=reason, chosen=int(np.flatnonzero(keep).tolist().index(slot)) if slot >= 0 and keep[slot] else -1,
             candidates_xy=xy[keep], distance_m=distance[keep], gain=np.asarray(state.candidates.gain)[keep],
-            cost=cost[keep], w=float(w), decision_time_s=time.perf_counter() - t0, planning_shape=(side, side),
+            cost=cost[keep], w=float(w), decision_time_s=total, planning_shape=(side, side),
+            stage_s=stages,
         )
 
 
