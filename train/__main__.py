@@ -23,11 +23,27 @@ examples:
   # override any field of the YAML file
   python -m train --config train/configs/tiny.yaml --set train.entropy_coef=0.02 --set env.size_m=12
 
+  # several devices (GPUs, or CPU devices forced with XLA_FLAGS): A2C splits the environment batch
+  # across all of them automatically (n_envs must divide by the device count)
+  XLA_FLAGS=--xla_force_host_platform_device_count=4 python -m train --config train/configs/tiny.yaml
+
+  # two machines, one process each (the same command on both, but for --process-id; process 0
+  # listens on the coordinator address and writes the files)
+  python -m train --config train/configs/a2c40.yaml --coordinator 10.0.0.1:1234 --num-processes 2 --process-id 0
+  python -m train --config train/configs/a2c40.yaml --coordinator 10.0.0.1:1234 --num-processes 2 --process-id 1
+  # the same with environment variables, or JAX's own cluster detection (SLURM, Open MPI, TPU)
+  JAXPLORE_COORDINATOR=10.0.0.1:1234 JAXPLORE_NUM_PROCESSES=2 JAXPLORE_PROCESS_ID=0 python -m train ...
+  srun --ntasks=2 python -m train --config train/configs/a2c40.yaml --distributed
+
 outputs (in --out): checkpoint.msgpack (+ checkpoint.prev.msgpack, the one before), policy.msgpack
 (parameters + configs, for evaluation and the robot bridge: jaxplore.training.load_policy),
 train.csv, test_agent.csv (the test agent's reward and distance per episode on fixed worlds),
 curves.png, config.yaml (the resolved configuration), summary.json (throughput), tb/ (TensorBoard,
 only if tensorboardX is installed).
+
+multi-device and multi-host runs: A2C only (A3C stays in one process); the same config and seed
+give the same training as one device, to float rounding. --resume needs --out readable by every
+process (a shared file system).
 
 world seeds: training uses [0, 10**6) (the test agent [999000, 10**6)); evaluate on seeds >= 10**6.
 
@@ -80,6 +96,13 @@ def build_parser() -> argparse.ArgumentParser:
                    "(its configuration is used; only --updates, --minutes, --threads and the cadences may change)")  # fmt: skip
     p.add_argument("--env-factory", metavar="MODULE:FUNC", help="build the environment with FUNC(env_dict) instead of "
                    "jaxplore.env.ExplorationEnv(EnvConfig(**env)) (e.g. tests.toy_env:make)")  # fmt: skip
+    g = p.add_argument_group("several machines (jax.distributed; A2C, the batch split across every process's devices)")
+    g.add_argument("--coordinator", metavar="HOST:PORT", help="process 0's address, the same on every process "
+                   "(or JAXPLORE_COORDINATOR); starts a multi-process run")  # fmt: skip
+    g.add_argument("--num-processes", type=int, metavar="N", help="processes in the run (or JAXPLORE_NUM_PROCESSES)")
+    g.add_argument("--process-id", type=int, metavar="I", help="this process's rank, 0..N-1 (or JAXPLORE_PROCESS_ID)")
+    g.add_argument("--distributed", action="store_true", help="join a multi-process run; without --coordinator "
+                   "(or JAXPLORE_COORDINATOR), JAX detects the cluster (SLURM, Open MPI, Cloud TPU)")  # fmt: skip
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--no-plot", action="store_true", help="do not write curves.png")
     return p
@@ -106,6 +129,20 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
 
+    # Before anything else touches JAX: jax.distributed.initialize must come first.
+    from jaxplore.training import distributed
+
+    try:
+        spec = distributed.cluster_spec(args.coordinator, args.num_processes, args.process_id)
+        distributed.initialize(spec, auto=args.distributed)
+    except (ValueError, RuntimeError) as e:
+        print(f"error: cannot join the multi-process run: {e}", file=sys.stderr)
+        return 2
+    import jax
+
+    rank, n_proc = jax.process_index(), jax.process_count()
+    say = print if rank == 0 else (lambda *a, **k: None)  # process 0 reports; the others train quietly
+
     from jaxplore.training.checkpoint import DEFAULT_ENV_FACTORY, load_checkpoint
     from jaxplore.training.config import TrainConfig, config_from_dict, config_to_dict
     from jaxplore.training.learner import NonFiniteError
@@ -118,7 +155,7 @@ def main(argv: list[str] | None = None) -> int:
                 parser.error("--resume needs --out (the run folder to continue)")
             ck = load_checkpoint(args.out)
             if args.config is not None:
-                print(f"note: --resume uses the configuration stored in {ck.path}; --config {args.config} is ignored")
+                say(f"note: --resume uses the configuration stored in {ck.path}; --config {args.config} is ignored")
             env_factory, env_config = ck.env_factory, ck.env_config
             train_dict = config_to_dict(ck.train_cfg)
             env_dict = dict(env_config)
@@ -128,7 +165,7 @@ def main(argv: list[str] | None = None) -> int:
             cfg = config_from_dict(TrainConfig, train_dict)
             if env_dict != env_config:
                 raise ValueError("--resume cannot change the environment's configuration (--set env.*)")
-            print(f"resuming {args.out} from update {ck.update} of {cfg.updates}")
+            say(f"resuming {args.out} from update {ck.update} of {cfg.updates}")
         else:
             if args.config is not None:
                 env_factory, env_config, cfg = load_run_config(args.config)
@@ -153,7 +190,9 @@ def main(argv: list[str] | None = None) -> int:
         return 2
 
     mode = f"A3C with {cfg.threads} threads x {cfg.n_envs} envs" if cfg.mode == "a3c" else f"A2C with {cfg.n_envs} envs"
-    print(f"training {mode}, {cfg.updates} updates -> {out}")
+    if cfg.mode == "a2c" and (jax.device_count() > 1 or n_proc > 1):
+        mode += f", data-parallel over {jax.device_count()} devices in {n_proc} process(es)"
+    say(f"training {mode}, {cfg.updates} updates -> {out}")
     try:
         result = run_training(
             env, cfg, out, env_config=env_config, env_factory=env_factory, resume=args.resume,
@@ -166,6 +205,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 2
     s = result.summary
+    if rank != 0:
+        print(f"process {rank} of {n_proc}: {result.update} updates done (process 0 wrote the files)")
+        return 130 if result.stopped_by == "interrupted" else 0
     how = {"minutes": "wall-time budget spent", "interrupted": "interrupted (checkpoint saved; --resume continues)"}.get(
         result.stopped_by, "done"
     )

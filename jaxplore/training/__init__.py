@@ -9,14 +9,17 @@
 - ``checkpoint``: atomic, self-describing checkpoints; ``load_policy``.
 - ``logger``: CSV / TensorBoard logs and the curves PNG.
 - ``run``: ``run_training``, the loop the CLI (``python -m train``) drives.
+- ``distributed``: data-parallel A2C over devices and hosts (``DataParallel``, ``initialize``).
 """
 
 from jaxplore.training.checkpoint import load_checkpoint, load_policy, save_checkpoint
 from jaxplore.training.config import EVAL_SEED_START, TRAIN_SEEDS, TrainConfig, world_key
+from jaxplore.training.distributed import DataParallel
 from jaxplore.training.learner import NonFiniteError
 from jaxplore.training.run import load_run_config, make_env, run_training
 
 __all__ = [
+    "DataParallel",
     "EVAL_SEED_START",
     "NonFiniteError",
     "TRAIN_SEEDS",

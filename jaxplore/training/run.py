@@ -14,6 +14,11 @@ run ends with the same number of updates (its thread interleaving is not reprodu
 
 NaN guard. A non-finite loss, gradient or parameter raises ``NonFiniteError`` before anything is
 saved, so the last checkpoint on disk stays the last good one.
+
+Several devices or processes (``parallel``, ``jaxplore.training.distributed``). By default an A2C
+run that sees more than one device (or process) trains data-parallel: the same compiled update
+with the environment batch split across the devices, equal to the single-device run to float
+rounding. Every process runs this loop in step; only process 0 logs, evaluates and writes files.
 """
 
 from __future__ import annotations
@@ -32,7 +37,7 @@ import numpy as np
 import yaml
 from flax import serialization
 
-from jaxplore.training import compiled
+from jaxplore.training import compiled, distributed
 from jaxplore.training.a2c import TrainState
 from jaxplore.training.a3c import A3C
 from jaxplore.training.checkpoint import (
@@ -164,30 +169,37 @@ def run_training(
     progress: bool = True,
     plot: bool = True,
     echo=print,
+    parallel="auto",
 ) -> RunResult:
     """Train ``cfg.updates`` updates (or until ``cfg.minutes``) in ``run_dir``; see the module doc.
 
     ``env_config`` (a JSON-ready dict) and ``env_factory`` describe ``env`` in the checkpoint, so
     it can be rebuilt by ``load_policy`` and ``--resume``. Raises ``NonFiniteError`` on NaN/inf,
     ``FileNotFoundError`` when resuming without a checkpoint, ``ValueError`` for a resume whose
-    configuration does not match the checkpoint's.
+    configuration does not match the checkpoint's, or a ``parallel`` set-up that cannot run
+    ``cfg``. ``parallel``: ``"auto"`` (data-parallel A2C when there is more than one device or
+    process), ``None`` (one device) or a ``distributed.DataParallel``.
     """
     from tqdm.auto import tqdm
 
     run_dir = Path(run_dir)
+    par = distributed.resolve(parallel, cfg)
+    main = par is None or par.is_main  # the process that logs, evaluates and writes files
     ck = None
     if resume:
         ck = load_checkpoint(run_dir)
         check_resume_compatible(ck, cfg, env_config, env_factory)
-    run_dir.mkdir(parents=True, exist_ok=True)
+    if main:
+        run_dir.mkdir(parents=True, exist_ok=True)
     start = ck.update if ck else 0
     prior_wall = float(ck.extra.get("wall_s", 0.0)) if ck else 0.0
     n_steps = resolve_n_steps(env, cfg)
     per_update = cfg.n_envs * n_steps
-    write_run_config(run_dir / "config.yaml", env_factory, env_config, cfg)
+    if main:
+        write_run_config(run_dir / "config.yaml", env_factory, env_config, cfg)
 
     base_key = jax.random.PRNGKey(cfg.seed)
-    ts, runner = compiled.init_a2c(env, cfg)(base_key)
+    ts, runner = (par.init(env, cfg) if par else compiled.init_a2c(env, cfg))(base_key)
     if ck is not None:
         ts = TrainState(
             params=_restore_params(ts.params, ck.params),
@@ -195,15 +207,18 @@ def run_training(
             update=jnp.int32(ck.update),
         )
         restored = ck.restore_runner(runner) if (cfg.mode == "a2c" and cfg.exact_resume) else None
-        runner = restored if restored is not None else compiled.init_runner(env, cfg)(jax.random.fold_in(base_key, start))
+        fresh = par.init_runner(env, cfg) if par else compiled.init_runner(env, cfg)
+        runner = restored if restored is not None else fresh(jax.random.fold_in(base_key, start))
+        if par is not None:  # the checkpoint's whole-batch arrays: each process keeps its blocks
+            ts, runner = par.put_state(ts), par.put_runner(runner)
 
-    logger = RunLogger(run_dir, resume_update=start if ck else None)
-    bar = tqdm(total=cfg.updates, initial=min(start, cfg.updates), unit="update", disable=not progress, dynamic_ncols=True)
+    logger = RunLogger(run_dir, resume_update=start if ck else None) if main else _NoLogger()
+    bar = tqdm(total=cfg.updates, initial=min(start, cfg.updates), unit="update", disable=not (progress and main), dynamic_ncols=True)
     t0 = time.perf_counter()
     deadline = t0 + 60.0 * cfg.minutes if cfg.minutes else math.inf
     # Throughput counts training only: A2C's pauses for the test agent and checkpoints are left out.
     stats = {"t_first": None, "n_first": start, "thread_updates": None, "paused": 0.0}
-    eval_keys = compiled.monitor_keys(cfg.n_eval_worlds) if cfg.eval_every else None
+    eval_keys = compiled.monitor_keys(cfg.n_eval_worlds) if (cfg.eval_every and main) else None
 
     def wall():
         return prior_wall + time.perf_counter() - t0
@@ -232,7 +247,13 @@ def run_training(
         logger.log_test(rows)
 
     def checkpoint(params, opt_state, u, key, runner_state):
+        if par is not None:  # every process joins the gather of the batch; process 0 writes
+            params, opt_state, key, runner_state = par.to_host((params, opt_state, key, runner_state))
+            if not main:
+                return
         extra = {"wall_s": wall(), "decisions": u * per_update, "thread_updates": stats["thread_updates"]}
+        if par is not None:
+            extra.update(devices=par.n_devices, processes=par.process_count)
         save_checkpoint(
             run_dir, params=params, opt_state=opt_state, update=u, key=key, train_cfg=cfg,
             env_config=env_config, env_factory=env_factory, runner=runner_state, extra=extra,
@@ -246,16 +267,21 @@ def run_training(
         if cfg.mode == "a2c":
             # The same two compiled functions as the A3C threads (one compile serves both modes);
             # together they are exactly ``a2c.make_update``.
-            grad_step, apply = compiled.grad_step(env, cfg), compiled.apply(cfg)
-            evaluate = compiled.evaluate(env, cfg) if cfg.eval_every else None
+            # Data-parallel: the same two functions compiled with the batch split across devices.
+            grad_step, apply = (par.grad_step(env, cfg), par.apply(cfg)) if par else (compiled.grad_step(env, cfg), compiled.apply(cfg))
+            evaluate = compiled.evaluate(env, cfg) if eval_keys is not None else None
+            to_host = par.to_host if par else jax.device_get
             while u < cfg.updates:
-                if time.perf_counter() > deadline:
+                over = time.perf_counter() > deadline
+                if par is not None and math.isfinite(deadline):
+                    over = par.agree(over)  # every process stops after the same update
+                if over:
                     stopped_by = "minutes"
                     break
                 grads, new_runner, m = grad_step(ts.params, runner)
                 params, opt_state, params_finite = apply(ts.params, ts.opt_state, grads)
                 new_ts = TrainState(params=params, opt_state=opt_state, update=ts.update + 1)
-                m = jax.device_get(m)
+                m, params_finite = to_host((m, params_finite))
                 m["finite"] = bool(m["finite"]) and bool(params_finite)
                 if not m["finite"]:
                     raise NonFiniteError(
@@ -270,8 +296,8 @@ def run_training(
                 if u % cfg.log_every == 0 or u == cfg.updates:
                     log_row(u, m)
                 t_pause = time.perf_counter()
-                if evaluate is not None and u % cfg.eval_every == 0:
-                    log_eval(u, jax.device_get(evaluate(ts.params, eval_keys)))
+                if evaluate is not None and u % cfg.eval_every == 0:  # process 0 only, on its own device
+                    log_eval(u, jax.device_get(evaluate(to_host(ts.params) if par else ts.params, eval_keys)))
                 if u % cfg.checkpoint_every == 0 and u < cfg.updates:
                     checkpoint(ts.params, ts.opt_state, u, runner.key, runner if cfg.exact_resume else None)
                 stats["paused"] += time.perf_counter() - t_pause
@@ -350,17 +376,23 @@ def run_training(
         raise e
     if cfg.mode == "a2c":
         params, opt_state, final_runner, final_key = ts.params, ts.opt_state, (runner if cfg.exact_resume else None), runner.key
+        if par is not None and par.process_count > 1 and stopped_by == "interrupted":
+            final_runner = None  # gathering the batch needs every process, which may be gone
     bar.close()
     checkpoint(params, opt_state, u, final_key, final_runner)
     logger.close()
-    files = {
-        "checkpoint": run_dir / CHECKPOINT,
-        "policy": run_dir / POLICY,
-        "train_csv": logger.train_path,
-        "test_csv": logger.test_path,
-        "config": run_dir / "config.yaml",
-    }
-    if plot:
+    if par is not None:
+        params = jax.tree.map(jnp.asarray, par.to_host(params))
+    files = {}
+    if main:
+        files = {
+            "checkpoint": run_dir / CHECKPOINT,
+            "policy": run_dir / POLICY,
+            "train_csv": logger.train_path,
+            "test_csv": logger.test_path,
+            "config": run_dir / "config.yaml",
+        }
+    if plot and main:
         files["curves"] = plot_curves(run_dir)
     dps, ups = rates(u)
     summary = {
@@ -375,12 +407,30 @@ def run_training(
         "decisions_per_s": dps,
         "updates_per_s": ups,
         "thread_updates": stats["thread_updates"],
+        "devices": par.n_devices if par else 1,
+        "processes": par.process_count if par else 1,
         "files": {k: str(v) for k, v in files.items()},
     }
-    files["summary"] = run_dir / "summary.json"
-    files["summary"].write_text(json.dumps(summary, indent=2, default=float))
-    summary["files"]["summary"] = str(files["summary"])
+    if main:
+        files["summary"] = run_dir / "summary.json"
+        files["summary"].write_text(json.dumps(summary, indent=2, default=float))
+        summary["files"]["summary"] = str(files["summary"])
     return RunResult(run_dir=run_dir, update=u, params=params, stopped_by=stopped_by, files=files, summary=summary)
+
+
+class _NoLogger:
+    """What processes other than 0 log to: nothing (process 0 writes the run's files)."""
+
+    train_path = test_path = None
+
+    def log_train(self, row) -> None:
+        pass
+
+    def log_test(self, rows) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
 
 
 def _last_good(run_dir: Path) -> str:
