@@ -13,11 +13,11 @@ Choices (all ``ExplorerConfig`` fields):
   ``jaxplore run``'s) conservatively: a coarse cell is occupied if any cell it covers is occupied,
   free only if all of them are free, else unknown, so no wall opens up and a 0.8 m door keeps at
   least 3 free cells. 0.2 m is also what keeps a decision well inside the robot's time budget: on a
-  40 x 40 m map one decision costs about 4x less than at 0.1 m (``eval/bench_explorer.py``; the
+  40 x 40 m map one decision costs 3-5x less than at 0.1 m (``eval/bench_explorer.py``; the
   distance field and the clustering scale with the cell count). Set 0.1 m for the simulator's
   default resolution. The grid is then padded with unknown cells to a square whose side is a
   multiple of ``bucket_cells``, so a growing map recompiles the core only when it crosses a bucket
-  (about 6 s of compile on one core), not at every scan.
+  (7-13 s of compile on one loaded core), not at every scan.
 - The LSTM state of the learned policy is kept across decisions (``reset()`` starts over).
 - Goals the caller reports as unreachable (``report_failure``) are blacklisted: candidates within
   ``blacklist_radius_m`` of one are not chosen. If that leaves none while frontiers remain, the
