@@ -46,10 +46,12 @@ A3C stays single-host: its threads share parameters in one process's memory.
 
 from __future__ import annotations
 
+import inspect
 import os
 from dataclasses import dataclass
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 from jax.experimental import multihost_utils
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
@@ -58,6 +60,15 @@ from jaxplore import policy
 from jaxplore.training import a2c, compiled, learner
 from jaxplore.training.config import TrainConfig
 from jaxplore.training.rollout import Runner
+
+try:  # jax >= 0.7
+    from jax import shard_map as _shard_map
+except ImportError:  # older jax
+    from jax.experimental.shard_map import shard_map as _shard_map
+# The environment's loops start from constants and carry per-device values, which shard_map's type
+# check of replication would reject; the blocks are independent, so the check is switched off
+# (``check_vma`` in new jax, ``check_rep`` before).
+_NO_CHECK = {"check_vma": False} if "check_vma" in inspect.signature(_shard_map).parameters else {"check_rep": False}
 
 AXIS = "data"
 """The mesh axis the environment batch is split along."""
@@ -182,6 +193,56 @@ class PerEnvNet:
             return jax.tree.map(lambda x: x[0], c), jax.tree.map(lambda x: x[:, 0], dist), value[:, 0]
 
         return jax.vmap(one, in_axes=(0, 1, 1), out_axes=(0, 1, 1))(carry, obs, reset)
+
+
+def _per_device(fn, mesh: Mesh):
+    """``fn`` (one environment's function) that, when ``vmap``-ed over a batch divisible by the
+    device count, runs ``vmap(fn)`` on each device's block (``shard_map``) instead of leaving the
+    batched program to the SPMD partitioner."""
+    n = mesh.size
+
+    @jax.custom_batching.custom_vmap
+    def per_env(*args):
+        return fn(*args)
+
+    @per_env.def_vmap
+    def batched(axis_size, in_batched, *args):
+        args = tuple(
+            jax.tree.map(lambda x, b: x if b else jnp.broadcast_to(x, (axis_size,) + jnp.shape(x)), a, ab)
+            for a, ab in zip(args, in_batched)
+        )
+        if axis_size % n:  # e.g. the one-environment example that initialises the network
+            out = jax.vmap(fn)(*args)
+        else:
+            spec = (PartitionSpec(AXIS),) * len(args)
+            out = _shard_map(jax.vmap(fn), mesh=mesh, in_specs=spec, out_specs=PartitionSpec(AXIS), **_NO_CHECK)(*args)
+        return out, jax.tree.map(lambda _: True, out)
+
+    return per_env
+
+
+class PerDeviceEnv:
+    """``env`` whose methods, ``vmap``-ed over the batch as the rollout does, step each device's own
+    environments on that device with no communication (``shard_map``). Same methods, same results.
+
+    Left to the SPMD partitioner, an environment step under ``vmap`` is correct but not all local:
+    a batched ``while_loop`` (the planner's sweeps, the candidate clustering) stops when *every*
+    environment of the batch has converged, an all-reduce per iteration across devices, and a
+    ``sequential_vmap`` (the distance field: one environment after another) cannot be split along
+    the batch at all, so every device would run the whole batch's fields.
+    """
+
+    METHODS = ("reset", "step", "step_autoreset", "observe", "select")
+
+    def __init__(self, env, mesh: Mesh):
+        self.env = env
+        self.cfg = env.cfg
+        for name in self.METHODS:
+            if hasattr(env, name):
+                setattr(self, name, _per_device(getattr(env, name), mesh))
+
+    def __getattr__(self, name):  # anything else: the wrapped environment's
+        return getattr(self.env, name)
 
 
 class DataParallel:
@@ -360,14 +421,15 @@ def _shardings(dp: DataParallel, env, cfg: TrainConfig):
 def _init(env, cfg, devices):
     dp = DataParallel(devices)
     ts_sh, runner_sh = _shardings(dp, env, cfg)
-    return jax.jit(lambda key: a2c.init(env, cfg, key), in_shardings=dp.replicated, out_shardings=(ts_sh, runner_sh))
+    local_env = PerDeviceEnv(env, dp.mesh)
+    return jax.jit(lambda key: a2c.init(local_env, cfg, key), in_shardings=dp.replicated, out_shardings=(ts_sh, runner_sh))
 
 
 @compiled._cached
 def _grad_step(env, cfg, devices):
     dp = DataParallel(devices)
     ts_sh, runner_sh = _shardings(dp, env, cfg)
-    step = learner.make_grad_step(env, PerEnvNet(policy.ActorCritic(cfg.network)), cfg)
+    step = learner.make_grad_step(PerDeviceEnv(env, dp.mesh), PerEnvNet(policy.ActorCritic(cfg.network)), cfg)
     return jax.jit(step, in_shardings=(ts_sh.params, runner_sh), out_shardings=(ts_sh.params, runner_sh, dp.replicated))
 
 
