@@ -9,7 +9,9 @@ with static shapes: ``reset`` and ``step`` jit once per config and vmap over a b
 Choices the paper leaves open (all config fields):
 
 - The robot drives at most ``max_scans_per_step * scan_spacing_m`` metres in one decision (a static
-  bound); a longer path is cut there and the decision's distance is what was driven.
+  bound); a longer path is cut there and the decision's distance is what was driven. The robot
+  also stops before its body (the planning inflation radius) would touch a true obstacle that
+  was unknown when the path was planned (``_safe_arc``).
 - Heading while driving = the direction of the path segment being driven; on arrival the robot
   keeps the heading of its last segment.
 - The gain ``g_i`` of a step is every cell that became known during its drive (all its scans);
@@ -299,8 +301,9 @@ class ExplorationEnv:
         steps = jnp.linalg.norm(jnp.diff(centres, axis=0), axis=-1)
         steps = jnp.where(jnp.arange(steps.shape[0]) < n_path - 1, steps, 0.0)
         arc = jnp.concatenate([jnp.zeros(1), jnp.cumsum(steps)])  # float32[L], metres
-        limit = cfg.max_scans_per_step * cfg.scan_spacing_m
-        drive = jnp.where(active, jnp.minimum(arc[-1], limit), 0.0)
+        max_drive = cfg.max_scans_per_step * cfg.scan_spacing_m
+        safe, bump_rc, bump = self._safe_arc(state.world.occupied, state.belief, path, n_path, arc)
+        drive = jnp.where(active, jnp.minimum(jnp.minimum(arc[-1], max_drive), safe), 0.0)
         n_scans = jnp.where(active, jnp.ceil(drive / cfg.scan_spacing_m - 1e-6).astype(jnp.int32), 0)
 
         def pose_at(s, yaw_before):
@@ -328,7 +331,40 @@ class ExplorationEnv:
 
         init = (jnp.int32(0), state.belief, state.pose, jnp.float32(0.0))
         _, belief, pose, gain = jax.lax.while_loop(cond, body, init)
-        return belief, pose, gain, drive
+        # Stopped by an obstacle it could not see: it is now known (the bumper's contact, or the
+        # local costmap's), so the next plan goes around it instead of stopping here again.
+        bump = bump & active & (safe <= max_drive) & (belief[bump_rc[:, 0], bump_rc[:, 1]] == grid.UNKNOWN)
+        belief = belief.at[bump_rc[:, 0], bump_rc[:, 1]].max(jnp.where(bump, grid.OCCUPIED, grid.UNKNOWN).astype(belief.dtype))
+        return belief, pose, gain + jnp.sum(bump, dtype=jnp.float32), drive
+
+    def _safe_arc(self, occupied, belief, path, n_path, arc):
+        """How far along ``path`` the robot may drive before its body meets an obstacle it had not seen.
+
+        The path was planned on the belief, where unknown cells are not inflated, so it may hug an
+        obstacle that was unknown then. The robot stops on the last path cell with no truly
+        occupied, still unknown cell within the planning inflation radius (a bumper, or a local
+        planner that sees it coming). Driving on would be a collision, and would leave the robot's
+        centre where the inflated belief connects it to nothing: the episode ended "done" with
+        frontiers in sight. (Known obstacles are the planner's business: the robot's own footprint
+        stays passable so that it can leave a wall it stopped beside.)
+
+        Returns:
+            safe: float32[], metres along the path (``arc[-1]`` when nothing is in the way);
+            bump_rc: int32[n, 2], the cells around the first blocked path cell;
+            bump: bool[n], which of them are the unseen obstacle (all False when nothing is).
+        """
+        offsets = jnp.asarray(grid.disc_offsets(max(self.planning_inflation_cells, 0.0)))  # int[n, 2]
+        h, w = occupied.shape
+        cells = path[:, None, :] + offsets[None]  # int32[L, n, 2]
+        cells = jnp.stack([jnp.clip(cells[..., 0], 0, h - 1), jnp.clip(cells[..., 1], 0, w - 1)], axis=-1)
+        unseen = occupied[cells[..., 0], cells[..., 1]] & (belief[cells[..., 0], cells[..., 1]] == grid.UNKNOWN)
+        index = jnp.arange(path.shape[0])
+        # The start cell is where the robot already is; it may only move away.
+        touching = jnp.any(unseen, axis=-1) & (index >= 1) & (index < n_path)
+        blocked = jnp.any(touching)
+        first = jnp.argmax(touching)
+        safe = jnp.where(blocked, arc[jnp.maximum(first - 1, 0)], arc[-1])
+        return safe, cells[first], unseen[first] & blocked
 
     # ----------------------------------------------------------------------------- batching
     @partial(jax.jit, static_argnums=0)

@@ -278,6 +278,60 @@ def test_fixed_map_corridor_explored_fully():
     assert max_x > 6.5  # it drove down the corridor
 
 
+def test_robot_stops_before_an_obstacle_it_had_not_seen():
+    """A path planned along an unknown cell that is truly a box: the robot stops before its body
+    would touch the box, on the last path cell clear of it, and the box is then known."""
+    cfg = EnvConfig(size_m=6.0, resolution_m=0.1, i_max=5, max_scans_per_step=16,
+                    sensor=SensorConfig.lidar_360(n_beams=64, range_max_m=3.0), frontier=FrontierConfig(k_max=4))
+    h = cfg.grid_cells
+    occupied = np.zeros((h, h), bool)
+    occupied[[0, -1], :] = occupied[:, [0, -1]] = True
+    occupied[31, 40] = True  # the box, beside the path
+    start = jnp.array([1.05, 3.05, 0.0], jnp.float32)  # cell (30, 10)
+    world = World(occupied=jnp.asarray(occupied), start=start,
+                  explorable=explorable_mask(jnp.asarray(occupied), start, cfg.resolution_m, cfg.robot_radius_m))
+    env = ExplorationEnv(cfg, world_fn=lambda key: world)
+    state = env.reset(jax.random.PRNGKey(0))
+    state = state.replace(belief=state.belief.at[31, 40].set(grid.UNKNOWN))  # not seen when the path was planned
+    path = jnp.zeros((env.max_path_cells, 2), jnp.int32).at[:41].set(jnp.stack([jnp.full(41, 30), jnp.arange(10, 51)], -1))
+    drive = jax.jit(env._drive)
+    belief, pose, _, distance = drive(state, path, jnp.int32(41), jnp.bool_(True), jax.random.PRNGKey(1))
+    # Inflation 1.8 cells: (30, 39) is sqrt(2) cells from the box, (30, 38) sqrt(5): stop on (30, 38).
+    np.testing.assert_array_equal(np.asarray(grid.world_to_cell(pose[:2], cfg.resolution_m)), [30, 38])
+    np.testing.assert_allclose(float(distance), 2.8, atol=1e-4)
+    assert int(belief[31, 40]) == grid.OCCUPIED
+    # A known obstacle is the planner's business (the footprint rule lets a robot leave a wall).
+    known = state.replace(belief=state.belief.at[31, 40].set(grid.OCCUPIED))
+    _, _, _, distance = drive(known, path, jnp.int32(41), jnp.bool_(True), jax.random.PRNGKey(1))
+    np.testing.assert_allclose(float(distance), 4.0, atol=1e-4)
+    # Without the box the same path is driven to its end (the 4 m drive limit is not reached).
+    free_world = world.replace(occupied=world.occupied.at[31, 40].set(False))
+    state = state.replace(world=free_world)
+    _, _, _, distance = drive(state, path, jnp.int32(41), jnp.bool_(True), jax.random.PRNGKey(1))
+    np.testing.assert_allclose(float(distance), 4.0, atol=1e-4)
+
+
+def test_robot_never_ends_a_step_touching_a_true_obstacle():
+    """At 0.1 m cells (inflation 1.8 cells) in cluttered worlds: after every step no truly occupied
+    cell that was unknown lies within the inflation radius of the robot's cell, and the robot can
+    plan from where it stopped."""
+    cfg = SMALL.replace(resolution_m=0.1, size_m=8.0, i_max=12,
+                        world=WorldConfig(room_min_m=2.5, max_splits=3, clutter_density=0.06))
+    env = ExplorationEnv(cfg)
+    reset, step = jax.jit(env.reset), jax.jit(env.step)
+    offsets = grid.disc_offsets(env.planning_inflation_cells)
+    rng = np.random.default_rng(0)
+    for seed in range(2):
+        states, _ = rollout(reset, step, jax.random.PRNGKey(seed), rng, max_steps=cfg.i_max)
+        occupied = np.asarray(states[0].world.occupied)
+        for before, state in zip(states[:-1], states[1:]):
+            r, c = np.asarray(grid.world_to_cell(state.pose[:2], cfg.resolution_m))
+            rows, cols = np.clip(r + offsets[:, 0], 0, occupied.shape[0] - 1), np.clip(c + offsets[:, 1], 0, occupied.shape[1] - 1)
+            unseen = occupied[rows, cols] & (np.asarray(before.belief)[rows, cols] == grid.UNKNOWN)
+            assert not unseen.any(), f"seed {seed}: the robot at cell {(r, c)} ran into an obstacle it had not seen"
+            assert bool(np.asarray(env._passable(state.belief, state.pose))[r, c])
+
+
 @pytest.mark.parametrize(
     "start, fill, message",
     [((5.0, 5.0, 0.0), True, "no free space"), ((0.1, 0.1, 0.0), False, "inside an obstacle"),
