@@ -251,7 +251,8 @@ class Explorer:
         if not allowed.any():
             # Frontier cells are reachable but too few to form a candidate: go to the nearest one.
             field = np.asarray(state.field)
-            frontier = np.asarray(frontiers.frontier_mask(jnp.asarray(square))) & np.isfinite(field)
+            rule = cfg.env_config(side).frontier.neighbourhood  # the core's frontier rule
+            frontier = np.asarray(frontiers.frontier_mask(jnp.asarray(square), rule)) & np.isfinite(field)
             r, c = np.unravel_index(np.argmin(np.where(frontier, field, np.inf)), field.shape)
             goal = Pose2D((c + 0.5) * res + ox, (r + 0.5) * res + oy, pose.theta)
             return self._decision(goal, False, "nearest frontier cell (no candidate cluster)", -1, state, xy, valid, np.nan, t0, side)
