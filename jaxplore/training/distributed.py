@@ -1,31 +1,38 @@
 """Data-parallel A2C over several devices and machines, with JAX's own runtime.
 
 Devices. ``DataParallel`` lays the devices on a 1-D mesh (axis ``"data"``) and compiles the
-*single-device* A2C step (``learner.make_grad_step`` / ``make_apply``, unchanged) with shardings:
-every array of the environment batch (environment state, LSTM state, episode bookkeeping: leading
-axis B) is split into ``n_devices`` blocks of ``B / n_devices`` along B; parameters, optimiser
-state, the learner key and the metrics are replicated. XLA's SPMD partitioner then runs the
-rollout, the network and the loss of each block on its own device, and the gradient of the loss
-(a mean over the whole batch) becomes a per-device partial sum followed by an all-reduce over
-``"data"`` inside the compiled step: the data-parallel gradient average. It is the *global* masked
-mean (valid decisions summed over every device, then divided by their global count), so shards
-whose environments finished at different times are weighted exactly as in one batch, which a
-``pmean`` of per-device means would not do. The optimiser step then runs replicated, identically
-on every device.
+*single-device* A2C step (``learner.make_grad_step`` / ``make_apply``, the same code) with
+shardings: every array of the environment batch (environment state, LSTM state, episode
+bookkeeping: leading axis B) is split into ``n_devices`` blocks of ``B / n_devices`` along B;
+parameters, optimiser state, the learner key and the metrics are replicated. Each device then runs
+the rollout, the network and the loss of its own environments, and the gradient of the loss (a
+mean over the whole batch) becomes a per-device partial sum followed by an all-reduce over
+``"data"`` inside the compiled step: the data-parallel gradient average. It is the *global*
+masked mean (valid decisions summed over every device, then divided by their global count), so
+devices whose environments finished at different times are weighted exactly as in one batch,
+which a ``pmean`` of per-device means would not do. The optimiser step then runs replicated,
+identically on every device.
 
-Why ``jit`` with ``NamedSharding`` rather than a hand-written ``shard_map``: it is the same
-program as the single-device step, so a sharded run equals a single-device run with the same
-config and seed to float rounding, by construction: JAX's random numbers are partitionable
-(``jax_threefry_partitionable``, the default), so the world drawn for environment ``i`` and the
-``w`` it samples do not depend on the device it lives on; the loss needs no rewrite for global
-means; and 1 device or many need no change of code or config.
+How, and why it equals one device. The learner's part (network, loss, gradient, the random draws)
+is left to XLA's SPMD partitioner (``jit`` with ``NamedSharding``): it is the single-device
+program, so a sharded run equals a single-device run with the same config and seed to float
+rounding, by construction. JAX's random numbers are partitionable (``jax_threefry_partitionable``,
+the default), so the world drawn for environment ``i`` and the ``w`` it samples do not depend on
+the device it lives on, and the loss needs no rewrite for global means. Two adaptations keep every
+device on its own environments:
 
-One adaptation: the network is applied per environment (``PerEnvNet``: ``vmap`` over B). The
-actor-critic flattens its [T, B] inputs time-major to T * B images before the convolutions; with B
-split across devices a device's share of T * B is then not one block, and XLA would gather the
-whole batch and run every convolution on every device (measured: 1.35x less work per device on 4
-devices instead of 4x). Per environment, B stays the outer axis and each device convolves its own
-environments (3.95x). The arithmetic is the same, up to float rounding.
+- The environments step under ``shard_map`` (``PerDeviceEnv``): each device runs ``vmap`` of the
+  environment's functions on its block with no communication. Left to the partitioner, a batched
+  ``while_loop`` (the planner's sweeps, the candidate clustering) would wait for every environment
+  of every device, an all-reduce per iteration, and the distance field's ``sequential_vmap`` (one
+  environment after another) cannot be split at all, so every device would compute all of them.
+- The network runs per environment (``PerEnvNet``: ``vmap`` over B). The actor-critic flattens its
+  [T, B] inputs time-major to T * B images; with B split, a device's share of T * B is not one
+  block and XLA would gather the whole batch and run every convolution on every device (measured:
+  1.35x less work per device on 4 devices instead of 3.95x with ``PerEnvNet``).
+
+Both compute the same numbers as the plain step, up to float rounding (tested). 1 device or many
+need no change of code or config; ``n_envs`` must divide by the device count.
 
 Hosts. ``initialize`` calls ``jax.distributed.initialize`` (coordinator address, process count and
 process id from arguments or the ``JAXPLORE_COORDINATOR``, ``JAXPLORE_NUM_PROCESSES`` and
@@ -49,11 +56,13 @@ from __future__ import annotations
 import inspect
 import os
 from dataclasses import dataclass
+from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 from jax.experimental import multihost_utils
+from flax import struct
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from jaxplore import policy
@@ -174,25 +183,55 @@ def initialize(spec: ClusterSpec | None = None, *, auto: bool = False, timeout_s
 # --------------------------------------------------------------------------- several devices
 
 
+@struct.dataclass
+class WholeBatchBeta(policy.Beta):
+    """A ``Beta`` over a device-split batch whose ``sample`` draws the whole batch's ``w`` on every
+    device and keeps each device's block (``shard_map``): the numbers one device draws. The batch
+    is tiny next to an environment step (two floats per environment gathered per decision), while
+    a sampler split across devices would all-reduce at every iteration of its rejection loops."""
+
+    mesh: Any = struct.field(pytree_node=False, default=None)
+
+    def sample(self, key: jax.Array) -> jax.Array:
+        n = 1 if self.mesh is None else self.mesh.size
+        if n == 1 or self.alpha.ndim != 1 or self.alpha.shape[0] % n:
+            return super().sample(key)
+        block = self.alpha.shape[0] // n
+
+        def whole(key, ab):  # ab: float32[2, B], the whole batch (one all-gather)
+            w = policy.Beta(alpha=ab[0], beta=ab[1]).sample(key)
+            return jax.lax.dynamic_slice_in_dim(w, jax.lax.axis_index(AXIS) * block, block)
+
+        P = PartitionSpec
+        ab = jnp.stack([self.alpha, self.beta])
+        return _shard_map(whole, mesh=self.mesh, in_specs=(P(), P()), out_specs=P(AXIS), **_NO_CHECK)(key, ab)
+
+
 class PerEnvNet:
     """``ActorCritic`` applied environment by environment (``vmap`` over B): same parameters, same
     ``apply(variables, carry, obs, reset)`` contract, same results up to float rounding.
 
     Inputs and outputs are as ``ActorCritic.__call__``: carry (c, h) float32[B, F], obs
     float32[T, B, 3, 64, 64], reset bool[T, B] -> (carry, Beta[T, B], value float32[T, B]).
-    See the module docstring for why the sharded step needs it.
+    See the module docstring for why the sharded step needs it (a one-line change in
+    ``ActorCritic``, flattening [T, B] batch-major, would make it unnecessary). With ``dp``, the
+    distribution is a ``WholeBatchBeta`` on its devices.
     """
 
-    def __init__(self, net: policy.ActorCritic):
+    def __init__(self, net: policy.ActorCritic, dp: "DataParallel | None" = None):
         self.net = net
         self.cfg = net.cfg
+        self.dp = dp
 
     def apply(self, variables, carry, obs, reset):
         def one(c, o, r):  # c: (float32[F], float32[F]); o: float32[T, 3, 64, 64]; r: bool[T]
             c, dist, value = self.net.apply(variables, jax.tree.map(lambda x: x[None], c), o[:, None], r[:, None])
             return jax.tree.map(lambda x: x[0], c), jax.tree.map(lambda x: x[:, 0], dist), value[:, 0]
 
-        return jax.vmap(one, in_axes=(0, 1, 1), out_axes=(0, 1, 1))(carry, obs, reset)
+        carry, dist, value = jax.vmap(one, in_axes=(0, 1, 1), out_axes=(0, 1, 1))(carry, obs, reset)
+        if self.dp is not None:
+            dist = WholeBatchBeta(alpha=dist.alpha, beta=dist.beta, mesh=self.dp.mesh)
+        return carry, dist, value
 
 
 def _per_device(fn, mesh: Mesh):
@@ -429,7 +468,7 @@ def _init(env, cfg, devices):
 def _grad_step(env, cfg, devices):
     dp = DataParallel(devices)
     ts_sh, runner_sh = _shardings(dp, env, cfg)
-    step = learner.make_grad_step(PerDeviceEnv(env, dp.mesh), PerEnvNet(policy.ActorCritic(cfg.network)), cfg)
+    step = learner.make_grad_step(PerDeviceEnv(env, dp.mesh), PerEnvNet(policy.ActorCritic(cfg.network), dp), cfg)
     return jax.jit(step, in_shardings=(ts_sh.params, runner_sh), out_shardings=(ts_sh.params, runner_sh, dp.replicated))
 
 
