@@ -344,7 +344,7 @@ def test_config_dicts_round_trip():
         TrainConfig(mode="ppo")
 
 
-@pytest.mark.parametrize("name", ["paper", "tiny", "a2c40", "toy"])
+@pytest.mark.parametrize("name", ["paper", "tiny", "a2c40", "toy", "shipped", "dense40"])
 def test_shipped_configs_load(name):
     from pathlib import Path
 

@@ -53,6 +53,7 @@ env:
     min_cluster_cells: 3
     link_cells: 4
     kmeans_inits: 5
+    neighbourhood: 8  # trained before the 4-neighbourhood default (see train/configs/shipped.yaml)
   planning:
     cell_m: null
     inflation_m: null

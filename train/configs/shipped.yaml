@@ -4,12 +4,18 @@
 # observation's regions at 1 m, exactly as 10 cells of 0.1 m, so the 3x64x64 input has the same
 # geometry at 0.1 m evaluation. lr 3e-4 instead of the paper's 1e-4: the paper trained for
 # 35,700 episodes, this run fits in one hour on 2 CPU cores.
+# frontier.neighbourhood 8: the policy was trained with the paper's 3 x 3 frontier rule, before the
+# 4-neighbourhood became the default; this keeps the run reproducible. (At 0.2 m cells the later
+# obstacle stop changes nothing: the inflation disc is the robot's own cell.) It is evaluated with
+# the default 4 rule.
 env:
   size_m: 40.0
   resolution_m: 0.2
   i_max: 30
   sensor:
     decimation: 4
+  frontier:
+    neighbourhood: 8
   observation:
     region_cells: 5
 train:
