@@ -61,8 +61,8 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax.experimental import multihost_utils
 from flax import struct
+from jax.experimental import multihost_utils
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from jaxplore import policy
@@ -262,14 +262,9 @@ def _per_device(fn, mesh: Mesh):
 
 class PerDeviceEnv:
     """``env`` whose methods, ``vmap``-ed over the batch as the rollout does, step each device's own
-    environments on that device with no communication (``shard_map``). Same methods, same results.
-
-    Left to the SPMD partitioner, an environment step under ``vmap`` is correct but not all local:
-    a batched ``while_loop`` (the planner's sweeps, the candidate clustering) stops when *every*
-    environment of the batch has converged, an all-reduce per iteration across devices, and a
-    ``sequential_vmap`` (the distance field: one environment after another) cannot be split along
-    the batch at all, so every device would run the whole batch's fields.
-    """
+    environments on that device with no communication (``shard_map``); see the module docstring.
+    Same methods (``reset``, ``step``, ``step_autoreset``, ``observe``, ``select``), same results;
+    other attributes are the wrapped environment's."""
 
     METHODS = ("reset", "step", "step_autoreset", "observe", "select")
 
