@@ -7,6 +7,7 @@ function compiles once for the whole file (``jaxplore.training.compiled`` caches
 from __future__ import annotations
 
 import csv
+import math
 import shutil
 import warnings
 
@@ -354,3 +355,24 @@ def test_shipped_configs_load(name):
         env = config_from_dict(EnvConfig, env_config)
         assert env.size_m == 40.0 and env.i_max == 30
     assert (factory == FACTORY) == (name == "toy")
+
+
+def test_progress_bar_total_follows_the_wall_time_budget():
+    from jaxplore.training.run import progress_total
+
+    # No budget (or no rate yet): the bar runs to cfg.updates.
+    assert progress_total(10, 2.0, math.inf, 1000) == 1000
+    assert progress_total(10, math.nan, 60.0, 1000) == 1000
+    # 0.5 updates/s with 120 s left: 60 more updates, so the ETA is the budget's end.
+    assert progress_total(10, 0.5, 120.0, 1000) == 70
+    # The budget outlasts the updates: cfg.updates bounds it; past the deadline: where it is now.
+    assert progress_total(10, 5.0, 1e6, 1000) == 1000
+    assert progress_total(10, 0.5, -3.0, 1000) == 10
+
+
+def test_a_wall_time_budget_stops_the_run_and_fills_its_progress_bar(tmp_path, capsys):
+    cfg = CFG.replace(updates=100_000, minutes=0.1, checkpoint_every=100_000, eval_every=0)
+    result = run_training(ENV, cfg, tmp_path, env_config={}, env_factory=FACTORY, progress=True, plot=False)
+    assert result.stopped_by == "minutes" and 0 < result.update < cfg.updates
+    bar = capsys.readouterr().err.strip().splitlines()[-1].split("\r")[-1]
+    assert f"{result.update}/{result.update}" in bar  # the bar's total is the budget's, not 100,000

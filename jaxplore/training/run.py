@@ -158,6 +158,15 @@ def _floats(m: dict) -> dict:
     return {k: float(np.asarray(m[k])) for k in _METRIC_KEYS if k in m}
 
 
+def progress_total(update: int, updates_per_s: float, seconds_left: float, updates: int) -> int:
+    """The progress bar's total: ``updates``, or fewer when the wall-time budget (``seconds_left``,
+    ``inf`` without one) ends the run first at the current rate, so the bar's ETA is the real end."""
+    if not (math.isfinite(seconds_left) and math.isfinite(updates_per_s)):
+        return updates
+    reachable = update + int(updates_per_s * max(0.0, seconds_left))
+    return max(update, min(updates, reachable))
+
+
 def run_training(
     env,
     cfg: TrainConfig,
@@ -230,8 +239,14 @@ def run_training(
         ups = (u - stats["n_first"]) / dt
         return ups * per_update, ups
 
+    def fit_bar_to_budget(u, ups):
+        # With a wall-time budget the run ends at the deadline, not at cfg.updates: size the bar to
+        # the updates the budget still allows, so its ETA is the time the run will really stop.
+        bar.total = progress_total(u, ups, deadline - time.perf_counter(), cfg.updates)
+
     def log_row(u, m, thread=""):
         dps, ups = rates(u)
+        fit_bar_to_budget(u, ups)
         row = {"update": u, "wall_s": wall(), "decisions": u * per_update, "thread": thread, **_floats(m)}
         row.update(decisions_per_s=dps, updates_per_s=ups)
         logger.log_train(row)
@@ -378,6 +393,9 @@ def run_training(
         params, opt_state, final_runner, final_key = ts.params, ts.opt_state, (runner if cfg.exact_resume else None), runner.key
         if par is not None and par.process_count > 1 and stopped_by == "interrupted":
             final_runner = None  # gathering the batch needs every process, which may be gone
+    if stopped_by == "minutes":
+        bar.total = bar.n = u  # the budget ended it: the bar closes full
+        bar.refresh()
     bar.close()
     checkpoint(params, opt_state, u, final_key, final_runner)
     logger.close()
