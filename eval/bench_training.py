@@ -1,0 +1,94 @@
+"""Benchmark of training throughput: synchronous A2C and asynchronous A3C side by side.
+
+Each mode trains ``--updates`` updates of ``--config`` (default ``train/configs/shipped.yaml``:
+random 40 x 40 m worlds at 0.2 m, 8 environments x 30 decisions per update) through the real
+training CLI (``python -m train``) in its own subprocess, in a temporary run folder, with the test
+agent and the figures off and no checkpoint until the end. The figures are the training code's
+own (``summary.json``): decisions per second and updates per second from the end of the first
+update (so the compile is left out; it is reported apart), wall time.
+
+A3C runs ``--threads`` actor-learner threads (default 2, this machine's cores), each with the A2C
+batch (``n_envs`` environments) and its own copy of the parameters, so one A3C "update" is one
+thread's gradient applied to the shared parameters: the same number of decisions per update as
+A2C.
+
+    python eval/bench_training.py [--config train/configs/shipped.yaml] [--updates 6] [--threads 2]
+                                  [--out results/bench_training.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def run_mode(config: Path, mode: str, updates: int, threads: int, n_envs: int | None) -> dict:
+    """Train ``updates`` updates in ``mode`` in a fresh subprocess; its ``summary.json`` plus wall time."""
+    with tempfile.TemporaryDirectory() as tmp:
+        cmd = [
+            sys.executable, "-m", "train", "--config", str(config), "--mode", mode, "--updates", str(updates),
+            "--out", tmp, "--no-progress", "--no-plot", "--set", "train.eval_every=0",
+            "--set", f"train.checkpoint_every={updates}", "--set", "train.minutes=null",
+        ]  # fmt: skip
+        if mode == "a3c":
+            cmd += ["--threads", str(threads)]
+        if n_envs is not None:
+            cmd += ["--n-envs", str(n_envs)]
+        t0 = time.perf_counter()
+        done = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True)
+        wall = time.perf_counter() - t0
+        if done.returncode != 0:
+            raise RuntimeError(f"{mode} run failed ({done.returncode}):\n{done.stderr[-3000:]}")
+        summary = json.loads((Path(tmp) / "summary.json").read_text())
+    summary["process_wall_s"] = wall
+    return summary
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--config", type=Path, default=REPO / "train/configs/shipped.yaml", help="training config (YAML)")
+    ap.add_argument("--updates", type=int, default=6, help="updates per mode (the first one compiles)")
+    ap.add_argument("--threads", type=int, default=os.cpu_count() or 2, help="A3C actor-learner threads")
+    ap.add_argument("--n-envs", type=int, default=None, help="environments per batch (default: the config's)")
+    ap.add_argument("--modes", nargs="+", default=["a2c", "a3c"], choices=["a2c", "a3c"])
+    ap.add_argument("--out", type=Path, default=REPO / "results/bench_training.json")
+    args = ap.parse_args(argv)
+    if args.updates < 2:
+        ap.error("--updates must be at least 2 (the first update compiles and is not timed)")
+
+    rows = []
+    for mode in args.modes:
+        print(f"training {args.updates} {mode} updates of {args.config.name} ...", flush=True)
+        s = run_mode(args.config, mode, args.updates, args.threads, args.n_envs)
+        rows.append({
+            "mode": mode + (f" ({args.threads} threads)" if mode == "a3c" else ""),
+            "updates": s["update"], "decisions_per_update": s["decisions_per_update"],
+            "decisions_per_s": s["decisions_per_s"], "updates_per_s": s["updates_per_s"],
+            "compile_s": s["compile_s"], "wall_s": s["process_wall_s"], "thread_updates": s["thread_updates"],
+        })  # fmt: skip
+
+    print(f"\n{'mode':<18} {'decisions/s':>12} {'updates/s':>10} {'decisions/update':>17} {'compile s':>10} {'wall s':>8}")
+    for r in rows:
+        print(
+            f"{r['mode']:<18} {r['decisions_per_s']:>12.1f} {r['updates_per_s']:>10.3f} "
+            f"{r['decisions_per_update']:>17d} {r['compile_s']:>10.1f} {r['wall_s']:>8.1f}"
+        )
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    meta = {"config": str(args.config), "machine": platform.processor() or platform.machine(), "cpus": os.cpu_count(),
+            "load_average": os.getloadavg(), "python": platform.python_version()}  # fmt: skip
+    args.out.write_text(json.dumps({"meta": meta, "rows": rows}, indent=2))
+    print(f"\nwrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
