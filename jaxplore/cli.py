@@ -109,7 +109,7 @@ def cmd_compare(args) -> int:
     study = evaluation.compare(
         cfg, choosers, reference, seeds=seeds, worlds=world_list, world_names=world_names,
         max_decisions=args.max_decisions, n_victims=args.victims, batch_size=args.batch, progress=update,
-        n_resamples=args.bootstrap,
+        n_resamples=args.bootstrap, workers=args.workers,
     )
     bar.close()
     study.config["wall_s"] = time.perf_counter() - t0
@@ -262,6 +262,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--maps", nargs="+", default=None, help="map files or folders instead of random worlds")
     p.add_argument("--map-size-m", type=float, default=80.0, help="square simulator world that maps are padded into (default 80)")
     p.add_argument("--batch", type=int, default=16, help="episodes run together (default 16)")
+    p.add_argument("--workers", type=int, default=2, help="techniques run at once, one thread each (default 2)")
     p.add_argument("--bootstrap", type=int, default=10_000, help="bootstrap resamples for the CIs (default 10000)")
     p.add_argument("--out", default="results/compare", help="output folder (default results/compare)")
     p.set_defaults(func=cmd_compare)

@@ -20,6 +20,7 @@ above it (``check_eval_seeds`` raises otherwise).
 from __future__ import annotations
 
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Callable, Optional, Sequence
 
@@ -333,8 +334,12 @@ def compare(
     n_resamples: int = 10_000,
     progress: Optional[Callable[[int], None]] = None,
     keep_examples: int = 1,
+    workers: int = 2,
 ) -> StudyResult:
     """Run every technique in the same worlds and analyse the results.
+
+    ``workers`` techniques run at once, each in its own thread (the results do not depend on it;
+    an episode's wall time is then measured while others run beside it).
 
     Give either ``seeds`` (random worlds, checked against the training range) or ``worlds`` (fixed
     worlds on ``cfg``'s grid, e.g. loaded maps; then the seeds default to one per world and only
@@ -343,6 +348,8 @@ def compare(
     """
     if reference not in techniques:
         raise ValueError(f"reference technique {reference!r} is not among the techniques {sorted(techniques)}")
+    if workers < 1:
+        raise ValueError(f"workers must be >= 1, got {workers}")
     if worlds is not None:
         seeds = list(range(EVAL_SEED_START, EVAL_SEED_START + len(worlds))) if seeds is None else seeds
         if len(seeds) != len(worlds):
@@ -358,16 +365,24 @@ def compare(
     eval_cfg = cfg.replace(i_max=max(cfg.i_max, max_decisions))
     env = ExplorationEnv(eval_cfg)
     keys = jnp.stack([jax.random.PRNGKey(s) for s in seeds])
-    results = {}
+    tasks = []
     for group in group_techniques(techniques):
         runner = make_episode_runner(env, [techniques[n] for n in group], max_decisions, n_victims)
-        for index, name in enumerate(group):
-            results[name] = run_technique(
-                env, runner, index, name, keys, names, stacked,
-                max_decisions=max_decisions, n_victims=n_victims, batch_size=min(batch_size, len(seeds)),
-                progress=progress, keep_examples=keep_examples,
-            )
-    results = {name: results[name] for name in techniques}
+        tasks += [(runner, index, name) for index, name in enumerate(group)]
+
+    def run(task):
+        runner, index, name = task
+        return name, run_technique(
+            env, runner, index, name, keys, names, stacked,
+            max_decisions=max_decisions, n_victims=n_victims, batch_size=min(batch_size, len(seeds)),
+            progress=progress, keep_examples=keep_examples,
+        )
+
+    # Techniques run in parallel threads: a compiled episode batch releases the GIL, and one batch
+    # alone keeps the CPU's cores only partly busy (its while_loops wait on their slowest episode).
+    with ThreadPoolExecutor(max_workers=min(workers, len(tasks))) as pool:
+        done = dict(pool.map(run, tasks))
+    results = {name: done[name] for name in techniques}
     study = StudyResult(
         techniques=list(techniques), reference=reference, worlds=names, results=results,
         config={"size_m": cfg.size_m, "resolution_m": cfg.resolution_m, "max_decisions": max_decisions,
