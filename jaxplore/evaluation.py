@@ -379,7 +379,8 @@ def compare(
         )
 
     # Techniques run in parallel threads: a compiled episode batch releases the GIL, and one batch
-    # alone keeps the CPU's cores only partly busy (its while_loops wait on their slowest episode).
+    # alone keeps the cores only partly busy (parts of a decision run one environment after
+    # another). Measured on 2 cores: the 50-world study took 803 s with 1 worker, 553 s with 2.
     with ThreadPoolExecutor(max_workers=min(workers, len(tasks))) as pool:
         done = dict(pool.map(run, tasks))
     results = {name: done[name] for name in techniques}
