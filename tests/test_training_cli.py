@@ -71,10 +71,13 @@ def test_killed_or_interrupted_then_resumed_ends_like_an_uninterrupted_run(tmp_p
 
     for sig, code in ((signal.SIGKILL, -signal.SIGKILL), (signal.SIGINT, 130)):
         run = tmp_path / sig.name
-        # SIG_DFL for SIGINT in the child: a parent that ignores it (a pytest-xdist worker does)
-        # passes the ignore on through exec, and Python then installs no Ctrl-C handler.
-        proc = subprocess.Popen(base + ["--out", str(run)], cwd=REPO, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                                preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))  # fmt: skip
+        # An ignored SIGINT survives exec (a pytest-xdist worker ignores it), and Python then installs
+        # no Ctrl-C handler in the child: start it with SIGINT handled here, as in a shell.
+        ignored = signal.signal(signal.SIGINT, signal.default_int_handler)
+        try:
+            proc = subprocess.Popen(base + ["--out", str(run)], cwd=REPO, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        finally:
+            signal.signal(signal.SIGINT, ignored)
         deadline = time.time() + 300
         try:
             while time.time() < deadline and proc.poll() is None:
