@@ -365,7 +365,7 @@ def compare(
     eval_cfg = cfg.replace(i_max=max(cfg.i_max, max_decisions))
     env = ExplorationEnv(eval_cfg)
     keys = jnp.stack([jax.random.PRNGKey(s) for s in seeds])
-    tasks = []
+    batch_size, tasks = min(batch_size, len(seeds)), []
     for group in group_techniques(techniques):
         runner = make_episode_runner(env, [techniques[n] for n in group], max_decisions, n_victims)
         tasks += [(runner, index, name) for index, name in enumerate(group)]
@@ -374,7 +374,7 @@ def compare(
         runner, index, name = task
         return name, run_technique(
             env, runner, index, name, keys, names, stacked,
-            max_decisions=max_decisions, n_victims=n_victims, batch_size=min(batch_size, len(seeds)),
+            max_decisions=max_decisions, n_victims=n_victims, batch_size=batch_size,
             progress=progress, keep_examples=keep_examples,
         )
 

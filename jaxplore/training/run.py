@@ -239,14 +239,9 @@ def run_training(
         ups = (u - stats["n_first"]) / dt
         return ups * per_update, ups
 
-    def fit_bar_to_budget(u, ups):
-        # With a wall-time budget the run ends at the deadline, not at cfg.updates: size the bar to
-        # the updates the budget still allows, so its ETA is the time the run will really stop.
-        bar.total = progress_total(u, ups, deadline - time.perf_counter(), cfg.updates)
-
     def log_row(u, m, thread=""):
         dps, ups = rates(u)
-        fit_bar_to_budget(u, ups)
+        bar.total = progress_total(u, ups, deadline - time.perf_counter(), cfg.updates)  # ETA = the budget's end
         row = {"update": u, "wall_s": wall(), "decisions": u * per_update, "thread": thread, **_floats(m)}
         row.update(decisions_per_s=dps, updates_per_s=ups)
         logger.log_train(row)
