@@ -108,6 +108,14 @@ def disc_structure(radius_cells: float) -> np.ndarray:
     return d[:, None] ** 2 + d[None, :] ** 2 <= radius_cells**2 + 1e-9
 
 
+def footprint_structure(radius_cells: float) -> np.ndarray:
+    """bool[2r+1, 2r+1]: cells, as whole squares, that a disc of ``radius_cells`` around the middle
+    cell's centre touches (the robot's body, as ``jaxplore.grid.footprint_offsets``)."""
+    r = int(np.ceil(radius_cells)) + 1
+    gap = np.maximum(np.abs(np.arange(-r, r + 1)) - 0.5, 0.0)
+    return gap[:, None] ** 2 + gap[None, :] ** 2 <= radius_cells**2 + 1e-9
+
+
 class NumpyExplorer:
     """One environment, the same decision as ``ExplorationEnv.step`` in plain numpy/scipy/sklearn.
 
@@ -135,8 +143,8 @@ class NumpyExplorer:
         self.window = int(np.ceil(self.range_max / self.res)) + 1
         inflation = cfg.planning.inflation_m
         self.inflation_cells = (cfg.robot_radius_m if inflation is None else inflation) / self.res
-        self.inflate = disc_structure(self.inflation_cells)
-        self.body = disc_structure(cfg.robot_radius_m / self.res)
+        self.inflate = footprint_structure(self.inflation_cells)
+        self.body = footprint_structure(cfg.robot_radius_m / self.res)
         self.visit_disc = disc_structure(cfg.visited_radius_m / self.res)
         fc = cfg.frontier
         radius_m = fc.gain_radius_m if fc.gain_radius_m is not None else sensor.range_max_m

@@ -10,8 +10,9 @@ Choices the paper leaves open (all config fields):
 
 - The robot drives at most ``max_scans_per_step * scan_spacing_m`` metres in one decision (a static
   bound); a longer path is cut there and the decision's distance is what was driven. The robot
-  also stops before its body (the planning inflation radius) would touch a true obstacle that
-  was unknown when the path was planned (``_safe_arc``).
+  also stops before its body (the planning inflation radius, each cell counted as its whole
+  square as in ``planning.passable``) would touch a true obstacle that was unknown when the path
+  was planned (``_safe_arc``), so the body never overlaps an obstacle at any resolution.
 - Heading while driving = the direction of the path segment being driven; on arrival the robot
   keeps the heading of its last segment.
 - The gain ``g_i`` of a step is every cell that became known during its drive (all its scans);
@@ -167,7 +168,7 @@ class ExplorationEnv:
         cfg = self.cfg
         pose = world.start.astype(jnp.float32)
         # The robot knows the floor under its own body is free.
-        body = grid.dilate(_one_hot(grid.world_to_cell(pose[:2], cfg.resolution_m), cfg.shape), cfg.robot_radius_m / cfg.resolution_m)
+        body = grid.dilate_footprint(_one_hot(grid.world_to_cell(pose[:2], cfg.resolution_m), cfg.shape), cfg.robot_radius_m / cfg.resolution_m)
         belief = jnp.where(body & ~world.occupied, jnp.int8(grid.FREE), grid.unknown_belief(cfg.shape))
         belief, _ = self._sense(world.occupied, belief, pose, key_scan)
         visited = self._stop_mask(pose)
@@ -251,13 +252,16 @@ class ExplorationEnv:
 
     def _passable(self, belief, pose):
         passable = planning.passable(belief, self.planning_inflation_cells)
-        # The free cells under the robot's own body are always passable: a robot whose path
-        # hugged a wall it had not seen yet (unknown cells are not inflated) stops within the
-        # inflation radius of it, and must still be able to plan its way out.
+        # The robot must be able to plan from where it stands. In the simulator that is always a
+        # passable cell (the drive stops before its body meets an obstacle, ``_safe_arc``), but a
+        # real robot (``jaxplore.bridge``) can stand closer to a wall than the planner allows: then
+        # the free cells under its body become passable too, so it can plan its way out.
         cfg = self.cfg
         robot = _one_hot(grid.world_to_cell(pose[:2], cfg.resolution_m), cfg.shape)
-        body = grid.dilate(robot, max(cfg.robot_radius_m / cfg.resolution_m, 1.0))
-        return passable | (body & (belief == grid.FREE))
+        free = belief == grid.FREE
+        stuck = ~jnp.any(passable & robot)
+        body = grid.dilate_footprint(robot, self.planning_inflation_cells)
+        return passable | (robot & free) | (body & free & stuck)
 
     def _stop_mask(self, pose):
         """bool[H, W]: the cells within ``visited_radius_m`` of where the robot stopped and scanned."""
@@ -341,21 +345,26 @@ class ExplorationEnv:
         """How far along ``path`` the robot may drive before its body meets an obstacle it had not seen.
 
         The path was planned on the belief, where unknown cells are not inflated, so it may hug an
-        obstacle that was unknown then. The robot stops on the last path cell with no truly
-        occupied, still unknown cell within the planning inflation radius (a bumper, or a local
-        planner that sees it coming). Driving on would be a collision, and would leave the robot's
+        obstacle that was unknown then. The robot stops on the last path cell before the first step
+        whose body would touch a truly occupied, still unknown cell (a bumper, or a local planner
+        that sees it coming). The body of a step is the footprint (``grid.footprint_offsets``) of
+        the cell it ends on and, for a diagonal step, of the two cells beside it: the body sweeps
+        between four cell centres then, and its clearance to any obstacle cell is smallest at one
+        of them (a cell's distance to an axis-aligned square splits into a row and a column part,
+        each smallest at an end). Driving on would be a collision, and would leave the robot's
         centre where the inflated belief connects it to nothing: the episode ended "done" with
-        frontiers in sight. (Known obstacles are the planner's business: the robot's own footprint
-        stays passable so that it can leave a wall it stopped beside.)
+        frontiers in sight. (Known obstacles are the planner's business.)
 
         Returns:
             safe: float32[], metres along the path (``arc[-1]`` when nothing is in the way);
-            bump_rc: int32[n, 2], the cells around the first blocked path cell;
-            bump: bool[n], which of them are the unseen obstacle (all False when nothing is).
+            bump_rc: int32[3 n, 2], the cells the first blocked step's body touches;
+            bump: bool[3 n], which of them are the unseen obstacle (all False when nothing is).
         """
-        offsets = jnp.asarray(grid.disc_offsets(max(self.planning_inflation_cells, 0.0)))  # int[n, 2]
+        offsets = jnp.asarray(grid.footprint_offsets(self.planning_inflation_cells))  # int[n, 2]
         h, w = occupied.shape
-        cells = path[:, None, :] + offsets[None]  # int32[L, n, 2]
+        before = jnp.concatenate([path[:1], path[:-1]], axis=0)  # the cell each step starts from
+        beside = jnp.stack([path, jnp.stack([before[:, 0], path[:, 1]], -1), jnp.stack([path[:, 0], before[:, 1]], -1)], 1)
+        cells = (beside[:, :, None, :] + offsets[None, None]).reshape(path.shape[0], -1, 2)  # int32[L, 3 n, 2]
         cells = jnp.stack([jnp.clip(cells[..., 0], 0, h - 1), jnp.clip(cells[..., 1], 0, w - 1)], axis=-1)
         unseen = occupied[cells[..., 0], cells[..., 1]] & (belief[cells[..., 0], cells[..., 1]] == grid.UNKNOWN)
         index = jnp.arange(path.shape[0])

@@ -57,6 +57,36 @@ def disc_offsets(radius_cells: float) -> np.ndarray:
     return np.stack([dr[keep], dc[keep]], axis=-1)
 
 
+def footprint_offsets(radius_cells: float) -> np.ndarray:
+    """int[N, 2]: the ``(drow, dcol)`` offsets of every cell a disc of ``radius_cells`` touches.
+
+    The disc is centred on a cell centre; a cell is its whole square (side 1), not its centre, so
+    the disc touches cell ``(dr, dc)`` when the distance from the centre to that square,
+    ``hypot(max(|dr| - 1/2, 0), max(|dc| - 1/2, 0))``, is at most the radius (touching counts:
+    the conservative side). This is the robot's body on the grid: a robot centred on a cell
+    collides with every obstacle cell among these offsets. Radius 0 gives the cell itself.
+    """
+    radius_cells = float(radius_cells)
+    if not np.isfinite(radius_cells) or radius_cells < 0:
+        raise ValueError(f"footprint_offsets: radius_cells must be a finite number >= 0, got {radius_cells}")
+    r = int(np.ceil(radius_cells + 0.5))
+    d = np.arange(-r, r + 1)
+    dr, dc = np.meshgrid(d, d, indexing="ij")
+    gap_r, gap_c = np.maximum(np.abs(dr) - 0.5, 0.0), np.maximum(np.abs(dc) - 0.5, 0.0)
+    # The tolerance keeps radii that are exact in metres but not in binary (0.15 m / 0.1 m) on the
+    # conservative side.
+    keep = gap_r**2 + gap_c**2 <= radius_cells**2 + 1e-9
+    return np.stack([dr[keep], dc[keep]], axis=-1)
+
+
+def offsets_structure(offsets: np.ndarray) -> np.ndarray:
+    """bool[2r+1, 2r+1]: the offsets ``int[N, 2]`` as a centred structuring element (scipy.ndimage)."""
+    r = int(np.max(np.abs(offsets))) if len(offsets) else 0
+    structure = np.zeros((2 * r + 1, 2 * r + 1), bool)
+    structure[offsets[:, 0] + r, offsets[:, 1] + r] = True
+    return structure
+
+
 def shift(a: jax.Array, drow: int, dcol: int, fill=False) -> jax.Array:
     """``out[r, c] = a[r - drow, c - dcol]`` (``fill`` where that falls outside)."""
     h, w = a.shape[-2:]
@@ -73,15 +103,29 @@ def dilate(mask: jax.Array, radius_cells: float) -> jax.Array:
 
     Small radii use shifted ORs; large ones a convolution with the disc (one op instead of hundreds).
     """
-    offsets = disc_offsets(radius_cells)
+    return dilate_offsets(mask, disc_offsets(radius_cells))
+
+
+def dilate_footprint(mask: jax.Array, radius_cells: float) -> jax.Array:
+    """bool[H, W]: the cells where a robot of ``radius_cells`` would touch a cell of ``mask``.
+
+    ``mask`` dilated by ``footprint_offsets`` (symmetric, so this is also every cell the body
+    covers when centred on a cell of ``mask``).
+    """
+    return dilate_offsets(mask, footprint_offsets(radius_cells))
+
+
+def dilate_offsets(mask: jax.Array, offsets: np.ndarray) -> jax.Array:
+    """bool[H, W]: ``out[c]`` is True when ``mask[c - o]`` is for some offset ``o`` of ``int[N, 2]``.
+
+    Small sets use shifted ORs; large ones a convolution (one op instead of hundreds).
+    """
     if len(offsets) <= 49:
         out = jnp.zeros_like(mask, dtype=bool)
         for dr, dc in offsets:
             out = out | shift(mask, int(dr), int(dc))
         return out
-    r = int(np.floor(radius_cells))
-    kernel = np.zeros((2 * r + 1, 2 * r + 1), np.float32)
-    kernel[offsets[:, 0] + r, offsets[:, 1] + r] = 1.0
+    kernel = offsets_structure(offsets).astype(np.float32)[::-1, ::-1]  # box_sum correlates
     return box_sum(mask.astype(jnp.float32), kernel) > 0.5
 
 

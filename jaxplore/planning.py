@@ -52,24 +52,29 @@ _PASSABLE, _DIAG_LOW, _DIAG_HIGH = 1, 2, 4
 
 # ------------------------------------------------------------------------------------- passable
 def passable(belief: jax.Array, inflation_cells: float) -> jax.Array:
-    """bool[H, W]: where the robot centre may be: known free cells away from known obstacles.
+    """bool[H, W]: where the robot centre may be: known free cells its body keeps clear of known obstacles.
 
-    A cell is passable when it is FREE in the belief and no OCCUPIED cell lies within
-    ``inflation_cells`` (a disc, cell centres; normally the robot radius in cells). Unknown cells are
-    impassable (the robot never enters a cell it has not seen) but they are *not* inflated: frontier
-    cells border unknown space by definition, so inflating unknown cells would make every frontier
-    unreachable and end exploration at once. The robot only ever drives to a free frontier cell and
-    senses again before it goes further.
+    A cell is passable when it is FREE in the belief and a disc of ``inflation_cells`` (normally
+    the robot radius in cells) centred on it touches no OCCUPIED cell, each cell counted as its
+    whole square (``grid.footprint_offsets``: conservative, so the body never overlaps an obstacle
+    at any resolution, including radii under one cell). A gap of ``n`` free cells between
+    obstacle cells passes when ``max_j min(j + 1/2, n - j - 1/2) > inflation_cells``: every gap at
+    least the robot's diameter plus one cell wide passes, none narrower than the diameter does.
+    Unknown cells are impassable (the robot never enters a cell it has not seen) but they are
+    *not* inflated: frontier cells border unknown space by definition, so inflating unknown cells
+    would make every frontier unreachable and end exploration at once. The robot only ever drives
+    to a free frontier cell and senses again before it goes further (``jaxplore.env`` stops it
+    before an obstacle it had not seen).
 
     Args:
         belief: int8[H, W] with the codes of ``jaxplore.grid``.
-        inflation_cells: obstacle inflation radius in cells (a Python number, static; 0 = none).
+        inflation_cells: obstacle inflation radius in cells (a Python number, static; 0 = the
+            obstacle cells alone).
     """
     inflation_cells = float(inflation_cells)
     if not np.isfinite(inflation_cells) or inflation_cells < 0:
         raise ValueError(f"passable: inflation_cells must be a finite number >= 0, got {inflation_cells}")
-    occupied = belief == grid.OCCUPIED
-    blocked = grid.dilate(occupied, inflation_cells) if inflation_cells >= 1.0 else occupied
+    blocked = grid.dilate_footprint(belief == grid.OCCUPIED, inflation_cells)
     return (belief == grid.FREE) & ~blocked
 
 

@@ -11,11 +11,13 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
-from jaxplore import grid, metrics
+from jaxplore import grid, metrics, planning
 from jaxplore.config import EnvConfig, FrontierConfig, SensorConfig, WorldConfig
 from jaxplore.env import ExplorationEnv, filter_costs, select
 from jaxplore.frontiers import Candidates
 from jaxplore.worlds import World, explorable_mask
+
+from reference_body import clearance, valid_centres
 
 SMALL = EnvConfig(
     size_m=10.0,
@@ -24,7 +26,7 @@ SMALL = EnvConfig(
     max_scans_per_step=16,
     sensor=SensorConfig.lidar_360(n_beams=48, range_max_m=3.0),
     world=WorldConfig(room_min_m=2.5, max_splits=4, clutter_density=0.03),
-    frontier=FrontierConfig(k_max=8, max_frontier_points=256),
+    frontier=FrontierConfig(k_max=8, max_frontier_length_m=102.4),
 )
 
 
@@ -54,18 +56,11 @@ def reachable_frontier_numpy(belief: np.ndarray, robot_rc, inflation_cells: floa
     Frontier cells near a place the robot stopped at (``visited``) are unobservable by definition.
     """
     free = belief == grid.FREE
-    offsets = grid.disc_offsets(inflation_cells)
-    r = int(np.floor(inflation_cells))
-    structure = np.zeros((2 * r + 1, 2 * r + 1), bool)
-    structure[offsets[:, 0] + r, offsets[:, 1] + r] = True
-    near_obstacle = ndimage.binary_dilation(belief == grid.OCCUPIED, structure=structure)
-    passable = free & ~near_obstacle
-    # The free cells under the robot's body stay passable (its way out from beside a wall).
-    body_r = max(SMALL.robot_radius_m / SMALL.resolution_m, 1.0)
-    for dr, dc in grid.disc_offsets(body_r):
-        r, c = robot_rc[0] + dr, robot_rc[1] + dc
-        if 0 <= r < belief.shape[0] and 0 <= c < belief.shape[1]:
-            passable[r, c] |= free[r, c]
+    passable = valid_centres(np.pad(belief == grid.OCCUPIED, 8), inflation_cells)[8:-8, 8:-8] & free
+    # The robot's own cell stays passable; the free cells under its body too if it stands where no
+    # valid centre is (never in the simulator).
+    if not passable[robot_rc]:
+        passable[robot_rc] = free[robot_rc]
     # The default 4-neighbourhood frontier rule (FrontierConfig.neighbourhood).
     frontier = free & ndimage.binary_dilation(belief == grid.UNKNOWN, structure=ndimage.generate_binary_structure(2, 1)) & ~visited
     h, w = belief.shape
@@ -296,9 +291,10 @@ def test_robot_stops_before_an_obstacle_it_had_not_seen():
     path = jnp.zeros((env.max_path_cells, 2), jnp.int32).at[:41].set(jnp.stack([jnp.full(41, 30), jnp.arange(10, 51)], -1))
     drive = jax.jit(env._drive)
     belief, pose, _, distance = drive(state, path, jnp.int32(41), jnp.bool_(True), jax.random.PRNGKey(1))
-    # Inflation 1.8 cells: (30, 39) is sqrt(2) cells from the box, (30, 38) sqrt(5): stop on (30, 38).
-    np.testing.assert_array_equal(np.asarray(grid.world_to_cell(pose[:2], cfg.resolution_m)), [30, 38])
-    np.testing.assert_allclose(float(distance), 2.8, atol=1e-4)
+    # Radius 1.8 cells: from (30, 38) the box's square is hypot(0.5, 1.5) = 1.58 cells away (the body
+    # touches it), from (30, 37) hypot(0.5, 2.5) = 2.55: stop on (30, 37).
+    np.testing.assert_array_equal(np.asarray(grid.world_to_cell(pose[:2], cfg.resolution_m)), [30, 37])
+    np.testing.assert_allclose(float(distance), 2.7, atol=1e-4)
     assert int(belief[31, 40]) == grid.OCCUPIED
     # A known obstacle is the planner's business (the footprint rule lets a robot leave a wall).
     known = state.replace(belief=state.belief.at[31, 40].set(grid.OCCUPIED))
@@ -311,25 +307,38 @@ def test_robot_stops_before_an_obstacle_it_had_not_seen():
     np.testing.assert_allclose(float(distance), 4.0, atol=1e-4)
 
 
-def test_robot_never_ends_a_step_touching_a_true_obstacle():
-    """At 0.1 m cells (inflation 1.8 cells) in cluttered worlds: after every step no truly occupied
-    cell that was unknown lies within the inflation radius of the robot's cell, and the robot can
-    plan from where it stopped."""
-    cfg = SMALL.replace(resolution_m=0.1, size_m=8.0, i_max=12,
-                        world=WorldConfig(room_min_m=2.5, max_splits=3, clutter_density=0.06))
+@pytest.mark.parametrize("resolution", [0.1, 0.2])
+def test_robot_body_never_overlaps_a_true_obstacle(resolution):
+    """In cluttered worlds with random choices: at every stop, and at every point of every path it
+    drove, the body's exact clearance to every truly occupied cell exceeds the robot radius (each
+    cell counted as its square), and it stops on a valid centre of its belief."""
+    cfg = SMALL.replace(resolution_m=resolution, size_m=8.0, i_max=12,
+                        world=WorldConfig(room_min_m=2.5, max_splits=3, clutter_density=0.08))
     env = ExplorationEnv(cfg)
     reset, step = jax.jit(env.reset), jax.jit(env.step)
-    offsets = grid.disc_offsets(env.planning_inflation_cells)
+    radius = cfg.robot_radius_m / resolution
     rng = np.random.default_rng(0)
+    stops = 0
+    path_of = jax.jit(lambda s, i: planning.extract_path(s.field, env._passable(s.belief, s.pose), s.candidates.rc[i], env.max_path_cells))
     for seed in range(2):
-        states, _ = rollout(reset, step, jax.random.PRNGKey(seed), rng, max_steps=cfg.i_max)
+        states, infos = rollout(reset, step, jax.random.PRNGKey(seed), rng, max_steps=cfg.i_max)
         occupied = np.asarray(states[0].world.occupied)
-        for before, state in zip(states[:-1], states[1:]):
+        for before, state, info in zip(states[:-1], states[1:], infos):
+            # The driven path: the straight segments from the pose before through the centres of
+            # the planned path's cells (as ``_drive`` follows them), up to the distance driven.
+            path, n = (np.asarray(x) for x in path_of(before, info.chosen))
+            pts = np.concatenate([np.asarray(before.pose[1::-1])[None] / resolution, path[1:n] + 0.5])
+            arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
+            s_cells = np.linspace(0.0, float(info.distance) / resolution, 400)
+            driven = np.stack([np.interp(s_cells, arc, pts[:, 0]), np.interp(s_cells, arc, pts[:, 1])], -1)
+            np.testing.assert_allclose(driven[-1], np.asarray(state.pose[1::-1]) / resolution, atol=1e-3)
+            assert clearance(occupied, driven).min() > radius, f"seed {seed}: the body hit an obstacle"
             r, c = np.asarray(grid.world_to_cell(state.pose[:2], cfg.resolution_m))
-            rows, cols = np.clip(r + offsets[:, 0], 0, occupied.shape[0] - 1), np.clip(c + offsets[:, 1], 0, occupied.shape[1] - 1)
-            unseen = occupied[rows, cols] & (np.asarray(before.belief)[rows, cols] == grid.UNKNOWN)
-            assert not unseen.any(), f"seed {seed}: the robot at cell {(r, c)} ran into an obstacle it had not seen"
-            assert bool(np.asarray(env._passable(state.belief, state.pose))[r, c])
+            # It stands on a valid centre of its own belief: the escape rule of ``_passable`` is
+            # never needed in the simulator.
+            assert bool(np.asarray(planning.passable(state.belief, env.planning_inflation_cells))[r, c])
+            stops += 1
+    assert stops >= 6
 
 
 @pytest.mark.parametrize(

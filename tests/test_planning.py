@@ -14,6 +14,8 @@ from scipy import ndimage
 from jaxplore import grid, planning
 from jaxplore.planning_reference import dijkstra_field
 
+from reference_body import footprint_structure
+
 SQRT2 = math.sqrt(2.0)
 
 
@@ -229,11 +231,8 @@ _passable = jax.jit(planning.passable, static_argnums=1)
 def test_passable_matches_scipy(radius):
     rng = np.random.default_rng(3)
     belief = rng.choice(np.array([grid.UNKNOWN, grid.FREE, grid.OCCUPIED], np.int8), size=(40, 40), p=[0.3, 0.65, 0.05])
-    offsets = grid.disc_offsets(radius)
-    r = int(np.floor(radius))
-    disc = np.zeros((2 * r + 1, 2 * r + 1), bool)
-    disc[offsets[:, 0] + r, offsets[:, 1] + r] = True
-    expected = (belief == grid.FREE) & ~ndimage.binary_dilation(belief == grid.OCCUPIED, structure=disc)
+    body = footprint_structure(radius)  # the cells, as squares, that the robot's disc touches
+    expected = (belief == grid.FREE) & ~ndimage.binary_dilation(belief == grid.OCCUPIED, structure=body)
     np.testing.assert_array_equal(np.asarray(_passable(jnp.asarray(belief), radius)), expected)
 
 

@@ -22,18 +22,14 @@ from jaxplore import EnvConfig, WorldConfig, grid
 from jaxplore.worlds import World, coverage, explorable_mask, generate, generate_batch
 from jaxplore.worlds import generator
 
+from reference_body import clearance as clearance_to_obstacles
+from reference_body import footprint_structure
+
 CFG = EnvConfig(size_m=20.0, resolution_m=0.25)
 RES = CFG.resolution_m
 
 
 # ---------------------------------------------------------------- references written for the tests
-
-
-def disc_structure(radius_cells: float) -> np.ndarray:
-    """Cells whose centres lie within the radius (plain numpy)."""
-    r = int(np.floor(radius_cells))
-    d = np.arange(-r, r + 1)
-    return (d[:, None] ** 2 + d[None, :] ** 2) <= radius_cells**2 + 1e-9
 
 
 def components_no_corner_cutting(passable: np.ndarray) -> np.ndarray:
@@ -62,7 +58,7 @@ def components_no_corner_cutting(passable: np.ndarray) -> np.ndarray:
 def reference_explorable(occupied: np.ndarray, start_rc, radius_cells: float) -> np.ndarray:
     """The explorable area as the module docstring defines it, with scipy."""
     free = ~occupied
-    disc = disc_structure(radius_cells)
+    disc = footprint_structure(radius_cells)
     centres = ndimage.binary_erosion(free, structure=disc, border_value=0)
     labels = components_no_corner_cutting(centres)
     r, c = start_rc
@@ -148,10 +144,8 @@ def test_start_free_with_clearance_and_explorable(worlds):
     for w in ws:
         r, c = start_rc(w.start)
         assert -np.pi <= w.start[2] < np.pi
-        disc = disc_structure(clearance)
-        k = disc.shape[0] // 2
-        window = w.occupied[r - k : r + k + 1, c - k : c + k + 1]
-        assert window.shape == disc.shape and not (window & disc).any()
+        # The body plus the clearance touches no obstacle cell (each counted as its square).
+        assert clearance_to_obstacles(np.asarray(w.occupied), np.array([[r + 0.5, c + 0.5]]))[0] > clearance
         # The start lies on a cell centre.
         np.testing.assert_allclose(w.start[:2], [(c + 0.5) * RES, (r + 0.5) * RES], atol=1e-5)
         assert w.explorable[r, c]
@@ -169,7 +163,7 @@ def test_start_in_largest_region_and_world_mostly_reachable(worlds):
     _, ws = worlds
     radius = CFG.robot_radius_m / RES
     for w in ws:
-        centres = ndimage.binary_erosion(~w.occupied, structure=disc_structure(radius), border_value=0)
+        centres = ndimage.binary_erosion(~w.occupied, structure=footprint_structure(radius), border_value=0)
         labels = components_no_corner_cutting(centres)
         sizes = np.bincount(labels[labels >= 0])
         r, c = start_rc(w.start)

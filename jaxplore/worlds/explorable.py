@@ -2,13 +2,14 @@
 
 Definition (used everywhere coverage is reported):
 
-1. *Robot centres*: free cells whose disc of the robot radius holds no occupied cell (cells whose
-   centres lie within the radius, as ``grid.disc_offsets``). Outside the grid counts as occupied,
-   so the disc never hangs over the map's edge.
+1. *Robot centres*: free cells whose disc of the robot radius touches no occupied cell, each cell
+   counted as its whole square (``grid.footprint_offsets``, the same body rule as
+   ``planning.passable``). Outside the grid counts as occupied, so the disc never hangs over the
+   map's edge.
 2. *Reachable centres*: the robot centres connected to the start cell, 8-connected without corner
    cutting (``grid.flood_fill``, the planner's move set; this equals 4-connectivity).
-3. *Swept free cells*: the reachable centres dilated by the robot radius, intersected with free
-   space: every free cell the robot's body can cover.
+3. *Swept free cells*: the reachable centres dilated by the robot's footprint, intersected with
+   free space: every free cell the robot's body can touch.
 4. *Explorable* = swept free cells plus the occupied cells 8-adjacent to them (the walls and
    clutter faces that bound the reachable space, which a robot there maps too).
 
@@ -33,27 +34,28 @@ def radius_cells(radius_m: float, resolution: float) -> float:
 
 
 def clear_cells(occupied: jax.Array, radius: float) -> jax.Array:
-    """bool[H, W]: free cells whose disc of ``radius`` cells is free (outside the grid = occupied).
+    """bool[H, W]: cells where a disc of ``radius`` cells touches no occupied cell (outside the grid
+    = occupied): the valid robot centres (``grid.footprint_offsets``).
 
     Args:
         occupied: bool[H, W] ground truth.
         radius: disc radius in cells (static).
     """
     occupied = jnp.asarray(occupied, bool)
-    pad = int(np.floor(radius)) + 1
+    pad = int(np.ceil(radius + 0.5)) + 1
     padded = jnp.pad(occupied, pad, constant_values=True)
-    blocked = grid.dilate(padded, radius)[pad:-pad, pad:-pad]
+    blocked = grid.dilate_footprint(padded, radius)[pad:-pad, pad:-pad]
     return ~blocked
 
 
 def explorable_from_reach(reach: jax.Array, occupied: jax.Array, radius: float) -> jax.Array:
     """bool[H, W]: the explorable area given the reachable robot centres ``reach`` (bool[H, W]).
 
-    Swept free cells (``reach`` dilated by ``radius`` cells, AND free) plus the occupied cells
-    8-adjacent to them.
+    Swept free cells (``reach`` dilated by the footprint of ``radius`` cells, AND free) plus the
+    occupied cells 8-adjacent to them.
     """
     occupied = jnp.asarray(occupied, bool)
-    swept = grid.dilate(reach, radius) & ~occupied
+    swept = grid.dilate_footprint(reach, radius) & ~occupied
     return swept | (occupied & grid.dilate_box(swept, 1))
 
 
@@ -122,8 +124,8 @@ def sample_start(
 ) -> tuple[jax.Array, jax.Array]:
     """A random start pose in the largest reachable region, and the robot centres it reaches.
 
-    The start cell is drawn uniformly among free cells whose disc of ``robot_radius_m +
-    clearance_m`` is free; its yaw uniformly in [-pi, pi). The region it reaches is flood-filled;
+    The start cell is drawn uniformly among cells whose disc of ``robot_radius_m + clearance_m``
+    touches no occupied cell (``clear_cells``); its yaw uniformly in [-pi, pi). The region it reaches is flood-filled;
     when that region holds more than half of all robot centres it is the largest and the loop
     stops. Otherwise up to ``tries`` draws are made, each from cells no earlier region reached,
     and the start whose region is largest is kept. (Traceable: a ``while_loop`` with a static cap.)

@@ -363,23 +363,20 @@ def pad_to_square(occupied: np.ndarray, size: int | None = None) -> np.ndarray:
     return out
 
 
-def _disc(radius: float) -> np.ndarray:
-    offsets = grid.disc_offsets(radius)
-    r = int(np.floor(radius))
-    structure = np.zeros((2 * r + 1, 2 * r + 1), bool)
-    structure[offsets[:, 0] + r, offsets[:, 1] + r] = True
-    return structure
+def _footprint(radius: float) -> np.ndarray:
+    """The robot's body as a structuring element (``grid.footprint_offsets``)."""
+    return grid.offsets_structure(grid.footprint_offsets(radius))
 
 
 def _clear(free: np.ndarray, radius: float) -> np.ndarray:
-    """Free cells whose disc of ``radius`` cells is free (outside the grid = occupied)."""
-    return ndimage.binary_erosion(free, structure=_disc(radius), border_value=0)
+    """Cells whose disc of ``radius`` cells touches no occupied cell (outside the grid = occupied)."""
+    return ndimage.binary_erosion(free, structure=_footprint(radius), border_value=0)
 
 
 def explorable_numpy(occupied: np.ndarray, reach: np.ndarray, radius: float) -> np.ndarray:
     """Host version of ``explorable.explorable_from_reach`` (scipy, same definition)."""
     free = ~occupied
-    swept = ndimage.binary_dilation(reach, structure=_disc(radius)) & free
+    swept = ndimage.binary_dilation(reach, structure=_footprint(radius)) & free
     return swept | (occupied & ndimage.binary_dilation(swept, structure=np.ones((3, 3), bool)))
 
 
