@@ -252,13 +252,13 @@ class NumpyExplorer:
         n_frontier = len(points)
         if n_frontier == 0:
             return empty
-        points = points[self.rng.permutation(n_frontier)[: fc.max_frontier_points]]
+        points = points[self.rng.permutation(n_frontier)[: fc.max_points]]
         scale = n_frontier / len(points)
-        block = fc.link_cells
+        block = fc.block_cells(self.cfg.resolution_m)
         labels, n_labels = ndimage.label(_coarse(reach, block), structure=np.ones((3, 3), bool))
         point_label = labels[points[:, 0] // block, points[:, 1] // block]
         counts = np.bincount(point_label, minlength=n_labels + 1)
-        keep_label = counts * scale >= fc.min_cluster_cells
+        keep_label = counts * scale >= fc.min_boundary_cells(self.cfg.resolution_m)
         keep_label[0] = False
         points = points[keep_label[point_label]]
         point_label = point_label[keep_label[point_label]]
@@ -472,13 +472,13 @@ def component_fns(env: ExplorationEnv):
         # Step 2 of find_candidates: the random subset of frontier cells by a top-k over the grid.
         flat = reach.reshape(-1)
         score = jnp.where(flat, 1.0 + jax.random.uniform(key, flat.shape), 0.0)
-        return jax.lax.top_k(score, min(fc.max_frontier_points, flat.size))
+        return jax.lax.top_k(score, min(fc.max_points, flat.size))
 
     def cand_boundaries(reach):
-        return cand.label_components(cand.coarse_mask(reach, fc.link_cells))
+        return cand.label_components(cand.coarse_mask(reach, fc.block_cells(res)))
 
     def cand_cluster(reach, key):
-        return frontiers.cluster_frontier(reach, key, fc)
+        return frontiers.cluster_frontier(reach, key, fc, res)
 
     def cand_gain(belief, rc):
         return frontiers.information_gain(belief, rc, frontiers.gain_radius_cells(fc, res, cfg.sensor.range_max_m))
@@ -572,7 +572,7 @@ def quick_config(size_m: float, resolution_m: float) -> EnvConfig:
     return EnvConfig.paper(
         size_m=size_m, resolution_m=resolution_m, max_scans_per_step=8,
         sensor=SensorConfig.hokuyo_urg04lx(decimation=16),
-        frontier=FrontierConfig(k_max=8, max_frontier_points=128, kmeans_inits=2),
+        frontier=FrontierConfig(k_max=8, max_frontier_length_m=51.2, kmeans_inits=2),  # 128 points of 0.4 m
     )
 
 
@@ -629,7 +629,7 @@ def bench_setting(cfg: EnvConfig, batches, args, *, numpy_worlds: int, profile_b
         "config": {"size_m": cfg.size_m, "resolution_m": cfg.resolution_m, "grid": list(cfg.shape),
                    "beams": cfg.sensor.num_beams, "scan_spacing_m": cfg.scan_spacing_m,
                    "max_scans_per_step": cfg.max_scans_per_step, "k_max": cfg.frontier.k_max,
-                   "max_frontier_points": cfg.frontier.max_frontier_points, "kmeans_inits": cfg.frontier.kmeans_inits,
+                   "max_frontier_length_m": cfg.frontier.max_frontier_length_m, "kmeans_inits": cfg.frontier.kmeans_inits,
                    "kmeans_iters": cfg.frontier.kmeans_iters, "planning_cell_m": cfg.planning.cell_m},
         "worlds_s": gen_s, "reset_compile_s": reset_compile, "reset_ms_per_env": reset_s / n_max * 1e3,
         "rows": rows, "best_batch": best["batch"], "profiles": profiles, "numpy": np_result,

@@ -5,8 +5,9 @@ disc counts.
 notebooks can look inside. Everything has static shapes (masks and weights instead of variable
 lengths) and is jit- and vmap-able.
 
-- ``block_stats``: per block of ``link_cells x link_cells`` cells, the number of frontier cells and
-  the sums of their coordinates (the k-means points are the blocks' centroids, weighted).
+- ``block_stats``: per block of ``B x B`` cells (``B = FrontierConfig.block_cells``), the number of
+  frontier cells and the sums of their coordinates (the k-means points are the blocks' centroids,
+  weighted).
 - ``label_components``: 8-connected components of a mask (here: of the frontier blocks, so pieces of
   one boundary that a missing cell, a thin obstacle or sensor noise would split stay one boundary),
   by min-label propagation with pointer jumping (each iteration takes the smallest label among the

@@ -28,13 +28,12 @@ PAPER_COVERAGE = {20.0: 0.984, 60.0: 0.981, 80.0: 0.976}
 
 
 def _env_config(size_m: float, resolution_m: float, beams_decimation: int):
-    """The evaluation config. Observation regions stay 1 m wide at any resolution (the paper's
-    10 cells of 0.1 m), so a policy sees the same picture of the map at 0.1 m or 0.2 m cells."""
-    from jaxplore.config import EnvConfig, ObservationConfig, SensorConfig
+    """The evaluation config. Every length in it is metric, so observation regions are 1 m wide
+    (``ObservationConfig.region_m``, the paper's 10 cells of 0.1 m) and frontier blocks 0.4 m at
+    any resolution: a policy sees the same picture of the map at 0.1 m or 0.2 m cells."""
+    from jaxplore.config import EnvConfig, SensorConfig
 
-    region_cells = max(1, int(round(1.0 / resolution_m)))
-    return EnvConfig(size_m=size_m, resolution_m=resolution_m, sensor=SensorConfig.hokuyo_urg04lx(decimation=beams_decimation),
-                     observation=ObservationConfig(region_cells=region_cells))
+    return EnvConfig(size_m=size_m, resolution_m=resolution_m, sensor=SensorConfig.hokuyo_urg04lx(decimation=beams_decimation))
 
 
 def _techniques(names, cfg, policy_path):

@@ -11,7 +11,9 @@ Each layer of the pipeline owns one config class here; ``EnvConfig`` nests them 
 from __future__ import annotations
 
 import dataclasses
+import copy
 import math
+import numbers
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -20,6 +22,17 @@ import numpy as np
 def _check(condition: bool, message: str) -> None:
     if not condition:
         raise ValueError(message)
+
+
+def _check_length(name: str, value) -> None:
+    """A length in metres must be a finite number > 0."""
+    ok = isinstance(value, numbers.Real) and not isinstance(value, bool) and math.isfinite(value) and value > 0
+    _check(ok, f"{name} must be a finite length > 0 m, got {value!r}")
+
+
+def _check_resolution(where: str, resolution) -> None:
+    ok = isinstance(resolution, numbers.Real) and not isinstance(resolution, bool) and math.isfinite(resolution) and resolution > 0
+    _check(ok, f"{where}: resolution must be a finite cell size > 0 m, got {resolution!r}")
 
 
 @dataclass(frozen=True)
@@ -189,16 +202,28 @@ class WorldConfig:
 class FrontierConfig:
     """Frontier detection, clustering into candidate locations, and their information gain.
 
+    Every length is in metres, so one config gives the same candidates at any cell size (up to the
+    rounding of a length to whole cells): the counts of cells are derived from the belief
+    resolution by ``block_cells``, ``min_boundary_cells`` and ``max_points``.
+
     Attributes:
         k_max: static number of candidate slots (invalid slots are masked).
         kmeans_iters: Lloyd iterations of the JAX k-means.
-        max_frontier_points: static cap on the k-means points: frontier blocks of ``link_cells``
-            cells a side, each weighted by its frontier cells (a uniform random subset beyond it).
+        max_frontier_length_m: the frontier length the k-means points may cover, metres: there are
+            ``max_points = ceil(max_frontier_length_m / link_m)`` static point slots, one per
+            frontier block (an axis-aligned boundary puts about one block per ``link_m`` of its
+            length), each weighted by its frontier cells; beyond that a uniform random subset of
+            the blocks is used. 204.8 m = 512 blocks of 0.4 m; must give ``max_points >= k_max``.
         gain_radius_m: radius around a candidate in which unknown cells count as its gain g;
             ``None`` = the sensor's ``range_max_m`` (what one scan from there could reveal at most).
-        min_cluster_cells: boundaries with fewer frontier cells than this are dropped as noise.
-        link_cells: side of the frontier blocks, in cells: the k-means points, and the grid on
-            which boundaries are labelled (pieces closer than about one block are one boundary).
+        min_cluster_length_m: boundaries shorter than this are dropped as noise, metres (0.3 m =
+            3 cells of 0.1 m). A *length*, not an area: a boundary is a curve one cell thick, so its
+            frontier cell count times the resolution is its length at any cell size, while its
+            area (count times the resolution squared) doubles when the cells double in side and
+            a threshold on it would keep at 0.2 m boundaries it drops at 0.1 m.
+        link_m: side of the frontier blocks, metres (0.4 m = 4 cells of 0.1 m): the k-means points,
+            and the grid on which boundaries are labelled (pieces closer than about one block are
+            one boundary). ``block_cells(resolution) = max(1, round(link_m / resolution))``.
         kmeans_inits: k-means starts per decision: one seeded per boundary plus ``kmeans_inits - 1``
             greedy k-means++ restarts with the same k (run on a random subset of at most 256
             points); the start with the lowest within-cluster inertia is refined on all points.
@@ -210,22 +235,48 @@ class FrontierConfig:
 
     k_max: int = 32
     kmeans_iters: int = 10
-    max_frontier_points: int = 512
+    max_frontier_length_m: float = 204.8
     gain_radius_m: float | None = None
-    min_cluster_cells: int = 3
-    link_cells: int = 4
+    min_cluster_length_m: float = 0.3
+    link_m: float = 0.4
     kmeans_inits: int = 5
     neighbourhood: int = 4
 
     def __post_init__(self):
         _check(self.k_max >= 1, f"FrontierConfig.k_max must be >= 1, got {self.k_max}")
         _check(self.kmeans_iters >= 1, f"FrontierConfig.kmeans_iters must be >= 1, got {self.kmeans_iters}")
-        _check(self.max_frontier_points >= self.k_max, "FrontierConfig.max_frontier_points must be >= k_max")
+        for name in ("link_m", "min_cluster_length_m", "max_frontier_length_m"):
+            _check_length(f"FrontierConfig.{name}", getattr(self, name))
+        _check(
+            self.max_points >= self.k_max,
+            f"FrontierConfig.max_frontier_length_m = {self.max_frontier_length_m} m gives {self.max_points} k-means "
+            f"points of link_m = {self.link_m} m, fewer than k_max = {self.k_max} "
+            f"(needs at least {self.k_max * self.link_m:g} m)",
+        )
         _check(self.gain_radius_m is None or self.gain_radius_m > 0, "FrontierConfig.gain_radius_m must be > 0 or None")
-        _check(self.min_cluster_cells >= 1, f"FrontierConfig.min_cluster_cells must be >= 1, got {self.min_cluster_cells}")
-        _check(self.link_cells >= 1, f"FrontierConfig.link_cells must be >= 1, got {self.link_cells}")
         _check(self.kmeans_inits >= 1, f"FrontierConfig.kmeans_inits must be >= 1, got {self.kmeans_inits}")
         _check(self.neighbourhood in (4, 8), f"FrontierConfig.neighbourhood must be 4 or 8, got {self.neighbourhood}")
+
+    @property
+    def max_points(self) -> int:
+        """Static number of k-means point slots, ``ceil(max_frontier_length_m / link_m)`` (any resolution)."""
+        # The small slack keeps a length that is a whole number of blocks in float (204.8 / 0.4
+        # = 511.99999999999994 or 512.0000000000001) at that number.
+        return max(1, math.ceil(self.max_frontier_length_m / self.link_m * (1.0 - 1e-9)))
+
+    def block_cells(self, resolution: float) -> int:
+        """Cells per side of a frontier block at ``resolution`` m: ``max(1, round(link_m / resolution))``."""
+        _check_resolution("FrontierConfig.block_cells", resolution)
+        return max(1, int(round(self.link_m / float(resolution))))
+
+    def min_boundary_cells(self, resolution: float) -> float:
+        """The noise threshold in frontier cells at ``resolution`` m: ``min_cluster_length_m / resolution``.
+
+        A hair below the exact ratio, so a boundary exactly ``min_cluster_length_m`` long is kept
+        whatever the float rounding of the division.
+        """
+        _check_resolution("FrontierConfig.min_boundary_cells", resolution)
+        return self.min_cluster_length_m / float(resolution) * (1.0 - 1e-6)
 
 
 @dataclass(frozen=True)
@@ -258,14 +309,16 @@ class ObservationConfig:
 
     Attributes:
         size: side of the square observation image (64).
-        region_cells: belief cells grouped into one region per side before resizing (10).
+        region_m: side of one region of the vote, metres (1.0 m = the paper's 10 cells of 0.1 m),
+            so the picture of a map is the same at any cell size; it must be a whole multiple of
+            the belief resolution (``cells_per_region``).
         w_open, w_occupied, w_unknown: weights of the region vote (0.08, 0.9, 0.02).
         value_free, value_unknown, value_occupied: how channel 0 encodes each class (the paper does
             not say; unknown sits halfway between free 0 and occupied 1).
     """
 
     size: int = 64
-    region_cells: int = 10
+    region_m: float = 1.0
     w_open: float = 0.08
     w_occupied: float = 0.9
     w_unknown: float = 0.02
@@ -275,7 +328,22 @@ class ObservationConfig:
 
     def __post_init__(self):
         _check(self.size >= 1, "ObservationConfig.size must be >= 1")
-        _check(self.region_cells >= 1, "ObservationConfig.region_cells must be >= 1")
+        _check_length("ObservationConfig.region_m", self.region_m)
+
+    def cells_per_region(self, resolution: float) -> int:
+        """Belief cells per region side at ``resolution`` m, ``region_m / resolution``.
+
+        Raises ``ValueError`` unless ``region_m`` is a whole multiple of the resolution (within
+        1e-6 relative): a region of a fractional number of cells would change the picture.
+        """
+        _check_resolution("ObservationConfig.cells_per_region", resolution)
+        ratio = self.region_m / float(resolution)
+        cells = int(round(ratio))
+        _check(
+            cells >= 1 and abs(ratio - cells) <= 1e-6 * ratio,
+            f"ObservationConfig.region_m = {self.region_m} m must be a whole multiple of the belief resolution {resolution} m",
+        )
+        return cells
 
 
 @dataclass(frozen=True)
@@ -346,3 +414,78 @@ class EnvConfig:
         """The paper's training setting with the 171-beam decimated Hokuyo used for speed."""
         overrides.setdefault("sensor", SensorConfig.hokuyo_urg04lx(decimation=4))
         return cls(**overrides)
+
+
+# ------------------------------------------------------------------------ old config files
+# Fields that were counts of cells before every length became metric: (section, old key, new key).
+_CELL_FIELDS = (
+    ("frontier", "link_cells", "link_m"),
+    ("frontier", "min_cluster_cells", "min_cluster_length_m"),
+    ("observation", "region_cells", "region_m"),
+)
+
+
+def _metres(value: float) -> float:
+    """A converted length without the float noise of the product (4 * 0.2 -> 0.8, not 0.8000000000000002)."""
+    return float(round(float(value), 9))
+
+
+def _renamed(section: dict, old: str, new: str, value) -> dict:
+    """``section`` with key ``old`` replaced by ``new: value`` in the same place (a YAML dump keeps its order)."""
+    return {(new if k == old else k): (value if k == old else v) for k, v in section.items()}
+
+
+def upgrade_env_dict(env: dict) -> tuple[dict, list[str]]:
+    """An ``EnvConfig`` dict written when lengths were counts of cells, in today's metric fields.
+
+    Converts, using the dict's own ``resolution_m`` (the ``EnvConfig`` default when it has none):
+    ``frontier.link_cells`` -> ``link_m`` (cells x resolution), ``frontier.min_cluster_cells`` ->
+    ``min_cluster_length_m`` (cells x resolution), ``observation.region_cells`` -> ``region_m``
+    (cells x resolution) and ``frontier.max_frontier_points`` (a number of blocks) ->
+    ``max_frontier_length_m`` = points x the converted dict's ``link_m`` (the current default when
+    it has none), so ``FrontierConfig.max_points`` is the old number of points exactly. Only keys
+    present are converted; a missing one takes today's (metric) default when the dict is loaded.
+    Pure: ``env`` is not modified.
+
+    Returns:
+        ``(converted, notes)``: a new dict, and one human-readable line per converted field (empty
+        when the dict needed nothing).
+
+    Raises:
+        ValueError: ``env`` is not a mapping, a section holds both an old and its new key, or an
+            old count or the resolution is not a positive number.
+    """
+    if not isinstance(env, dict):
+        raise ValueError(f"upgrade_env_dict: expected the env config as a dict, got {type(env).__name__}")
+    out = copy.deepcopy(env)
+    res = out.get("resolution_m", EnvConfig.resolution_m)
+    where = f"resolution_m {res} m" + ("" if "resolution_m" in out else " (the default: the dict has none)")
+    notes: list[str] = []
+
+    def count(section: str, key: str):
+        value = out[section][key]
+        ok = isinstance(value, numbers.Real) and not isinstance(value, bool) and math.isfinite(value) and value >= 1
+        _check(ok, f"upgrade_env_dict: {section}.{key} must be a count of cells >= 1, got {value!r}")
+        return value
+
+    def section_with(section: str, key: str) -> bool:
+        return isinstance(out.get(section), dict) and key in out[section]
+
+    converted = [(s, old, new) for s, old, new in _CELL_FIELDS if section_with(s, old)]
+    if converted or section_with("frontier", "max_frontier_points"):
+        _check_resolution("upgrade_env_dict", res)
+    for section, old, new in converted:
+        _check(new not in out[section], f"upgrade_env_dict: {section} has both the old {old} and the new {new}")
+        cells = count(section, old)
+        out[section] = _renamed(out[section], old, new, _metres(cells * res))
+        notes.append(f"{section}.{old} = {cells} cells at {where} -> {section}.{new} = {out[section][new]:g} m")
+    if section_with("frontier", "max_frontier_points"):
+        _check("max_frontier_length_m" not in out["frontier"],
+               "upgrade_env_dict: frontier has both the old max_frontier_points and the new max_frontier_length_m")
+        points = count("frontier", "max_frontier_points")
+        link_m = out["frontier"].get("link_m", FrontierConfig.link_m)
+        length = _metres(points * link_m)
+        out["frontier"] = _renamed(out["frontier"], "max_frontier_points", "max_frontier_length_m", length)
+        notes.append(f"frontier.max_frontier_points = {points} blocks of {link_m:g} m -> "
+                     f"frontier.max_frontier_length_m = {length:g} m (still {points} points)")
+    return out, notes

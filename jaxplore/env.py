@@ -234,7 +234,8 @@ class ExplorationEnv:
     def observe(self, state: EnvState) -> jax.Array:
         """float32[3, S, S]: the network input (``jaxplore.observation.observe``)."""
         robot_rc = grid.world_to_cell(state.pose[:2], self.cfg.resolution_m)
-        return observation.observe(state.belief, robot_rc, state.candidates.rc, state.candidates.valid, self.cfg.observation)
+        return observation.observe(state.belief, robot_rc, state.candidates.rc, state.candidates.valid, self.cfg.observation,
+                                   self.cfg.resolution_m)
 
     # ------------------------------------------------------------------------------ internals
     def _check_shape(self, shape, what: str) -> None:

@@ -12,18 +12,20 @@ not say how k was chosen; here k comes from the boundaries themselves (``find_ca
 
 1. Only *reachable* frontier cells take part (finite robot distance field): a boundary the robot
    cannot get to is no choice at all, and leaving it out keeps the ``K`` slots for real options.
-2. The grid is cut into blocks of ``link_cells x link_cells`` cells; each block holding frontier
-   cells becomes one k-means point at the centroid of those cells, weighted by their number. For
-   k-means this is the same objective up to the (constant) scatter inside the blocks, at a fraction
-   of the points: a boundary is a thin line, so a 4 x 4 block holds about 4 of its cells. At most
-   ``max_frontier_points`` blocks are used, a uniform random subset (by ``key``) when there are
-   more (``size`` is then scaled back to cells).
+2. The grid is cut into blocks of ``link_m`` metres a side (``B = FrontierConfig.block_cells``
+   cells: 4 at 0.1 m, 2 at 0.2 m, so the blocks cover the same ground at either resolution); each
+   block holding frontier cells becomes one k-means point at the centroid of those cells, weighted
+   by their number. For k-means this is the same objective up to the (constant) scatter inside the
+   blocks, at a fraction of the points: a boundary is a thin line, so a B x B block holds about B
+   of its cells. At most ``FrontierConfig.max_points`` blocks (``max_frontier_length_m /
+   link_m``) are used, a uniform random subset (by ``key``) when there are more (``size`` is then
+   scaled back to cells).
 3. Connected boundaries = 8-connected frontier blocks (``candidates.label_components``), so pieces
-   of one boundary closer than about a block are one boundary. Boundaries with fewer than
-   ``min_cluster_cells`` cells are dropped as noise; the ``k_max`` largest give k and seed one
-   centroid each at their mean; the blocks of boundaries beyond ``k_max`` stay and join the nearest
-   cluster. (When every boundary is below ``min_cluster_cells``, they are all kept: they are then
-   the remaining frontier, not noise next to it.)
+   of one boundary closer than about a block are one boundary. Boundaries shorter than
+   ``min_cluster_length_m`` (frontier cells times the resolution) are dropped as noise; the
+   ``k_max`` largest give k and seed one centroid each at their mean; the blocks of boundaries
+   beyond ``k_max`` stay and join the nearest cluster. (When every boundary is below that length,
+   they are all kept: they are then the remaining frontier, not noise next to it.)
 4. Weighted k-means (Lloyd, ``kmeans_iters`` steps) from those seeds; with ``kmeans_inits > 1``,
    greedy k-means++ restarts with the same k compete on a random subset of the blocks and the
    start with the lowest within-cluster inertia is refined on all of them (plain k-means practice:
@@ -102,7 +104,7 @@ class Clustering:
 
     points: jax.Array  # float32[P, 2]: centroid (row, col) of the frontier cells of each used block
     weights: jax.Array  # float32[P]: frontier cells in each block; 0 = slot unused (or noise)
-    blocks: jax.Array  # int32[P]: flat index of the block on the coarse grid of link_cells blocks
+    blocks: jax.Array  # int32[P]: flat index of the block on the coarse grid of block_cells blocks
     k: jax.Array  # int32: number of clusters (boundaries kept, at most K)
     active: jax.Array  # bool[K]: cluster slots in use
     result: cand.KMeansResult  # the winning (weighted) k-means run
@@ -125,16 +127,21 @@ def information_gain(belief: jax.Array, rc: jax.Array, radius_cells: float) -> j
     return cand.disc_counts(belief == grid.UNKNOWN, rc, radius_cells).astype(jnp.float32)
 
 
-def cluster_frontier(frontier: jax.Array, key: jax.Array, cfg: FrontierConfig) -> Clustering:
-    """Steps 2-4 of the module docstring on a mask of (reachable) frontier cells."""
-    block, k_max = cfg.link_cells, cfg.k_max
+def cluster_frontier(frontier: jax.Array, key: jax.Array, cfg: FrontierConfig, resolution: float) -> Clustering:
+    """Steps 2-4 of the module docstring on a bool[H, W] mask of (reachable) frontier cells.
+
+    ``cfg`` and ``resolution`` (the cell size in metres, a Python number) are static: they give the
+    block side in cells, the number of point slots ``P = min(cfg.max_points, blocks)`` and the
+    noise threshold in cells.
+    """
+    block, k_max = cfg.block_cells(resolution), cfg.k_max
     key_sample, key_init = jax.random.split(key)
 
     # 2. Blocks as weighted points; at most P of them (a uniform random subset beyond).
     count, sum_r, sum_c = cand.block_stats(frontier, block)
     occupied = count > 0
     n_blocks = count.size
-    p_take = min(cfg.max_frontier_points, n_blocks)
+    p_take = min(cfg.max_points, n_blocks)
     score = jnp.where(occupied.reshape(-1), 1.0 + jax.random.uniform(key_sample, (n_blocks,)), 0.0)
     top, blocks = jax.lax.top_k(score, p_take)
     blocks = blocks.astype(jnp.int32)
@@ -149,7 +156,7 @@ def cluster_frontier(frontier: jax.Array, key: jax.Array, cfg: FrontierConfig) -
     labels = cand.label_components(occupied).reshape(-1)
     point_label = jnp.where(taken, labels[blocks], n_blocks)
     boundary_cells = jax.ops.segment_sum(weights, point_label, num_segments=n_blocks + 1)[:n_blocks] * scale
-    big_enough = boundary_cells >= cfg.min_cluster_cells
+    big_enough = boundary_cells >= cfg.min_boundary_cells(resolution)
     # Small boundaries are noise only while a real one exists: when nothing else is left they are
     # the remaining frontier, and dropping them would leave a robot with no candidate at all.
     big_enough = jnp.where(jnp.any(big_enough), big_enough, boundary_cells > 0)
@@ -246,8 +253,8 @@ def find_candidates(
     _check_inputs(belief, frontier, distance_field_cells, cfg, resolution, sensor_range_m)
     field = jnp.asarray(distance_field_cells, jnp.float32)
     reach = jnp.asarray(frontier, bool) & jnp.isfinite(field)
-    clustering = cluster_frontier(reach, key, cfg)
-    rc, valid = _snap(reach, clustering, cfg.link_cells)
+    clustering = cluster_frontier(reach, key, cfg, resolution)
+    rc, valid = _snap(reach, clustering, cfg.block_cells(resolution))
     # Valid first (k-means can empty a cluster that lies between two others), the largest first.
     counts = jnp.where(valid, clustering.result.mass, -1.0)
     order = jnp.argsort(-counts, stable=True)

@@ -1,13 +1,17 @@
 """The network input: a 3 x size x size image of the belief, the candidates and the robot.
 
-Paper, section III-B1: the belief grid is grouped into ``region_cells x region_cells`` regions; in
-each region the counts of open, occupied and unknown cells are weighted by ``w_open = 0.08``,
-``w_occupied = 0.9``, ``w_unknown = 0.02`` and the region takes the class with the largest
-weighted count; the region grid is then resized to ``size x size`` by nearest neighbour.
+Paper, section III-B1: the belief grid is grouped into ``R x R`` regions; in each region the counts
+of open, occupied and unknown cells are weighted by ``w_open = 0.08``, ``w_occupied = 0.9``,
+``w_unknown = 0.02`` and the region takes the class with the largest weighted count; the region
+grid is then resized to ``size x size`` by nearest neighbour. The paper's regions are 10 cells of
+0.1 m; here a region is ``ObservationConfig.region_m`` metres a side (1 m), so
+``R = region_m / resolution`` cells (``ObservationConfig.cells_per_region``: 10 at 0.1 m, 5 at
+0.2 m) and the same map gives the same picture at any cell size that divides 1 m. Every function
+therefore takes the belief ``resolution`` in metres (a static Python number).
 
 Choices the paper leaves open (all documented here, tested in ``tests/test_observation.py``):
 
-- **Edges.** A grid whose side is not a multiple of ``region_cells`` is padded at its far edges
+- **Edges.** A grid whose side is not a multiple of ``R`` is padded at its far edges
   (highest rows and columns) with UNKNOWN up to the next multiple, so a partial edge region votes
   with the missing cells counted as unknown (outside the map is unknown to the robot).
 - **Cell classes.** ``FREE`` is open, ``OCCUPIED`` is occupied, every other code (``UNKNOWN``)
@@ -20,7 +24,7 @@ Choices the paper leaves open (all documented here, tested in ``tests/test_obser
 - **Nearest neighbour.** Image pixel ``p`` (of ``size``) shows region
   ``floor((p + 0.5) * n_regions / size)``, i.e. the region under the pixel's centre (the
   half-pixel mapping of OpenCV / PIL); computed in integers as ``((2p + 1) n) // (2 size)``.
-- **Candidates and robot** use the same map: padded grid of ``Hp = n_regions * region_cells``
+- **Candidates and robot** use the same map: padded grid of ``Hp = n_regions * R``
   cells per side, cell ``r`` (centre ``r + 0.5``) lands in pixel ``floor((r + 0.5) * size / Hp)``,
   the pixel whose area holds the cell's centre. Every candidate lands in exactly one pixel, even
   where the downscaled grid has more regions than pixels (80 m worlds: 80 regions -> 64 pixels).
@@ -66,40 +70,43 @@ def _check_grid(shape: tuple[int, ...]) -> None:
         raise ValueError(f"belief must be a non-empty 2-D grid [H, W], got shape {tuple(shape)}")
 
 
-def _vote_weights(cfg: ObservationConfig):
-    """The vote weights in ``_VOTE_CODES`` order: exact integers if possible, else float32."""
+def _vote_weights(cfg: ObservationConfig, r: int):
+    """The vote weights in ``_VOTE_CODES`` order: exact integers if possible (no int32 overflow in
+    an ``r x r`` region), else float32."""
     weights = (cfg.w_occupied, cfg.w_open, cfg.w_unknown)
     fractions = [Fraction(w).limit_denominator(10_000) for w in weights]
     exact = all(abs(float(f) - w) <= 1e-12 * max(1.0, abs(w)) for f, w in zip(fractions, weights))
     denominator = math.lcm(*(f.denominator for f in fractions))
     scaled = [int(f * denominator) for f in fractions]
-    if exact and max(scaled) * cfg.region_cells**2 < 2**31:
+    if exact and max(scaled) * r**2 < 2**31:
         return jnp.asarray(scaled, jnp.int32)
     return jnp.asarray(weights, jnp.float32)
 
 
-def region_shape(grid_shape: tuple[int, int], cfg: ObservationConfig = ObservationConfig()) -> tuple[int, int]:
-    """Regions per side, ``(ceil(H / region_cells), ceil(W / region_cells))``."""
-    return (-(-grid_shape[0] // cfg.region_cells), -(-grid_shape[1] // cfg.region_cells))
+def region_shape(grid_shape: tuple[int, int], cfg: ObservationConfig, resolution: float) -> tuple[int, int]:
+    """Regions per side, ``(ceil(H / R), ceil(W / R))`` with ``R = cfg.cells_per_region(resolution)``."""
+    r = cfg.cells_per_region(resolution)
+    return (-(-grid_shape[0] // r), -(-grid_shape[1] // r))
 
 
-def region_vote(belief: jax.Array, cfg: ObservationConfig = ObservationConfig()) -> jax.Array:
+def region_vote(belief: jax.Array, cfg: ObservationConfig, resolution: float) -> jax.Array:
     """int8[ceil(H/R), ceil(W/R)]: the class code of each ``R x R`` region by the weighted vote.
 
-    ``R = cfg.region_cells``; the edges are padded with UNKNOWN (module doc). Codes are the belief's
-    (``FREE``, ``OCCUPIED``, ``UNKNOWN``).
+    ``R = cfg.cells_per_region(resolution)`` (``resolution``: the belief's cell size in metres);
+    the edges are padded with UNKNOWN (module doc). Codes are the belief's (``FREE``,
+    ``OCCUPIED``, ``UNKNOWN``).
     """
     _check_config(cfg)
     _check_grid(belief.shape)
-    r = cfg.region_cells
+    r = cfg.cells_per_region(resolution)
     h, w = belief.shape
-    hr, wr = region_shape((h, w), cfg)
+    hr, wr = region_shape((h, w), cfg, resolution)
     padded = jnp.pad(jnp.asarray(belief), ((0, hr * r - h), (0, wr * r - w)), constant_values=UNKNOWN)
     blocks = padded.reshape(hr, r, wr, r)
     occupied = jnp.sum(blocks == OCCUPIED, axis=(1, 3), dtype=jnp.int32)
     free = jnp.sum(blocks == FREE, axis=(1, 3), dtype=jnp.int32)
     unknown = r * r - occupied - free
-    weights = _vote_weights(cfg)
+    weights = _vote_weights(cfg, r)
     votes = jnp.stack([occupied, free, unknown], axis=-1).astype(weights.dtype) * weights
     winner = jnp.argmax(votes, axis=-1)
     return jnp.asarray(_VOTE_CODES, jnp.int8)[winner]
@@ -117,23 +124,24 @@ def resize_nearest(image: jax.Array, size: int) -> jax.Array:
     return image[rows][:, cols]
 
 
-def downscale_belief(belief: jax.Array, cfg: ObservationConfig = ObservationConfig()) -> jax.Array:
-    """int8[size, size]: the paper's two-step down-scaling of an int8[H, W] belief.
+def downscale_belief(belief: jax.Array, cfg: ObservationConfig, resolution: float) -> jax.Array:
+    """int8[size, size]: the paper's two-step down-scaling of an int8[H, W] belief of ``resolution`` m cells.
 
-    ``region_vote`` (weighted vote per ``region_cells`` region, UNKNOWN padding) then
+    ``region_vote`` (weighted vote per ``region_m`` region, UNKNOWN padding) then
     ``resize_nearest`` to ``cfg.size``. Codes stay belief codes; ``observe`` turns them to numbers.
     """
-    return resize_nearest(region_vote(belief, cfg), cfg.size)
+    return resize_nearest(region_vote(belief, cfg, resolution), cfg.size)
 
 
-def cell_to_pixel(rc: jax.Array, grid_shape: tuple[int, int], cfg: ObservationConfig = ObservationConfig()) -> jax.Array:
+def cell_to_pixel(rc: jax.Array, grid_shape: tuple[int, int], cfg: ObservationConfig, resolution: float) -> jax.Array:
     """int32[..., 2]: the image pixel ``(row, col)`` holding each grid cell ``(row, col)``.
 
     ``floor((r + 0.5) * size / Hp)`` per axis with ``Hp`` the padded grid side (module doc). Cells
     outside the grid map outside ``[0, size)``-ish too; callers mask or clip them.
     """
-    hr, wr = region_shape(grid_shape, cfg)
-    padded = jnp.asarray([hr * cfg.region_cells, wr * cfg.region_cells], jnp.int32)
+    r = cfg.cells_per_region(resolution)
+    hr, wr = region_shape(grid_shape, cfg, resolution)
+    padded = jnp.asarray([hr * r, wr * r], jnp.int32)
     rc = jnp.asarray(rc, jnp.int32)
     # floor division of a possibly negative numerator is still a floor, so outside stays outside.
     return jnp.floor_divide((2 * rc + 1) * cfg.size, 2 * padded)
@@ -144,7 +152,8 @@ def observe(
     robot_rc: jax.Array,
     candidate_rc: jax.Array,
     candidate_valid: jax.Array,
-    cfg: ObservationConfig = ObservationConfig(),
+    cfg: ObservationConfig,
+    resolution: float,
 ) -> jax.Array:
     """float32[3, size, size]: the network input (paper, Fig. 2, "Input: 3x64x64").
 
@@ -154,6 +163,9 @@ def observe(
         candidate_rc: int32[K, 2], the candidate frontier cells ``(row, col)``.
         candidate_valid: bool[K], which candidate slots are real.
         cfg: the observation config (static under jit).
+        resolution: the belief's cell size in metres (a Python number, static under jit); with
+            ``cfg.region_m`` it gives the region side in cells (a ``ValueError`` unless it divides
+            ``region_m``).
 
     Returns:
         Channel 0: the down-scaled belief encoded as ``value_free`` / ``value_unknown`` /
@@ -170,7 +182,7 @@ def observe(
     size = cfg.size
     h, w = belief.shape
 
-    codes = downscale_belief(belief, cfg)
+    codes = downscale_belief(belief, cfg, resolution)
     grid = jnp.where(
         codes == FREE,
         jnp.float32(cfg.value_free),
@@ -181,12 +193,12 @@ def observe(
         (candidate_rc[:, 0] >= 0) & (candidate_rc[:, 0] < h) & (candidate_rc[:, 1] >= 0) & (candidate_rc[:, 1] < w)
     )
     show = candidate_valid & inside
-    cand_px = jnp.clip(cell_to_pixel(candidate_rc, (h, w), cfg), 0, size - 1)
+    cand_px = jnp.clip(cell_to_pixel(candidate_rc, (h, w), cfg, resolution), 0, size - 1)
     flat = cand_px[:, 0] * size + cand_px[:, 1]
     candidates = jnp.zeros(size * size, jnp.float32).at[flat].max(show.astype(jnp.float32)).reshape(size, size)
 
     robot = jnp.clip(jnp.asarray(robot_rc, jnp.int32), 0, jnp.asarray([h - 1, w - 1], jnp.int32))
-    robot_px = cell_to_pixel(robot, (h, w), cfg)
+    robot_px = cell_to_pixel(robot, (h, w), cfg, resolution)
     robot_img = jnp.zeros((size, size), jnp.float32).at[robot_px[0], robot_px[1]].set(1.0)
 
     return jnp.stack([grid, candidates, robot_img])

@@ -25,7 +25,7 @@ CFG = EnvConfig(
     resolution_m=0.2,
     max_scans_per_step=12,
     sensor=SensorConfig.lidar_360(n_beams=90, range_max_m=3.0),
-    frontier=FrontierConfig(k_max=6, max_frontier_points=128, kmeans_inits=2),
+    frontier=FrontierConfig(k_max=6, max_frontier_length_m=51.2, kmeans_inits=2),  # 128 points of 0.4 m
 )
 
 

@@ -113,6 +113,27 @@ def test_blacklist_and_repeat_fallback(explorer_cfg):
     assert third.goal.x > 5.4
 
 
+@pytest.mark.parametrize("planning_m, cells_for_0_8_m2", [(0.2, 20), (0.1, 80)])
+def test_progress_is_an_area_at_any_planning_resolution(planning_m, cells_for_0_8_m2):
+    # min_progress_m2 = 0.8 m^2 is 20 planning cells of 0.2 m and 80 of 0.1 m: a repeated goal
+    # counts as "no progress" below that area gained, whatever the cell size.
+    ex = Explorer(ExplorerConfig(technique="cost", planning_resolution_m=planning_m))
+    ex._last_goal, ex._known_at_last_goal = (1.0, 1.0), 1000
+    assert ex._is_repeat((1.1, 1.0), 1000 + cells_for_0_8_m2 - 1)
+    assert not ex._is_repeat((1.1, 1.0), 1000 + cells_for_0_8_m2)
+    assert not ex._is_repeat((2.0, 1.0), 1000)  # not near the last goal: no repeat at all
+
+
+def test_config_lengths_are_checked():
+    with pytest.raises(ValueError, match="min_progress_m2"):
+        ExplorerConfig(min_progress_m2=-1.0)
+    # The learned policy's 1 m observation regions need a planning cell that divides 1 m.
+    with pytest.raises(ValueError, match="region_m .* 0.3"):
+        ExplorerConfig(planning_resolution_m=0.3)
+    assert ExplorerConfig(technique="cost", planning_resolution_m=0.3).env_config(64).resolution_m == 0.3
+    assert ExplorerConfig().env_config(64).observation.cells_per_region(0.2) == 5
+
+
 @pytest.mark.parametrize(
     "kwargs, message",
     [

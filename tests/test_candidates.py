@@ -100,8 +100,9 @@ def test_kmeans_plus_plus_seeds_are_valid_points():
     np.testing.assert_array_equal(seeds[5:], np.broadcast_to(seeds[0], (3, 2)))
 
 
-_cluster = jax.jit(frontiers.cluster_frontier, static_argnums=2)
-SMALL = FrontierConfig(k_max=4, max_frontier_points=128)  # one compile for the hand-built cases
+RES = 0.1  # cells of 0.1 m: the default 0.4 m blocks are 4 cells, the 0.3 m noise threshold 3 cells
+_cluster = jax.jit(frontiers.cluster_frontier, static_argnums=(2, 3))
+SMALL = FrontierConfig(k_max=4, max_frontier_length_m=51.2)  # 128 points of 0.4 m; one compile for the hand-built cases
 
 
 def block_points(mask: np.ndarray, block: int):
@@ -118,14 +119,14 @@ def test_inertia_within_ten_percent_of_sklearn(seed):
     rng = np.random.default_rng(seed)
     belief, start = explored_belief(rng, building(rng, 96), radius=rng.uniform(20, 80))
     reach = reachable_frontier(belief, start)
-    clustering = _cluster(jnp.asarray(reach), jax.random.key(seed), FrontierConfig())
+    clustering = _cluster(jnp.asarray(reach), jax.random.key(seed), FrontierConfig(), RES)
     valid = np.asarray(clustering.point_valid)
     pts = np.asarray(clustering.points)[valid].astype(np.float64)
     w = np.asarray(clustering.weights)[valid].astype(np.float64)
     k = int(clustering.k)
     assert k >= 1 and len(pts) >= k
     # the points are the blocks' frontier centroids, weighted by their cells (numpy, directly)
-    uniq, centroids, counts = block_points(reach, FrontierConfig().link_cells)
+    uniq, centroids, counts = block_points(reach, 4)  # 0.4 m blocks of 0.1 m cells
     used = np.isin(uniq, np.asarray(clustering.blocks)[valid])
     np.testing.assert_allclose(np.sort(w), np.sort(counts[used]))
     ref = KMeans(n_clusters=k, n_init=10, random_state=seed).fit(pts, sample_weight=w)
@@ -147,7 +148,7 @@ def test_one_cluster_per_separate_boundary():
     mask[10, 10:30] = True
     mask[30:55, 60] = True
     mask[60, 20:32] = True
-    clustering = _cluster(jnp.asarray(mask), jax.random.key(0), SMALL)
+    clustering = _cluster(jnp.asarray(mask), jax.random.key(0), SMALL, RES)
     assert int(clustering.k) == 3
     pts = np.asarray(clustering.points)[np.asarray(clustering.point_valid)]
     a = np.asarray(clustering.result.assign)[np.asarray(clustering.point_valid)]
@@ -159,8 +160,8 @@ def test_boundaries_beyond_k_max_join_a_cluster_and_noise_is_dropped():
     mask = np.zeros((64, 64), bool)
     for i in range(6):
         mask[5 + 10 * i, 5:15] = True  # six boundaries of 10 cells
-    mask[62, 62] = True  # a single cell: noise (min_cluster_cells = 3)
-    clustering = _cluster(jnp.asarray(mask), jax.random.key(1), SMALL)
+    mask[62, 62] = True  # a single cell: noise (min_cluster_length_m = 0.3 m = 3 cells)
+    clustering = _cluster(jnp.asarray(mask), jax.random.key(1), SMALL, RES)
     assert int(clustering.k) == 4
     assert float(np.asarray(clustering.weights).sum()) == 60  # all boundary cells, not the noise cell
     assert float(np.asarray(clustering.result.mass).sum()) == 60
@@ -168,8 +169,8 @@ def test_boundaries_beyond_k_max_join_a_cluster_and_noise_is_dropped():
 
 def test_small_boundaries_are_kept_when_nothing_else_is_left():
     mask = np.zeros((64, 64), bool)
-    mask[20, 20] = mask[40, 50:52] = True  # two specks below min_cluster_cells = 3
-    clustering = _cluster(jnp.asarray(mask), jax.random.key(1), SMALL)
+    mask[20, 20] = mask[40, 50:52] = True  # two specks shorter than min_cluster_length_m = 0.3 m (3 cells)
+    clustering = _cluster(jnp.asarray(mask), jax.random.key(1), SMALL, RES)
     assert int(clustering.k) == 2
     assert float(np.asarray(clustering.weights).sum()) == 3
 
@@ -177,16 +178,16 @@ def test_small_boundaries_are_kept_when_nothing_else_is_left():
 def test_subsampling_when_more_blocks_than_the_cap():
     mask = np.zeros((64, 64), bool)
     mask[::2, :] = True  # 2048 frontier cells in 256 blocks of 8
-    clustering = _cluster(jnp.asarray(mask), jax.random.key(2), SMALL)
+    clustering = _cluster(jnp.asarray(mask), jax.random.key(2), SMALL, RES)
     valid = np.asarray(clustering.point_valid)
     assert valid.sum() == 128
     blocks = np.asarray(clustering.blocks)[valid]
     assert len(set(blocks.tolist())) == 128
     np.testing.assert_array_equal(np.asarray(clustering.weights)[valid], 8)
     assert float(clustering.scale) == pytest.approx(2.0)
-    again = _cluster(jnp.asarray(mask), jax.random.key(2), SMALL)
+    again = _cluster(jnp.asarray(mask), jax.random.key(2), SMALL, RES)
     np.testing.assert_array_equal(np.asarray(again.blocks), np.asarray(clustering.blocks))
-    other = _cluster(jnp.asarray(mask), jax.random.key(3), SMALL)
+    other = _cluster(jnp.asarray(mask), jax.random.key(3), SMALL, RES)
     assert set(np.asarray(other.blocks).tolist()) != set(blocks.tolist())
 
 

@@ -183,7 +183,7 @@ def test_candidates_are_reachable_frontier_cells_with_true_d_and_g(seed):
         assert size >= 1
     # no subsampling here: the sizes add up to the reachable frontier cells of non-noise boundaries
     assert np.asarray(c.size).sum() <= reach.sum()
-    assert np.asarray(c.size).sum() >= reach.sum() - 2 * CFG.k_max * CFG.min_cluster_cells
+    assert np.asarray(c.size).sum() >= reach.sum() - 2 * CFG.k_max * 3  # noise: boundaries under 0.3 m = 3 cells
 
 
 def test_unreachable_boundary_is_not_a_candidate():

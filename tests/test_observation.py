@@ -13,14 +13,14 @@ from jaxplore.config import ObservationConfig
 from jaxplore.grid import FREE, OCCUPIED, UNKNOWN
 
 CFG = ObservationConfig()
+RES = 0.1  # belief cells of 0.1 m: the default 1 m regions are the paper's 10 x 10 cells
 
 
 # --- the numpy transcription of section III-B1 -----------------------------------------------------
 
 
-def vote_loops(belief, cfg):
-    """Loop over regions; pad with unknown; weighted counts in float64, ties occupied > open > unknown."""
-    r = cfg.region_cells
+def vote_loops(belief, cfg, r=10):
+    """Loop over ``r x r`` regions; pad with unknown; weighted counts in float64, ties occupied > open > unknown."""
     h, w = belief.shape
     hr, wr = math.ceil(h / r), math.ceil(w / r)
     out = np.zeros((hr, wr), np.int8)
@@ -44,11 +44,11 @@ def resize_loops(img, size):
     return out
 
 
-def observe_loops(belief, robot, cands, valid, cfg):
-    size, r = cfg.size, cfg.region_cells
+def observe_loops(belief, robot, cands, valid, cfg, r=10):
+    size = cfg.size
     h, w = belief.shape
     hp, wp = math.ceil(h / r) * r, math.ceil(w / r) * r
-    codes = resize_loops(vote_loops(belief, cfg), size)
+    codes = resize_loops(vote_loops(belief, cfg, r), size)
     obs = np.zeros((3, size, size), np.float32)
     value = {FREE: cfg.value_free, UNKNOWN: cfg.value_unknown, OCCUPIED: cfg.value_occupied}
     for p in range(size):
@@ -77,17 +77,17 @@ def random_belief(rng, shape, region=10):
 
 @pytest.fixture(scope="module")
 def vote():
-    return jax.jit(O.region_vote, static_argnames="cfg")
+    return jax.jit(O.region_vote, static_argnames=("cfg", "resolution"))
 
 
 @pytest.fixture(scope="module")
 def downscale():
-    return jax.jit(O.downscale_belief, static_argnames="cfg")
+    return jax.jit(O.downscale_belief, static_argnames=("cfg", "resolution"))
 
 
 @pytest.fixture(scope="module")
 def observe():
-    return jax.jit(O.observe, static_argnames="cfg")
+    return jax.jit(O.observe, static_argnames=("cfg", "resolution"))
 
 
 # --- region vote -----------------------------------------------------------------------------------
@@ -124,7 +124,7 @@ def test_vote_hand_cases(vote, n_occ, n_free, want):
     block = region_of((n_occ, n_free))
     rng = np.random.default_rng(n_occ * 100 + n_free)
     block = rng.permutation(block.ravel()).reshape(10, 10)  # where the cells sit does not matter
-    assert int(vote(jnp.asarray(block), cfg=CFG)[0, 0]) == want
+    assert int(vote(jnp.asarray(block), cfg=CFG, resolution=RES)[0, 0]) == want
     assert int(vote_loops(block, CFG)[0, 0]) == want
 
 
@@ -132,7 +132,7 @@ def test_vote_pads_edges_with_unknown(vote):
     # A 13 x 13 grid of open cells: the corner region (10, 10) holds 3 x 3 = 9 real open cells and
     # 91 padded unknown ones: 0.72 < 1.82 -> unknown. The edge regions hold 30 open: 2.4 > 1.4 -> open.
     belief = np.full((13, 13), FREE, np.int8)
-    got = np.asarray(vote(jnp.asarray(belief), cfg=CFG))
+    got = np.asarray(vote(jnp.asarray(belief), cfg=CFG, resolution=RES))
     np.testing.assert_array_equal(got, [[FREE, FREE], [FREE, UNKNOWN]])
 
 
@@ -141,7 +141,7 @@ def test_vote_matches_loops(vote, shape):
     rng = np.random.default_rng(shape[0] * 1000 + shape[1])
     belief = random_belief(rng, shape)
     want = vote_loops(belief, CFG)
-    got = np.asarray(vote(jnp.asarray(belief), cfg=CFG))
+    got = np.asarray(vote(jnp.asarray(belief), cfg=CFG, resolution=RES))
     assert got.dtype == np.int8
     np.testing.assert_array_equal(got, want)
     if want.size >= 20:
@@ -151,12 +151,17 @@ def test_vote_matches_loops(vote, shape):
 def test_vote_other_configs(vote):
     rng = np.random.default_rng(1)
     belief = random_belief(rng, (45, 50), region=4)
-    for cfg in (
-        ObservationConfig(region_cells=4, size=16),
-        ObservationConfig(w_open=1 / 3, w_occupied=0.5, w_unknown=1 / 7),  # no small exact fraction: float path
-        ObservationConfig(w_open=1.0, w_occupied=1.0, w_unknown=1.0),  # plain majority
+    for cfg, r in (
+        (ObservationConfig(region_m=0.4, size=16), 4),  # 4 cells of 0.1 m
+        (ObservationConfig(w_open=1 / 3, w_occupied=0.5, w_unknown=1 / 7), 10),  # no small exact fraction: float path
+        (ObservationConfig(w_open=1.0, w_occupied=1.0, w_unknown=1.0), 10),  # plain majority
     ):
-        np.testing.assert_array_equal(np.asarray(vote(jnp.asarray(belief), cfg=cfg)), vote_loops(belief, cfg))
+        np.testing.assert_array_equal(np.asarray(vote(jnp.asarray(belief), cfg=cfg, resolution=RES)), vote_loops(belief, cfg, r))
+    # The same 0.4 m regions on cells of 0.2 m are 2 x 2 cells.
+    np.testing.assert_array_equal(
+        np.asarray(vote(jnp.asarray(belief), cfg=ObservationConfig(region_m=0.4), resolution=0.2)),
+        vote_loops(belief, CFG, 2),
+    )
 
 
 # --- down-scaling and the observation ---------------------------------------------------------------
@@ -176,7 +181,7 @@ def test_nearest_indices_hand_cases():
 def test_downscale_matches_loops(downscale, cells):
     rng = np.random.default_rng(cells)
     belief = random_belief(rng, (cells, cells))
-    got = np.asarray(downscale(jnp.asarray(belief), cfg=CFG))
+    got = np.asarray(downscale(jnp.asarray(belief), cfg=CFG, resolution=RES))
     assert got.shape == (64, 64)
     np.testing.assert_array_equal(got, resize_loops(vote_loops(belief, CFG), 64))
 
@@ -189,7 +194,7 @@ def test_observe_matches_loops(observe, shape):
     cands = np.stack([rng.integers(-3, shape[0] + 3, k), rng.integers(-3, shape[1] + 3, k)], 1).astype(np.int32)
     valid = rng.uniform(size=k) < 0.7
     robot = np.array([rng.integers(0, shape[0]), rng.integers(0, shape[1])], np.int32)
-    got = np.asarray(observe(jnp.asarray(belief), robot, cands, valid, cfg=CFG))
+    got = np.asarray(observe(jnp.asarray(belief), robot, cands, valid, cfg=CFG, resolution=RES))
     assert got.shape == (3, 64, 64) and got.dtype == np.float32
     np.testing.assert_array_equal(got, observe_loops(belief, robot, cands, valid, CFG))
 
@@ -201,7 +206,7 @@ def test_observe_hand_built(observe):
     belief[390:400, 0:10] = UNKNOWN  # region (39, 0): highest y, lowest x
     cands = np.array([[0, 0], [399, 399], [200, 100], [201, 101], [5, 5]], np.int32)
     valid = np.array([True, True, True, True, False])
-    obs = np.asarray(observe(jnp.asarray(belief), np.array([100, 300], np.int32), cands, valid, cfg=CFG))
+    obs = np.asarray(observe(jnp.asarray(belief), np.array([100, 300], np.int32), cands, valid, cfg=CFG, resolution=RES))
     # Pixel p shows region floor((p + .5) * 40 / 64): region 0 -> p = 0, 1 (1.5625 at p = 2 -> 1);
     # region 39 -> p = 62, 63 (61.5 * .625 = 38.4 -> 38 at p = 61).
     want = np.zeros((64, 64), np.float32)
@@ -222,13 +227,14 @@ def test_candidate_in_a_skipped_region_is_still_drawn(observe):
     assert 2 not in O.nearest_indices(80, 64)
     belief = np.full((800, 800), FREE, np.int8)
     cand = np.array([[25, 25]], np.int32)
-    obs = np.asarray(observe(jnp.asarray(belief), np.array([400, 400], np.int32), cand, np.array([True]), cfg=CFG))
+    obs = np.asarray(observe(jnp.asarray(belief), np.array([400, 400], np.int32), cand, np.array([True]), cfg=CFG, resolution=RES))
     assert obs[1, 2, 2] == 1.0 and obs[1].sum() == 1.0
 
 
 def test_robot_outside_is_clipped(observe):
     belief = np.full((200, 200), FREE, np.int8)
-    obs = np.asarray(observe(jnp.asarray(belief), np.array([-5, 999], np.int32), np.zeros((1, 2), np.int32), np.array([False]), cfg=CFG))
+    obs = np.asarray(observe(jnp.asarray(belief), np.array([-5, 999], np.int32), np.zeros((1, 2), np.int32), np.array([False]),
+                             cfg=CFG, resolution=RES))
     assert list(zip(*np.nonzero(obs[2]))) == [(0, 63)] and obs[1].sum() == 0.0
 
 
@@ -236,7 +242,7 @@ def test_custom_encoding():
     cfg = ObservationConfig(value_free=-1.0, value_unknown=0.0, value_occupied=1.0, size=8)
     belief = np.full((80, 80), UNKNOWN, np.int8)
     belief[:40] = FREE
-    obs = np.asarray(O.observe(jnp.asarray(belief), np.array([0, 0]), np.zeros((0, 2), np.int32), np.zeros(0, bool), cfg))
+    obs = np.asarray(O.observe(jnp.asarray(belief), np.array([0, 0]), np.zeros((0, 2), np.int32), np.zeros(0, bool), cfg, RES))
     np.testing.assert_array_equal(obs[0, :4], -1.0)
     np.testing.assert_array_equal(obs[0, 4:], 0.0)
 
@@ -246,30 +252,30 @@ def test_custom_encoding():
 
 def test_jit_vmap_and_one_trace_per_shape():
     rng = np.random.default_rng(4)
-    batched = jax.jit(jax.vmap(O.observe, in_axes=(0, 0, 0, 0, None)), static_argnums=4)
+    batched = jax.jit(jax.vmap(O.observe, in_axes=(0, 0, 0, 0, None, None)), static_argnums=(4, 5))
     for shape in [(120, 120), (95, 95)]:
         chex.clear_trace_counter()  # chex keys its counter by the function's source: reset per shape
-        traced = jax.jit(chex.assert_max_traces(O.observe, n=1), static_argnames="cfg")
+        traced = jax.jit(chex.assert_max_traces(O.observe, n=1), static_argnames=("cfg", "resolution"))
         b, k = 3, 8
         beliefs = np.stack([random_belief(rng, shape) for _ in range(b)])
         robots = rng.integers(0, shape[0], (b, 2)).astype(np.int32)
         cands = rng.integers(0, shape[0], (b, k, 2)).astype(np.int32)
         valid = rng.uniform(size=(b, k)) < 0.5
-        out = np.asarray(batched(beliefs, robots, cands, valid, CFG))
+        out = np.asarray(batched(beliefs, robots, cands, valid, CFG, RES))
         for i in range(b):
-            one = np.asarray(traced(beliefs[i], robots[i], cands[i], valid[i], cfg=CFG))  # same shape: no retrace
+            one = np.asarray(traced(beliefs[i], robots[i], cands[i], valid[i], cfg=CFG, resolution=RES))  # same shape: no retrace
             np.testing.assert_array_equal(out[i], one)
             np.testing.assert_array_equal(one, observe_loops(beliefs[i], robots[i], cands[i], valid[i], CFG))
 
 
 def test_bad_input():
     with pytest.raises(ValueError, match="2-D"):
-        O.downscale_belief(jnp.zeros(10, jnp.int8))
+        O.downscale_belief(jnp.zeros(10, jnp.int8), CFG, RES)
     with pytest.raises(ValueError, match="candidate_rc"):
-        O.observe(jnp.zeros((20, 20), jnp.int8), jnp.zeros(2, jnp.int32), jnp.zeros((3, 3), jnp.int32), jnp.zeros(3, bool))
+        O.observe(jnp.zeros((20, 20), jnp.int8), jnp.zeros(2, jnp.int32), jnp.zeros((3, 3), jnp.int32), jnp.zeros(3, bool), CFG, RES)
     with pytest.raises(ValueError, match="candidate_valid"):
-        O.observe(jnp.zeros((20, 20), jnp.int8), jnp.zeros(2, jnp.int32), jnp.zeros((3, 2), jnp.int32), jnp.zeros(4, bool))
+        O.observe(jnp.zeros((20, 20), jnp.int8), jnp.zeros(2, jnp.int32), jnp.zeros((3, 2), jnp.int32), jnp.zeros(4, bool), CFG, RES)
     with pytest.raises(ValueError, match=">= 0"):
-        O.region_vote(jnp.zeros((20, 20), jnp.int8), ObservationConfig(w_open=-0.1))
+        O.region_vote(jnp.zeros((20, 20), jnp.int8), ObservationConfig(w_open=-0.1), RES)
     with pytest.raises(ValueError, match="all 0"):
-        O.region_vote(jnp.zeros((20, 20), jnp.int8), ObservationConfig(w_open=0.0, w_occupied=0.0, w_unknown=0.0))
+        O.region_vote(jnp.zeros((20, 20), jnp.int8), ObservationConfig(w_open=0.0, w_occupied=0.0, w_unknown=0.0), RES)

@@ -23,8 +23,11 @@ Choices (all ``ExplorerConfig`` fields):
   ``blacklist_radius_m`` of one are not chosen. If that leaves none while frontiers remain, the
   blacklist is cleared (the map has changed since) with a warning.
 - If the chosen goal repeats (within ``repeat_radius_m`` of the previous goal) while the map
-  gained fewer than ``min_progress_cells`` known cells since that goal was sent, the explorer falls
+  gained less than ``min_progress_m2`` of known area since that goal was sent, the explorer falls
   back to the nearest candidate not near that goal.
+- The policy's observation has 1 m regions (``ObservationConfig.region_m``) at any planning
+  resolution that divides 1 m, as the policy was trained with; other resolutions are refused for
+  ``learned``.
 - ``done`` is True only when no frontier cell is reachable from the robot.
 """
 
@@ -60,7 +63,8 @@ class ExplorerConfig:
         k_max: candidate slots.
         blacklist_radius_m: candidates this close to a failed goal are skipped.
         repeat_radius_m: a goal this close to the previous one counts as a repeat.
-        min_progress_cells: known cells the map must gain between repeats (planning-grid cells).
+        min_progress_m2: known area, square metres, the map must gain between repeats (0.8 m^2 =
+            20 planning cells of 0.2 m; counted on the planning grid).
         seed: PRNG seed of the random parts (k-means seeding, random baselines).
     """
 
@@ -73,7 +77,7 @@ class ExplorerConfig:
     k_max: int = 32
     blacklist_radius_m: float = 0.5
     repeat_radius_m: float = 0.3
-    min_progress_cells: int = 20
+    min_progress_m2: float = 0.8
     seed: int = 0
 
     def __post_init__(self):
@@ -81,6 +85,11 @@ class ExplorerConfig:
             raise ValueError(f"ExplorerConfig.planning_resolution_m must be > 0, got {self.planning_resolution_m}")
         if self.bucket_cells < 16:
             raise ValueError(f"ExplorerConfig.bucket_cells must be >= 16, got {self.bucket_cells}")
+        if not (math.isfinite(self.min_progress_m2) and self.min_progress_m2 >= 0):
+            raise ValueError(f"ExplorerConfig.min_progress_m2 must be a finite area >= 0 m^2, got {self.min_progress_m2}")
+        if self.technique == "learned":
+            # The policy's 1 m observation regions need a whole number of planning cells.
+            ObservationConfig().cells_per_region(self.planning_resolution_m)
 
     def env_config(self, side_cells: int) -> EnvConfig:
         """The simulator config whose core functions the explorer runs on a ``side_cells`` grid."""
@@ -90,8 +99,6 @@ class ExplorerConfig:
             robot_radius_m=self.robot_radius_m,
             sensor=SensorConfig(range_max_m=self.sensor_range_m),
             frontier=FrontierConfig(k_max=self.k_max),
-            # 1 m observation regions at any planning resolution, as the policy was trained with.
-            observation=ObservationConfig(region_cells=max(1, int(round(1.0 / self.planning_resolution_m)))),
         )
 
 
@@ -280,7 +287,9 @@ class Explorer:
         if self._last_goal is None:
             return False
         close = math.dist(self._last_goal, goal_xy) <= self.config.repeat_radius_m
-        return close and known - self._known_at_last_goal < self.config.min_progress_cells
+        gained_m2 = (known - self._known_at_last_goal) * self.config.planning_resolution_m**2
+        # The slack keeps an area of exactly min_progress_m2 (20 cells of 0.2 m) counting as progress.
+        return close and gained_m2 < self.config.min_progress_m2 * (1.0 - 1e-9)
 
     @staticmethod
     def _near(xy: np.ndarray, points, radius: float) -> np.ndarray:
