@@ -33,7 +33,7 @@ class TrainState:
 def init(env, cfg: TrainConfig, key: jax.Array) -> tuple[TrainState, Runner]:
     """Fresh parameters, optimiser state and ``cfg.n_envs`` environments from ``key``."""
     k_params, k_runner = jax.random.split(key)
-    runner = init_runner(env, cfg.network, k_runner, cfg.n_envs)
+    runner = init_runner(env, cfg.network, k_runner, cfg.n_envs, cfg.group_size)
     # Initialise on a real observation: on a constant dummy input XLA would constant-fold the
     # whole forward pass at compile time, which is very slow.
     obs = jax.vmap(env.observe)(jax.tree.map(lambda x: x[:1], runner.env_state))[None]

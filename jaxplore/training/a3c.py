@@ -1,7 +1,8 @@
 """Asynchronous advantage actor-critic (A3C), as in the paper (section III-D) and Mnih et al. 2016.
 
 ``n_threads`` actor-learner threads share one set of parameters (the "central network") and one
-optimiser state. Each thread has its own batch of ``n_envs`` auto-resetting environments and its
+optimiser state. Each thread has its own batch of ``n_envs`` auto-resetting environments (with
+``group_size`` G: ``n_envs / G`` groups sharing worlds, so G must divide each thread's batch) and its
 own key. Before every rollout it takes a local copy of the shared parameters (a reference: JAX
 arrays are immutable, so the copy cannot change under it), collects ``n_steps`` decisions, computes
 the gradient of the same losses as A2C, and applies it to the *current* shared parameters under a

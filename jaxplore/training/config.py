@@ -31,6 +31,10 @@ EVAL_SEED_START = 1_000_000
 """The first seed evaluation may use; every seed below it may have been trained on."""
 
 
+ADVANTAGES = ("critic", "gae", "group")
+"""The policy-gradient advantages ``TrainConfig.advantage`` may name (see ``losses``)."""
+
+
 def world_key(seed) -> jax.Array:
     """The reset key of world ``seed`` (an int, or a traced int32 inside jit)."""
     return jax.random.PRNGKey(seed)
@@ -55,6 +59,26 @@ class TrainConfig:
             an episode) or ``"dense"`` (each decision's own term of objective (2), normalised by
             D_h and the world's explorable cells; the same objective with immediate credit, see
             ``rollout.dense_reward``). Logs always show eq. 6.
+        advantage: what multiplies the policy's log-probability (``losses``): ``"critic"``
+            (default: the n-step return minus the learned V, eq. 5), ``"gae"`` (the generalised
+            advantage estimate with ``gae_lambda``; value target advantage + V) or ``"group"``
+            (RLOO: the return minus the mean return of the other members of its group at the
+            same step, who play the same world from the same start, so the world's variance
+            cancels; needs ``group_size >= 2``, ``reset_at="rollout"`` and whole episodes in each
+            rollout, ``n_steps`` None or >= ``i_max``). The critic is trained in every mode (with
+            ``"group"`` only for logging and as the baseline of a member left running alone).
+        group_size: environments per group, ``G``: environments ``[g G, (g + 1) G)`` reset on
+            the same world key whenever their group resets (at a rollout's end, all together:
+            with ``reset_at="rollout"`` a group restarts when any member has finished, so an
+            unfinished member's episode is cut there, bootstrapped, as at any rollout's end).
+            ``G`` must divide ``n_envs`` (in A3C each thread's batch; data-parallel: each device's
+            batch, checked by ``distributed.DataParallel``). ``G > 1`` with ``"critic"`` or
+            ``"gae"`` only makes worlds shared (fewer distinct worlds per update, no variance
+            gain); with ``reset_at="step"`` members share a world when they reset at the same
+            decision (always, for episodes of fixed length).
+        gae_lambda: GAE's lambda in [0, 1] (``advantage="gae"``; 1 = the n-step advantage).
+        group_normalise: divide the group advantage by the std of the group's returns at that
+            step (GRPO-style; a per-group rescale, not strictly unbiased).
         updates: gradient updates in total (A3C: summed over all threads).
         minutes: optional wall-time budget; the run stops (and checkpoints) when it is spent.
         gamma: discount (paper: 0.99).
@@ -82,6 +106,10 @@ class TrainConfig:
     n_steps: int | None = None
     reset_at: str = "rollout"
     reward: str = "episode"
+    advantage: str = "critic"
+    group_size: int = 1
+    gae_lambda: float = 0.95
+    group_normalise: bool = False
     updates: int = 1000
     minutes: float | None = None
     gamma: float = 0.99
@@ -111,6 +139,26 @@ class TrainConfig:
         check(self.reset_at in ("rollout", "step"), f"reset_at must be 'rollout' or 'step', got {self.reset_at!r}")
         check(self.reward in ("episode", "dense"), f"reward must be 'episode' or 'dense', got {self.reward!r}")
         check(self.n_envs >= 1, f"n_envs must be >= 1, got {self.n_envs}")
+        check(
+            self.advantage in ADVANTAGES,
+            f"advantage must be one of {', '.join(map(repr, ADVANTAGES))}, got {self.advantage!r}",
+        )
+        check(isinstance(self.group_size, int) and self.group_size >= 1, f"group_size must be an int >= 1, got {self.group_size!r}")
+        batch = "n_envs, each A3C thread's batch," if self.mode == "a3c" else "n_envs"
+        check(
+            self.n_envs % self.group_size == 0,
+            f"group_size ({self.group_size}) must divide {batch} ({self.n_envs}): the environments form "
+            f"n_envs / group_size groups",
+        )
+        check(0.0 <= self.gae_lambda <= 1.0, f"gae_lambda must be in [0, 1], got {self.gae_lambda}")
+        check(isinstance(self.group_normalise, bool), f"group_normalise must be true or false, got {self.group_normalise!r}")
+        if self.advantage == "group":
+            check(self.group_size >= 2, f"advantage='group' needs group_size >= 2 (a leave-one-out baseline), got {self.group_size}")
+            check(
+                self.reset_at == "rollout",
+                f"advantage='group' needs reset_at='rollout' (with 'step' the members of a group reset at "
+                f"different decisions and stop sharing their world), got {self.reset_at!r}",
+            )
         check(self.n_steps is None or self.n_steps >= 1, f"n_steps must be >= 1 or None, got {self.n_steps}")
         check(self.updates >= 0, f"updates must be >= 0, got {self.updates}")
         check(self.minutes is None or self.minutes > 0, f"minutes must be > 0 or None, got {self.minutes}")

@@ -32,7 +32,8 @@ device on its own environments:
   1.35x less work per device on 4 devices instead of 3.95x with ``PerEnvNet``).
 
 Both compute the same numbers as the plain step, up to float rounding (tested). 1 device or many
-need no change of code or config; ``n_envs`` must divide by the device count.
+need no change of code or config; ``n_envs`` must divide by the device count, and each device's
+batch by ``group_size`` (a group of environments that share a world lives on one device).
 
 Hosts. ``initialize`` calls ``jax.distributed.initialize`` (coordinator address, process count and
 process id from arguments or the ``JAXPLORE_COORDINATOR``, ``JAXPLORE_NUM_PROCESSES`` and
@@ -325,6 +326,13 @@ class DataParallel:
                 f"n_envs ({cfg.n_envs}) must be divisible by the {self.n_devices} devices of the run "
                 f"({self.process_count} process(es)): each device runs n_envs / devices environments; "
                 f"e.g. n_envs={lo} or {lo + self.n_devices}"
+            )
+        per_device = cfg.n_envs // self.n_devices
+        if per_device % cfg.group_size:
+            raise ValueError(
+                f"group_size ({cfg.group_size}) must divide each device's batch (n_envs / devices = "
+                f"{cfg.n_envs} / {self.n_devices} = {per_device}), so that a group's worlds and its "
+                f"baseline stay on one device"
             )
 
     # ----------------------------------------------------------- shardings and compiled functions

@@ -44,17 +44,51 @@ def all_finite(tree) -> jax.Array:
     return jnp.all(jnp.stack(leaves)) if leaves else jnp.bool_(True)
 
 
+def check_group_rollout(env, cfg: TrainConfig) -> None:
+    """ValueError unless ``advantage="group"`` sees whole episodes: the group baseline compares
+    the members' returns to the episode's end, so each rollout must hold every member's whole
+    episode (``n_steps`` None or >= ``i_max``; the environment ends an episode by ``i_max``)."""
+    i_max = getattr(env.cfg, "i_max", None)
+    n_steps = resolve_n_steps(env, cfg)
+    if cfg.advantage == "group" and i_max is not None and n_steps < int(i_max):
+        raise ValueError(
+            f"advantage='group' needs whole episodes in each rollout: n_steps ({n_steps}) must be None "
+            f"or >= the episode length i_max ({i_max})"
+        )
+
+
+def policy_advantage(cfg: TrainConfig, traj, values, last_value):
+    """``(returns, advantage)`` float32[T, B] for ``cfg.advantage``: the value target and what
+    multiplies log pi (``None``: the default ``returns - values``). ``values`` are the loss's V(s)."""
+    if cfg.advantage == "gae":
+        v = jax.lax.stop_gradient(values)
+        adv = losses.gae(traj.reward, v, traj.done, last_value, cfg.gamma, cfg.gae_lambda)
+        return adv + v, adv
+    returns = losses.n_step_returns(traj.reward, traj.done, last_value, cfg.gamma)
+    if cfg.advantage == "group":
+        # Whole episodes (check_group_rollout): the returns are Monte Carlo, the last step of each
+        # environment ends its episode. A member left running alone falls back on the critic.
+        adv = losses.group_advantages(returns, traj.valid, cfg.group_size, values, cfg.group_normalise)
+        return returns, adv
+    return returns, None
+
+
 def make_grad_step(env, net: policy.ActorCritic, cfg: TrainConfig):
-    """``grad_step(params, runner) -> (grads, runner, metrics)``: one rollout and its gradient."""
-    rollout = make_rollout(env, net, resolve_n_steps(env, cfg), cfg.reset_at, cfg.reward)
+    """``grad_step(params, runner) -> (grads, runner, metrics)``: one rollout and its gradient.
+
+    The policy term uses ``cfg.advantage`` (``policy_advantage``); the environments of a group
+    share their worlds (``cfg.group_size``, ``rollout.make_rollout``)."""
+    check_group_rollout(env, cfg)
+    rollout = make_rollout(env, net, resolve_n_steps(env, cfg), cfg.reset_at, cfg.reward, cfg.group_size)
 
     def loss_fn(params, traj, carry0, last_value):
         _, dist, values = net.apply({"params": params}, carry0, traj.obs, traj.reset)
         log_prob = dist.log_prob(traj.w)
-        returns = losses.n_step_returns(traj.reward, traj.done, last_value, cfg.gamma)
+        returns, advantage = policy_advantage(cfg, traj, values, last_value)
         total, parts = losses.actor_critic_loss(
-            log_prob, dist.entropy(), values, returns, cfg.value_coef, cfg.entropy_coef, mask=traj.valid
-        )
+            log_prob, dist.entropy(), values, returns, cfg.value_coef, cfg.entropy_coef, mask=traj.valid,
+            advantage=advantage,
+        )  # fmt: skip
         parts["mean_value"] = losses.masked_mean(values, traj.valid)
         # The loss re-runs the network over the rollout from its first LSTM state, with the same
         # resets; it must reproduce what the actor computed while acting (0 up to rounding).

@@ -56,10 +56,31 @@ def draw_world_keys(key: jax.Array, n: int) -> jax.Array:
     return jax.vmap(world_key)(seeds)
 
 
-def init_runner(env, net_cfg: policy.NetworkConfig, key: jax.Array, n_envs: int) -> Runner:
-    """``n_envs`` fresh episodes on learner-range worlds, zero LSTM state."""
+def draw_group_world_keys(key: jax.Array, n: int, group_size: int = 1) -> jax.Array:
+    """uint32[n, 2]: ``n / group_size`` learner-range world keys, each repeated for the
+    ``group_size`` consecutive environments of its group (same world, same start).
+
+    ``group_size = 1`` is exactly ``draw_world_keys(key, n)``."""
+    if group_size == 1:
+        return draw_world_keys(key, n)
+    if group_size < 1 or n % group_size:
+        raise ValueError(f"group_size ({group_size}) must be >= 1 and divide the number of environments ({n})")
+    return jnp.repeat(draw_world_keys(key, n // group_size), group_size, axis=0)
+
+
+def group_any(mask: jax.Array, group_size: int) -> jax.Array:
+    """bool[B]: True for every member of a group (``group_size`` consecutive entries of bool[B]
+    ``mask``) where the mask is True for some member."""
+    if group_size == 1:
+        return mask
+    return jnp.repeat(jnp.any(mask.reshape(-1, group_size), axis=1), group_size)
+
+
+def init_runner(env, net_cfg: policy.NetworkConfig, key: jax.Array, n_envs: int, group_size: int = 1) -> Runner:
+    """``n_envs`` fresh episodes on learner-range worlds, zero LSTM state; the members of each
+    group of ``group_size`` consecutive environments share a world (``draw_group_world_keys``)."""
     key, sub = jax.random.split(key)
-    env_state = jax.vmap(env.reset)(draw_world_keys(sub, n_envs))
+    env_state = jax.vmap(env.reset)(draw_group_world_keys(sub, n_envs, group_size))
     return Runner(
         env_state=env_state,
         carry=policy.initial_carry(net_cfg, n_envs),
@@ -87,7 +108,9 @@ def dense_reward(gain, distance, travelled_after, horizon_m, explorable_cells):
     return (gain * (horizon_m - before) / scale).astype(jnp.float32)
 
 
-def make_rollout(env, net: policy.ActorCritic, n_steps: int, reset_at: str = "rollout", reward: str = "episode"):
+def make_rollout(
+    env, net: policy.ActorCritic, n_steps: int, reset_at: str = "rollout", reward: str = "episode", group_size: int = 1
+):
     """``rollout(params, runner) -> (runner, traj, carry0, last_value)``, pure and jit-able.
 
     ``reward`` is what the learner is paid: ``"episode"`` (the paper) = eq. (6) on an episode's
@@ -104,6 +127,13 @@ def make_rollout(env, net: policy.ActorCritic, n_steps: int, reset_at: str = "ro
       one reset per rollout instead of one per step. With ``n_steps = i_max`` every episode then
       fits one rollout exactly: an update per episode, as in the paper.
     - ``"step"``: ``env.step_autoreset`` at every decision (no frozen steps, a reset's cost each).
+
+    ``group_size = G > 1``: environments ``[g G, (g + 1) G)`` form a group whose members restart
+    on one shared world key (same world, same start). With ``"rollout"`` a group restarts as a
+    whole at the rollout's end when any member has finished (members still running are cut there;
+    with ``n_steps >= i_max`` every member has finished, so each rollout is one whole episode per
+    environment, the members in step). With ``"step"`` the key of each decision is shared within
+    the group, so members share a world when they reset at the same decision.
 
     ``carry0`` is the LSTM state before the first step (the loss re-runs the network from it);
     ``last_value`` float32[B] is V of the state after the last step (the n-step bootstrap; unused
@@ -124,7 +154,8 @@ def make_rollout(env, net: policy.ActorCritic, n_steps: int, reset_at: str = "ro
             live = ~finished
             carry, w, index, log_prob, value, obs = policy.act(net, env, params, r.carry, r.env_state, r.reset, k_act)
             if per_step:
-                env_state, info = jax.vmap(env.step_autoreset)(r.env_state, index, draw_world_keys(k_reset, n))
+                keys = draw_group_world_keys(k_reset, n, group_size)
+                env_state, info = jax.vmap(env.step_autoreset)(r.env_state, index, keys)
                 next_reset, finished = info.done, finished
             else:
                 env_state, info = jax.vmap(env.step)(r.env_state, index)
@@ -170,9 +201,11 @@ def make_rollout(env, net: policy.ActorCritic, n_steps: int, reset_at: str = "ro
         _, _, last_value = policy.step(net, params, runner.carry, obs, runner.reset)
         if not per_step:
             key, k_reset = jax.random.split(runner.key)
-            fresh = jax.vmap(env.reset)(draw_world_keys(k_reset, finished.shape[0]))
-            env_state = jax.tree.map(lambda f, s: jnp.where(_bcast(finished, s), f, s), fresh, runner.env_state)
-            runner = runner.replace(env_state=env_state, reset=finished, key=key)
+            restart = group_any(finished, group_size)
+            fresh = jax.vmap(env.reset)(draw_group_world_keys(k_reset, finished.shape[0], group_size))
+            env_state = jax.tree.map(lambda f, s: jnp.where(_bcast(restart, s), f, s), fresh, runner.env_state)
+            ep_distance = runner.ep_distance if group_size == 1 else jnp.where(restart, 0.0, runner.ep_distance)
+            runner = runner.replace(env_state=env_state, reset=restart, ep_distance=ep_distance, key=key)
         return runner, traj, carry0, last_value
 
     return rollout
