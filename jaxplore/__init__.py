@@ -1,6 +1,6 @@
 """jaxplore: learning-based frontier exploration for search-and-rescue robots, in JAX.
 
-The package follows the pipeline (DESIGN.md section 2); lower modules never import higher ones:
+The package follows the pipeline (docs/design.md#pipeline); lower modules never import higher ones:
 ``grid -> worlds -> lidar -> mapping -> frontiers -> planning -> env -> observation -> policy ->
 training``, with ``metrics``, ``statistics``, ``baselines`` and ``evaluation`` beside them, and
 ``bridge`` for a real robot.

@@ -1,6 +1,6 @@
 """The lowest layer: cell codes, metric <-> grid coordinates, and grid morphology.
 
-Conventions (DESIGN.md section 3): a grid is indexed ``grid[row, col]`` with
+Conventions (docs/design.md#conventions): a grid is indexed ``grid[row, col]`` with
 ``row = floor(y / resolution)`` and ``col = floor(x / resolution)``; row 0 holds the lowest y, as in
 a ROS ``nav_msgs/OccupancyGrid`` whose origin is the corner of cell (0, 0). Belief grids are int8
 with the OccupancyGrid codes below; ground truth is ``bool`` with ``True`` = occupied.

@@ -13,7 +13,7 @@ such clips: it is off by more than a cell on about 0.1 % of beams on box-and-dis
 on salt-and-pepper clutter; tested against it and against a float64 grid walk). ``SensorConfig.step_fraction`` is therefore
 not used here (it is the step of sampled approximations and references).
 
-Conventions and choices (DESIGN.md section 3, REP 117):
+Conventions and choices (docs/design.md#conventions, REP 117):
 
 - Ranges are metres from the sensor origin, ``pose[:2] + R(yaw) @ (mount_x_m, mount_y_m)``. Beam
   ``i`` points at ``yaw + sensor.beam_angles()[i]`` counter-clockwise (``angle_offset_rad`` is in

@@ -1,6 +1,6 @@
 """The belief map: integrating laser scans into an int8 occupancy grid (-1 / 0 / 100).
 
-Rule (DESIGN.md section 3, REP 117), for each beam of a scan:
+Rule (docs/design.md#conventions, REP 117), for each beam of a scan:
 
 - a valid hit at range ``r``: the cells the beam passes through before ``r`` become FREE and the
   cell it ends in becomes OCCUPIED;

@@ -32,7 +32,7 @@ Choices the paper leaves open (all documented here, tested in ``tests/test_obser
 - **Encoding.** Channel 0: free ``value_free`` 0.0, unknown ``value_unknown`` 0.5, occupied
   ``value_occupied`` 1.0 (``ObservationConfig``). Channels 1 and 2: 1.0 at the pixels of the valid
   candidates / of the robot, 0 elsewhere (several candidates in one pixel still give 1.0).
-- **Orientation.** Image row 0 is grid row 0, the map's lowest y (DESIGN.md section 3); nothing is
+- **Orientation.** Image row 0 is grid row 0, the map's lowest y (docs/design.md#conventions); nothing is
   flipped. A plot of it needs ``origin="lower"``.
 - **Shape.** Rows and columns are scaled independently, so a non-square grid (a real map) is
   stretched to the square image; the simulator's grids are square.

@@ -7,7 +7,7 @@ where it stops, and the expected reading is differentiable with respect to the p
 pose and the sensor parameters (``SensorParams``: range bias and scale, angular offset, mounting
 offset, noise).
 
-The model (DESIGN.md conventions: metres, radians, ``grid[row, col]``, row 0 = lowest y):
+The model (docs/design.md#conventions: metres, radians, ``grid[row, col]``, row 0 = lowest y):
 
 - **Exact traversal.** A beam passes through a sequence of cells; for each it has an entry
   distance ``d_j`` and a chord ``c_j`` (the length of beam inside the cell, truncated at the

@@ -1,7 +1,7 @@
 """Pictures of worlds and beliefs with matplotlib (no display needed; safe under the Agg backend).
 
 Every plot draws the grid with ``origin="lower"`` and a metric extent ``[0, W * res] x [0, H *
-res]``, so a pose ``(x, y)`` in metres lands on its cell (DESIGN.md section 3). Figures are made with
+res]``, so a pose ``(x, y)`` in metres lands on its cell (docs/design.md#conventions). Figures are made with
 ``matplotlib.figure.Figure`` (not pyplot), so nothing here touches the interactive backend.
 
 Colours: ground truth occupied black, free white (unreachable pockets), the explorable free area

@@ -17,7 +17,7 @@ class World:
     """A ground-truth environment (batched worlds carry leading batch axes on every field).
 
     Poses are in the grid's map frame: metres from the corner of cell ``(0, 0)``, ``x`` along
-    columns, ``y`` along rows, yaw counter-clockwise from ``+x`` (DESIGN.md section 3).
+    columns, ``y`` along rows, yaw counter-clockwise from ``+x`` (docs/design.md#conventions).
     """
 
     occupied: jax.Array  # bool[H, W]: ground truth, True = occupied
