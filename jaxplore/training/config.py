@@ -8,11 +8,16 @@ block ``[999_000, 10**6)``. Evaluation (the comparison and scalability studies) 
 
 Dicts. ``config_to_dict`` / ``config_from_dict`` turn any (nested) frozen config dataclass into
 JSON-ready dicts and back, so checkpoints and YAML files describe themselves.
+``config_dict_mismatch`` names (as dotted paths) the fields a dict lacks or has in excess, and
+``complete_config_dict`` fills / drops them with a note for each: what strict policy loading and
+its explicit migration use (``jaxplore.training.checkpoint``).
 """
 
 from __future__ import annotations
 
+import copy
 import dataclasses
+import json
 import os
 import typing
 from dataclasses import dataclass, field
@@ -195,9 +200,9 @@ def config_from_dict(cls, data: dict | None, strict: bool = True):
     Unknown keys raise ``ValueError`` when ``strict`` (a typo in a YAML file), else are ignored
     (a checkpoint written by a newer version).
     """
-    data = dict(data or {})
-    if not isinstance(data, dict):
+    if data is not None and not isinstance(data, dict):
         raise ValueError(f"{cls.__name__}: expected a mapping, got {type(data).__name__}")
+    data = dict(data or {})
     hints = typing.get_type_hints(cls)
     names = {f.name for f in dataclasses.fields(cls)}
     unknown = sorted(set(data) - names)
@@ -223,3 +228,74 @@ def _dataclass_in(hint):
         if dataclasses.is_dataclass(arg):
             return arg
     return None
+
+
+def _field_defaults(cls) -> dict:
+    """``{field: default}`` of config dataclass ``cls`` as JSON-ready values (nested configs as
+    dicts); a field without a default is left out."""
+    out = {}
+    for f in dataclasses.fields(cls):
+        if f.default is not dataclasses.MISSING:
+            value = f.default
+        elif f.default_factory is not dataclasses.MISSING:
+            value = f.default_factory()
+        else:
+            continue
+        out[f.name] = config_to_dict(value) if dataclasses.is_dataclass(value) else value
+    return out
+
+
+def config_dict_mismatch(cls, data: dict, prefix: str) -> tuple[list[str], list[str]]:
+    """``(missing, unknown)``: dotted paths (``prefix.section.field``) of the fields of config
+    dataclass ``cls`` that ``data`` lacks, and of the keys of ``data`` that ``cls`` has no field for.
+
+    Nested configs are compared field by field when ``data`` holds them as a dict; a nested
+    config missing as a whole is one missing path (``env.frontier``). Both lists are sorted.
+    """
+    if not isinstance(data, dict):
+        raise ValueError(f"{prefix}: expected a mapping of {cls.__name__} fields, got {type(data).__name__}")
+    hints = typing.get_type_hints(cls)
+    names = [f.name for f in dataclasses.fields(cls)]
+    missing = [f"{prefix}.{n}" for n in names if n not in data]
+    unknown = [f"{prefix}.{k}" for k in data if k not in names]
+    for n in names:
+        sub = _dataclass_in(hints[n])
+        if sub is not None and isinstance(data.get(n), dict):
+            m, u = config_dict_mismatch(sub, data[n], f"{prefix}.{n}")
+            missing += m
+            unknown += u
+    return sorted(missing), sorted(unknown)
+
+
+def complete_config_dict(cls, data: dict, prefix: str, defaults: dict | None = None) -> tuple[dict, list[str]]:
+    """``data`` with every field of ``cls`` it lacks set to today's default and every key ``cls``
+    has no field for dropped; and one note per change (``"env.frontier.neighbourhood: missing,
+    filled with today's default 4"``), in the order of ``config_dict_mismatch``'s paths.
+
+    ``defaults`` (JSON-ready, nested) overrides the fields' own defaults (a parent's default
+    instance of a nested config). Pure: ``data`` is not modified. Raises ``ValueError`` for a
+    missing field that has no default.
+    """
+    if not isinstance(data, dict):
+        raise ValueError(f"{prefix}: expected a mapping of {cls.__name__} fields, got {type(data).__name__}")
+    hints = typing.get_type_hints(cls)
+    defaults = {**_field_defaults(cls), **(defaults or {})}
+    out, notes = {}, []
+    for f in dataclasses.fields(cls):
+        path = f"{prefix}.{f.name}"
+        if f.name not in data:
+            if f.name not in defaults:
+                raise ValueError(f"{path}: missing and has no default; give its value")
+            out[f.name] = copy.deepcopy(defaults[f.name])
+            notes.append(f"{path}: missing, filled with today's default {json.dumps(defaults[f.name])}")
+            continue
+        value, sub = data[f.name], _dataclass_in(hints[f.name])
+        if sub is not None and isinstance(value, dict):
+            sub_defaults = defaults.get(f.name) if isinstance(defaults.get(f.name), dict) else None
+            value, sub_notes = complete_config_dict(sub, value, path, sub_defaults)
+            notes += sub_notes
+        out[f.name] = copy.deepcopy(value)
+    for key in data:
+        if key not in out:
+            notes.append(f"{prefix}.{key}: unknown to this jaxplore, dropped (was {json.dumps(data[key], default=repr)})")
+    return out, sorted(notes, key=lambda n: n.split(":", 1)[0])
