@@ -18,7 +18,12 @@ POLICY_DIR = Path(__file__).resolve().parent / "policies"
 
 
 def default_policy_path() -> Path:
-    """The policy shipped with the package (trained by the README's training command)."""
+    """The policy shipped with the package (trained by the README's training command).
+
+    A strict policy file (``jaxplore.training.checkpoint``): its metadata hold the whole env and
+    training configs it was trained with; ``default.yaml`` beside it is generated from them
+    (``python -m train export-policy``), never edited by hand.
+    """
     return POLICY_DIR / "default.msgpack"
 
 
@@ -40,16 +45,18 @@ def chooser_from_apply(apply_fn, params, env) -> Chooser:
     return Chooser(init=init, choose=choose)
 
 
-def load_chooser(path, env=None) -> Chooser:
+def load_chooser(path, env=None, migrate: bool = False) -> Chooser:
     """A ``Chooser`` for the policy at ``path`` (a policy file, a checkpoint, or a run folder).
 
     ``env`` defaults to an ``ExplorationEnv`` of the policy's own training config; the observation
     depends only on the belief, the robot and the candidates, so the chooser also works in
     environments of other sizes (pass one, or let the evaluation's env call ``observe``).
+    The file is loaded strictly: one whose config lacks fields or has unknown ones raises
+    ``ValueError`` naming them, unless ``migrate=True`` (``training.checkpoint.load_policy``).
     """
     from jaxplore.env import ExplorationEnv
     from jaxplore.training.checkpoint import load_policy
 
-    apply_fn, params, env_cfg = load_policy(path)
+    apply_fn, params, env_cfg = load_policy(path, migrate=migrate)
     params = jax.tree.map(jnp.asarray, params)
     return chooser_from_apply(apply_fn, params, env if env is not None else ExplorationEnv(env_cfg))

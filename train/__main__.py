@@ -1,8 +1,10 @@
-"""``python -m train``: train the exploration policy with A2C or A3C (see ``--help``)."""
+"""``python -m train``: train the exploration policy with A2C or A3C (see ``--help``); and the
+policy-file commands ``export-policy``, ``migrate-policy`` and ``policy-sidecar``."""
 
 from __future__ import annotations
 
 import argparse
+import shlex
 import sys
 from pathlib import Path
 
@@ -34,6 +36,13 @@ examples:
   # the same with environment variables, or JAX's own cluster detection (SLURM, Open MPI, TPU)
   JAXPLORE_COORDINATOR=10.0.0.1:1234 JAXPLORE_NUM_PROCESSES=2 JAXPLORE_PROCESS_ID=0 python -m train ...
   srun --ntasks=2 python -m train --config train/configs/a2c40.yaml --distributed
+
+  # ship a run's policy: the policy file and its generated YAML sidecar (default.yaml)
+  python -m train export-policy runs/a2c40 --out jaxplore/policies/default.msgpack
+
+  # re-write an old policy file whose config lacks fields (loading refuses it) as a strict one;
+  # --set gives fields whose true value is known, the rest get today's defaults (recorded in it)
+  python -m train migrate-policy old.msgpack --out new.msgpack --set env.frontier.neighbourhood=8
 
 outputs (in --out): checkpoint.msgpack (+ checkpoint.prev.msgpack, the one before), policy.msgpack
 (parameters + configs, for evaluation and the robot bridge: jaxplore.training.load_policy),
@@ -125,7 +134,76 @@ def _apply_set(env_cfg: dict, train_cfg: dict, assignment: str) -> None:
     target[path[-1]] = yaml.safe_load(raw)
 
 
+def _policy_parsers() -> dict[str, argparse.ArgumentParser]:
+    out = {}
+    p = out["export-policy"] = argparse.ArgumentParser(
+        prog="python -m train export-policy",
+        description="Write a run's policy (parameters and the whole metadata: env and training configs, versions, "
+        "where it came from) to a policy file, and its YAML sidecar generated from that metadata. The source is "
+        "read strictly: an old file is refused (see migrate-policy).",
+    )
+    p.add_argument("source", type=Path, help="run folder, checkpoint.msgpack or policy file")
+    p.add_argument("--out", type=Path, required=True, help="policy file to write, e.g. jaxplore/policies/default.msgpack")
+    p.add_argument("--run", help="what to record as the run it came from (default: the run recorded in the source)")
+    p = out["migrate-policy"] = argparse.ArgumentParser(
+        prog="python -m train migrate-policy",
+        description="Re-write an old policy file whose configuration lacks fields or has unknown ones through the "
+        "explicit migration: old cell-count fields converted to metres (jaxplore.config.upgrade_env_dict), --set "
+        "fields filled, every other missing field given today's default, unknown ones dropped. The new file records "
+        "every change (its 'migrations'), and its YAML sidecar is written beside it. OLD and --out may be the same.",
+    )
+    p.add_argument("old", type=Path, help="the old policy file (or checkpoint / run folder)")
+    p.add_argument("--out", type=Path, required=True, help="the policy file to write")
+    p.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE",
+                   help="the true value of a field the old file lacks, e.g. env.frontier.neighbourhood=8 (repeatable; "
+                   "VALUE is read as YAML); a field the file records cannot be changed")  # fmt: skip
+    p.add_argument("--run", help="what to record as the run it came from (default: the run recorded in the file)")
+    p = out["policy-sidecar"] = argparse.ArgumentParser(
+        prog="python -m train policy-sidecar",
+        description="(Re)generate the YAML sidecar (NAME.yaml) of a policy file from the file's own metadata.",
+    )
+    p.add_argument("policy", type=Path, help="the policy file")
+    return out
+
+
+def _parse_sets(assignments: list[str]) -> dict:
+    import yaml
+
+    out = {}
+    for a in assignments:
+        key, eq, raw = a.partition("=")
+        if not eq or "." not in key:
+            raise ValueError(f"--set expects SECTION.FIELD=VALUE with SECTION env or train, got {a!r}")
+        out[key.strip()] = yaml.safe_load(raw)
+    return out
+
+
+def policy_main(command: str, argv: list[str]) -> int:
+    """``python -m train export-policy | migrate-policy | policy-sidecar ...``; 2 on bad input."""
+    from jaxplore.training import policy_files
+
+    args = _policy_parsers()[command].parse_args(argv)
+    line = shlex.join(["python", "-m", "train", command, *argv])
+    try:
+        if command == "policy-sidecar":
+            print(f"wrote {policy_files.write_policy_sidecar(args.policy)}")
+            return 0
+        if command == "export-policy":
+            paths = policy_files.export_policy(args.source, args.out, command=line, run=args.run)
+        else:
+            *paths, notes = policy_files.migrate_policy(args.old, args.out, _parse_sets(args.set), command=line, run=args.run)
+            print(f"migrated {args.old}: {len(notes)} change(s)" + "".join(f"\n  {n}" for n in notes))
+    except (ValueError, FileNotFoundError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    print("wrote:\n" + "\n".join(f"  {p}" for p in paths))
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv and argv[0] in ("export-policy", "migrate-policy", "policy-sidecar"):
+        return policy_main(argv[0], argv[1:])
     parser = build_parser()
     args = parser.parse_args(argv)
 
