@@ -1,3 +1,38 @@
+# GENERATED from the metadata of default.msgpack (jaxplore.training.write_policy_sidecar): do not edit.
+# A hand edit changes nothing the code loads and fails the test that regenerates this file;
+# change the policy file instead, then: python -m train policy-sidecar PATH/TO/default.msgpack
+# policy file written by: python -m train migrate-policy jaxplore/policies/default.msgpack --out jaxplore/policies/default.msgpack --set env.frontier.neighbourhood=8 --run 'train/configs/shipped.yaml at commit 282a263 (A2C, 376 updates in 55 min on 2 CPU cores)'
+# from run: train/configs/shipped.yaml at commit 282a263 (A2C, 376 updates in 55 min on 2 CPU cores) (update 376)
+# migrated from jaxplore/policies/default.msgpack (10 change(s), listed under migrations)
+format: jaxplore-checkpoint/2
+kind: policy
+update: 376
+versions:
+  jaxplore: 0.1.0
+  jax: 0.10.2
+  flax: 0.12.8
+provenance:
+  command: python -m train migrate-policy jaxplore/policies/default.msgpack --out jaxplore/policies/default.msgpack --set env.frontier.neighbourhood=8 --run 'train/configs/shipped.yaml at commit 282a263 (A2C, 376 updates in 55 min on 2 CPU cores)'
+  run: train/configs/shipped.yaml at commit 282a263 (A2C, 376 updates in 55 min on 2 CPU cores)
+  source: jaxplore/policies/default.msgpack
+  source_update: 376
+  source_versions: null
+migrations:
+- from: jaxplore/policies/default.msgpack
+  from_format: jaxplore-checkpoint/1
+  from_versions: null
+  command: python -m train migrate-policy jaxplore/policies/default.msgpack --out jaxplore/policies/default.msgpack --set env.frontier.neighbourhood=8 --run 'train/configs/shipped.yaml at commit 282a263 (A2C, 376 updates in 55 min on 2 CPU cores)'
+  notes:
+  - 'env (upgrade_env_dict): frontier.link_cells = 4 cells at resolution_m 0.2 m -> frontier.link_m = 0.8 m'
+  - 'env (upgrade_env_dict): frontier.min_cluster_cells = 3 cells at resolution_m 0.2 m -> frontier.min_cluster_length_m = 0.6 m'
+  - 'env (upgrade_env_dict): observation.region_cells = 5 cells at resolution_m 0.2 m -> observation.region_m = 1 m'
+  - 'env (upgrade_env_dict): frontier.max_frontier_points = 2048 blocks of 0.8 m -> frontier.max_frontier_length_m = 1638.4 m (still 2048 points)'
+  - 'env.frontier.neighbourhood: missing, set to 8 (given explicitly)'
+  - 'train.advantage: missing, filled with today''s default "critic"'
+  - 'train.gae_lambda: missing, filled with today''s default 0.95'
+  - 'train.group_normalise: missing, filled with today''s default false'
+  - 'train.group_size: missing, filled with today''s default 1'
+  - 'train.reward: missing, filled with today''s default "episode"'
 env_factory: jaxplore.env:ExplorationEnv
 env:
   size_m: 40.0
@@ -48,19 +83,19 @@ env:
   frontier:
     k_max: 32
     kmeans_iters: 10
-    max_frontier_points: 2048
+    max_frontier_length_m: 1638.4
     gain_radius_m: null
-    min_cluster_cells: 3
-    link_cells: 4
+    min_cluster_length_m: 0.6
+    link_m: 0.8
     kmeans_inits: 5
-    neighbourhood: 8  # trained before the 4-neighbourhood default (see train/configs/shipped.yaml)
+    neighbourhood: 8
   planning:
     cell_m: null
     inflation_m: null
     max_sweeps: 4096
   observation:
     size: 64
-    region_cells: 5
+    region_m: 1.0
     w_open: 0.08
     w_occupied: 0.9
     w_unknown: 0.02
@@ -72,6 +107,11 @@ train:
   n_envs: 8
   n_steps: null
   reset_at: rollout
+  reward: episode
+  advantage: critic
+  group_size: 1
+  gae_lambda: 0.95
+  group_normalise: false
   updates: 100000
   minutes: 55
   gamma: 0.99
