@@ -345,7 +345,7 @@ def test_config_dicts_round_trip():
         TrainConfig(mode="ppo")
 
 
-@pytest.mark.parametrize("name", ["paper", "tiny", "a2c40", "toy", "shipped", "dense40"])
+@pytest.mark.parametrize("name", ["paper", "tiny", "a2c40", "toy", "shipped", "dense40", "group40"])
 def test_shipped_configs_load(name):
     from pathlib import Path
 
@@ -354,6 +354,8 @@ def test_shipped_configs_load(name):
         assert cfg.mode == "a3c" and cfg.n_threads == 10 and cfg.lr == 1e-4 and cfg.gamma == 0.99
         env = config_from_dict(EnvConfig, env_config)
         assert env.size_m == 40.0 and env.i_max == 30
+    if name == "group40":
+        assert (cfg.advantage, cfg.group_size, cfg.n_envs, cfg.reset_at, cfg.n_steps) == ("group", 4, 16, "rollout", None)
     assert (factory == FACTORY) == (name == "toy")
 
 
