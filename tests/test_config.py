@@ -12,6 +12,8 @@ from jaxplore.config import EnvConfig, FrontierConfig, ObservationConfig, upgrad
 from jaxplore.training.config import config_from_dict, config_to_dict
 
 DEFAULT_YAML = Path(__file__).resolve().parents[1] / "jaxplore" / "policies" / "default.yaml"
+# Its env: section as it was written, with counts of cells (before the policy file was migrated).
+OLD_DEFAULT_ENV = Path(__file__).resolve().parent / "data" / "default_env_cells.yaml"
 
 
 # ------------------------------------------------------------------------------ validation
@@ -59,7 +61,7 @@ def test_old_field_names_are_gone():
 
 # ----------------------------------------------------------------------------- the upgrade
 def test_upgrade_the_shipped_policy_config():
-    env = yaml.safe_load(DEFAULT_YAML.read_text())["env"]
+    env = yaml.safe_load(OLD_DEFAULT_ENV.read_text())["env"]
     before = copy.deepcopy(env)
     assert env["resolution_m"] == 0.2  # the file as it was written: counts of 0.2 m cells
     new, notes = upgrade_env_dict(env)
@@ -92,6 +94,8 @@ def test_upgrade_the_shipped_policy_config():
     # An upgraded (or a current) dict needs nothing more.
     again, none = upgrade_env_dict(new)
     assert again == new and none == []
+    # The shipped policy file, migrated with this function, records exactly this env.
+    assert yaml.safe_load(DEFAULT_YAML.read_text())["env"] == new
 
 
 def test_upgrade_a_hand_written_dict():
