@@ -3,23 +3,29 @@
 Rule (docs/design.md#conventions, REP 117), for each beam of a scan:
 
 - a valid hit at range ``r``: the cells the beam passes through before ``r`` become FREE and the
-  cell it ends in becomes OCCUPIED;
+  cell it ends in becomes OCCUPIED (none when it ends within ``CORNER_EPS`` of a grid corner, see
+  below);
 - a no-return beam (``+inf`` or ``> range_max_m``): the cells it passes through within
   ``range_max_m`` become FREE, nothing becomes occupied;
 - an invalid beam (``NaN``, ``-inf``, ``< range_min_m``) changes nothing.
 
 "Passes through" is the exact grid traversal of ``jaxplore.lidar`` (every cell the half-line
-enters, found in closed form, not a sampled approximation), with two float32 guards: free marking
+enters, found in closed form, not a sampled approximation), with float32 guards: free marking
 stops ``REACH_EPS`` cells before the end of a beam, and a cell entered within ``CORNER_EPS`` cells of
 a grid corner is not marked by that beam (which cell the beam enters there is a matter of
-rounding). Both are far below a cell, and such cells are nearly always marked by a neighbouring
-beam anyway. The cell containing the sensor is free as soon as any beam is valid.
+rounding). Likewise a hit within ``CORNER_EPS`` of a grid corner marks no cell occupied: a vertical
+and a horizontal crossing lie there at the same distance and enter different cells, and picking
+one by rounding marked the free cell beside an obstacle often enough (every 45-degree beam from a
+cell centre passes through corners) to wall in a robot on a dungeon map (issue 13). All three are
+far below a cell, and such cells are nearly always marked by a neighbouring beam anyway. The cell
+containing the sensor is free as soon as any beam is valid.
 
 Precedence: OCCUPIED > FREE > UNKNOWN, within a scan and across scans (the update is
 ``max(old, mark)``): once a cell is seen occupied it stays occupied, which keeps planning
 conservative under noise. With a noise-free ideal sensor (``jaxplore.lidar.scan`` with no noise,
 ``range_scale = 1``, ``range_bias_m = 0``) a cell that is occupied in ground truth is never marked
-free: every cell marked free was examined by the same traversal before the beam's hit.
+free: every cell marked free was examined by the same traversal before the beam's hit; and a free
+cell is never marked occupied: the cell a hit marks is the one the traversal found occupied.
 
 API: ``integrate_scan`` (checked at the edge), ``integrate_scan_unchecked``, ``scan_and_integrate``
 (``jaxplore.lidar.scan`` then ``integrate_scan`` in one pass over the shared traversal: the fast path
@@ -58,7 +64,7 @@ from jaxplore.lidar import (
 REACH_EPS = 1e-3
 """Free marking stops this many cells before the end of a beam (the hit cell's boundary)."""
 CORNER_EPS = 1e-4
-"""A crossing this close (cells) to a grid corner does not mark its cell free."""
+"""A crossing this close (cells) to a grid corner does not mark its cell (free, or occupied for a hit)."""
 HIT_MATCH_EPS = 1e-3
 """A range this close (cells) to a grid-line crossing ends in the cell that crossing enters."""
 
@@ -105,10 +111,12 @@ def window_corner(geom: dict, shape, sensor: SensorConfig, resolution: float) ->
 
 
 def _hit_cells(geom: dict, rho: jax.Array):
-    """int32 ``(row, col)`` [..., num_beams]: the cell each beam ends in at ``rho`` cells.
+    """int32 ``(row, col)`` and bool ``at_corner`` [..., num_beams]: where each beam ends at ``rho`` cells.
 
     A range on a grid-line crossing (as ``scan`` returns: the boundary of the hit cell) ends in the
-    cell that crossing enters; any other range in the cell containing its end point.
+    cell that crossing enters; any other range in the cell containing its end point. ``at_corner``:
+    the crossing lies within ``CORNER_EPS`` of a grid corner, where a vertical and a horizontal
+    crossing are at the same distance and the cell is a matter of rounding (it marks nothing).
     """
     fu, fv = geom["frac"][..., 0:1], geom["frac"][..., 1:2]
     cx, cy = geom["cos"], geom["sin"]
@@ -123,9 +131,12 @@ def _hit_cells(geom: dict, rho: jax.Array):
     use_y = (err_y <= HIT_MATCH_EPS) & ~use_x
     end_row = jnp.floor(fv + rho * cy).astype(jnp.int32)
     end_col = jnp.floor(fu + rho * cx).astype(jnp.int32)
-    row = jnp.where(use_x, jnp.floor(fv + dx * cy).astype(jnp.int32), jnp.where(use_y, sy * ky.astype(jnp.int32), end_row))
-    col = jnp.where(use_x, sx * kx.astype(jnp.int32), jnp.where(use_y, jnp.floor(fu + dy * cx).astype(jnp.int32), end_col))
-    return row + geom["cell"][..., 0:1], col + geom["cell"][..., 1:2]
+    across_x, across_y = fv + dx * cy, fu + dy * cx  # where each crossing meets its grid line
+    row = jnp.where(use_x, jnp.floor(across_x).astype(jnp.int32), jnp.where(use_y, sy * ky.astype(jnp.int32), end_row))
+    col = jnp.where(use_x, sx * kx.astype(jnp.int32), jnp.where(use_y, jnp.floor(across_y).astype(jnp.int32), end_col))
+    across = jnp.where(use_x, across_x, across_y)
+    at_corner = (use_x | use_y) & (jnp.abs(across - jnp.round(across)) < CORNER_EPS)
+    return row + geom["cell"][..., 0:1], col + geom["cell"][..., 1:2], at_corner
 
 
 def window_marks(geom: dict, cross: dict, ranges: jax.Array, shape, sensor: SensorConfig, resolution: float):
@@ -168,8 +179,8 @@ def window_marks(geom: dict, cross: dict, ranges: jax.Array, shape, sensor: Sens
     free = cross["valid"] & (cross["dist"] < reach) & clear_of_corner
     free_idx = flat_index(cross["row"], cross["col"], free)
     origin_idx = flat_index(geom["cell"][:, 0], geom["cell"][:, 1], jnp.any(~invalid, axis=-1))
-    hit_row, hit_col = _hit_cells(geom, rho)
-    hit_idx = flat_index(hit_row, hit_col, hit)
+    hit_row, hit_col, at_corner = _hit_cells(geom, rho)
+    hit_idx = flat_index(hit_row, hit_col, hit & ~at_corner)
 
     # Materialised: fused into the scatter, the index arithmetic would run in its scalar loop (6x slower).
     free_idx, origin_idx, hit_idx = materialise((free_idx, origin_idx, hit_idx), jnp.min(r0))
