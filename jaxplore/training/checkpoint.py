@@ -341,10 +341,15 @@ def _apply_overrides(sections: dict, schemas: dict, overrides: dict) -> list[str
     return notes
 
 
-def _upgrade_env(env: dict) -> tuple[dict, list[str]]:
+def _upgrade_env(env: dict, path: Path) -> tuple[dict, list[str]]:
+    """The env dict through ``jaxplore.config.upgrade_env_dict`` (old cell counts to metres), and
+    its notes marked as the upgrade's."""
     from jaxplore.config import upgrade_env_dict
 
-    upgraded, notes = upgrade_env_dict(env)
+    try:
+        upgraded, notes = upgrade_env_dict(env)
+    except ValueError as e:
+        raise ValueError(f"{path}: cannot migrate its env config: {e}") from e
     return upgraded, [f"env (upgrade_env_dict): {n}" for n in notes]
 
 
@@ -380,7 +385,7 @@ def _configs(raw: dict, path: Path, migrate: bool, overrides: dict | None) -> tu
         raise ValueError("overrides are part of a migration: pass migrate=True")
     if migrate:
         if schemas["env"] is not None:
-            sections["env"], up = _upgrade_env(sections["env"])
+            sections["env"], up = _upgrade_env(sections["env"], path)
             notes += up
         notes += _apply_overrides(sections, schemas, dict(overrides or {}))
     missing, unknown = [], []

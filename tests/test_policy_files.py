@@ -1,0 +1,413 @@
+"""Self-describing, strict policy files: metadata, strict refusal, explicit migration, the
+generated sidecar, the export / migrate commands, and the shipped policy end to end."""
+
+from __future__ import annotations
+
+import importlib.metadata
+import json
+import os
+import re
+import subprocess
+import sys
+import warnings
+from pathlib import Path
+
+import jax
+import numpy as np
+import optax
+import pytest
+import yaml
+from flax import serialization
+
+import jaxplore.config
+from jaxplore import learned, policy
+from jaxplore.config import EnvConfig, FrontierConfig, SensorConfig
+from jaxplore.policy import NetworkConfig
+from jaxplore.training import checkpoint, policy_files
+from jaxplore.training.checkpoint import (
+    PolicyMigrationWarning,
+    load_checkpoint,
+    load_policy,
+    package_versions,
+    save_checkpoint,
+    save_policy,
+)
+from jaxplore.training.config import TrainConfig, config_to_dict
+
+REPO = Path(__file__).resolve().parents[1]
+NET = NetworkConfig(conv_features=(4, 4, 4, 4), skip_features=4, dense_features=16, lstm_features=16)
+TRAIN = TrainConfig(n_envs=4, lr=3e-4, updates=10, network=NET)
+ENV = EnvConfig(size_m=12.0, resolution_m=0.2, sensor=SensorConfig(decimation=4), frontier=FrontierConfig(neighbourhood=8))
+
+
+@pytest.fixture(scope="module")
+def params():
+    return policy.init_params(jax.random.PRNGKey(3), NET)
+
+
+@pytest.fixture
+def policy_file(tmp_path, params):
+    return save_policy(tmp_path / "p.msgpack", params, TRAIN, config_to_dict(ENV), update=7, provenance={"run": "runs/x"})
+
+
+def _edit(path: Path, out: Path, section: str, edit) -> Path:
+    """Copy policy file ``path`` to ``out`` with ``edit(dict)`` applied to its ``section`` JSON
+    (``env_config`` or ``train_config``): a file as an older or newer jaxplore would write it."""
+    raw = serialization.msgpack_restore(path.read_bytes())
+    data = json.loads(raw[section])
+    edit(data)
+    raw[section] = json.dumps(data)
+    out.write_bytes(serialization.msgpack_serialize(raw))
+    return out
+
+
+def _old_file(policy_file: Path) -> Path:
+    """Two fields missing (one env, one network) and two unknown (env, train)."""
+    def env(d):
+        del d["frontier"]["neighbourhood"]
+        d["sensor"]["beam_width_deg"] = 0.5
+
+    def train(d):
+        del d["network"]["lstm_features"]
+        d["baseline"] = "none"
+
+    tmp = _edit(policy_file, policy_file.with_name("half.msgpack"), "env_config", env)
+    return _edit(tmp, policy_file.with_name("old.msgpack"), "train_config", train)
+
+
+MISSING = {"env.frontier.neighbourhood", "train.network.lstm_features"}
+UNKNOWN = {"env.sensor.beam_width_deg", "train.baseline"}
+
+
+def _leaves_equal(a, b) -> bool:
+    la, lb = jax.tree.leaves(a), jax.tree.leaves(b)
+    return len(la) == len(lb) and all(x.dtype == y.dtype and np.array_equal(x, y) for x, y in zip(la, lb))
+
+
+def _paths(notes) -> set:
+    return {n.split(":", 1)[0] for n in notes}
+
+
+# ----------------------------------------------------------------------------- round trips
+
+
+def test_policy_round_trip_keeps_params_configs_and_metadata(policy_file, params):
+    apply_fn, loaded, env_cfg = lp = load_policy(policy_file)
+    assert _leaves_equal(loaded, params)
+    assert env_cfg == ENV and apply_fn.network == NET and lp.file.train_cfg == TRAIN
+    ck = lp.file
+    assert (ck.update, ck.kind, ck.format, ck.notes, ck.migrations) == (7, "policy", checkpoint.FORMAT, [], [])
+    assert ck.versions == {"jaxplore": importlib.metadata.version("jaxplore"), "jax": jax.__version__,
+                           "flax": importlib.metadata.version("flax")}  # fmt: skip
+    assert ck.provenance == {"run": "runs/x"}
+    # The metadata are plain JSON inside the msgpack: any msgpack reader sees the whole configs.
+    raw = serialization.msgpack_restore(policy_file.read_bytes())
+    assert json.loads(raw["env_config"]) == json.loads(json.dumps(config_to_dict(ENV)))
+    assert json.loads(raw["train_config"])["network"]["lstm_features"] == 16
+
+
+def test_checkpoint_round_trip_carries_the_same_metadata(tmp_path, params):
+    opt = optax.adam(1e-3)
+    opt_state = opt.init(params)
+    key = jax.random.PRNGKey(11)
+    save_checkpoint(tmp_path, params=params, opt_state=opt_state, update=5, key=key, train_cfg=TRAIN,
+                    env_config=config_to_dict(ENV))  # fmt: skip
+    ck = load_checkpoint(tmp_path)
+    assert ck.kind == "checkpoint" and ck.update == 5 and ck.train_cfg == TRAIN
+    assert checkpoint.env_config_object(ck.env_config) == ENV
+    assert ck.versions == package_versions() and ck.provenance == {"run": str(tmp_path)}
+    assert _leaves_equal(ck.params, params)
+    assert _leaves_equal(ck.restore_opt_state(opt_state), opt_state)
+    np.testing.assert_array_equal(ck.restore_key(key), key)
+    pol = load_policy(tmp_path)  # the run folder's policy.msgpack
+    assert pol.file.kind == "policy" and pol.env_cfg == ENV and _leaves_equal(pol.params, params)
+
+
+def test_a_partial_env_dict_is_stored_whole(tmp_path, params):
+    # The environment was built from the defaults of the fields a caller left out: they are written.
+    path = save_policy(tmp_path / "p.msgpack", params, TRAIN, {"size_m": 12.0, "frontier": {"k_max": 8}})
+    env = load_policy(path).env_cfg
+    assert env == EnvConfig(size_m=12.0, frontier=FrontierConfig(k_max=8))
+    with pytest.raises(ValueError, match="no field"):
+        save_policy(tmp_path / "q.msgpack", params, TRAIN, {"size_metres": 12.0})
+
+
+def test_complete_format_1_file_still_loads(policy_file, tmp_path):
+    raw = serialization.msgpack_restore(policy_file.read_bytes())
+    for key in ("kind", "versions", "provenance", "migrations"):
+        del raw[key]
+    raw["format"] = "jaxplore-checkpoint/1"
+    old = tmp_path / "v1.msgpack"
+    old.write_bytes(serialization.msgpack_serialize(raw))
+    ck = checkpoint.read_policy(old)
+    assert ck.format == "jaxplore-checkpoint/1" and ck.kind == "policy" and ck.versions == {}
+    assert checkpoint.env_config_object(ck.env_config) == ENV
+
+
+# ------------------------------------------------------------------------ strict and migrate
+
+
+def test_strict_loading_names_every_missing_and_unknown_field(policy_file):
+    old = _old_file(policy_file)
+    with pytest.raises(ValueError) as err:
+        load_policy(old)
+    msg = str(err.value)
+    for name in MISSING | UNKNOWN:
+        assert name in msg
+    assert "missing field(s) env.frontier.neighbourhood, train.network.lstm_features" in msg
+    assert "unknown field(s) env.sensor.beam_width_deg, train.baseline" in msg
+    assert "python -m train migrate-policy" in msg and "migrate=True" in msg
+    with pytest.raises(ValueError, match="env.frontier.neighbourhood"):
+        learned.load_chooser(old)
+
+
+def test_migrate_fills_drops_and_reports_exactly_those_fields(policy_file):
+    old = _old_file(policy_file)
+    with pytest.warns(PolicyMigrationWarning) as caught:
+        lp = load_policy(old, migrate=True)
+    assert _paths(lp.notes) == MISSING | UNKNOWN and len(lp.notes) == 4
+    message = str(caught[0].message)
+    assert all(name in message for name in MISSING | UNKNOWN)
+    # Missing fields took today's defaults (not what the file was written with: 8 and 16).
+    assert lp.env_cfg.frontier.neighbourhood == FrontierConfig().neighbourhood == 4
+    assert lp.apply_fn.network.lstm_features == NetworkConfig().lstm_features
+    assert lp.env_cfg.replace(frontier=ENV.frontier) == ENV  # nothing else changed
+    # A known true value is supplied explicitly; the rest is as before.
+    with pytest.warns(PolicyMigrationWarning):
+        fixed = load_policy(old, migrate=True, overrides={"env.frontier.neighbourhood": 8, "train.network.lstm_features": 16})
+    assert fixed.env_cfg == ENV and fixed.apply_fn.network == NET
+    assert [n for n in fixed.notes if "explicitly" in n] == [
+        "env.frontier.neighbourhood: missing, set to 8 (given explicitly)",
+        "train.network.lstm_features: missing, set to 16 (given explicitly)",
+    ]
+    # An override never contradicts a recorded value, and must name a real field.
+    with pytest.raises(ValueError, match="records env.size_m = 12.0"):
+        load_policy(old, migrate=True, overrides={"env.size_m": 20.0})
+    with pytest.raises(ValueError, match="has no field 'neighborhood'"):
+        load_policy(old, migrate=True, overrides={"env.frontier.neighborhood": 8})
+    with pytest.raises(ValueError, match="migrate=True"):
+        load_policy(old, overrides={"env.frontier.neighbourhood": 8})
+
+
+def test_a_complete_file_migrates_with_no_notes(policy_file):
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no PolicyMigrationWarning either
+        lp = load_policy(policy_file, migrate=True)
+    assert lp.notes == [] and lp.env_cfg == ENV
+
+
+def test_migrate_runs_upgrade_env_dict_first(policy_file, monkeypatch):
+    # A stand-in for the cell-count -> metres upgrade: it must see the file's own dict (before any
+    # default is filled in) and its notes come first; the missing field is filled after it.
+    seen = []
+
+    def upgrade(env):
+        seen.append(json.loads(json.dumps(env)))
+        out = json.loads(json.dumps(env))
+        out["frontier"]["k_max"] = out["frontier"].pop("old_slots")
+        return out, ["frontier.old_slots = 12 -> frontier.k_max = 12"]
+
+    monkeypatch.setattr(jaxplore.config, "upgrade_env_dict", upgrade)
+
+    def make_old(d):
+        d["frontier"]["old_slots"] = d["frontier"].pop("k_max")
+        del d["frontier"]["neighbourhood"]
+
+    old = _edit(policy_file, policy_file.with_name("cells.msgpack"), "env_config", make_old)
+    with pytest.raises(ValueError, match=r"missing field\(s\) env.frontier.k_max, env.frontier.neighbourhood"):
+        load_policy(old)
+    assert seen == []  # strict loading never upgrades
+    with pytest.warns(PolicyMigrationWarning):
+        lp = load_policy(old, migrate=True)
+    assert "neighbourhood" not in seen[0]["frontier"] and seen[0]["frontier"]["old_slots"] == ENV.frontier.k_max
+    assert lp.notes[0] == "env (upgrade_env_dict): frontier.old_slots = 12 -> frontier.k_max = 12"
+    assert _paths(lp.notes[1:]) == {"env.frontier.neighbourhood"}
+    assert lp.env_cfg.frontier.k_max == ENV.frontier.k_max
+
+
+def test_resume_from_an_incomplete_checkpoint_is_refused(tmp_path, params, capsys):
+    from train.__main__ import main
+
+    run = tmp_path / "run"
+    save_checkpoint(run, params=params, opt_state=optax.adam(1e-3).init(params), update=3, key=jax.random.PRNGKey(0),
+                    train_cfg=TRAIN, env_config=config_to_dict(ENV))  # fmt: skip
+    _edit(run / "checkpoint.msgpack", run / "checkpoint.msgpack", "train_config", lambda d: d.pop("gamma"))
+    with pytest.raises(ValueError, match="train.gamma"):
+        load_checkpoint(run)
+    assert main(["--out", str(run), "--resume", "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "missing field(s) train.gamma" in err and "cannot be resumed from a migrated checkpoint" in err
+
+
+# ------------------------------------------------------------------ commands and the sidecar
+
+
+def test_migrate_policy_command_records_its_notes(policy_file, capsys):
+    from train.__main__ import main
+
+    old = _old_file(policy_file)
+    new = old.with_name("new.msgpack")
+    with pytest.warns(PolicyMigrationWarning):
+        code = main(["migrate-policy", str(old), "--out", str(new), "--set", "env.frontier.neighbourhood=8"])
+    assert code == 0
+    ck = checkpoint.read_policy(new)  # strict: the new file is complete
+    assert ck.env_config == json.loads(json.dumps(config_to_dict(ENV)))
+    [record] = ck.migrations
+    assert record["from"] == str(old) and record["from_versions"] == package_versions()
+    assert record["command"] == f"python -m train migrate-policy {old} --out {new} --set env.frontier.neighbourhood=8"
+    assert _paths(record["notes"]) == MISSING | UNKNOWN
+    assert "env.frontier.neighbourhood: missing, set to 8 (given explicitly)" in record["notes"]
+    assert ck.provenance["run"] == "runs/x" and ck.provenance["source_update"] == 7 and ck.update == 7
+    assert _leaves_equal(ck.params, load_policy(policy_file).params)
+    out = capsys.readouterr().out
+    assert "4 change(s)" in out and str(new.with_suffix(".yaml")) in out
+    side = yaml.safe_load(new.with_suffix(".yaml").read_text())
+    assert side["migrations"][0]["notes"] == record["notes"] and side["env"]["frontier"]["neighbourhood"] == 8
+
+
+def test_export_policy_writes_a_strict_file_and_its_sidecar(tmp_path, params, capsys):
+    from train.__main__ import main
+
+    run = tmp_path / "run"
+    save_checkpoint(run, params=params, opt_state=optax.adam(1e-3).init(params), update=9, key=jax.random.PRNGKey(0),
+                    train_cfg=TRAIN, env_config=config_to_dict(ENV))  # fmt: skip
+    out = tmp_path / "ship" / "default.msgpack"
+    assert main(["export-policy", str(run), "--out", str(out)]) == 0
+    ck = checkpoint.read_policy(out)
+    assert ck.provenance["run"] == str(run) and ck.provenance["source"] == str(run / "policy.msgpack")
+    assert ck.provenance["command"] == f"python -m train export-policy {run} --out {out}" and ck.update == 9
+    assert _leaves_equal(ck.params, params) and checkpoint.env_config_object(ck.env_config) == ENV
+    text = out.with_suffix(".yaml").read_text()
+    assert text == policy_files.sidecar_text(out)
+    header = [line for line in text.splitlines() if line.startswith("#")]
+    assert "GENERATED" in header[0] and "do not edit" in header[0]
+    assert any(f"written by: python -m train export-policy {run}" in line for line in header)
+    assert any(f"from run: {run} (update 9)" in line for line in header)
+    data = yaml.safe_load(text)
+    assert data["env"] == json.loads(json.dumps(config_to_dict(ENV)))
+    assert data["train"] == json.loads(json.dumps(config_to_dict(TRAIN)))
+    assert data["versions"] == package_versions() and data["update"] == 9
+    # An old file is refused by export (strict) with the names of the fields.
+    old = _old_file(out)
+    assert main(["export-policy", str(old), "--out", str(tmp_path / "x.msgpack")]) == 2
+    assert "env.frontier.neighbourhood" in capsys.readouterr().err
+
+
+def test_version_falls_back_to_pyproject(monkeypatch):
+    def not_installed(name):
+        raise importlib.metadata.PackageNotFoundError(name)
+
+    monkeypatch.setattr(importlib.metadata, "version", not_installed)
+    expected = re.search(r'^version\s*=\s*"([^"]+)"', (REPO / "pyproject.toml").read_text(), re.M).group(1)
+    assert checkpoint.jaxplore_version() == expected
+
+
+# --------------------------------------------------------------------------- the shipped policy
+
+
+def test_shipped_sidecar_is_generated_from_the_shipped_file():
+    path = learned.default_policy_path()
+    committed = path.with_suffix(".yaml").read_text()
+    assert committed == policy_files.sidecar_text(path), (
+        "jaxplore/policies/default.yaml differs from what its policy file generates: do not edit it by hand; "
+        "run `python -m train policy-sidecar jaxplore/policies/default.msgpack`"
+    )
+
+
+def test_shipped_policy_loads_strictly_with_its_training_frontier_rule():
+    lp = load_policy(learned.default_policy_path())
+    assert lp.env_cfg.frontier.neighbourhood == 8  # what it was trained with (train/configs/shipped.yaml)
+    shipped = yaml.safe_load((REPO / "train" / "configs" / "shipped.yaml").read_text())
+    assert lp.env_cfg.size_m == shipped["env"]["size_m"] and lp.env_cfg.i_max == shipped["env"]["i_max"]
+    assert lp.file.train_cfg.lr == shipped["train"]["lr"] and lp.file.train_cfg.n_envs == shipped["train"]["n_envs"]
+    notes = [n for m in lp.file.migrations for n in m["notes"]]
+    assert "env.frontier.neighbourhood: missing, set to 8 (given explicitly)" in notes
+    # It was trained when lengths were counts of cells: 4-cell blocks, a 3-cell noise threshold and
+    # 5-cell observation regions at 0.2 m; the migration converted them to metres.
+    assert lp.env_cfg.resolution_m == 0.2
+    f, o = lp.env_cfg.frontier, lp.env_cfg.observation
+    assert (f.link_m, f.min_cluster_length_m, o.region_m) == pytest.approx((4 * 0.2, 3 * 0.2, 5 * 0.2))
+    upgraded = {n.split(" = ")[0] for n in notes if n.startswith("env (upgrade_env_dict): ")}
+    assert {"env (upgrade_env_dict): frontier.link_cells", "env (upgrade_env_dict): observation.region_cells"} <= upgraded
+
+
+def _house() -> np.ndarray:
+    """bool[60, 60] occupied: a 12 x 12 m building at 0.2 m (outer walls, a wall at x = 6 m with a
+    door, a wall at y = 6 m on each side with a door): four rooms."""
+    occ = np.zeros((60, 60), bool)
+    occ[:2, :] = occ[-2:, :] = occ[:, :2] = occ[:, -2:] = True
+    occ[:, 29:31] = True
+    occ[26:34, 29:31] = False
+    occ[29:31, :29] = occ[29:31, 31:] = True
+    occ[29:31, 10:16] = occ[29:31, 44:50] = False
+    return occ
+
+
+def _scan(occ: np.ndarray, known: np.ndarray, x: float, y: float, res: float, range_m: float = 5.6) -> None:
+    """Mark known (in place) every cell within ``range_m`` of (x, y) m whose centre the robot sees:
+    no occupied cell other than itself on the straight line (80 samples). A plain numpy sensor,
+    independent of ``jaxplore.lidar``."""
+    rows, cols = np.mgrid[0 : occ.shape[0], 0 : occ.shape[1]]
+    cx, cy = (cols + 0.5) * res, (rows + 0.5) * res
+    near = np.nonzero(np.hypot(cx - x, cy - y) <= range_m)
+    t = np.linspace(0.0, 1.0, 80)[None, :]
+    pr = np.floor((y + (cy[near][:, None] - y) * t) / res).astype(int)
+    pc = np.floor((x + (cx[near][:, None] - x) * t) / res).astype(int)
+    blocked = occ[pr, pc] & ~((pr == near[0][:, None]) & (pc == near[1][:, None]))
+    seen = ~blocked.any(axis=1)
+    known[near[0][seen], near[1][seen]] = True
+
+
+def _jaxplore(args: list[str], cache: Path) -> None:
+    """Run the ``jaxplore`` command line in a child process that shares a persistent JAX
+    compilation cache with the other calls of the test (so ``scale`` reuses ``compare``'s
+    compiled episode of ``learned``: about 20 s less on 2 cores; the results are the same)."""
+    env = {**os.environ, "JAX_PLATFORMS": "cpu", "JAX_COMPILATION_CACHE_DIR": str(cache)}
+    done = subprocess.run([sys.executable, "-m", "jaxplore", *args], cwd=REPO, env=env, capture_output=True,
+                          text=True, timeout=600)  # fmt: skip
+    assert done.returncode == 0, done.stderr[-3000:]
+
+
+def test_shipped_policy_explores_in_compare_scale_and_the_explorer(tmp_path):
+    """The shipped file, loaded strictly, drives ``learned`` through ``jaxplore compare``,
+    ``jaxplore scale`` and the robot-side ``Explorer`` at a small size: it explores, and it
+    beats ``random`` on the normalised objective."""
+    from jaxplore.bridge import Pose2D
+    from jaxplore.bridge.explorer import Explorer, ExplorerConfig
+
+    cache = tmp_path / "jax-cache"
+    small = ["--resolution", "0.2", "--max-decisions", "8", "--victims", "2", "--batch", "2"]
+    _jaxplore(["compare", "--techniques", "learned", "random", "--reference", "learned", "--worlds", "2",
+               "--size", "12", "--seed-start", "1120000", "--bootstrap", "100", "--out", str(tmp_path / "c"),
+               *small], cache)  # fmt: skip
+    episodes = json.loads((tmp_path / "c" / "results.json").read_text())["episodes"]
+    for ep in episodes["learned"]:
+        assert ep["final_coverage"] >= ep["coverage"][0] + 0.3, ep["coverage"]
+    assert np.mean([ep["final_coverage"] for ep in episodes["learned"]]) >= 0.7
+    objective = {t: np.mean([ep["normalised_objective"] for ep in eps]) for t, eps in episodes.items()}
+    assert objective["learned"] > objective["random"], objective
+
+    # scale on the same two worlds (its seeds are --seed-start + 10,000 x size): the same episodes.
+    _jaxplore(["scale", "--sizes", "12", "--worlds", "2", "--technique", "learned", "--seed-start", "1000000",
+               "--out", str(tmp_path / "s"), *small], cache)  # fmt: skip
+    [row] = json.loads((tmp_path / "s" / "scale.json").read_text())["rows"]
+    assert row["final_coverage"] == pytest.approx(np.mean([ep["final_coverage"] for ep in episodes["learned"]]), abs=1e-6)
+
+    # The Explorer in a four-room house with a numpy sensor: every goal is known free floor, and
+    # a few decisions see most of the house.
+    res, occ = 0.2, _house()
+    known = np.zeros_like(occ)
+    x, y = 1.5, 1.5
+    _scan(occ, known, x, y, res)
+    start = (known & ~occ).sum() / (~occ).sum()
+    explorer = Explorer(ExplorerConfig(technique="learned", bucket_cells=64))
+    for _ in range(5):
+        codes = np.where(known, np.where(occ, 100, 0), -1).astype(np.int8)
+        d = explorer.decide(codes, res, (0.0, 0.0, 0.0), Pose2D(x, y, 0.0))
+        assert not d.done and d.reason == "learned policy" and 0.0 < d.w < 1.0
+        r, c = int(d.goal.y // res), int(d.goal.x // res)
+        assert known[r, c] and not occ[r, c]
+        x, y = d.goal.x, d.goal.y
+        _scan(occ, known, x, y, res)
+    coverage = (known & ~occ).sum() / (~occ).sum()
+    assert start < 0.3 and coverage > start + 0.4, (start, coverage)
