@@ -36,11 +36,12 @@ def _env_config(size_m: float, resolution_m: float, beams_decimation: int):
     return EnvConfig(size_m=size_m, resolution_m=resolution_m, sensor=SensorConfig.hokuyo_urg04lx(decimation=beams_decimation))
 
 
-def _techniques(names, cfg, policy_path):
+def _techniques(names, cfg, policy_path, migrate_policy: bool = False):
     """Choosers by name; ``learned`` loads the policy (shipped one by default) if it is asked for.
 
     The policy observes through an environment of the evaluation's own config, so its 3 x 64 x 64
-    input is built at the resolution it runs at.
+    input is built at the resolution it runs at. The policy file is loaded strictly (an old one
+    whose config lacks fields is refused, naming them) unless ``migrate_policy``.
     """
     from jaxplore import evaluation
 
@@ -52,7 +53,7 @@ def _techniques(names, cfg, policy_path):
         path = Path(policy_path) if policy_path else learned.default_policy_path()
         if not path.exists():
             raise SystemExit(f"error: no policy checkpoint at {path}; train one (README) or pass --policy PATH")
-        extra["learned"] = learned.load_chooser(path, env=ExplorationEnv(cfg))
+        extra["learned"] = learned.load_chooser(path, env=ExplorationEnv(cfg), migrate=migrate_policy)
     return evaluation.resolve_techniques(names, cfg.resolution_m, extra)
 
 
@@ -101,7 +102,7 @@ def cmd_compare(args) -> int:
         cfg = _env_config(args.size, args.resolution, args.decimation)
         seeds = evaluation.check_eval_seeds(evaluation.default_eval_seeds(args.worlds, args.seed_start))
         world_list, world_names = None, None
-    choosers = _techniques(names, cfg, args.policy)
+    choosers = _techniques(names, cfg, args.policy, args.migrate_policy)
     n_worlds = len(world_list) if world_list is not None else len(seeds)
     bar, update = _progress(n_worlds * len(choosers), "compare")
     t0 = time.perf_counter()
@@ -131,7 +132,7 @@ def cmd_run(args) -> int:
     cfg = _env_config(args.size, args.resolution, args.decimation)
     seed = args.seed if args.seed is not None else evaluation.EVAL_SEED_START + int(time.time()) % 1_000_000
     seeds = evaluation.check_eval_seeds([seed])
-    choosers = _techniques(names, cfg, args.policy)
+    choosers = _techniques(names, cfg, args.policy, args.migrate_policy)
     bar, update = _progress(len(choosers), f"run (world seed {seed})")
     study = evaluation.compare(cfg, choosers, reference, seeds=seeds, max_decisions=args.max_decisions,
                                n_victims=args.victims, batch_size=1, progress=update, n_resamples=200)
@@ -160,7 +161,7 @@ def cmd_scale(args) -> int:
     rows, examples = [], []
     for size in args.sizes:
         cfg = _env_config(size, args.resolution, args.decimation)
-        choosers = _techniques([technique], cfg, args.policy)
+        choosers = _techniques([technique], cfg, args.policy, args.migrate_policy)
         seeds = evaluation.default_eval_seeds(args.worlds, args.seed_start + int(size) * 10_000)
         bar, update = _progress(len(seeds), f"scale {size:.0f} m")
         study = evaluation.compare(cfg, choosers, technique, seeds=seeds, max_decisions=args.max_decisions,
@@ -227,6 +228,8 @@ def _add_common(p, *, size=True):
     p.add_argument("--max-decisions", type=int, default=300, help="cap on decisions per episode (default 300)")
     p.add_argument("--victims", type=int, default=10, help="victims placed per world (default 10)")
     p.add_argument("--policy", default=None, help="policy checkpoint for the 'learned' technique (default: the shipped one)")
+    p.add_argument("--migrate-policy", action="store_true", help="load an old policy file whose config lacks fields (or has "
+                   "unknown ones) with today's defaults, warning what was filled; default: refuse it, naming the fields")  # fmt: skip
 
 
 def build_parser() -> argparse.ArgumentParser:

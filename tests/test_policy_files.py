@@ -239,6 +239,21 @@ def test_resume_from_an_incomplete_checkpoint_is_refused(tmp_path, params, capsy
     assert "missing field(s) train.gamma" in err and "cannot be resumed from a migrated checkpoint" in err
 
 
+def test_cli_refuses_an_old_policy_unless_told_to_migrate(policy_file, capsys):
+    from jaxplore import cli
+
+    old = _old_file(policy_file)
+    args = ["compare", "--techniques", "learned", "cost", "--reference", "cost", "--worlds", "1", "--policy", str(old)]
+    assert cli.main(args) == 2  # refused while loading, before any episode runs
+    assert "missing field(s) env.frontier.neighbourhood, train.network.lstm_features" in capsys.readouterr().err
+    cfg = cli._env_config(12.0, 0.2, 4)
+    with pytest.raises(ValueError, match="env.sensor.beam_width_deg"):
+        cli._techniques(["learned"], cfg, str(old))
+    with pytest.warns(PolicyMigrationWarning, match="train.baseline"):
+        choosers = cli._techniques(["learned", "cost"], cfg, str(old), migrate_policy=True)
+    assert set(choosers) == {"learned", "cost"}
+
+
 # ------------------------------------------------------------------ commands and the sidecar
 
 
