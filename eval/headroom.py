@@ -34,24 +34,40 @@ exactly with ``metrics.objective`` on the look-ahead's gains and its distances c
 ``Delta``. The look-ahead takes as many base-rule decisions as covering ``Delta`` needs, at most
 ``--lookahead-cap``; if the cap is reached first, or the episode ends, G is held flat to the end
 of the window (as objective (2) holds it after the last step). The fraction of look-aheads that hit
-the cap is reported. Defaults: ``Delta = 30 m`` (about one longest drive of one decision, 32 m, or
-3-5 typical ones of 6-11 m at 0.2 m; a window much shorter than a drive would not see what a
-long drive reveals), cap 4. These oracles cheat, they see the true world: an upper-bound-ish
-ceiling, not a bound (greedy, with a fixed continuation rule, on a windowed surrogate).
+the cap is reported. Defaults: ``Delta = 30 m``, about one longest drive of one decision (32 m)
+or 3-5 typical ones (6-11 m at 0.2 m): a window much shorter than a drive would not see what a
+long drive reveals, a much longer one scores mostly the base rule's continuation. Cap 6: on 3
+worlds, cap 4 left 18 % of the w-oracle's look-aheads short of the window (7 % of the candidate
+oracle's), cap 6 2 % (1 %) at the same cost. These oracles cheat, they see the true world: an
+upper-bound-ish ceiling, not a bound (greedy, with a fixed continuation rule, on a windowed
+surrogate of the objective: a more accurate look-ahead can even score lower, the candidate oracle
+made 0.838 on 3 worlds with cap 4 and 0.829 with cap 6).
+
+Report: per technique the mean Fig. 6 value with a bootstrap 95 % CI, and its mean gain over the
+best hybrid (the better mean of ``hybrid_75_25`` and ``best_single_w``) with a paired bootstrap
+95 % CI and the Wilcoxon signed-rank p against it (``statistics.comparison_table``); the same for
+the area-normalised objective (a common denominator per world, where the Fig. 6 value divides by
+each episode's own total gain). The oracles' diagnostics: look-ahead decisions, options per
+decision, decisions that left the base rule, capped look-aheads.
 
 Cost: every option look-ahead is up to ``1 + cap`` full decisions, in ``--chunk``-sized vmapped
-batches (one compile), ``--workers`` chunks at a time in threads. On the 2-core machine a decision
-costs ~8-30 ms per robot in a batch; the candidate oracle tries ~11 candidates a decision and
-dominates. The default size (``--worlds 10``) is chosen to finish in about 20 minutes on 2 idle
-cores; the wall time of every phase and per world is printed and written. ``--quick``: 2 worlds of
-12 m, 20 decisions (the test).
+batches (one compile), ``--workers`` chunks at a time in threads, options sorted by their path
+distance so that drives of similar length share a chunk. Small chunks are cheapest on a CPU: a
+vmapped while loop runs as long as its longest member (measured on 40 m worlds, CPU time per
+option, 55 options of 3 worlds: chunk 2 or 4 sorted 1.0, 8 sorted 1.25, 16 sorted 1.8, 16 in row
+order 2.2, chunk 1 1.7). The candidate oracle tries ~24 candidates a decision and dominates. On the
+2-core machine (3 worlds of 40 m, others' load 5-9: 232 CPU-s, 358 s wall) a world cost about
+51 CPU-s (13 for its 14 reference and fixed-w episodes, 38 for the two oracles) plus about 80 CPU-s
+of compiles once, so the default 20 worlds should take 12-18 min on 2 idle cores (1.5 to 1 core
+busy); the wall and CPU time of each phase are printed and written.
+``--quick``: 2 worlds of 12 m, 20 decisions (the test).
 
 Outputs in ``--out`` (default ``results/headroom``): ``headroom.json`` (config, tables, per-world
 values, oracle diagnostics, per-decision oracle logs) and ``headroom_worlds.csv`` (one row per
 world: D_h, the best fixed w, every technique's Fig. 6 value).
 
-    python eval/headroom.py [--worlds 10] [--max-decisions 300] [--window-m 30] [--lookahead-cap 4]
-                            [--resolution 0.2] [--chunk 16] [--out results/headroom] [--quick]
+    python eval/headroom.py [--worlds 20] [--max-decisions 300] [--window-m 30] [--lookahead-cap 6]
+                            [--resolution 0.2] [--chunk 4] [--out results/headroom] [--quick]
 """
 
 from __future__ import annotations
@@ -61,6 +77,7 @@ import csv
 import dataclasses
 import io
 import json
+import math
 import os
 import sys
 import time
@@ -115,7 +132,9 @@ def window_score(gains: jax.Array, distances: jax.Array, window_m: float) -> jax
 
 
 def make_option_masks(env: ExplorationEnv, option_sets: Sequence[str], base_w: float, ws=W_GRID):
-    """A jitted ``fn(states[R], set_index int32[R]) -> (mask bool[R, K], base int32[R], by_w int32[R, n_w], distance float32[R, K])``.
+    """A jitted ``fn(states[R], set_index int32[R]) -> (mask, base, by_w, distance)``.
+
+    Shapes: ``mask`` bool[R, K], ``base`` int32[R], ``by_w`` int32[R, n_w], ``distance`` float32[R, K].
 
     ``mask``: the options of each row's option set (``OPTION_SETS``), always including the base
     rule's choice ``base``; ``by_w``: the slot each grid w selects; ``distance``: the candidates' path
@@ -208,7 +227,7 @@ class OracleConfig:
 
     base_w: float = 0.5
     window_m: float = 30.0
-    cap: int = 4
+    cap: int = 6
     chunk: int = 4
     workers: int = 2
 
@@ -516,18 +535,19 @@ def format_report(table: list[dict], area: list[dict], grid_rows: list[dict], fi
 def parse_args(argv=None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter,
                                 epilog="example: python eval/headroom.py --worlds 10 --out results/headroom")
-    p.add_argument("--worlds", type=int, default=10, help="comparison worlds, seeds from --seed-start (default 10)")
+    p.add_argument("--worlds", type=int, default=20, help="comparison worlds, seeds from --seed-start (default 20)")
     p.add_argument("--seed-start", type=int, default=evaluation.EVAL_SEED_START, help="first evaluation seed (default 1000000)")
     p.add_argument("--size", type=float, default=40.0, help="world side, m (default 40)")
     p.add_argument("--resolution", type=float, default=0.2, help="cell, m (default 0.2, the comparison's)")
     p.add_argument("--decimation", type=int, default=4, help="every k-th Hokuyo beam (default 4, as compare)")
     p.add_argument("--max-decisions", type=int, default=300, help="decisions per episode at most (default 300)")
     p.add_argument("--window-m", type=float, default=30.0, help="look-ahead window Delta, m (default 30)")
-    p.add_argument("--lookahead-cap", type=int, default=4, help="base-rule decisions per look-ahead at most (default 4)")
+    p.add_argument("--lookahead-cap", type=int, default=6, help="base-rule decisions per look-ahead at most (default 6)")
     p.add_argument("--base-w", type=float, default=0.5, help="the base rule's w (default 0.5: Hybrid 0.50/0.50)")
     p.add_argument("--chunk", type=int, default=4, help="option look-aheads per vmapped call (default 4)")
     p.add_argument("--workers", type=int, default=2, help="threads: techniques in compare, chunks in the oracles (default 2)")
-    p.add_argument("--batch", type=int, default=16, help="episodes run together per technique (default 16)")
+    p.add_argument("--batch", type=int, default=None,
+                   help="episodes run together per technique (default: equal batches of at most 10, so none is padded)")
     p.add_argument("--victims", type=int, default=10, help="victims per world (default 10, as compare)")
     p.add_argument("--bootstrap", type=int, default=10_000, help="bootstrap resamples (default 10000)")
     p.add_argument("--policy", default=None, help="policy for 'learned' (default: the shipped one)")
@@ -540,6 +560,9 @@ def parse_args(argv=None) -> argparse.Namespace:
         args = p.parse_args(argv)
     if args.worlds < 2:
         p.error(f"--worlds must be >= 2 (the statistics pair worlds), got {args.worlds}")
+    if args.batch is None:
+        # run_technique pads a short last batch to the batch size: equal batches waste nothing.
+        args.batch = math.ceil(args.worlds / math.ceil(args.worlds / 10))
     return args
 
 
@@ -551,13 +574,16 @@ def main(argv=None) -> int:
                           workers=args.workers)
         cfg = _env_config(args.size, args.resolution, args.decimation)
         seeds = evaluation.check_eval_seeds(evaluation.default_eval_seeds(args.worlds, args.seed_start))
+        policy = Path(args.policy) if args.policy else learned.default_policy_path()
+        if not policy.exists():
+            raise ValueError(f"no policy at {policy} for the 'learned' reference (pass --policy PATH)")
     except ValueError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
     print(f"headroom: {args.worlds} worlds of {cfg.size_m:.0f} m at {cfg.resolution_m} m, <= {args.max_decisions} decisions; "
           f"window {oc.window_m:g} m, cap {oc.cap}, base w {oc.base_w}", file=sys.stderr)
-    study = run_fixed(cfg, seeds, args, args.policy)
-    t_fixed = time.perf_counter() - t_start
+    study = run_fixed(cfg, seeds, args, policy)
+    t_fixed, cpu_fixed = time.perf_counter() - t_start, time.process_time() - cpu_start
     print(f"references and {len(W_GRID)} fixed w: {t_fixed:.0f} s", file=sys.stderr)
     env = ExplorationEnv(cfg.replace(i_max=max(cfg.i_max, args.max_decisions)))
     keys = jnp.stack([jax.random.PRNGKey(s) for s in seeds])
@@ -575,9 +601,11 @@ def main(argv=None) -> int:
     area = headroom_table({n: area_columns[n] for n in main_names}, fixed["best_hybrid"], args.bootstrap)
     grid_rows, diag = grid_summary(columns, args.bootstrap), oracle_diagnostics(logs)
     wall = time.perf_counter() - t_start
-    timing = {"cpu_s": time.process_time() - cpu_start, "load_average": list(os.getloadavg()),
+    timing = {"cpu_s": time.process_time() - cpu_start, "cpu_fixed_and_references_s": cpu_fixed,
+              "load_average": list(os.getloadavg()),
               "fixed_and_references_s": t_fixed, "oracles_s": t_oracles, "total_s": wall, "per_world_s": wall / len(seeds),
-              "oracles_per_world_s": t_oracles / len(seeds), "lookahead_traces": run["lookahead_traces"], "fixed_per_world_s": t_fixed / len(seeds)}
+              "oracles_per_world_s": t_oracles / len(seeds), "lookahead_traces": run["lookahead_traces"],
+              "fixed_per_world_s": t_fixed / len(seeds)}
     out = Path(args.out)
     payload = {"config": {**vars(args), "size_m": cfg.size_m, "resolution_m": cfg.resolution_m, "seeds": seeds,
                           "w_grid": list(W_GRID), "reference": "learned"},
