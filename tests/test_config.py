@@ -11,7 +11,6 @@ import yaml
 from jaxplore.config import EnvConfig, FrontierConfig, ObservationConfig, upgrade_env_dict
 from jaxplore.training.config import config_from_dict, config_to_dict
 
-DEFAULT_YAML = Path(__file__).resolve().parents[1] / "jaxplore" / "policies" / "default.yaml"
 # Its env: section as it was written, with counts of cells (before the policy file was migrated).
 OLD_DEFAULT_ENV = Path(__file__).resolve().parent / "data" / "default_env_cells.yaml"
 
@@ -94,8 +93,6 @@ def test_upgrade_the_shipped_policy_config():
     # An upgraded (or a current) dict needs nothing more.
     again, none = upgrade_env_dict(new)
     assert again == new and none == []
-    # The shipped policy file, migrated with this function, records exactly this env.
-    assert yaml.safe_load(DEFAULT_YAML.read_text())["env"] == new
 
 
 def test_upgrade_a_hand_written_dict():

@@ -32,7 +32,7 @@ from jaxplore.training.checkpoint import (
     save_checkpoint,
     save_policy,
 )
-from jaxplore.training.config import TrainConfig, config_to_dict
+from jaxplore.training.config import TrainConfig, config_from_dict, config_to_dict
 
 REPO = Path(__file__).resolve().parents[1]
 NET = NetworkConfig(conv_features=(4, 4, 4, 4), skip_features=4, dense_features=16, lstm_features=16)
@@ -329,21 +329,19 @@ def test_shipped_sidecar_is_generated_from_the_shipped_file():
     )
 
 
-def test_shipped_policy_loads_strictly_with_its_training_frontier_rule():
+def test_shipped_policy_loads_strictly_and_shipped_yaml_is_its_config():
+    """The shipped policy is a file of today's format (no migration), and train/configs/shipped.yaml
+    builds exactly the env and training config it records (its update count included)."""
     lp = load_policy(learned.default_policy_path())
-    assert lp.env_cfg.frontier.neighbourhood == 8  # what it was trained with (train/configs/shipped.yaml)
+    assert lp.file.migrations == []
     shipped = yaml.safe_load((REPO / "train" / "configs" / "shipped.yaml").read_text())
-    assert lp.env_cfg.size_m == shipped["env"]["size_m"] and lp.env_cfg.i_max == shipped["env"]["i_max"]
-    assert lp.file.train_cfg.lr == shipped["train"]["lr"] and lp.file.train_cfg.n_envs == shipped["train"]["n_envs"]
-    notes = [n for m in lp.file.migrations for n in m["notes"]]
-    assert "env.frontier.neighbourhood: missing, set to 8 (given explicitly)" in notes
-    # It was trained when lengths were counts of cells: 4-cell blocks, a 3-cell noise threshold and
-    # 5-cell observation regions at 0.2 m; the migration converted them to metres.
-    assert lp.env_cfg.resolution_m == 0.2
-    f, o = lp.env_cfg.frontier, lp.env_cfg.observation
-    assert (f.link_m, f.min_cluster_length_m, o.region_m) == pytest.approx((4 * 0.2, 3 * 0.2, 5 * 0.2))
-    upgraded = {n.split(" = ")[0] for n in notes if n.startswith("env (upgrade_env_dict): ")}
-    assert {"env (upgrade_env_dict): frontier.link_cells", "env (upgrade_env_dict): observation.region_cells"} <= upgraded
+    env = config_from_dict(EnvConfig, shipped["env"], strict=True)
+    assert env == lp.env_cfg
+    assert config_from_dict(TrainConfig, shipped["train"], strict=True) == lp.file.train_cfg.replace(minutes=None, updates=lp.file.update, eval_every=50)
+    run = REPO / "jaxplore" / "policies" / "default_run"
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["update"] == lp.file.update == shipped["train"]["updates"]
+    assert yaml.safe_load((run / "config.yaml").read_text())["env"] == yaml.safe_load(learned.default_policy_path().with_suffix(".yaml").read_text())["env"]
 
 
 def _house() -> np.ndarray:

@@ -1,38 +1,25 @@
 # GENERATED from the metadata of default.msgpack (jaxplore.training.write_policy_sidecar): do not edit.
 # A hand edit changes nothing the code loads and fails the test that regenerates this file;
 # change the policy file instead, then: python -m train policy-sidecar PATH/TO/default.msgpack
-# policy file written by: python -m train migrate-policy jaxplore/policies/default.msgpack --out jaxplore/policies/default.msgpack --set env.frontier.neighbourhood=8 --run 'train/configs/shipped.yaml at commit 282a263 (A2C, 376 updates in 55 min on 2 CPU cores)'
-# from run: train/configs/shipped.yaml at commit 282a263 (A2C, 376 updates in 55 min on 2 CPU cores) (update 376)
-# migrated from jaxplore/policies/default.msgpack (10 change(s), listed under migrations)
+# policy file written by: python -m train export-policy runs/group40 --out jaxplore/policies/default.msgpack
+# from run: runs/group40 (update 315)
 format: jaxplore-checkpoint/2
 kind: policy
-update: 376
+update: 315
 versions:
-  jaxplore: 0.1.0
+  jaxplore: 0.2.0
   jax: 0.10.2
   flax: 0.12.8
 provenance:
-  command: python -m train migrate-policy jaxplore/policies/default.msgpack --out jaxplore/policies/default.msgpack --set env.frontier.neighbourhood=8 --run 'train/configs/shipped.yaml at commit 282a263 (A2C, 376 updates in 55 min on 2 CPU cores)'
-  run: train/configs/shipped.yaml at commit 282a263 (A2C, 376 updates in 55 min on 2 CPU cores)
-  source: jaxplore/policies/default.msgpack
-  source_update: 376
-  source_versions: null
-migrations:
-- from: jaxplore/policies/default.msgpack
-  from_format: jaxplore-checkpoint/1
-  from_versions: null
-  command: python -m train migrate-policy jaxplore/policies/default.msgpack --out jaxplore/policies/default.msgpack --set env.frontier.neighbourhood=8 --run 'train/configs/shipped.yaml at commit 282a263 (A2C, 376 updates in 55 min on 2 CPU cores)'
-  notes:
-  - 'env (upgrade_env_dict): frontier.link_cells = 4 cells at resolution_m 0.2 m -> frontier.link_m = 0.8 m'
-  - 'env (upgrade_env_dict): frontier.min_cluster_cells = 3 cells at resolution_m 0.2 m -> frontier.min_cluster_length_m = 0.6 m'
-  - 'env (upgrade_env_dict): observation.region_cells = 5 cells at resolution_m 0.2 m -> observation.region_m = 1 m'
-  - 'env (upgrade_env_dict): frontier.max_frontier_points = 2048 blocks of 0.8 m -> frontier.max_frontier_length_m = 1638.4 m (still 2048 points)'
-  - 'env.frontier.neighbourhood: missing, set to 8 (given explicitly)'
-  - 'train.advantage: missing, filled with today''s default "critic"'
-  - 'train.gae_lambda: missing, filled with today''s default 0.95'
-  - 'train.group_normalise: missing, filled with today''s default false'
-  - 'train.group_size: missing, filled with today''s default 1'
-  - 'train.reward: missing, filled with today''s default "episode"'
+  command: python -m train export-policy runs/group40 --out jaxplore/policies/default.msgpack
+  run: runs/group40
+  source: runs/group40/policy.msgpack
+  source_update: 315
+  source_versions:
+    jaxplore: 0.1.0
+    jax: 0.10.2
+    flax: 0.12.8
+migrations: []
 env_factory: jaxplore.env:ExplorationEnv
 env:
   size_m: 40.0
@@ -83,12 +70,12 @@ env:
   frontier:
     k_max: 32
     kmeans_iters: 10
-    max_frontier_length_m: 1638.4
+    max_frontier_length_m: 204.8
     gain_radius_m: null
-    min_cluster_length_m: 0.6
-    link_m: 0.8
+    min_cluster_length_m: 0.3
+    link_m: 0.4
     kmeans_inits: 5
-    neighbourhood: 8
+    neighbourhood: 4
   planning:
     cell_m: null
     inflation_m: null
@@ -104,16 +91,16 @@ env:
     value_occupied: 1.0
 train:
   mode: a2c
-  n_envs: 8
+  n_envs: 16
   n_steps: null
   reset_at: rollout
   reward: episode
-  advantage: critic
-  group_size: 1
+  advantage: group
+  group_size: 4
   gae_lambda: 0.95
-  group_normalise: false
+  group_normalise: true
   updates: 100000
-  minutes: 55
+  minutes: 60.0
   gamma: 0.99
   lr: 0.0003
   optimizer: adam
@@ -126,7 +113,7 @@ train:
   seed: 0
   log_every: 1
   checkpoint_every: 25
-  eval_every: 100
+  eval_every: 50
   n_eval_worlds: 4
   exact_resume: true
   network:
