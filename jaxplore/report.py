@@ -1,6 +1,8 @@
 """Write a study's results to a folder: JSON, a Markdown table, and the paper's figures as PNG.
 
 - ``results.json``: every per-episode number, the tables and the Friedman test;
+- ``per_world.csv``: one row per technique and world with the numbers the tables summarise
+  (small enough to commit beside a README table);
 - ``table.md``: the statistics tables (Fig. 6 value and area-normalised objective) and a summary of
   coverage, distance and victims per technique;
 - ``objective_bars.png``: mean normalised objective per technique with 95 % bootstrap CIs (Fig. 6);
@@ -161,12 +163,30 @@ def plot_victims(study, path: Path) -> None:
     fig.savefig(path, dpi=120)
 
 
+PER_WORLD_COLUMNS = ("technique", "world", "normalised_objective", "area_normalised_objective", "horizon_m",
+                     "final_coverage", "travelled_m", "n_steps", "distance_to_90_m", "distance_to_95_m",
+                     "victims_half_m", "victims_all_m")
+
+
+def per_world_csv(study) -> str:
+    """The per-world numbers behind every table of ``study``: one row per technique and world."""
+    rows = [",".join(PER_WORLD_COLUMNS)]
+    for name in study.techniques:
+        for ep in study.results[name]:
+            values = (name, ep.world, ep.normalised_objective, ep.area_normalised_objective, ep.horizon_m,
+                      ep.final_coverage, ep.travelled_m, ep.n_steps, ep.distance_to["90"], ep.distance_to["95"],
+                      ep.victims_half_m, ep.victims_all_m)
+            rows.append(",".join(f"{v:.6g}" if isinstance(v, float) else str(v) for v in values))
+    return "\n".join(rows) + "\n"
+
+
 def write_study(study, out_dir: Path) -> dict[str, Path]:
     """Write every output of ``study`` into ``out_dir``; returns name -> path."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = {
         "json": out_dir / "results.json",
+        "per_world": out_dir / "per_world.csv",
         "table": out_dir / "table.md",
         "bars": out_dir / "objective_bars.png",
         "coverage": out_dir / "coverage_vs_distance.png",
@@ -174,6 +194,7 @@ def write_study(study, out_dir: Path) -> dict[str, Path]:
         "victims": out_dir / "victims_vs_distance.png",
     }
     atomic_write_text(paths["json"], json.dumps(study.to_dict(), indent=1))
+    atomic_write_text(paths["per_world"], per_world_csv(study))
     atomic_write_text(paths["table"], study_markdown(study))
     plot_objective_bars(study, paths["bars"])
     plot_coverage_vs_distance(study, paths["coverage"])

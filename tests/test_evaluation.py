@@ -86,6 +86,15 @@ def test_study_outputs(study, tmp_path):
     assert len(data["episodes"]["cost"]) == 3
     table = paths["table"].read_text()
     assert "hybrid_75_25** (reference)" in table and "Friedman" not in table  # 2 techniques: no Friedman
+    # The per-world CSV holds the very numbers of the JSON, one row per technique and world.
+    import csv
+
+    rows = list(csv.DictReader(paths["per_world"].open()))
+    assert len(rows) == 6 and {r["technique"] for r in rows} == {"cost", "hybrid_75_25"}
+    for r in rows:
+        ep = next(e for e in data["episodes"][r["technique"]] if e["world"] == r["world"])
+        assert float(r["normalised_objective"]) == pytest.approx(ep["normalised_objective"], rel=1e-5)
+        assert float(r["travelled_m"]) == pytest.approx(ep["travelled_m"], rel=1e-5)
     report.plot_exploration(study, tmp_path / "explore.png", TINY)
     assert (tmp_path / "explore.png").stat().st_size > 0
 
