@@ -23,7 +23,9 @@ Choices the paper leaves open (all config fields):
 - The episode is done when no reachable frontier cell is left, when coverage reaches
   ``coverage_done``, or after ``i_max`` decisions. "No reachable frontier" is decided on the frontier
   cells themselves, not on the clustered candidates, so an episode never ends while the robot
-  could still reach a frontier.
+  could still reach a frontier. A frontier cell beside an obstacle, where the robot's body does not
+  fit, counts through the reachable cells whose body covers it: they become targets (candidate
+  cells) in its place, until the robot has stopped there.
 - Unobservable frontiers: frontier cells within ``visited_radius_m`` of a place where the robot
   stopped and scanned (the start and every arrival) no longer count. If such a cell is still a
   frontier after that scan, the unknown cell beside it cannot be seen by any beam (typically one
@@ -57,7 +59,7 @@ class EnvState:
     field: jax.Array  # float32[H, W]: distance field from the robot, cells (inf = unreachable)
     candidates: Candidates  # K candidate frontier locations with rc, valid, size, gain, distance (m)
     visited: jax.Array  # bool[H, W]: cells near where the robot has stopped (their frontiers are unobservable)
-    frontier_left: jax.Array  # bool[]: some observable frontier cell is still reachable
+    frontier_left: jax.Array  # bool[]: some observable frontier cell is reachable (or in the body of a reachable robot)
     coverage: jax.Array  # float32[]: known explorable / explorable, in [0, 1]
     step_count: jax.Array  # int32[]: decisions taken in this episode
     travelled_m: jax.Array  # float32[]: distance driven in this episode, metres
@@ -280,9 +282,16 @@ class ExplorationEnv:
         # frontier, borders unknown cells no beam can reach (e.g. seen only diagonally between two
         # occupied corners): it is unobservable, and chasing it again would loop forever.
         frontier = frontiers.frontier_mask(belief, cfg.frontier.neighbourhood) & ~visited
-        frontier_left = jnp.any(frontier & jnp.isfinite(field))
+        reach = jnp.isfinite(field)
+        # A frontier cell beside an obstacle is no valid robot centre (the body would touch the
+        # obstacle), yet a robot on a reachable cell whose body covers it sees it from there: those
+        # cells, while not yet visited, stand in for it. Without them an episode ended "no
+        # frontier" with such frontiers in sight (issue 13).
+        beside = grid.dilate_footprint(frontier & ~reach, self.planning_inflation_cells)
+        targets = (frontier | (beside & ~visited)) & reach
+        frontier_left = jnp.any(targets)
         candidates = frontiers.find_candidates(
-            belief, frontier, field, key_cand, cfg.frontier, cfg.resolution_m, cfg.sensor.range_max_m
+            belief, targets, field, key_cand, cfg.frontier, cfg.resolution_m, cfg.sensor.range_max_m
         )
         coverage = worlds.coverage(belief, world.explorable)
         done = (~frontier_left) | (coverage >= cfg.coverage_done) | (step_count >= cfg.i_max)
