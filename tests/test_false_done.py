@@ -1,13 +1,20 @@
 """Issue 13: an episode ended "no reachable frontier" with frontiers in sight (69.8 % coverage).
 
-Mechanism: a beam that ends exactly on a grid corner (from a cell centre, every 45-degree beam of
-a 360-degree scanner passes through corners) has a vertical and a horizontal crossing at the same
-distance; the mapper picked the wrong one and marked the *free* cell beside the obstacle occupied.
-On the 64 m dungeon maps at 0.2 m that put false obstacles along the walls of 149 of 150 episodes;
-in one the robot then stood on such a cell, its own cell became impassable, the distance field
-was infinite everywhere and the episode ended. The tests check the mapper's invariant (a truly
-free cell is never marked occupied, noise-free) and whole episodes against the plain numpy
-reference ``reference_observability``.
+Two mechanisms, each checked against the plain numpy reference ``reference_observability``
+(reachable robot centres by BFS, lines of sight by supersampled rays):
+
+1. Mapping: a beam that ends exactly on a grid corner (from a cell centre, every 45-degree beam of
+   a 360-degree scanner passes through corners) has a vertical and a horizontal crossing at the
+   same distance; the mapper picked the wrong one and marked the *free* cell beside the obstacle
+   occupied. On the 64 m dungeon maps at 0.2 m that put false walls in 149 of 150 episodes; in the
+   reported one the robot stood on such a cell, its own cell was impassable, the distance field
+   infinite everywhere, and the episode ended.
+2. The done rule under the body rule: a frontier cell beside an obstacle is no valid robot centre
+   (the body would touch the obstacle), so it was "unreachable" and did not count, though a robot
+   on the next cell sees the unknown cell beyond; 49 of 150 dungeon episodes run to the end
+   stopped with such a wall face in sight.
+
+A dead end narrower than the robot, seen only along its axis, is a known limit (xfail).
 """
 
 from __future__ import annotations
@@ -188,8 +195,6 @@ def test_a_dead_end_narrower_than_the_robot_is_looked_into(observe_small):
 # ---------------------------------------------------------------- whole episodes vs the reference
 
 ROOMS_CELLS = 80  # 16 m at 0.2 m
-
-
 CLOSET = (16, 19, 9, 12)  # rows, cols [start, stop) of a sealed free pocket
 
 
@@ -290,11 +295,10 @@ def test_the_reported_dungeon_episode(data_dir, coverage_done):
     """dungeon/img_13 at 64 m and 0.2 m, the 360-degree 8 m laser, evaluation seed 1000004 (the
     CLI's seed for the fifth map): it ended "no frontier" at 69.8 % after 98 m. Now it reaches the
     coverage target, and run on to the end the reference finds nothing observable left."""
-    from jaxplore.config import ObservationConfig
     from jaxplore.worlds import maps
 
     cfg = EnvConfig(size_m=64.0, resolution_m=RES, sensor=SensorConfig.lidar_360(n_beams=720, range_max_m=8.0),
-                    observation=ObservationConfig(), coverage_done=coverage_done, i_max=300)
+                    coverage_done=coverage_done, i_max=300)
     env = ExplorationEnv(cfg)
     world, _ = maps.load_map_for(data_dir / "maps" / "dungeon" / "img_13.png", cfg)
     occ = np.asarray(world.occupied)
