@@ -108,8 +108,8 @@ def cmd_compare(args) -> int:
     t0 = time.perf_counter()
     study = evaluation.compare(
         cfg, choosers, reference, seeds=seeds, worlds=world_list, world_names=world_names,
-        max_decisions=args.max_decisions, n_victims=args.victims, batch_size=args.batch, progress=update,
-        n_resamples=args.bootstrap, workers=args.workers,
+        max_decisions=args.max_decisions or evaluation.decision_cap(cfg.size_m), n_victims=args.victims,
+        batch_size=args.batch, progress=update, n_resamples=args.bootstrap, workers=args.workers,
     )
     bar.close()
     study.config["wall_s"] = time.perf_counter() - t0
@@ -134,7 +134,8 @@ def cmd_run(args) -> int:
     seeds = evaluation.check_eval_seeds([seed])
     choosers = _techniques(names, cfg, args.policy, args.migrate_policy)
     bar, update = _progress(len(choosers), f"run (world seed {seed})")
-    study = evaluation.compare(cfg, choosers, reference, seeds=seeds, max_decisions=args.max_decisions,
+    study = evaluation.compare(cfg, choosers, reference, seeds=seeds,
+                               max_decisions=args.max_decisions or evaluation.decision_cap(cfg.size_m),
                                n_victims=args.victims, batch_size=1, progress=update, n_resamples=200)
     bar.close()
     out = Path(args.out)
@@ -164,7 +165,8 @@ def cmd_scale(args) -> int:
         choosers = _techniques([technique], cfg, args.policy, args.migrate_policy)
         seeds = evaluation.default_eval_seeds(args.worlds, args.seed_start + int(size) * 10_000)
         bar, update = _progress(len(seeds), f"scale {size:.0f} m")
-        study = evaluation.compare(cfg, choosers, technique, seeds=seeds, max_decisions=args.max_decisions,
+        cap = args.max_decisions or evaluation.decision_cap(size)
+        study = evaluation.compare(cfg, choosers, technique, seeds=seeds, max_decisions=cap,
                                    n_victims=args.victims, batch_size=args.batch, progress=update, n_resamples=200)
         bar.close()
         eps = study.results[technique]
@@ -225,7 +227,8 @@ def _add_common(p, *, size=True):
         p.add_argument("--size", type=float, default=40.0, help="world side in metres (default 40, the paper's training size)")
     p.add_argument("--resolution", type=float, default=0.1, help="grid cell in metres (default 0.1; run: 0.2)")
     p.add_argument("--decimation", type=int, default=4, help="simulate every k-th of the Hokuyo's 682 beams (default 4: 171 beams)")
-    p.add_argument("--max-decisions", type=int, default=300, help="cap on decisions per episode (default 300)")
+    p.add_argument("--max-decisions", type=int, default=None, help="cap on decisions per episode (default 300 up to "
+                   "40 m worlds, growing with the area beyond: evaluation.decision_cap)")
     p.add_argument("--victims", type=int, default=10, help="victims placed per world (default 10)")
     p.add_argument("--policy", default=None, help="policy checkpoint for the 'learned' technique (default: the shipped one)")
     p.add_argument("--migrate-policy", action="store_true", help="load an old policy file whose config lacks fields (or has "

@@ -41,6 +41,21 @@ EVAL_SEED_START = 1_000_000
 COVERAGE_LEVELS = (0.90, 0.95, 0.99)
 
 
+DECISION_CAP = 300
+"""Decisions per episode at most on worlds up to ``DECISION_CAP_REFERENCE_M`` a side."""
+DECISION_CAP_REFERENCE_M = 40.0
+
+
+def decision_cap(size_m: float) -> int:
+    """The cap on decisions per evaluation episode for a ``size_m`` world: 300 up to 40 m, then
+    growing with the area (a whole exploration's decisions do: 37 / 128 / 229 at 20 / 40 / 60 m for
+    the shipped policy), so an 80 m exploration (about 500 decisions) is not cut at 300.
+    A while-loop rollout stops when its batch is done, so a loose cap costs nothing."""
+    if not size_m > 0:
+        raise ValueError(f"decision_cap: size_m must be > 0, got {size_m}")
+    return int(np.ceil(DECISION_CAP * max(1.0, (size_m / DECISION_CAP_REFERENCE_M) ** 2)))
+
+
 def check_eval_seeds(seeds: Sequence[int]) -> list[int]:
     """The seeds as ints; ``ValueError`` if any overlaps the training range or repeats."""
     seeds = [int(s) for s in seeds]

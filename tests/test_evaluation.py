@@ -160,3 +160,11 @@ def test_parallel_techniques_give_the_same_study():
             assert (a.world, a.n_steps, a.gains, a.distances) == (b.world, b.n_steps, b.gains, b.distances)
     with pytest.raises(ValueError, match="workers"):
         evaluation.compare(TINY, choosers, "cost", seeds=seeds, workers=0)
+
+
+def test_decision_cap_grows_with_the_area_beyond_40_m():
+    # Hand-worked: 300 up to 40 m, then 300 (s / 40)^2 rounded up.
+    assert [evaluation.decision_cap(s) for s in (10, 20, 40, 60, 80)] == [300, 300, 300, 675, 1200]
+    assert evaluation.decision_cap(41) == 316  # 300 * 1.050625 = 315.19 -> 316
+    with pytest.raises(ValueError, match="size_m"):
+        evaluation.decision_cap(0)
