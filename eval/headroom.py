@@ -90,7 +90,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxplore import baselines, evaluation, grid, learned, metrics, statistics
-from jaxplore.cli import _env_config
+from jaxplore.cli import env_config
 from jaxplore.env import EnvState, ExplorationEnv, select
 from jaxplore.evaluation import EpisodeResult
 from jaxplore.report import atomic_write_text
@@ -572,7 +572,7 @@ def main(argv=None) -> int:
     try:
         oc = OracleConfig(base_w=args.base_w, window_m=args.window_m, cap=args.lookahead_cap, chunk=args.chunk,
                           workers=args.workers)
-        cfg = _env_config(args.size, args.resolution, args.decimation)
+        cfg = env_config(args.size, args.resolution, args.decimation)
         seeds = evaluation.check_eval_seeds(evaluation.default_eval_seeds(args.worlds, args.seed_start))
         policy = Path(args.policy) if args.policy else learned.default_policy_path()
         if not policy.exists():

@@ -21,19 +21,48 @@ from pathlib import Path
 
 import numpy as np
 
+from jaxplore.config import SENSOR_PRESETS
+
 DEFAULT_TECHNIQUES = ("learned", "cost", "utility", "hybrid_75_25", "hybrid_50_50", "hybrid_25_75", "policy",
                       "explore_lite", "random")
 
 PAPER_COVERAGE = {20.0: 0.984, 60.0: 0.981, 80.0: 0.976}
 
 
-def _env_config(size_m: float, resolution_m: float, beams_decimation: int):
-    """The evaluation config. Every length in it is metric, so observation regions are 1 m wide
-    (``ObservationConfig.region_m``, the paper's 10 cells of 0.1 m) and frontier blocks 0.4 m at
-    any resolution: a policy sees the same picture of the map at 0.1 m or 0.2 m cells."""
-    from jaxplore.config import EnvConfig, SensorConfig
+def env_config(size_m: float, resolution_m: float, decimation: int = 4, sensor: str = "hokuyo", overrides=()):
+    """The evaluation config of the study commands (``run``, ``compare``, ``scale``).
 
-    return EnvConfig(size_m=size_m, resolution_m=resolution_m, sensor=SensorConfig.hokuyo_urg04lx(decimation=beams_decimation))
+    A ``size_m`` world at ``resolution_m`` cells seen by the ``sensor`` preset
+    (``SensorConfig.preset``: ``hokuyo`` or ``lidar360``, every ``decimation``-th beam), then each
+    ``ENV.FIELD=VALUE`` of ``overrides`` (``--set``; e.g. ``env.sensor.range_max_m=8``), built
+    strictly: an unknown field is an error naming it. Every length in it is metric, so
+    observation regions are 1 m wide (``ObservationConfig.region_m``, the paper's 10 cells of
+    0.1 m) and frontier blocks 0.4 m at any resolution: a policy sees the same picture of the map
+    at 0.1 m or 0.2 m cells.
+    """
+    import dataclasses
+
+    from jaxplore.config import EnvConfig, SensorConfig, apply_override
+    from jaxplore.training.config import config_from_dict
+
+    cfg = EnvConfig(size_m=size_m, resolution_m=resolution_m, sensor=SensorConfig.preset(sensor, decimation))
+    if not overrides:
+        return cfg
+    data = dataclasses.asdict(cfg)
+    for assignment in overrides:
+        apply_override({"env": data}, assignment)
+    return config_from_dict(EnvConfig, data, strict=True)
+
+
+def _study_env(args, size_m: float):
+    """``env_config`` from a study command's flags (``--resolution --decimation --sensor --set``)."""
+    return env_config(size_m, args.resolution, args.decimation, args.sensor, args.set)
+
+
+def _record_settings(study, args) -> None:
+    """Write the sensor preset and the ``--set`` overrides into the study's results."""
+    study.config["sensor_preset"] = args.sensor
+    study.config["overrides"] = list(args.set)
 
 
 def _techniques(names, cfg, policy_path, migrate_policy: bool = False):
@@ -85,7 +114,7 @@ def cmd_compare(args) -> int:
         print(f"note: reference {args.reference!r} not evaluated; using {reference!r}", file=sys.stderr)
     if args.maps:
         map_paths = worlds.maps.find_maps(args.maps)
-        cfg = _env_config(args.map_size_m, args.resolution, args.decimation)
+        cfg = _study_env(args, args.map_size_m)
         loaded = []
         for path in map_paths:
             if args.worlds and len(loaded) >= args.worlds:
@@ -99,7 +128,7 @@ def cmd_compare(args) -> int:
         world_list, world_names = [w for w, _ in loaded], [n for _, n in loaded]
         seeds = None
     else:
-        cfg = _env_config(args.size, args.resolution, args.decimation)
+        cfg = _study_env(args, args.size)
         seeds = evaluation.check_eval_seeds(evaluation.default_eval_seeds(args.worlds, args.seed_start))
         world_list, world_names = None, None
     choosers = _techniques(names, cfg, args.policy, args.migrate_policy)
@@ -113,6 +142,7 @@ def cmd_compare(args) -> int:
     )
     bar.close()
     study.config["wall_s"] = time.perf_counter() - t0
+    _record_settings(study, args)
     paths = report.write_study(study, Path(args.out))
     paths["exploration"] = Path(args.out) / "exploration.png"
     report.plot_exploration(study, paths["exploration"], cfg)
@@ -129,7 +159,7 @@ def cmd_run(args) -> int:
 
     names = _default_names(args)
     reference = next((n for n in ("learned", "hybrid_75_25") if n in names), names[0])
-    cfg = _env_config(args.size, args.resolution, args.decimation)
+    cfg = _study_env(args, args.size)
     seed = args.seed if args.seed is not None else evaluation.EVAL_SEED_START + int(time.time()) % 1_000_000
     seeds = evaluation.check_eval_seeds([seed])
     choosers = _techniques(names, cfg, args.policy, args.migrate_policy)
@@ -138,6 +168,7 @@ def cmd_run(args) -> int:
                                max_decisions=args.max_decisions or evaluation.decision_cap(cfg.size_m),
                                n_victims=args.victims, batch_size=1, progress=update, n_resamples=200)
     bar.close()
+    _record_settings(study, args)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     figure = out / "exploration.png"
@@ -161,7 +192,7 @@ def cmd_scale(args) -> int:
     technique = args.technique
     rows, examples = [], []
     for size in args.sizes:
-        cfg = _env_config(size, args.resolution, args.decimation)
+        cfg = _study_env(args, size)
         choosers = _techniques([technique], cfg, args.policy, args.migrate_policy)
         seeds = evaluation.default_eval_seeds(args.worlds, args.seed_start + int(size) * 10_000)
         bar, update = _progress(len(seeds), f"scale {size:.0f} m")
@@ -189,7 +220,8 @@ def cmd_scale(args) -> int:
         lines.append(f"| {r['size_m']:.0f} x {r['size_m']:.0f} m | {r['worlds']} | {100 * r['final_coverage']:.1f} % | {paper} "
                      f"| {r['travelled_m']:.1f} | {r['decisions']:.1f} | {r['wall_s_per_decision']:.4f} |")
     table = "\n".join(lines) + "\n"
-    report.atomic_write_text(out / "scale.json", json.dumps({"technique": technique, "rows": rows}, indent=1))
+    settings = {"sensor_preset": args.sensor, "overrides": list(args.set)}
+    report.atomic_write_text(out / "scale.json", json.dumps({"technique": technique, **settings, "rows": rows}, indent=1))
     report.atomic_write_text(out / "scale.md", table)
     report.plot_size_examples(examples, out / "examples.png", technique)
     print(table)
@@ -229,6 +261,11 @@ def _add_common(p, *, size=True):
     p.add_argument("--decimation", type=int, default=4, help="simulate every k-th of the Hokuyo's 682 beams (default 4: 171 beams)")
     p.add_argument("--max-decisions", type=int, default=None, help="cap on decisions per episode (default 300 up to "
                    "40 m worlds, growing with the area beyond: evaluation.decision_cap)")
+    p.add_argument("--sensor", choices=SENSOR_PRESETS, default="hokuyo", help="laser preset: hokuyo (the paper's URG-04LX, "
+                   "240 deg, 5.6 m; default) or lidar360 (360 deg, 720 beams, 8 m); --decimation thins its beams")
+    p.add_argument("--set", action="append", default=[], metavar="env.FIELD=VALUE", help="override an environment "
+                   "field after --sensor, e.g. env.sensor.range_max_m=8 or env.robot_radius_m=0.2 (repeatable; VALUE "
+                   "is read as YAML; recorded in the results)")
     p.add_argument("--victims", type=int, default=10, help="victims placed per world (default 10)")
     p.add_argument("--policy", default=None, help="policy checkpoint for the 'learned' technique (default: the shipped one)")
     p.add_argument("--migrate-policy", action="store_true", help="load an old policy file whose config lacks fields (or has "

@@ -117,6 +117,23 @@ class SensorConfig:
         """A 360-degree scanner (one beam a degree by default)."""
         return cls(fov_deg=360.0, n_beams=n_beams, range_max_m=range_max_m, **overrides)
 
+    @classmethod
+    def preset(cls, name: str, decimation: int = 1) -> "SensorConfig":
+        """A named sensor (``SENSOR_PRESETS``), simulating every ``decimation``-th beam.
+
+        ``"hokuyo"``: the URG-04LX of the paper's robot (240 deg, 682 beams, 5.6 m);
+        ``"lidar360"``: 360 deg, 720 beams, 8 m, the common setting of learned-exploration papers
+        on the dungeon maps (decimation 4 gives 180 beams, one every 2 degrees).
+        """
+        if name == "hokuyo":
+            return cls.hokuyo_urg04lx(decimation=decimation)
+        if name == "lidar360":
+            return cls.lidar_360(n_beams=720, range_max_m=8.0, decimation=decimation)
+        raise ValueError(f"unknown sensor preset {name!r}; known: {list(SENSOR_PRESETS)}")
+
+
+SENSOR_PRESETS = ("hokuyo", "lidar360")
+
 
 @dataclass(frozen=True)
 class WorldConfig:
@@ -489,3 +506,27 @@ def upgrade_env_dict(env: dict) -> tuple[dict, list[str]]:
         notes.append(f"frontier.max_frontier_points = {points} blocks of {link_m:g} m -> "
                      f"frontier.max_frontier_length_m = {length:g} m (still {points} points)")
     return out, notes
+
+
+def apply_override(sections: dict[str, dict], assignment: str) -> None:
+    """Apply one ``SECTION.FIELD[.SUBFIELD...]=VALUE`` to nested config dicts, in place.
+
+    ``sections`` maps section names (e.g. ``"env"``, ``"train"``) to the dicts they edit; VALUE
+    is read as YAML (``0.95``, ``true``, ``[1, 2]``, ``lidar``). Unknown fields are left to the
+    strict config builder, which names them; a malformed assignment or an unknown section is a
+    ValueError here.
+    """
+    import yaml
+
+    key, eq, raw = assignment.partition("=")
+    if not eq or "." not in key:
+        raise ValueError(f"--set expects SECTION.FIELD=VALUE with SECTION one of {sorted(sections)}, got {assignment!r}")
+    section, *path = key.strip().split(".")
+    target = sections.get(section)
+    if target is None:
+        raise ValueError(f"--set section must be one of {sorted(sections)}, got {section!r}")
+    for part in path[:-1]:
+        target = target.setdefault(part, {})
+        if not isinstance(target, dict):
+            raise ValueError(f"--set {key}: {part} is not a section")
+    target[path[-1]] = yaml.safe_load(raw)

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import time
 from concurrent.futures import ThreadPoolExecutor
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Callable, Optional, Sequence
 
@@ -402,6 +403,6 @@ def compare(
     study = StudyResult(
         techniques=list(techniques), reference=reference, worlds=names, results=results,
         config={"size_m": cfg.size_m, "resolution_m": cfg.resolution_m, "max_decisions": max_decisions,
-                "n_victims": n_victims, "seeds": list(seeds)},
+                "n_victims": n_victims, "seeds": list(seeds), "env": dataclasses.asdict(cfg)},
     )
     return analyse(study, n_resamples=n_resamples)

@@ -125,11 +125,17 @@ def test_cli_rejects_empty_map_folder(tmp_path, capsys):
 def test_cli_run_main_job_small(tmp_path, capsys):
     from jaxplore.cli import main
 
+    # The sensor preset and a --set override reach the simulated laser and are recorded.
     code = main(["run", "--size", "8", "--resolution", "0.25", "--decimation", "8", "--techniques", "cost", "random",
-                 "--max-decisions", "4", "--seed", "1000001", "--out", str(tmp_path)])
+                 "--max-decisions", "4", "--seed", "1000001", "--sensor", "lidar360",
+                 "--set", "env.sensor.range_max_m=3.5", "--out", str(tmp_path)])
     assert code == 0
     for name in ("exploration.png", "coverage_vs_distance.png", "results.json"):
         assert (tmp_path / name).stat().st_size > 0
+    config = json.loads((tmp_path / "results.json").read_text())["config"]
+    assert config["sensor_preset"] == "lidar360" and config["overrides"] == ["env.sensor.range_max_m=3.5"]
+    assert config["env"]["sensor"]["fov_deg"] == 360.0 and config["env"]["sensor"]["n_beams"] == 720
+    assert config["env"]["sensor"]["range_max_m"] == 3.5 and config["env"]["size_m"] == 8.0
     out = capsys.readouterr().out
     assert "cost" in out and "random" in out and str(tmp_path) in out
 
@@ -139,9 +145,12 @@ def test_cli_scale_small(tmp_path, capsys):
     from jaxplore.cli import main
 
     code = main(["scale", "--sizes", "8", "10", "--worlds", "2", "--resolution", "0.25", "--decimation", "8",
-                 "--technique", "cost", "--max-decisions", "4", "--batch", "2", "--out", str(tmp_path)])
+                 "--technique", "cost", "--max-decisions", "4", "--batch", "2", "--set", "env.robot_radius_m=0.2",
+                 "--out", str(tmp_path)])
     assert code == 0
-    rows = json.loads((tmp_path / "scale.json").read_text())["rows"]
+    scale = json.loads((tmp_path / "scale.json").read_text())
+    assert scale["sensor_preset"] == "hokuyo" and scale["overrides"] == ["env.robot_radius_m=0.2"]
+    rows = scale["rows"]
     assert [r["size_m"] for r in rows] == [8.0, 10.0] and all(r["worlds"] == 2 for r in rows)
     assert all(0.0 < r["final_coverage"] <= 1.0 and 1 <= r["decisions"] <= 4 for r in rows)
     assert (tmp_path / "examples.png").stat().st_size > 0
@@ -168,3 +177,29 @@ def test_decision_cap_grows_with_the_area_beyond_40_m():
     assert evaluation.decision_cap(41) == 316  # 300 * 1.050625 = 315.19 -> 316
     with pytest.raises(ValueError, match="size_m"):
         evaluation.decision_cap(0)
+
+
+def test_study_env_config_applies_the_preset_then_the_overrides():
+    from jaxplore.cli import env_config
+    from jaxplore.config import SensorConfig
+
+    cfg = env_config(16.0, 0.2, 4, "lidar360", ["env.sensor.range_max_m=6", "env.frontier.link_m=0.6"])
+    assert (cfg.sensor.fov_deg, cfg.sensor.n_beams, cfg.sensor.num_beams) == (360.0, 720, 180)
+    assert cfg.sensor.range_max_m == 6.0 and cfg.frontier.link_m == 0.6 and cfg.size_m == 16.0
+    assert env_config(16.0, 0.2, 4).sensor == SensorConfig.hokuyo_urg04lx(decimation=4)
+    with pytest.raises(ValueError, match="range_max"):
+        env_config(16.0, 0.2, 4, overrides=["env.sensor.range_max=6"])  # a typo is named
+    with pytest.raises(ValueError, match="section"):
+        env_config(16.0, 0.2, 4, overrides=["train.lr=0.1"])
+    with pytest.raises(ValueError, match="SECTION.FIELD=VALUE"):
+        env_config(16.0, 0.2, 4, overrides=["env.size_m"])
+    with pytest.raises(ValueError, match="sensor preset"):
+        SensorConfig.preset("velodyne")
+
+
+def test_cli_rejects_a_bad_override(capsys):
+    from jaxplore.cli import main
+
+    assert main(["compare", "--techniques", "cost", "--reference", "cost", "--worlds", "1",
+                 "--set", "env.no_such_field=1"]) == 2
+    assert "no_such_field" in capsys.readouterr().err

@@ -246,7 +246,7 @@ def test_cli_refuses_an_old_policy_unless_told_to_migrate(policy_file, capsys):
     args = ["compare", "--techniques", "learned", "cost", "--reference", "cost", "--worlds", "1", "--policy", str(old)]
     assert cli.main(args) == 2  # refused while loading, before any episode runs
     assert "missing field(s) env.frontier.neighbourhood, train.network.lstm_features" in capsys.readouterr().err
-    cfg = cli._env_config(12.0, 0.2, 4)
+    cfg = cli.env_config(12.0, 0.2, 4)
     with pytest.raises(ValueError, match="env.sensor.beam_width_deg"):
         cli._techniques(["learned"], cfg, str(old))
     with pytest.warns(PolicyMigrationWarning, match="train.baseline"):

@@ -118,20 +118,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _apply_set(env_cfg: dict, train_cfg: dict, assignment: str) -> None:
-    import yaml
+    from jaxplore.config import apply_override
 
-    key, eq, raw = assignment.partition("=")
-    if not eq or "." not in key:
-        raise ValueError(f"--set expects SECTION.FIELD=VALUE with SECTION env or train, got {assignment!r}")
-    section, *path = key.strip().split(".")
-    target = {"env": env_cfg, "train": train_cfg}.get(section)
-    if target is None:
-        raise ValueError(f"--set section must be 'env' or 'train', got {section!r}")
-    for part in path[:-1]:
-        target = target.setdefault(part, {})
-        if not isinstance(target, dict):
-            raise ValueError(f"--set {key}: {part} is not a section")
-    target[path[-1]] = yaml.safe_load(raw)
+    apply_override({"env": env_cfg, "train": train_cfg}, assignment)
 
 
 def _policy_parsers() -> dict[str, argparse.ArgumentParser]:
