@@ -8,7 +8,10 @@ Files in the run folder:
   ``thread`` that made the update).
 - ``test_agent.csv``: one row per test-agent episode (``update``, ``world``, ``reward``,
   ``distance`` m, ``coverage``, ``decisions``), the data of the paper's Fig. 4.
-- ``tb/``: TensorBoard scalars (only with ``tensorboardX``).
+- ``tb/``: TensorBoard event files (only with ``tensorboardX``, the ``tensorboard`` extra): every
+  numeric column of ``train.csv`` as ``train/<column>`` at its update, and the test agent's mean
+  ``reward``, ``distance``, ``coverage`` and ``decisions`` per evaluation as ``test_agent/<name>``;
+  ``tensorboard --logdir runs`` shows them.
 - ``curves.png``: ``plot_curves``.
 
 On resume, rows past the checkpoint's update are dropped first (they are recomputed), so a resumed
@@ -19,11 +22,14 @@ from __future__ import annotations
 
 import csv
 import math
+import time
 from pathlib import Path
 
 TRAIN_CSV = "train.csv"
 TEST_CSV = "test_agent.csv"
 CURVES_PNG = "curves.png"
+TENSORBOARD_DIR = "tb"
+TEST_SCALARS = ("reward", "distance", "coverage", "decisions")
 
 TRAIN_FIELDS = [
     "update", "wall_s", "decisions", "thread", "loss", "policy_loss", "value_loss", "entropy",
@@ -77,10 +83,15 @@ class RunLogger:
         if tensorboard:
             try:
                 from tensorboardX import SummaryWriter
-            except ImportError:
+            except ImportError:  # an optional extra: pip install -e ".[tensorboard]"
                 pass
             else:
-                self.tb = SummaryWriter(str(self.run_dir / "tb"))
+                # On resume, TensorBoard drops the events past the checkpoint (purge_step), as the CSVs do.
+                purge = None if resume_update is None else resume_update + 1
+                # A file of its own per writer: two writers started in the same second would share
+                # tensorboardX's default name (time and host), and the second would truncate the first.
+                self.tb = SummaryWriter(str(self.run_dir / TENSORBOARD_DIR), purge_step=purge,
+                                        filename_suffix=f".{time.time_ns()}")
 
     @staticmethod
     def _open(path: Path, fields):
@@ -108,8 +119,9 @@ class RunLogger:
         f.flush()
         if self.tb is not None and rows:
             u = int(rows[0]["update"])
-            for k in ("reward", "distance", "coverage"):
+            for k in TEST_SCALARS:
                 self.tb.add_scalar(f"test_agent/{k}", sum(r[k] for r in rows) / len(rows), u)
+            self.tb.flush()
 
     def close(self) -> None:
         for f, _ in (self._train, self._test):
