@@ -193,3 +193,23 @@ def test_ros2_node_is_optional_and_converts_messages():
                               orientation=NS(x=0.0, y=0.0, z=np.sin(yaw / 2), w=np.cos(yaw / 2)))))
     pose = ros2_node.pose_from_odometry(odom)
     assert (pose.x, pose.y) == (1.0, -2.0) and pose.theta == pytest.approx(yaw)
+
+
+def test_learned_explorer_keeps_its_memory_between_decisions():
+    # The policy's LSTM carries the exploration's history: the same map and pose after another
+    # decision gives another w than the first decision of a fresh explorer, with the very same
+    # candidates; reset() forgets it again. (Before the fix every decision restarted the LSTM.)
+    cfg = ExplorerConfig(technique="learned", bucket_cells=64, k_max=4)
+    first_map, pose = room_map(True), Pose2D(2.0, 2.5, 0.0)
+    second_map = first_map.copy()
+    second_map[40:60, 118:126] = grid.FREE  # the robot has seen a little past the gap
+    fresh = Explorer(cfg).decide(second_map, RES, (0.0, 0.0, 0.0), pose)
+    ex = Explorer(cfg)
+    ex.decide(first_map, RES, (0.0, 0.0, 0.0), Pose2D(4.0, 2.5, 0.0))
+    later = ex.decide(second_map, RES, (0.0, 0.0, 0.0), pose)
+    np.testing.assert_allclose(later.candidates_xy, fresh.candidates_xy)
+    assert abs(later.w - fresh.w) > 1e-4
+    ex.reset()
+    again = ex.decide(second_map, RES, (0.0, 0.0, 0.0), pose)
+    np.testing.assert_allclose(again.candidates_xy, fresh.candidates_xy)
+    assert again.w == pytest.approx(fresh.w, abs=1e-6)

@@ -240,7 +240,9 @@ class Explorer:
         core = _core(cfg.env_config(side))
         self._key, key = jax.random.split(self._key)
         local_pose = jnp.array([rx, ry, pose.theta], jnp.float32)
-        state = core(jnp.asarray(square), local_pose, key)
+        # The decision index reaches the policy: at 0 it starts its LSTM afresh, after that it keeps
+        # the memory of this exploration's earlier decisions (``learned.chooser_from_apply``).
+        state = core(jnp.asarray(square), local_pose, key, jnp.int32(self.decisions))
         known = int(np.sum(square != grid.UNKNOWN))
 
         valid = np.asarray(state.candidates.valid).copy()
@@ -358,13 +360,13 @@ def _core(env_cfg: EnvConfig):
         env = ExplorationEnv(env_cfg)
 
         @jax.jit
-        def core(belief, pose, key):
+        def core(belief, pose, key, step_count):
             dummy = jnp.zeros(env_cfg.shape, bool)
             from jaxplore.worlds import World
 
             world = World(occupied=dummy, start=pose, explorable=dummy)
             # No stop history on a real robot: repeats are handled by the explorer's fallback.
-            return env._observe_belief(world, belief, pose, dummy, key, step_count=jnp.int32(0), travelled=jnp.float32(0.0),
+            return env._observe_belief(world, belief, pose, dummy, key, step_count=step_count, travelled=jnp.float32(0.0),
                                        total_gain=jnp.float32(0.0), weighted_gain=jnp.float32(0.0))
 
         _CORES[env_cfg] = core
