@@ -83,6 +83,10 @@ class StepInfo:
     chosen: jax.Array  # int32[]: the candidate slot actually driven to
     pose: jax.Array  # float32[3]: pose after the step
     objective: jax.Array  # float32[]: equation (2) of the episode so far with D_h = cfg.horizon_m
+    # The route the robot drove in this step (``driven_path``): the exact start pose, the centres of
+    # the planned path cells it passed, then where it stopped (``pose``); padded with the stop.
+    driven_path: jax.Array  # float32[L, 2]: (x, y) metres, L = ExplorationEnv.max_path_cells
+    n_driven: jax.Array  # int32[]: points of driven_path in use, in [1, L] (1: the robot did not move)
 
 
 def select(candidates: Candidates, w: jax.Array) -> jax.Array:
@@ -189,6 +193,8 @@ class ExplorationEnv:
             state.field, self._passable(state.belief, state.pose), state.candidates.rc[chosen], self.max_path_cells
         )
         belief, pose, gain, distance = self._drive(state, path, n_path, active, key_drive)
+        centres, arc = _path_arc(state.pose, path, n_path, cfg.resolution_m)
+        driven, n_driven = driven_path(centres, arc, distance, pose[:2])
 
         travelled = state.travelled_m + distance
         total_gain = state.total_gain + gain
@@ -219,6 +225,8 @@ class ExplorationEnv:
             chosen=chosen,
             pose=next_state.pose,
             objective=objective.astype(jnp.float32),
+            driven_path=driven.astype(jnp.float32),
+            n_driven=n_driven,
         )
         return next_state, info
 
@@ -308,13 +316,7 @@ class ExplorationEnv:
         Returns the new belief, pose, the gain of all scans (cells) and the distance driven (m).
         """
         cfg = self.cfg
-        res = cfg.resolution_m
-        centres = grid.cell_to_world(path, res)  # float32[L, 2]
-        # The path begins at the robot's cell centre; start from the exact pose instead.
-        centres = centres.at[0].set(state.pose[:2])
-        steps = jnp.linalg.norm(jnp.diff(centres, axis=0), axis=-1)
-        steps = jnp.where(jnp.arange(steps.shape[0]) < n_path - 1, steps, 0.0)
-        arc = jnp.concatenate([jnp.zeros(1), jnp.cumsum(steps)])  # float32[L], metres
+        centres, arc = _path_arc(state.pose, path, n_path, cfg.resolution_m)
         max_drive = cfg.max_scans_per_step * cfg.scan_spacing_m
         safe, bump_rc, bump = self._safe_arc(state.world.occupied, state.belief, path, n_path, arc)
         drive = jnp.where(active, jnp.minimum(jnp.minimum(arc[-1], max_drive), safe), 0.0)
@@ -427,6 +429,45 @@ def _check_start(world: World, cfg: EnvConfig) -> None:
         raise ValueError(f"world start ({start[0]:.2f}, {start[1]:.2f}) m lies outside the {cfg.size_m} m map")
     if occupied[row, col]:
         raise ValueError(f"world start ({start[0]:.2f}, {start[1]:.2f}) m lies inside an obstacle")
+
+
+def _path_arc(pose: jax.Array, path: jax.Array, n_path: jax.Array, resolution: float) -> tuple[jax.Array, jax.Array]:
+    """The metric polyline of a planned path and its arc length.
+
+    Args:
+        pose: float32[3], the robot's pose (x m, y m, yaw rad); the polyline starts there exactly.
+        path: int32[L, 2] (row, col) cells from the robot's cell to the goal, ``n_path`` in use.
+    Returns:
+        centres: float32[L, 2], (x, y) metres: the pose, then the centres of path cells 1..L-1;
+        arc: float32[L], metres along the polyline at each point (constant past ``n_path - 1``).
+    """
+    centres = grid.cell_to_world(path, resolution)
+    # The path begins at the robot's cell centre; start from the exact pose instead.
+    centres = centres.at[0].set(pose[:2])
+    steps = jnp.linalg.norm(jnp.diff(centres, axis=0), axis=-1)
+    steps = jnp.where(jnp.arange(steps.shape[0]) < n_path - 1, steps, 0.0)
+    return centres, jnp.concatenate([jnp.zeros(1), jnp.cumsum(steps)])
+
+
+def driven_path(centres: jax.Array, arc: jax.Array, drive: jax.Array, stop_xy: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """The part of a planned polyline the robot drove: the points before ``drive`` metres, then the stop.
+
+    The drive follows the polyline and stops ``drive`` metres along it (``_drive``: the arrival, the
+    scan cap or a safe stop), so its route is every point strictly before that arc length and the
+    stop itself, which lies on the segment after the last of them.
+
+    Args:
+        centres: float32[L, 2] (x, y) metres; arc: float32[L] metres along them (non-decreasing).
+        drive: float32[], metres driven (0 when the robot did not move).
+        stop_xy: float32[2], where the robot stopped (x, y) metres.
+    Returns:
+        points: float32[L, 2], the route, padded with ``stop_xy`` after ``n`` points;
+        n: int32[], points in use, in [1, L] (``drive <= arc[-1]``, so at most L - 1 lie before the stop).
+    """
+    before = arc < drive  # a prefix, as the arc is non-decreasing
+    n = jnp.sum(before, dtype=jnp.int32) + 1
+    keep = jnp.arange(centres.shape[0]) < n - 1
+    return jnp.where(keep[:, None], centres, stop_xy[None, :]), n
 
 
 def _one_hot(rc: jax.Array, shape: tuple[int, int]) -> jax.Array:

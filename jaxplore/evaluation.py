@@ -33,7 +33,7 @@ from jaxplore import metrics, statistics
 from jaxplore.baselines import BASELINES, get_technique
 from jaxplore.config import EnvConfig
 from jaxplore.env import ExplorationEnv
-from jaxplore.rollout import Chooser, EpisodeLog, from_baseline, run_episode
+from jaxplore.rollout import Chooser, EpisodeLog, driven_route, from_baseline, run_episode
 from jaxplore.worlds import World
 
 EVAL_SEED_START = 1_000_000
@@ -102,7 +102,9 @@ class EpisodeResult:
     objective: float = float("nan")
     normalised_objective: float = float("nan")
     area_normalised_objective: float = float("nan")
-    # Kept for figures only (not written to JSON): final belief int8[H, W], poses float[n, 3], goals.
+    # Kept for figures only (not written to JSON): final belief int8[H, W], poses float[n + 1, 3]
+    # (the start and every stop), goals_rc int[n, 2], victims_rc int[V, 2], and route float[P, 2]:
+    # the path the robot drove, (x, y) metres (``rollout.driven_route``; None for a log without it).
     example: Optional[dict] = None
 
     def to_dict(self) -> dict:
@@ -130,8 +132,9 @@ def summarise(log: EpisodeLog, technique: str, world: str, wall_s: float, keep_e
     example = None
     if keep_example:
         poses = np.concatenate([np.asarray(log.start)[None], np.asarray(log.pose[:n])])
+        route = None if log.driven_path is None else driven_route(log.driven_path, log.n_driven, n)
         example = {"belief": np.asarray(log.belief), "poses": poses, "goals_rc": np.asarray(log.goal_rc[:n]),
-                   "victims_rc": np.asarray(log.victims_rc)}
+                   "victims_rc": np.asarray(log.victims_rc), "route": route}
     gains = np.asarray(log.gain[:n], np.float64)
     distances = np.asarray(log.distance[:n], np.float64)
     cumulative = np.concatenate([[0.0], np.asarray(log.travelled_m[:n], np.float64)])

@@ -203,19 +203,30 @@ def write_study(study, out_dir: Path) -> dict[str, Path]:
     return paths
 
 
+BELIEF_COLOURS = ("#4a4a4a", "#e8e8e8", "#000000")
+"""Unknown, free and occupied cells in the study figures (dark grey, light grey, black)."""
+
+
+def belief_codes(belief) -> np.ndarray:
+    """int[H, W] colour index of each belief cell into ``BELIEF_COLOURS``: 0 unknown, 1 free, 2 occupied."""
+    belief = np.asarray(belief)
+    return np.where(belief < 0, 0, np.where(belief >= 50, 2, 1))
+
+
 def _draw_episode(ax, ep, size_m: float, resolution_m: float, title: str) -> None:
-    """One kept episode on ``ax``: its final belief, the path through its decision poses, the
-    chosen frontiers (dots) and the start (star)."""
+    """One kept episode on ``ax``: its final belief, the path the robot drove with its stops
+    (``viz.plot_route``), the chosen frontiers (red dots) and the start (star)."""
     from matplotlib.colors import ListedColormap
 
-    cmap = ListedColormap(["#4a4a4a", "#e8e8e8", "#000000"])
-    belief = ep.example["belief"]
-    codes = np.where(belief < 0, 0, np.where(belief >= 50, 2, 1))
-    ax.imshow(codes, origin="lower", cmap=cmap, vmin=0, vmax=2, extent=(0.0, size_m, 0.0, size_m), interpolation="nearest")
+    from jaxplore import viz
+
+    cmap = ListedColormap(list(BELIEF_COLOURS))
+    ax.imshow(belief_codes(ep.example["belief"]), origin="lower", cmap=cmap, vmin=0, vmax=2, extent=(0.0, size_m, 0.0, size_m),
+              interpolation="nearest")
     poses = ep.example["poses"]
-    ax.plot(poses[:, 0], poses[:, 1], "-", color="tab:blue", lw=1.2)
+    viz.plot_route(ax, ep.example.get("route"), poses[1:])
     goals = (ep.example["goals_rc"][:, ::-1] + 0.5) * resolution_m
-    ax.plot(goals[:, 0], goals[:, 1], ".", color="tab:red", ms=4)
+    ax.plot(goals[:, 0], goals[:, 1], ".", color="tab:red", ms=3)
     ax.plot(poses[0, 0], poses[0, 1], "*", color="gold", ms=12, mec="k")
     ax.set_title(title, fontsize=9)
     ax.set_xlabel("x (m)")
@@ -234,8 +245,9 @@ def _panel_grid(n: int, cols_max: int = 3):
 def plot_exploration(study, path: Path, cfg, world_index: int = 0) -> None:
     """The explored map and path of every technique that kept an example (paper Fig. 5 / Fig. 9 style).
 
-    Black = occupied, light grey = free, dark grey = unknown; the line is the path through the
-    decision poses, dots are the chosen frontiers, the star the start.
+    Black = occupied, light grey = free, dark grey = unknown; the blue line is the path the robot
+    drove (the planned path cells of each drive, as far as it went), blue dots its stops, red dots
+    the chosen frontiers, the star the start.
     """
     names = [n for n in study.techniques if study.results[n][world_index].example is not None]
     if not names:

@@ -20,6 +20,7 @@ from typing import Any, Callable, NamedTuple, Optional
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 
 from jaxplore import grid
@@ -64,6 +65,25 @@ class EpisodeLog:
     start: jax.Array  # float32[3]
     belief: jax.Array  # int8[H, W]: the final belief
     victims_rc: jax.Array  # int32[V, 2]
+    # The route driven in decision i (``StepInfo.driven_path``), L = ``env.max_path_cells``. None in
+    # logs assembled without it (e.g. eval/headroom.py's), whose figures then join the stops.
+    driven_path: Optional[jax.Array] = None  # float32[T, L, 2]: (x, y) metres, padded with the stop
+    n_driven: Optional[jax.Array] = None  # int32[T]: points of driven_path[i] in use (0 past n_steps)
+
+
+def driven_route(driven_path, n_driven, n_steps: int) -> np.ndarray:
+    """float64[P, 2]: the whole route of a host-side episode, (x, y) metres, start to last stop.
+
+    Joins the first ``n_steps`` decisions' driven paths (``EpisodeLog.driven_path[i, :n_driven[i]]``);
+    each begins where the previous one stopped, so that shared point is kept once.
+    """
+    driven_path, n_driven = np.asarray(driven_path), np.asarray(n_driven)
+    if driven_path.ndim != 3 or driven_path.shape[-1] != 2 or n_driven.shape != driven_path.shape[:1]:
+        raise ValueError(f"driven_path must be float[T, L, 2] with n_driven int[T], got {driven_path.shape} and {n_driven.shape}")
+    if not 0 <= n_steps <= driven_path.shape[0]:
+        raise ValueError(f"n_steps {n_steps} is outside [0, {driven_path.shape[0]}] (the log's decisions)")
+    parts = [driven_path[i, (1 if i else 0):max(int(n_driven[i]), 1)] for i in range(n_steps)]
+    return np.concatenate(parts, axis=0).astype(np.float64) if parts else np.zeros((0, 2))
 
 
 def place_victims(key: jax.Array, world: World, n_victims: int) -> jax.Array:
@@ -77,6 +97,13 @@ def place_victims(key: jax.Array, world: World, n_victims: int) -> jax.Array:
 
 def _found(belief: jax.Array, victims_rc: jax.Array) -> jax.Array:
     return jnp.sum(belief[victims_rc[:, 0], victims_rc[:, 1]] != grid.UNKNOWN, dtype=jnp.int32)
+
+
+def episode_keys(key: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array]:
+    """The keys ``run_episode`` draws from an episode key: reset, victims, the technique's init, the
+    decisions (decision ``i`` uses ``fold_in(loop, i)``); a replay of the episode uses the same."""
+    key_reset, key_victims, key_chooser, key_loop = jax.random.split(key, 4)
+    return key_reset, key_victims, key_chooser, key_loop
 
 
 def run_episode(
@@ -95,7 +122,7 @@ def run_episode(
     Note: ``env.cfg.i_max`` still ends episodes; pass an env whose ``i_max >= max_decisions`` for
     "run until exploration is finished".
     """
-    key_reset, key_victims, key_chooser, key_loop = jax.random.split(key, 4)
+    key_reset, key_victims, key_chooser, key_loop = episode_keys(key)
     state = env.reset(key_reset, world)
     victims_rc = place_victims(key_victims, state.world, n_victims)
     t = max_decisions
@@ -109,6 +136,10 @@ def run_episode(
         w=jnp.full(t, jnp.nan, jnp.float32),
         n_candidates=jnp.zeros(t, jnp.int32),
         victims_found=jnp.zeros(t, jnp.int32),
+        # Bounded like the planner's path (env.max_path_cells, the longest drive of one decision):
+        # 8 bytes a point, e.g. 162 points a decision for a 40 m world at 0.2 m.
+        driven_path=jnp.zeros((t, env.max_path_cells, 2), jnp.float32),
+        n_driven=jnp.zeros(t, jnp.int32),
     )
 
     def cond(carry):
@@ -130,6 +161,8 @@ def run_episode(
             w=jnp.asarray(w, jnp.float32),
             n_candidates=n_valid,
             victims_found=_found(next_state.belief, victims_rc),
+            driven_path=info.driven_path,
+            n_driven=info.n_driven,
         )
         buf = {name: buf[name].at[i].set(record[name]) for name in buf}
         return i + 1, next_state, tech_carry, buf

@@ -6,7 +6,8 @@ res]``, so a pose ``(x, y)`` in metres lands on its cell (docs/design.md#convent
 
 Colours: ground truth occupied black, free white (unreachable pockets), the explorable free area
 light green; belief unknown gray, free white, occupied black; frontier cells orange,
-candidates blue (invalid slots hollow), the robot a red arrow, the path red.
+candidates blue (invalid slots hollow), the robot a red arrow, the path red; a driven route
+(``plot_route``) is a blue line with its stops as white-edged dots.
 
 Only lower layers are imported (grid, worlds); poses, paths and candidates are plain arrays.
 """
@@ -89,6 +90,29 @@ def plot_path(ax, path, color="red", label: str | None = "path"):
         raise ValueError(f"path must be float[N, 2] (x, y) metres, got shape {path.shape}")
     if len(path):
         ax.plot(path[:, 0], path[:, 1], "-", color=color, lw=1.2, label=label, zorder=4)
+
+
+def plot_route(ax, route, stops=None, color="tab:blue", label: str | None = "driven path", stop_label: str | None = "stops"):
+    """Draw the path a robot drove, ``float[P, 2]`` (x, y) metres, with its stops marked on it.
+
+    Args:
+        route: float[P, 2] (x, y) metres (``rollout.driven_route``); when None or empty, the stops
+            are joined by straight lines instead (a log without driven paths).
+        stops: float[N, 2 or 3] where each decision ended (poses work too), drawn as white-edged dots.
+    Returns:
+        The line artist (``matplotlib.lines.Line2D``), for animations to update.
+    """
+    route = np.zeros((0, 2)) if route is None else np.asarray(route, np.float64)
+    if route.ndim != 2 or route.shape[1] != 2:
+        raise ValueError(f"route must be float[P, 2] (x, y) metres, got shape {route.shape}")
+    stops = np.zeros((0, 2)) if stops is None else np.asarray(stops, np.float64)
+    if stops.ndim != 2 or stops.shape[1] < 2:
+        raise ValueError(f"stops must be float[N, 2] (x, y) metres, got shape {stops.shape}")
+    line_xy = route if len(route) else stops[:, :2]
+    (line,) = ax.plot(line_xy[:, 0], line_xy[:, 1], "-", color=color, lw=1.2, label=label, zorder=4)
+    if len(stops):
+        ax.plot(stops[:, 0], stops[:, 1], "o", color=color, mec="white", mew=0.6, ms=3.5, label=stop_label, zorder=5)
+    return line
 
 
 def plot_candidates(ax, candidates, valid=None, color="tab:blue", label: str | None = "candidates"):
