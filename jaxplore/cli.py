@@ -146,6 +146,8 @@ def cmd_compare(args) -> int:
     paths = report.write_study(study, Path(args.out))
     paths["exploration"] = Path(args.out) / "exploration.png"
     report.plot_exploration(study, paths["exploration"], cfg)
+    if args.animate is not None:
+        paths["movie"] = _write_movie(args, study, cfg, world_list[0] if world_list else None)
     print(report.study_markdown(study))
     print(f"took {study.config['wall_s']:.0f} s; wrote:")
     for path in paths.values():
@@ -183,7 +185,19 @@ def cmd_run(args) -> int:
         print(f"{name:<14} {ep.normalised_objective:9.3f} {100 * row['final_coverage']:8.1f}% {row['travelled_m']:8.1f}m "
               f"{row['decisions']:9.0f}")
     print(f"wrote {figure}, {out / 'coverage_vs_distance.png'}, {out / 'results.json'}")
+    if args.animate is not None:
+        print(f"wrote {_write_movie(args, study, cfg)}")
     return 0
+
+
+def _write_movie(args, study, cfg, world=None) -> Path:
+    """``--animate [FILE]``: the movie of the study's first world (``jaxplore.animation``), by
+    default ``<out>/exploration.gif``; returns its path."""
+    from jaxplore import animation
+
+    path = Path(args.animate) if args.animate else Path(args.out) / "exploration.gif"
+    print(f"replaying the first world's episodes for the movie {path} ...", file=sys.stderr)
+    return animation.animate_study(study, cfg, path, world=world)
 
 
 def cmd_scale(args) -> int:
@@ -286,6 +300,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--techniques", nargs="+", default=None, help="technique names (default: all)")
     p.add_argument("--reference", default="learned", help=argparse.SUPPRESS)
     p.add_argument("--out", default="out/run", help="output folder (default out/run)")
+    p.add_argument("--animate", nargs="?", const="", default=None, metavar="FILE", help="also write a movie, one frame "
+                   "per decision: FILE.gif, or FILE.mp4 with ffmpeg on PATH (default FILE: OUT/exploration.gif)")
     # The shipped policy was trained at 0.2 m cells; the main job runs there by default (4x faster).
     p.set_defaults(func=cmd_run, resolution=0.2)
 
@@ -307,6 +323,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=2, help="techniques run at once, one thread each (default 2)")
     p.add_argument("--bootstrap", type=int, default=10_000, help="bootstrap resamples for the CIs (default 10000)")
     p.add_argument("--out", default="results/compare", help="output folder (default results/compare)")
+    p.add_argument("--animate", nargs="?", const="", default=None, metavar="FILE", help="also write a movie of the "
+                   "first world, one frame per decision: FILE.gif, or FILE.mp4 with ffmpeg on PATH (default FILE: "
+                   "OUT/exploration.gif)")
     p.set_defaults(func=cmd_compare)
 
     p = sub.add_parser("scale", help="the scalability study: coverage on 20-80 m worlds",
