@@ -11,13 +11,19 @@ Conventions chosen to match SPSS, which the paper used:
 - Wilcoxon: zero differences are dropped (``zero_method="wilcox"``), no continuity correction,
   the normal approximation with the tie correction of the variance (scipy's
   ``method="asymptotic"``, called ``"approx"`` in older scipy); the
-  two-sided p comes from that same z, so z and p always agree. z is reported as ``-|z|`` (the
+  two-sided p comes from that same z (beyond 25 differences; see below). z is reported as ``-|z|`` (the
   smaller of the two rank sums, as SPSS and scipy do), which is why all of Table I's z are
   negative; the direction of the difference is in ``mean_difference``. z is scipy's
   ``zstatistic`` where this scipy provides it, otherwise ``wilcoxon_z`` (the same formula, tested
   equal). With 50 worlds and no ties the largest possible |z| is
   ``(50*51/4) / sqrt(50*51*101/24) = 6.154``, Table I's value for Utility and Policy: A3C won in
   every world against those two.
+- Small samples (at most ``EXACT_MAX_N`` = 25 nonzero differences) get the exact p instead: the
+  distribution of ``W+`` over all ``2^n`` equally likely sign patterns of the observed ranks
+  (average ranks where ``|d|`` ties, zeros dropped), counted exactly (``wilcoxon_exact_p``). Without
+  ties this is scipy's ``method="exact"``; with ties it is the exact permutation test scipy's
+  ``PermutationMethod`` computes when it enumerates every pattern. z is still the normal
+  approximation (reported for comparison with Table I).
 - Bonferroni: ``p_adjusted = min(1, p * n_tests)``, ``n_tests`` = the number of comparisons with
   the reference unless given. (The paper's text divides alpha by 50, the number of worlds, which
   looks like a slip; pass ``n_tests=50`` to reproduce it.)
@@ -122,6 +128,33 @@ def wilcoxon_z(x, y) -> float:
     return -abs((w_plus - n * (n + 1) / 4.0) / math.sqrt(var))
 
 
+EXACT_MAX_N = 25
+
+
+def wilcoxon_exact_p(x, y) -> float:
+    """Exact two-sided p of the Wilcoxon signed-rank test of ``x - y`` (zeros dropped).
+
+    Under the null every sign pattern of the ``n`` nonzero differences is equally likely, so
+    ``W+`` (the sum of the ranks of the positive ones, average ranks for ties) has the distribution
+    of a sum of independent ``{0, rank_i}`` terms, each with probability 1/2; it is counted exactly
+    on doubled ranks (integers, as average ranks are multiples of 1/2). ``p = min(1, 2 min(P(W+ <=
+    w), P(W+ >= w)))``. 1 when no difference is nonzero. ``n`` up to a few hundred is cheap.
+    """
+    d = np.asarray(x, np.float64) - np.asarray(y, np.float64)
+    d = d[d != 0]
+    if d.size == 0:
+        return 1.0
+    doubled = np.rint(2.0 * sps.rankdata(np.abs(d))).astype(np.int64)
+    counts = np.zeros(int(doubled.sum()) + 1, np.float64)
+    counts[0] = 1.0
+    for r in doubled:  # add one rank: its sign is + (shift by r) or - (stay)
+        counts[r:] = counts[r:] + counts[:-r].copy() if r else 2 * counts[r:]
+    probability = counts / counts.sum()
+    w = int(doubled[d > 0].sum())
+    lower, upper = probability[: w + 1].sum(), probability[w:].sum()
+    return float(min(1.0, 2.0 * min(lower, upper)))
+
+
 def _scipy_wilcoxon(x, y):
     """scipy's normal-approximation Wilcoxon; the method is "asymptotic" in newer scipy, "approx" before."""
     try:
@@ -180,7 +213,8 @@ def wilcoxon_vs_reference(scores, reference=0, names=None, n_tests: int | None =
         res = _scipy_wilcoxon(scores[:, ref], scores[:, k])
         z = getattr(res, "zstatistic", None)
         z = wilcoxon_z(scores[:, ref], scores[:, k]) if z is None else -abs(float(z))
-        raw.append((names[k], float(res.statistic), z, float(res.pvalue), n_nonzero, float(diff.mean())))
+        p = wilcoxon_exact_p(scores[:, ref], scores[:, k]) if n_nonzero <= EXACT_MAX_N else float(res.pvalue)
+        raw.append((names[k], float(res.statistic), z, p, n_nonzero, float(diff.mean())))
     adjusted = bonferroni([r[3] for r in raw], n_tests) if raw else []
     return [
         WilcoxonResult(name, stat, z, p, float(p_adj), n_nz, mean_diff)

@@ -88,7 +88,11 @@ def test_wilcoxon_hand_computed():
     assert res.statistic == 8.0
     assert res.n_nonzero == 7
     assert res.z == pytest.approx(z)
-    assert res.p == pytest.approx(two_sided_p(z))
+    # Exact (n = 7 <= 25): 24 of the 2^7 sign patterns of ranks 1..7 have W+ <= 8 (sums 0..8 of
+    # subsets of {1..7}: 1, 1, 1, 2, 2, 3, 4, 5, 5), so p = 2 * 24 / 128; the normal approximation
+    # would say 0.310.
+    assert res.p == pytest.approx(0.375)
+    assert two_sided_p(z) == pytest.approx(0.3105, abs=1e-4)
     assert res.p_bonferroni == pytest.approx(res.p)  # one comparison
     assert res.mean_difference == pytest.approx(12.0 / 8.0)
     assert S.wilcoxon_z(ref, other) == pytest.approx(z)
@@ -103,7 +107,7 @@ def test_wilcoxon_hand_computed_with_ties():
     (res,) = S.wilcoxon_vs_reference(np.stack([d, np.zeros_like(d)], 1))
     assert res.statistic == 5.0
     assert res.z == pytest.approx(z)
-    assert res.p == pytest.approx(two_sided_p(z))
+    assert res.p == pytest.approx(_brute_force_exact_p(d))
     assert S.wilcoxon_z(d, np.zeros_like(d)) == pytest.approx(z)
 
 
@@ -119,8 +123,11 @@ def test_wilcoxon_matches_scipy(n, seed):
     ref = S._scipy_wilcoxon(a, b)
     assert ref.pvalue == pytest.approx(two_sided_p(S.wilcoxon_z(a, b)))  # the normal approximation
     assert res.statistic == pytest.approx(ref.statistic)
-    assert res.p == pytest.approx(ref.pvalue)
-    assert res.p == pytest.approx(two_sided_p(res.z))
+    if res.n_nonzero > S.EXACT_MAX_N:
+        assert res.p == pytest.approx(ref.pvalue)
+        assert res.p == pytest.approx(two_sided_p(res.z))
+    else:  # small samples: the exact p (checked against every sign pattern above)
+        assert res.p == pytest.approx(S.wilcoxon_exact_p(a, b))
     assert S.wilcoxon_z(a, b) == pytest.approx(res.z)
     if hasattr(ref, "zstatistic"):
         assert res.z == pytest.approx(-abs(ref.zstatistic))
@@ -243,3 +250,43 @@ def test_format_p():
     assert S.format_p(5e-5) == "< 0.0001"
     assert S.format_p(0.000164) == "0.000164"
     assert S.format_p(0.31049) == "0.3105"
+
+
+def _brute_force_exact_p(d):
+    """Every sign pattern of the nonzero |d| ranks enumerated (the definition of the exact test)."""
+    import itertools
+
+    d = np.asarray(d, float)
+    d = d[d != 0]
+    ranks = sps.rankdata(np.abs(d))
+    w = ranks[d > 0].sum()
+    sums = np.array([np.dot(signs, ranks) for signs in itertools.product((0, 1), repeat=d.size)])
+    return min(1.0, 2 * min(np.mean(sums <= w + 1e-9), np.mean(sums >= w - 1e-9)))
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_exact_wilcoxon_equals_every_sign_pattern_enumerated(seed):
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(4, 13))
+    d = rng.choice(np.array([-3, -2, -1, 0, 1, 2, 3, 4]) * 0.01, size=n)  # ties and zeros
+    assert S.wilcoxon_exact_p(d, np.zeros(n)) == pytest.approx(_brute_force_exact_p(d), abs=1e-12)
+
+
+@pytest.mark.parametrize("n", [5, 12, 25])
+def test_exact_wilcoxon_matches_scipy_exact_without_ties(n):
+    rng = np.random.default_rng(n)
+    a, b = rng.normal(size=n), rng.normal(0.4, 1.0, size=n)
+    assert S.wilcoxon_exact_p(a, b) == pytest.approx(sps.wilcoxon(a, b, method="exact").pvalue, rel=1e-9)
+
+
+def test_small_studies_get_the_exact_p_large_ones_the_normal_approximation():
+    rng = np.random.default_rng(3)
+    for n, exact in ((10, True), (25, True), (26, False)):
+        ref = rng.normal(0.7, 0.05, n)
+        other = ref - rng.normal(0.01, 0.02, n)
+        (res,) = S.wilcoxon_vs_reference(np.stack([ref, other], 1))
+        want = S.wilcoxon_exact_p(ref, other) if exact else two_sided_p(S.wilcoxon_z(ref, other))
+        assert res.p == pytest.approx(want, rel=1e-9)
+    # 10 worlds, all won: the exact p is 2 / 2^10, the normal approximation's 0.0051 overstates it.
+    (res,) = S.wilcoxon_vs_reference(np.stack([np.arange(10) + 1.0, np.zeros(10)], 1))
+    assert res.p == pytest.approx(2 / 1024)
