@@ -286,7 +286,8 @@ class DataParallel:
     ``init(env, cfg)``, ``init_runner(env, cfg)``, ``grad_step(env, cfg)`` and ``apply(cfg)`` are
     the sharded counterparts of ``jaxplore.training.compiled``'s functions (same signatures),
     compiled once per environment, config and device set. ``put_state`` / ``put_runner`` place
-    host or single-device arrays on the mesh; ``to_host`` brings them back as numpy.
+    host or single-device arrays on the mesh; ``to_host`` brings them back as numpy. ``SingleDevice``
+    has the same methods for one device.
     """
 
     def __init__(self, devices=None):
@@ -420,6 +421,11 @@ class DataParallel:
                 out[i] = np.asarray(g)
         return jax.tree.unflatten(treedef, out)
 
+    def local(self, tree):
+        """This process's copy of a replicated tree (e.g. the parameters) as single-device arrays,
+        for functions compiled for one device (the test agent) and for the caller."""
+        return jax.tree.map(jnp.asarray, self.to_host(tree))
+
     def agree(self, flag: bool) -> bool:
         """Process 0's ``flag`` on every process (a collective when there are several): decisions
         such as "the wall-time budget is spent" must be the same everywhere, or the processes would
@@ -427,6 +433,68 @@ class DataParallel:
         if jax.process_count() == 1:
             return bool(flag)
         return bool(multihost_utils.broadcast_one_to_all(np.int32(bool(flag))))
+
+    def checkpoint_info(self) -> dict:
+        """What a checkpoint records about the set-up: ``devices`` and ``processes``."""
+        return {"devices": self.n_devices, "processes": self.process_count}
+
+
+class SingleDevice:
+    """One device, the default set-up: ``DataParallel``'s methods over the plain compiled
+    functions of ``jaxplore.training.compiled`` (nothing to shard, place or gather), so the
+    training loop has one code path for both. A3C runs here too (its threads call ``compiled``).
+
+    ``init``, ``init_runner``, ``grad_step`` and ``apply`` are ``compiled``'s; ``put_state``,
+    ``put_runner`` and ``local`` return their argument; ``to_host`` is ``jax.device_get``;
+    ``agree`` returns its flag; a checkpoint records nothing about the set-up (``checkpoint_info``).
+    """
+
+    n_devices = 1
+    process_count = 1
+    is_main = True
+
+    def __repr__(self) -> str:
+        return "SingleDevice()"
+
+    def check(self, cfg: TrainConfig) -> None:
+        """Every valid ``TrainConfig`` runs on one device."""
+
+    def init(self, env, cfg: TrainConfig):
+        return compiled.init_a2c(env, cfg)
+
+    def init_runner(self, env, cfg: TrainConfig):
+        return compiled.init_runner(env, cfg)
+
+    def grad_step(self, env, cfg: TrainConfig):
+        return compiled.grad_step(env, cfg)
+
+    def apply(self, cfg: TrainConfig):
+        return compiled.apply(cfg)
+
+    def put_state(self, tree):
+        return tree
+
+    def put_runner(self, runner: Runner) -> Runner:
+        return runner
+
+    def to_host(self, tree):
+        return jax.device_get(tree)
+
+    def local(self, tree):
+        return tree
+
+    def agree(self, flag: bool) -> bool:
+        return bool(flag)
+
+    def checkpoint_info(self) -> dict:
+        return {}
+
+
+def backend(parallel, cfg: TrainConfig) -> DataParallel | SingleDevice:
+    """The set-up a run trains on: ``resolve(parallel, cfg)``, or ``SingleDevice()`` where that
+    is ``None``. Same arguments and errors as ``resolve``."""
+    dp = resolve(parallel, cfg)
+    return SingleDevice() if dp is None else dp
 
 
 def resolve(parallel, cfg: TrainConfig) -> DataParallel | None:

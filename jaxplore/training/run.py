@@ -19,6 +19,11 @@ Several devices or processes (``parallel``, ``jaxplore.training.distributed``). 
 run that sees more than one device (or process) trains data-parallel: the same compiled update
 with the environment batch split across the devices, equal to the single-device run to float
 rounding. Every process runs this loop in step; only process 0 logs, evaluates and writes files.
+One device is the backend ``distributed.SingleDevice`` (``DataParallel``'s methods, no sharding),
+so both set-ups share one loop.
+
+Test seam. ``JAXPLORE_TEST_HOLD_AT_UPDATE=N`` makes the A2C loop wait for a signal after update N
+(``hold_at_update``), so a test can kill or interrupt a run at an update it chooses.
 """
 
 from __future__ import annotations
@@ -26,7 +31,10 @@ from __future__ import annotations
 import importlib
 import json
 import math
+import os
 import queue
+import sys
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -50,6 +58,7 @@ from jaxplore.training.checkpoint import (
 from jaxplore.training.config import TEST_AGENT_SEEDS, TrainConfig, config_from_dict, config_to_dict
 from jaxplore.training.learner import NonFiniteError, resolve_n_steps
 from jaxplore.training.logger import RunLogger, plot_curves
+from jaxplore.training.rollout import Runner
 
 RESUME_OVERRIDABLE = frozenset({"updates", "minutes", "log_every", "checkpoint_every", "eval_every", "n_threads"})
 """TrainConfig fields a resumed run may change; the others must equal the checkpoint's."""
@@ -188,247 +197,386 @@ def run_training(
     configuration does not match the checkpoint's, or a ``parallel`` set-up that cannot run
     ``cfg``. ``parallel``: ``"auto"`` (data-parallel A2C when there is more than one device or
     process), ``None`` (one device) or a ``distributed.DataParallel``.
+
+    Three steps: ``_set_up`` (the run folder, the initial or resumed state, the logs), the loop of
+    the mode (``_train_a2c`` or ``_train_a3c``, each returning where it ``_Stopped``), ``_finish``
+    (the last checkpoint, the files, ``summary.json``).
     """
+    s = _set_up(env, cfg, Path(run_dir), env_config, env_factory, resume, progress, parallel)
+    train = _train_a2c if cfg.mode == "a2c" else _train_a3c
+    try:
+        stopped = train(s)
+    except NonFiniteError as e:  # nothing of the bad update was saved: the last checkpoint stays
+        s.bar.close()
+        s.logger.close()
+        raise NonFiniteError(f"{e}; stopped without saving: {_last_good(s.run_dir)}") from e
+    return _finish(s, stopped, plot)
+
+
+# --------------------------------------------------------------------------- set-up and resume
+
+
+@dataclass
+class _Throughput:
+    """Training speed of this session: timed from the end of its first update (so compiles are
+    left out), without the time ``paused`` for the test agent and checkpoints (A2C)."""
+
+    t0: float  # time.perf_counter() when the session's loop began
+    per_update: int  # decisions per update
+    n_first: int  # update count when the timing starts (the first update of the session)
+    t_first: float | None = None  # time.perf_counter() at the end of that update
+    paused: float = 0.0  # seconds since t_first spent outside training
+    compile_s: float | None = None  # t_first - t0
+
+    def first_update(self, u: int, t: float) -> None:
+        """Start timing at update ``u``, finished at time ``t``, unless already started."""
+        if self.t_first is None:
+            self.t_first, self.n_first, self.compile_s = t, u, t - self.t0
+
+    def rates(self, u: int) -> tuple[float, float]:
+        """``(decisions/s, updates/s)`` at update ``u``; NaN before a timed update."""
+        if self.t_first is None or u <= self.n_first:
+            return math.nan, math.nan
+        ups = (u - self.n_first) / (time.perf_counter() - self.t_first - self.paused)
+        return ups * self.per_update, ups
+
+
+@dataclass
+class _Session:
+    """One session of a run (from its start or resume to its stop): what the steps share."""
+
+    env: object
+    cfg: TrainConfig
+    run_dir: Path
+    env_config: dict
+    env_factory: str
+    backend: distributed.DataParallel | distributed.SingleDevice
+    base_key: jax.Array  # PRNGKey(cfg.seed)
+    start: int  # update count at the session's start (the checkpoint's when resuming)
+    ts: TrainState  # the state at the start
+    runner: Runner  # the environments at the start (A2C)
+    logger: object  # RunLogger, or _NoLogger on processes other than 0
+    bar: object  # tqdm progress bar
+    prior_wall: float  # wall seconds of the sessions before this one
+    t0: float
+    deadline: float  # time.perf_counter() when the wall-time budget ends (inf without one)
+    speed: _Throughput
+    eval_keys: object  # the test agent's world keys (process 0, eval_every > 0), else None
+    progress: bool
+    hold_at: int | None = None  # the test seam's update (hold_at_update), A2C
+    thread_updates: list[int] | None = None  # A3C: updates per thread in this session
+
+    def wall(self) -> float:
+        """Seconds of training wall time over every session of the run."""
+        return self.prior_wall + time.perf_counter() - self.t0
+
+    def budget_spent(self) -> bool:
+        """True once the wall-time budget is spent: process 0's answer on every process."""
+        over = time.perf_counter() > self.deadline
+        return self.backend.agree(over) if math.isfinite(self.deadline) else over
+
+    def log_row(self, u: int, m: dict, thread="") -> None:
+        """A row of train.csv for update ``u`` from its metrics ``m``; the bar's total and ETA."""
+        dps, ups = self.speed.rates(u)
+        self.bar.total = progress_total(u, ups, self.deadline - time.perf_counter(), self.cfg.updates)
+        row = {"update": u, "wall_s": self.wall(), "decisions": u * self.speed.per_update, "thread": thread, **_floats(m)}
+        row.update(decisions_per_s=dps, updates_per_s=ups)
+        self.logger.log_train(row)
+        if self.progress:
+            self.bar.set_postfix(reward=f"{row.get('ep_reward', math.nan):.3f}", w=f"{row.get('mean_w', math.nan):.2f}", refresh=False)
+
+    def log_eval(self, u: int, res) -> None:
+        """The test agent's episodes (an ``EvalResult`` on the host) at update ``u``."""
+        rows = [
+            {"update": u, "wall_s": self.wall(), "world": TEST_AGENT_SEEDS[0] + i, "reward": float(res.reward[i]),
+             "distance": float(res.distance[i]), "coverage": float(res.coverage[i]), "decisions": float(res.decisions[i])}
+            for i in range(len(res.reward))
+        ]  # fmt: skip
+        self.logger.log_test(rows)
+
+    def checkpoint(self, params, opt_state, u: int, key, runner_state) -> None:
+        """Save update ``u`` (``runner_state``: the environments, or None). Data-parallel: every
+        process joins the gather of the batch, process 0 writes."""
+        params, opt_state, key, runner_state = self.backend.to_host((params, opt_state, key, runner_state))
+        if not self.backend.is_main:
+            return
+        extra = {"wall_s": self.wall(), "decisions": u * self.speed.per_update, "thread_updates": self.thread_updates}
+        extra.update(self.backend.checkpoint_info())
+        save_checkpoint(
+            self.run_dir, params=params, opt_state=opt_state, update=u, key=key, train_cfg=self.cfg,
+            env_config=self.env_config, env_factory=self.env_factory, runner=runner_state, extra=extra,
+        )  # fmt: skip
+
+
+def _set_up(env, cfg, run_dir: Path, env_config, env_factory, resume, progress, parallel) -> _Session:
+    """Check a resume against its checkpoint, write config.yaml, build the initial (or resumed)
+    state, open the logs and the progress bar."""
     from tqdm.auto import tqdm
 
-    run_dir = Path(run_dir)
-    par = distributed.resolve(parallel, cfg)
-    main = par is None or par.is_main  # the process that logs, evaluates and writes files
+    hold_at = hold_at_update()
+    backend = distributed.backend(parallel, cfg)
+    main = backend.is_main  # the process that logs, evaluates and writes files
     ck = None
     if resume:
         ck = load_checkpoint(run_dir)
         check_resume_compatible(ck, cfg, env_config, env_factory)
     if main:
         run_dir.mkdir(parents=True, exist_ok=True)
-    start = ck.update if ck else 0
-    prior_wall = float(ck.extra.get("wall_s", 0.0)) if ck else 0.0
-    n_steps = resolve_n_steps(env, cfg)
-    per_update = cfg.n_envs * n_steps
-    if main:
         write_run_config(run_dir / "config.yaml", env_factory, env_config, cfg)
-
+    start = ck.update if ck else 0
     base_key = jax.random.PRNGKey(cfg.seed)
-    ts, runner = (par.init(env, cfg) if par else compiled.init_a2c(env, cfg))(base_key)
-    if ck is not None:
-        ts = TrainState(
-            params=_restore_params(ts.params, ck.params),
-            opt_state=ck.restore_opt_state(ts.opt_state),
-            update=jnp.int32(ck.update),
-        )
-        restored = ck.restore_runner(runner) if (cfg.mode == "a2c" and cfg.exact_resume) else None
-        fresh = par.init_runner(env, cfg) if par else compiled.init_runner(env, cfg)
-        runner = restored if restored is not None else fresh(jax.random.fold_in(base_key, start))
-        if par is not None:  # the checkpoint's whole-batch arrays: each process keeps its blocks
-            ts, runner = par.put_state(ts), par.put_runner(runner)
-
+    ts, runner = _initial_state(env, cfg, backend, base_key, ck)
     logger = RunLogger(run_dir, resume_update=start if ck else None) if main else _NoLogger()
     bar = tqdm(total=cfg.updates, initial=min(start, cfg.updates), unit="update", disable=not (progress and main), dynamic_ncols=True)
     t0 = time.perf_counter()
-    deadline = t0 + 60.0 * cfg.minutes if cfg.minutes else math.inf
-    # Throughput counts training only: A2C's pauses for the test agent and checkpoints are left out.
-    stats = {"t_first": None, "n_first": start, "thread_updates": None, "paused": 0.0}
-    eval_keys = compiled.monitor_keys(cfg.n_eval_worlds) if (cfg.eval_every and main) else None
+    return _Session(
+        env=env, cfg=cfg, run_dir=run_dir, env_config=env_config, env_factory=env_factory, backend=backend,
+        base_key=base_key, start=start, ts=ts, runner=runner, logger=logger, bar=bar,
+        prior_wall=float(ck.extra.get("wall_s", 0.0)) if ck else 0.0, t0=t0,
+        deadline=t0 + 60.0 * cfg.minutes if cfg.minutes else math.inf,
+        speed=_Throughput(t0=t0, per_update=cfg.n_envs * resolve_n_steps(env, cfg), n_first=start),
+        eval_keys=compiled.monitor_keys(cfg.n_eval_worlds) if (cfg.eval_every and main) else None,
+        progress=progress, hold_at=hold_at,
+    )  # fmt: skip
 
-    def wall():
-        return prior_wall + time.perf_counter() - t0
 
-    def rates(u):
-        if stats["t_first"] is None or u <= stats["n_first"]:
-            return math.nan, math.nan
-        dt = time.perf_counter() - stats["t_first"] - stats["paused"]
-        ups = (u - stats["n_first"]) / dt
-        return ups * per_update, ups
+def _initial_state(env, cfg: TrainConfig, backend, base_key, ck) -> tuple[TrainState, Runner]:
+    """Fresh state from ``base_key``, or the checkpoint ``ck``'s: parameters, optimiser state and
+    update count, and (A2C with ``exact_resume``) the environments; other runs get fresh
+    environments from ``fold_in(base_key, update)``. Placed on the backend's devices."""
+    ts, runner = backend.init(env, cfg)(base_key)
+    if ck is None:
+        return ts, runner
+    ts = TrainState(
+        params=_restore_params(ts.params, ck.params),
+        opt_state=ck.restore_opt_state(ts.opt_state),
+        update=jnp.int32(ck.update),
+    )
+    restored = ck.restore_runner(runner) if (cfg.mode == "a2c" and cfg.exact_resume) else None
+    if restored is None:
+        restored = backend.init_runner(env, cfg)(jax.random.fold_in(base_key, ck.update))
+    # The checkpoint holds whole-batch arrays: data-parallel, each process keeps its blocks.
+    return backend.put_state(ts), backend.put_runner(restored)
 
-    def log_row(u, m, thread=""):
-        dps, ups = rates(u)
-        bar.total = progress_total(u, ups, deadline - time.perf_counter(), cfg.updates)  # ETA = the budget's end
-        row = {"update": u, "wall_s": wall(), "decisions": u * per_update, "thread": thread, **_floats(m)}
-        row.update(decisions_per_s=dps, updates_per_s=ups)
-        logger.log_train(row)
-        if progress:
-            bar.set_postfix(reward=f"{row.get('ep_reward', math.nan):.3f}", w=f"{row.get('mean_w', math.nan):.2f}", refresh=False)
 
-    def log_eval(u, res):
-        rows = [
-            {"update": u, "wall_s": wall(), "world": TEST_AGENT_SEEDS[0] + i, "reward": float(res.reward[i]),
-             "distance": float(res.distance[i]), "coverage": float(res.coverage[i]), "decisions": float(res.decisions[i])}
-            for i in range(len(res.reward))
-        ]  # fmt: skip
-        logger.log_test(rows)
+# --------------------------------------------------------------------------- the two loops
 
-    def checkpoint(params, opt_state, u, key, runner_state):
-        if par is not None:  # every process joins the gather of the batch; process 0 writes
-            params, opt_state, key, runner_state = par.to_host((params, opt_state, key, runner_state))
-            if not main:
-                return
-        extra = {"wall_s": wall(), "decisions": u * per_update, "thread_updates": stats["thread_updates"]}
-        if par is not None:
-            extra.update(devices=par.n_devices, processes=par.process_count)
-        save_checkpoint(
-            run_dir, params=params, opt_state=opt_state, update=u, key=key, train_cfg=cfg,
-            env_config=env_config, env_factory=env_factory, runner=runner_state, extra=extra,
-        )  # fmt: skip
 
+@dataclass
+class _Stopped:
+    """Where a loop stopped: the state of its last completed update and why it stopped
+    (``"updates"``, ``"minutes"`` or ``"interrupted"``); ``runner``: the environments to save, or None."""
+
+    params: object
+    opt_state: object
+    update: int
+    key: jax.Array
+    runner: Runner | None
+    stopped_by: str
+
+
+def _train_a2c(s: _Session) -> _Stopped:
+    """The A2C loop: the same two compiled functions as the A3C threads (one compile serves both
+    modes; together they are exactly ``a2c.make_update``), on the session's backend. Ctrl-C stops
+    it after the last completed update; NaN/inf raises ``NonFiniteError`` before anything of that
+    update is logged or saved."""
+    cfg, backend = s.cfg, s.backend
     stopped_by = "updates"
-    u = start
-    good = (ts, runner, u)
-    a3c = None
+    good = (s.ts, s.runner, s.start)  # the last completed update, replaced in one assignment
     try:
-        if cfg.mode == "a2c":
-            # The same two compiled functions as the A3C threads (one compile serves both modes);
-            # together they are exactly ``a2c.make_update``.
-            # Data-parallel: the same two functions compiled with the batch split across devices.
-            grad_step, apply = (par.grad_step(env, cfg), par.apply(cfg)) if par else (compiled.grad_step(env, cfg), compiled.apply(cfg))
-            evaluate = compiled.evaluate(env, cfg) if eval_keys is not None else None
-            to_host = par.to_host if par else jax.device_get
-            while u < cfg.updates:
-                over = time.perf_counter() > deadline
-                if par is not None and math.isfinite(deadline):
-                    over = par.agree(over)  # every process stops after the same update
-                if over:
-                    stopped_by = "minutes"
-                    break
-                grads, new_runner, m = grad_step(ts.params, runner)
-                params, opt_state, params_finite = apply(ts.params, ts.opt_state, grads)
-                new_ts = TrainState(params=params, opt_state=opt_state, update=ts.update + 1)
-                m, params_finite = to_host((m, params_finite))
-                m["finite"] = bool(m["finite"]) and bool(params_finite)
-                if not m["finite"]:
-                    raise NonFiniteError(
-                        f"non-finite loss, gradient or parameters at update {u + 1} (loss={float(m['loss'])}); "
-                        f"stopped without saving: {_last_good(run_dir)}"
-                    )
-                good = (new_ts, new_runner, u + 1)  # one assignment: Ctrl-C never sees half of it
-                ts, runner, u = good
-                if stats["t_first"] is None:
-                    stats["t_first"], stats["n_first"] = time.perf_counter(), u
-                    stats["compile_s"] = stats["t_first"] - t0
-                if u % cfg.log_every == 0 or u == cfg.updates:
-                    log_row(u, m)
-                t_pause = time.perf_counter()
-                if evaluate is not None and u % cfg.eval_every == 0:  # process 0 only, on its own device
-                    log_eval(u, jax.device_get(evaluate(to_host(ts.params) if par else ts.params, eval_keys)))
-                if u % cfg.checkpoint_every == 0 and u < cfg.updates:
-                    checkpoint(ts.params, ts.opt_state, u, runner.key, runner if cfg.exact_resume else None)
-                stats["paused"] += time.perf_counter() - t_pause
-                bar.update(1)
-        else:
-            key = jax.random.fold_in(base_key, start)
-            a3c = A3C(env, cfg, ts.params, ts.opt_state, start, key, cfg.updates)
-            stats["thread_updates"] = [0] * a3c.n_threads
-            a3c.start()
-            last_ckpt = start
-
-            def drain():
-                while True:
-                    try:
-                        qu, thread, m, t = a3c.metrics.get_nowait()
-                    except queue.Empty:
-                        break
-                    if stats["t_first"] is None:
-                        stats["t_first"], stats["n_first"] = t, qu
-                        stats["compile_s"] = t - t0
-                    if qu % cfg.log_every == 0 or qu == cfg.updates:
-                        log_row(qu, m, thread)
-                while True:
-                    try:
-                        eu, res = a3c.evals.get_nowait()
-                    except queue.Empty:
-                        break
-                    log_eval(eu, res)
-
-            while a3c.alive():
-                try:
-                    time.sleep(0.05)
-                except KeyboardInterrupt:
-                    stopped_by = "interrupted"
-                    a3c.stop()
-                    continue
-                drain()
-                stats["thread_updates"] = [int(x) for x in a3c.thread_updates]
-                if bar.n != min(a3c.update, cfg.updates):
-                    bar.n = min(a3c.update, cfg.updates)
-                    bar.refresh()
-                if a3c.error is not None:
-                    break
-                if a3c.update // cfg.checkpoint_every > last_ckpt // cfg.checkpoint_every and a3c.update < cfg.updates:
-                    p, o, su = a3c.snapshot()
-                    checkpoint(p, o, su, jax.random.fold_in(base_key, su), None)
-                    last_ckpt = su
-                if time.perf_counter() > deadline and a3c.update < cfg.updates:
-                    stopped_by = "minutes"
-                    a3c.stop()
-            a3c.join()  # re-raises a thread's NonFiniteError
-            drain()
-            stats["thread_updates"] = [int(x) for x in a3c.thread_updates]
-            params, opt_state, u = a3c.snapshot()
-            final_runner, final_key = None, jax.random.fold_in(base_key, u)
-            bar.n = min(u, cfg.updates)
-            bar.refresh()
-            if a3c.error is not None:
-                raise a3c.error
-    except KeyboardInterrupt:  # keep the last completed update
-        stopped_by = "interrupted"
-        if cfg.mode == "a2c":
+        grad_step, apply = backend.grad_step(s.env, cfg), backend.apply(cfg)
+        evaluate = compiled.evaluate(s.env, cfg) if s.eval_keys is not None else None
+        while good[2] < cfg.updates:
+            if s.budget_spent():
+                stopped_by = "minutes"
+                break
             ts, runner, u = good
-        elif a3c is None:
-            params, opt_state, final_runner, final_key = ts.params, ts.opt_state, None, jax.random.fold_in(base_key, u)
-        else:
-            a3c.stop()
-            a3c.join()
-            params, opt_state, u = a3c.snapshot()
-            final_runner, final_key = None, jax.random.fold_in(base_key, u)
-    except NonFiniteError as e:
-        if "stopped without saving" not in str(e):
-            e = NonFiniteError(f"{e}; stopped without saving: {_last_good(run_dir)}")
-        bar.close()
-        logger.close()
-        raise e
-    if cfg.mode == "a2c":
-        params, opt_state, final_runner, final_key = ts.params, ts.opt_state, (runner if cfg.exact_resume else None), runner.key
-        if par is not None and par.process_count > 1 and stopped_by == "interrupted":
-            final_runner = None  # gathering the batch needs every process, which may be gone
-    if stopped_by == "minutes":
-        bar.total = bar.n = u  # the budget ended it: the bar closes full
-        bar.refresh()
-    bar.close()
-    checkpoint(params, opt_state, u, final_key, final_runner)
-    logger.close()
-    if par is not None:
-        params = jax.tree.map(jnp.asarray, par.to_host(params))
+            grads, runner, m = grad_step(ts.params, runner)
+            params, opt_state, params_finite = apply(ts.params, ts.opt_state, grads)
+            m, params_finite = backend.to_host((m, params_finite))
+            m["finite"] = bool(m["finite"]) and bool(params_finite)
+            if not m["finite"]:
+                raise NonFiniteError(f"non-finite loss, gradient or parameters at update {u + 1} (loss={float(m['loss'])})")
+            good = (TrainState(params=params, opt_state=opt_state, update=ts.update + 1), runner, u + 1)
+            s.speed.first_update(u + 1, time.perf_counter())
+            _after_a2c_update(s, *good, m, evaluate)
+            if good[2] == s.hold_at:
+                _hold(good[2])
+    except KeyboardInterrupt:  # Ctrl-C: keep the last completed update
+        stopped_by = "interrupted"
+    ts, runner, u = good
+    # Gathering the batch needs every process, which may be gone after a Ctrl-C.
+    keep_runner = cfg.exact_resume and not (backend.process_count > 1 and stopped_by == "interrupted")
+    return _Stopped(ts.params, ts.opt_state, u, runner.key, runner if keep_runner else None, stopped_by)
+
+
+def _after_a2c_update(s: _Session, ts: TrainState, runner: Runner, u: int, m: dict, evaluate) -> None:
+    """Log update ``u``, run the test agent and checkpoint when due (the time they take is left
+    out of the throughput), advance the bar."""
+    cfg = s.cfg
+    if u % cfg.log_every == 0 or u == cfg.updates:
+        s.log_row(u, m)
+    t_pause = time.perf_counter()
+    if evaluate is not None and u % cfg.eval_every == 0:  # process 0 only, on its own device
+        s.log_eval(u, jax.device_get(evaluate(s.backend.local(ts.params), s.eval_keys)))
+    if u % cfg.checkpoint_every == 0 and u < cfg.updates:
+        s.checkpoint(ts.params, ts.opt_state, u, runner.key, runner if cfg.exact_resume else None)
+    s.speed.paused += time.perf_counter() - t_pause
+    s.bar.update(1)
+
+
+def _train_a3c(s: _Session) -> _Stopped:
+    """The A3C loop: the ``A3C`` threads train while this loop drains their metrics and the test
+    agent's results into the logs and checkpoints snapshots. Ctrl-C or the wall-time budget stops
+    the threads; the loop then keeps the shared parameters of the last applied update. A thread's
+    ``NonFiniteError`` is re-raised."""
+    cfg = s.cfg
+    a3c = A3C(s.env, cfg, s.ts.params, s.ts.opt_state, s.start, jax.random.fold_in(s.base_key, s.start), cfg.updates)
+    s.thread_updates = [0] * a3c.n_threads
+    stopped_by = "updates"
+    last_checkpoint = s.start
+    try:
+        a3c.start()
+        while a3c.alive():
+            time.sleep(0.05)  # the threads train meanwhile
+            last_checkpoint = _poll_a3c(s, a3c, last_checkpoint)
+            if a3c.error is not None:
+                break
+            if a3c.update < cfg.updates and s.budget_spent():
+                stopped_by = "minutes"
+                a3c.stop()
+    except KeyboardInterrupt:  # Ctrl-C: stop the threads, keep the last applied update
+        stopped_by = "interrupted"
+        a3c.stop()
+    a3c.join()  # re-raises a thread's NonFiniteError
+    _drain_a3c(s, a3c)
+    s.thread_updates = [int(x) for x in a3c.thread_updates]
+    params, opt_state, u = a3c.snapshot()
+    s.bar.n = min(u, cfg.updates)
+    s.bar.refresh()
+    return _Stopped(params, opt_state, u, jax.random.fold_in(s.base_key, u), None, stopped_by)
+
+
+def _poll_a3c(s: _Session, a3c: A3C, last_checkpoint: int) -> int:
+    """Log what the threads reported, move the bar, and checkpoint a snapshot when the update
+    count has crossed a multiple of ``checkpoint_every``; returns the last checkpointed update."""
+    _drain_a3c(s, a3c)
+    s.thread_updates = [int(x) for x in a3c.thread_updates]
+    if s.bar.n != min(a3c.update, s.cfg.updates):
+        s.bar.n = min(a3c.update, s.cfg.updates)
+        s.bar.refresh()
+    every = s.cfg.checkpoint_every
+    if a3c.error is None and a3c.update // every > last_checkpoint // every and a3c.update < s.cfg.updates:
+        params, opt_state, u = a3c.snapshot()
+        s.checkpoint(params, opt_state, u, jax.random.fold_in(s.base_key, u), None)
+        return u
+    return last_checkpoint
+
+
+def _drain_a3c(s: _Session, a3c: A3C) -> None:
+    """Log every metric row and test-agent result the threads have queued."""
+    while True:
+        try:
+            u, thread, m, t = a3c.metrics.get_nowait()
+        except queue.Empty:
+            break
+        s.speed.first_update(u, t)
+        if u % s.cfg.log_every == 0 or u == s.cfg.updates:
+            s.log_row(u, m, thread)
+    while True:
+        try:
+            u, res = a3c.evals.get_nowait()
+        except queue.Empty:
+            break
+        s.log_eval(u, res)
+
+
+# --------------------------------------------------------------------------- the test seam
+
+
+HOLD_ENV = "JAXPLORE_TEST_HOLD_AT_UPDATE"
+"""Test seam: with this environment variable set to N, the A2C loop holds after update N."""
+
+HOLD_MAX_S = 600.0
+"""The longest a hold waits for a signal before the run goes on, seconds."""
+
+
+def hold_at_update(environ=None) -> int | None:
+    """The update after which the A2C loop holds (``JAXPLORE_TEST_HOLD_AT_UPDATE``; None when
+    unset or empty), so that a test can signal a run at an update it chooses rather than at
+    whatever update a poll happens to see. ``environ``: default ``os.environ``.
+
+    The hold comes after update N is completely done (its row logged, the test agent run and the
+    checkpoint written when due), and waits for a signal, at most ``HOLD_MAX_S`` seconds: SIGKILL
+    kills the run there, SIGINT stops it as Ctrl-C stops an update (saving update N). A3C
+    ignores it. Raises ValueError unless the value is a positive integer.
+    """
+    raw = (os.environ if environ is None else environ).get(HOLD_ENV, "").strip()
+    if not raw:
+        return None
+    try:
+        n = int(raw)
+    except ValueError:
+        n = 0
+    if n < 1:
+        raise ValueError(f"{HOLD_ENV} must be a positive update number, got {raw!r}")
+    return n
+
+
+def _hold(u: int) -> None:
+    """Wait for a signal after update ``u`` (see ``hold_at_update``); a KeyboardInterrupt from
+    SIGINT leaves the wait as it would leave an update."""
+    print(f"{HOLD_ENV}: holding after update {u} until a signal (at most {HOLD_MAX_S:.0f} s)", file=sys.stderr, flush=True)
+    threading.Event().wait(HOLD_MAX_S)  # nothing sets it: only a signal (or the time limit) ends the wait
+
+
+# --------------------------------------------------------------------------- the finish
+
+
+def _finish(s: _Session, stopped: _Stopped, plot: bool) -> RunResult:
+    """Save the last completed update, close the logs, write the curves and summary.json."""
+    u = stopped.update
+    if stopped.stopped_by == "minutes":
+        s.bar.total = s.bar.n = u  # the budget ended it: the bar closes full
+        s.bar.refresh()
+    s.bar.close()
+    s.checkpoint(stopped.params, stopped.opt_state, u, stopped.key, stopped.runner)
+    s.logger.close()
+    params = s.backend.local(stopped.params)
+    main = s.backend.is_main
     files = {}
     if main:
         files = {
-            "checkpoint": run_dir / CHECKPOINT,
-            "policy": run_dir / POLICY,
-            "train_csv": logger.train_path,
-            "test_csv": logger.test_path,
-            "config": run_dir / "config.yaml",
+            "checkpoint": s.run_dir / CHECKPOINT,
+            "policy": s.run_dir / POLICY,
+            "train_csv": s.logger.train_path,
+            "test_csv": s.logger.test_path,
+            "config": s.run_dir / "config.yaml",
         }
     if plot and main:
-        files["curves"] = plot_curves(run_dir)
-    dps, ups = rates(u)
+        files["curves"] = plot_curves(s.run_dir)
+    dps, ups = s.speed.rates(u)
     summary = {
-        "mode": cfg.mode,
-        "start_update": start,
+        "mode": s.cfg.mode,
+        "start_update": s.start,
         "update": u,
-        "stopped_by": stopped_by,
-        "wall_s_total": wall(),
-        "wall_s_session": time.perf_counter() - t0,
-        "compile_s": stats.get("compile_s"),
-        "decisions_per_update": per_update,
+        "stopped_by": stopped.stopped_by,
+        "wall_s_total": s.wall(),
+        "wall_s_session": time.perf_counter() - s.t0,
+        "compile_s": s.speed.compile_s,
+        "decisions_per_update": s.speed.per_update,
         "decisions_per_s": dps,
         "updates_per_s": ups,
-        "thread_updates": stats["thread_updates"],
-        "devices": par.n_devices if par else 1,
-        "processes": par.process_count if par else 1,
+        "thread_updates": s.thread_updates,
+        "devices": s.backend.n_devices,
+        "processes": s.backend.process_count,
         "files": {k: str(v) for k, v in files.items()},
     }
     if main:
-        files["summary"] = run_dir / "summary.json"
+        files["summary"] = s.run_dir / "summary.json"
         files["summary"].write_text(json.dumps(summary, indent=2, default=float))
         summary["files"]["summary"] = str(files["summary"])
-    return RunResult(run_dir=run_dir, update=u, params=params, stopped_by=stopped_by, files=files, summary=summary)
+    return RunResult(run_dir=s.run_dir, update=u, params=params, stopped_by=stopped.stopped_by, files=files, summary=summary)
 
 
 class _NoLogger:
