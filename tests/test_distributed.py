@@ -268,6 +268,35 @@ def test_cluster_spec_from_flags_and_environment():
         cluster_spec(environ={**env, "JAXPLORE_NUM_PROCESSES": "two"})
 
 
+def test_single_device_backend_has_the_data_parallel_methods():
+    """The training loop calls one set of methods on either set-up (no branch on data-parallel);
+    on one device they are the plain compiled functions and no-op placements."""
+    import inspect
+
+    import jax.numpy as jnp
+
+    from jaxplore.training import compiled, distributed
+    from jaxplore.training.distributed import DataParallel, SingleDevice
+    from jaxplore.training.run import make_env
+
+    for name in ("check", "init", "init_runner", "grad_step", "apply", "put_state", "put_runner", "to_host", "local",
+                 "agree", "checkpoint_info"):  # fmt: skip
+        dp, one = inspect.signature(getattr(DataParallel, name)), inspect.signature(getattr(SingleDevice, name))
+        assert list(dp.parameters) == list(one.parameters), name
+    one = SingleDevice()
+    assert (one.n_devices, one.process_count, one.is_main, one.checkpoint_info()) == (1, 1, True, {})
+    env, cfg = make_env(FACTORY, ENV_CONFIG), train_config()
+    assert one.grad_step(env, cfg) is compiled.grad_step(env, cfg)  # the cached jit itself
+    assert one.apply(cfg) is compiled.apply(cfg) and one.init(env, cfg) is compiled.init_a2c(env, cfg)
+    tree = {"x": jnp.arange(3.0)}
+    assert one.put_state(tree) is tree and one.put_runner(tree) is tree and one.local(tree) is tree
+    host = one.to_host(tree)["x"]
+    assert isinstance(host, np.ndarray) and host.tolist() == [0.0, 1.0, 2.0]
+    assert one.agree(1) is True and one.agree(0) is False
+    assert isinstance(distributed.backend(None, cfg), SingleDevice)
+    assert isinstance(distributed.backend("auto", cfg.replace(mode="a3c")), SingleDevice)  # A3C: one process
+
+
 def test_cli_rejects_a_bad_cluster_before_starting_jax(capsys):
     if str(REPO) not in sys.path:
         sys.path.insert(0, str(REPO))

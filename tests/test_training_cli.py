@@ -52,55 +52,67 @@ def _rows(path):
         return list(csv.DictReader(f))
 
 
+def _wait_for_row(proc: subprocess.Popen, train_csv: Path, update: int, timeout_s: float = 300.0) -> None:
+    """Return once ``train_csv`` has the row of ``update`` (the run then holds there, see
+    ``jaxplore.training.run.hold_at_update``); fail if the process ends or ``timeout_s`` passes."""
+    deadline = time.time() + timeout_s
+    while time.time() < deadline and proc.poll() is None:
+        if train_csv.is_file() and str(update) in [line.split(",", 1)[0] for line in train_csv.read_text().splitlines()[1:]]:
+            return
+        time.sleep(0.05)  # a poll of the file only: the run waits at the hold, however late this looks
+    pytest.fail(f"no row for update {update} in {train_csv} (exit code {proc.poll()}, {timeout_s:.0f} s)")
+
+
 @pytest.mark.slow
 def test_killed_or_interrupted_then_resumed_ends_like_an_uninterrupted_run(tmp_path):
-    """SIGKILL (no chance to save) and SIGINT (Ctrl-C: saves the last update, exit 130)."""
+    """SIGKILL (no chance to save) and SIGINT (Ctrl-C: saves the last update, exit 130), both sent
+    while the run holds after update 5 (the test seam ``JAXPLORE_TEST_HOLD_AT_UPDATE``), so the
+    stop does not depend on how fast the machine is: the kill loses update 5 and resumes from the
+    checkpoint of update 4 (dropping row 5 and redoing it), the interrupt saves update 5."""
+    from jaxplore.training.run import HOLD_ENV
+
     env = dict(os.environ)
-    # One persistent compilation cache for the three processes: only the first one compiles.
+    env.pop(HOLD_ENV, None)
+    # One persistent compilation cache for the processes: only the first one compiles.
     env.update(
         JAX_COMPILATION_CACHE_DIR=str(tmp_path / "jax-cache"),
         JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0",
         JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES="0",
         JAX_PLATFORMS="cpu",
     )
-    updates = 40
+    updates, hold_at = 10, 5
     base = [sys.executable, "-m", "train", "--config", "train/configs/toy.yaml", "--updates", str(updates),
             "--checkpoint-every", "2", "--eval-every", "0", "--set", "train.n_envs=8", "--no-progress", "--no-plot"]  # fmt: skip
     ref = subprocess.run(base + ["--out", str(tmp_path / "ref")], cwd=REPO, env=env, capture_output=True, text=True, timeout=600)
     assert ref.returncode == 0, ref.stderr[-2000:]
 
-    for sig, code in ((signal.SIGKILL, -signal.SIGKILL), (signal.SIGINT, 130)):
+    for sig, code, expected_stop in ((signal.SIGKILL, -signal.SIGKILL, 4), (signal.SIGINT, 130, hold_at)):
         run = tmp_path / sig.name
         # An ignored SIGINT survives exec (a pytest-xdist worker ignores it), and Python then installs
         # no Ctrl-C handler in the child: start it with SIGINT handled here, as in a shell.
         ignored = signal.signal(signal.SIGINT, signal.default_int_handler)
         try:
-            proc = subprocess.Popen(base + ["--out", str(run)], cwd=REPO, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+            proc = subprocess.Popen(base + ["--out", str(run)], cwd=REPO, env={**env, HOLD_ENV: str(hold_at)},
+                                    stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)  # fmt: skip
         finally:
             signal.signal(signal.SIGINT, ignored)
-        deadline = time.time() + 300
         try:
-            while time.time() < deadline and proc.poll() is None:
-                try:
-                    if load_checkpoint(run).update >= 4:
-                        break
-                except (FileNotFoundError, ValueError):
-                    pass
-                time.sleep(0.01)
-            assert proc.poll() is None, "the run finished before it could be stopped"
+            _wait_for_row(proc, run / "train.csv", hold_at)
             os.kill(proc.pid, sig)
-            proc.wait(timeout=120)
+            _, err = proc.communicate(timeout=120)
         finally:
             if proc.poll() is None:
                 proc.kill()
                 proc.wait()
-        assert proc.returncode == code, proc.stderr.read()[-2000:]
-        at_stop = load_checkpoint(run).update
-        assert 4 <= at_stop < updates
+        assert proc.returncode == code, err[-2000:]
+        assert load_checkpoint(run).update == expected_stop
+        rows = [int(r["update"]) for r in _rows(run / "train.csv")]
+        assert rows == list(range(1, hold_at + 1))  # the run went no further than the hold
 
+        # Resumed without the hold: from the last checkpoint to the end.
         resumed = subprocess.run(base + ["--out", str(run), "--resume"], cwd=REPO, env=env, capture_output=True, text=True, timeout=600)
         assert resumed.returncode == 0, resumed.stderr[-2000:]
-        assert f"from update {at_stop}" in resumed.stdout
+        assert f"from update {expected_stop}" in resumed.stdout
 
         a, b = load_checkpoint(tmp_path / "ref"), load_checkpoint(run)
         assert a.update == b.update == updates
@@ -109,3 +121,13 @@ def test_killed_or_interrupted_then_resumed_ends_like_an_uninterrupted_run(tmp_p
         ra, rb = _rows(tmp_path / "ref" / "train.csv"), _rows(run / "train.csv")
         assert [int(r["update"]) for r in rb] == list(range(1, updates + 1))
         assert [r["loss"] for r in ra] == [r["loss"] for r in rb]
+
+
+def test_the_hold_seam_reads_a_positive_update_number():
+    from jaxplore.training.run import HOLD_ENV, hold_at_update
+
+    assert hold_at_update({}) is None and hold_at_update({HOLD_ENV: " "}) is None
+    assert hold_at_update({HOLD_ENV: "7"}) == 7
+    for bad in ("0", "-2", "five", "2.5"):
+        with pytest.raises(ValueError, match=HOLD_ENV):
+            hold_at_update({HOLD_ENV: bad})
