@@ -35,6 +35,10 @@ Both compute the same numbers as the plain step, up to float rounding (tested). 
 need no change of code or config; ``n_envs`` must divide by the device count, and each device's
 batch by ``group_size`` (a group of environments that share a world lives on one device).
 
+One device. ``SingleDevice`` has ``DataParallel``'s methods over the plain compiled functions of
+``jaxplore.training.compiled`` (no sharding; placing and gathering return their input), so the
+training loop (``jaxplore.training.run``) has one code path; ``backend(parallel, cfg)`` picks it.
+
 Hosts. ``initialize`` calls ``jax.distributed.initialize`` (coordinator address, process count and
 process id from arguments or the ``JAXPLORE_COORDINATOR``, ``JAXPLORE_NUM_PROCESSES`` and
 ``JAXPLORE_PROCESS_ID`` environment variables, or JAX's own cluster detection: SLURM, Open MPI,
