@@ -57,7 +57,8 @@ def _wait_for_row(proc: subprocess.Popen, train_csv: Path, update: int, timeout_
     ``jaxplore.training.run.hold_at_update``); fail if the process ends or ``timeout_s`` passes."""
     deadline = time.time() + timeout_s
     while time.time() < deadline and proc.poll() is None:
-        if train_csv.is_file() and str(update) in [line.split(",", 1)[0] for line in train_csv.read_text().splitlines()[1:]]:
+        lines = train_csv.read_text().splitlines()[1:] if train_csv.is_file() else []
+        if str(update) in [line.split(",", 1)[0] for line in lines]:
             return
         time.sleep(0.05)  # a poll of the file only: the run waits at the hold, however late this looks
     pytest.fail(f"no row for update {update} in {train_csv} (exit code {proc.poll()}, {timeout_s:.0f} s)")
@@ -83,7 +84,8 @@ def test_killed_or_interrupted_then_resumed_ends_like_an_uninterrupted_run(tmp_p
     updates, hold_at = 10, 5
     base = [sys.executable, "-m", "train", "--config", "train/configs/toy.yaml", "--updates", str(updates),
             "--checkpoint-every", "2", "--eval-every", "0", "--set", "train.n_envs=8", "--no-progress", "--no-plot"]  # fmt: skip
-    ref = subprocess.run(base + ["--out", str(tmp_path / "ref")], cwd=REPO, env=env, capture_output=True, text=True, timeout=600)
+    quiet = dict(cwd=REPO, env=env, capture_output=True, text=True, timeout=600)
+    ref = subprocess.run(base + ["--out", str(tmp_path / "ref")], **quiet)
     assert ref.returncode == 0, ref.stderr[-2000:]
 
     for sig, code, expected_stop in ((signal.SIGKILL, -signal.SIGKILL, 4), (signal.SIGINT, 130, hold_at)):
@@ -110,7 +112,7 @@ def test_killed_or_interrupted_then_resumed_ends_like_an_uninterrupted_run(tmp_p
         assert rows == list(range(1, hold_at + 1))  # the run went no further than the hold
 
         # Resumed without the hold: from the last checkpoint to the end.
-        resumed = subprocess.run(base + ["--out", str(run), "--resume"], cwd=REPO, env=env, capture_output=True, text=True, timeout=600)
+        resumed = subprocess.run(base + ["--out", str(run), "--resume"], **quiet)
         assert resumed.returncode == 0, resumed.stderr[-2000:]
         assert f"from update {expected_stop}" in resumed.stdout
 

@@ -279,17 +279,19 @@ class _Session:
         """A row of train.csv for update ``u`` from its metrics ``m``; the bar's total and ETA."""
         dps, ups = self.speed.rates(u)
         self.bar.total = progress_total(u, ups, self.deadline - time.perf_counter(), self.cfg.updates)
-        row = {"update": u, "wall_s": self.wall(), "decisions": u * self.speed.per_update, "thread": thread, **_floats(m)}
-        row.update(decisions_per_s=dps, updates_per_s=ups)
+        row = {"update": u, "wall_s": self.wall(), "decisions": u * self.speed.per_update, "thread": thread}
+        row.update(_floats(m), decisions_per_s=dps, updates_per_s=ups)
         self.logger.log_train(row)
         if self.progress:
-            self.bar.set_postfix(reward=f"{row.get('ep_reward', math.nan):.3f}", w=f"{row.get('mean_w', math.nan):.2f}", refresh=False)
+            reward, w = row.get("ep_reward", math.nan), row.get("mean_w", math.nan)
+            self.bar.set_postfix(reward=f"{reward:.3f}", w=f"{w:.2f}", refresh=False)
 
     def log_eval(self, u: int, res) -> None:
         """The test agent's episodes (an ``EvalResult`` on the host) at update ``u``."""
         rows = [
-            {"update": u, "wall_s": self.wall(), "world": TEST_AGENT_SEEDS[0] + i, "reward": float(res.reward[i]),
-             "distance": float(res.distance[i]), "coverage": float(res.coverage[i]), "decisions": float(res.decisions[i])}
+            {"update": u, "wall_s": self.wall(), "world": TEST_AGENT_SEEDS[0] + i,
+             "reward": float(res.reward[i]), "distance": float(res.distance[i]),
+             "coverage": float(res.coverage[i]), "decisions": float(res.decisions[i])}
             for i in range(len(res.reward))
         ]  # fmt: skip
         self.logger.log_test(rows)
@@ -300,8 +302,8 @@ class _Session:
         params, opt_state, key, runner_state = self.backend.to_host((params, opt_state, key, runner_state))
         if not self.backend.is_main:
             return
-        extra = {"wall_s": self.wall(), "decisions": u * self.speed.per_update, "thread_updates": self.thread_updates}
-        extra.update(self.backend.checkpoint_info())
+        extra = {"wall_s": self.wall(), "decisions": u * self.speed.per_update}
+        extra.update(thread_updates=self.thread_updates, **self.backend.checkpoint_info())
         save_checkpoint(
             self.run_dir, params=params, opt_state=opt_state, update=u, key=key, train_cfg=self.cfg,
             env_config=self.env_config, env_factory=self.env_factory, runner=runner_state, extra=extra,
@@ -327,7 +329,9 @@ def _set_up(env, cfg, run_dir: Path, env_config, env_factory, resume, progress, 
     base_key = jax.random.PRNGKey(cfg.seed)
     ts, runner = _initial_state(env, cfg, backend, base_key, ck)
     logger = RunLogger(run_dir, resume_update=start if ck else None) if main else _NoLogger()
-    bar = tqdm(total=cfg.updates, initial=min(start, cfg.updates), unit="update", disable=not (progress and main), dynamic_ncols=True)
+    shown = progress and main
+    bar = tqdm(total=cfg.updates, initial=min(start, cfg.updates), unit="update", disable=not shown,
+               dynamic_ncols=True)  # fmt: skip
     t0 = time.perf_counter()
     return _Session(
         env=env, cfg=cfg, run_dir=run_dir, env_config=env_config, env_factory=env_factory, backend=backend,
@@ -396,7 +400,8 @@ def _train_a2c(s: _Session) -> _Stopped:
             m, params_finite = backend.to_host((m, params_finite))
             m["finite"] = bool(m["finite"]) and bool(params_finite)
             if not m["finite"]:
-                raise NonFiniteError(f"non-finite loss, gradient or parameters at update {u + 1} (loss={float(m['loss'])})")
+                what = f"update {u + 1} (loss={float(m['loss'])})"
+                raise NonFiniteError(f"non-finite loss, gradient or parameters at {what}")
             good = (TrainState(params=params, opt_state=opt_state, update=ts.update + 1), runner, u + 1)
             s.speed.first_update(u + 1, time.perf_counter())
             _after_a2c_update(s, *good, m, evaluate)
@@ -431,7 +436,8 @@ def _train_a3c(s: _Session) -> _Stopped:
     the threads; the loop then keeps the shared parameters of the last applied update. A thread's
     ``NonFiniteError`` is re-raised."""
     cfg = s.cfg
-    a3c = A3C(s.env, cfg, s.ts.params, s.ts.opt_state, s.start, jax.random.fold_in(s.base_key, s.start), cfg.updates)
+    key = jax.random.fold_in(s.base_key, s.start)
+    a3c = A3C(s.env, cfg, s.ts.params, s.ts.opt_state, s.start, key, cfg.updates)
     s.thread_updates = [0] * a3c.n_threads
     stopped_by = "updates"
     last_checkpoint = s.start
@@ -526,7 +532,8 @@ def hold_at_update(environ=None) -> int | None:
 def _hold(u: int) -> None:
     """Wait for a signal after update ``u`` (see ``hold_at_update``); a KeyboardInterrupt from
     SIGINT leaves the wait as it would leave an update."""
-    print(f"{HOLD_ENV}: holding after update {u} until a signal (at most {HOLD_MAX_S:.0f} s)", file=sys.stderr, flush=True)
+    note = f"{HOLD_ENV}: holding after update {u} until a signal (at most {HOLD_MAX_S:.0f} s)"
+    print(note, file=sys.stderr, flush=True)
     threading.Event().wait(HOLD_MAX_S)  # nothing sets it: only a signal (or the time limit) ends the wait
 
 
@@ -576,7 +583,7 @@ def _finish(s: _Session, stopped: _Stopped, plot: bool) -> RunResult:
         files["summary"] = s.run_dir / "summary.json"
         files["summary"].write_text(json.dumps(summary, indent=2, default=float))
         summary["files"]["summary"] = str(files["summary"])
-    return RunResult(run_dir=s.run_dir, update=u, params=params, stopped_by=stopped.stopped_by, files=files, summary=summary)
+    return RunResult(s.run_dir, u, params, stopped.stopped_by, files=files, summary=summary)
 
 
 class _NoLogger:
