@@ -2,7 +2,14 @@
 
 Every technique is a pure function ``choose(state: EnvState, key) -> int32[]`` (a candidate slot),
 jit- and vmap-able over environment states, so the evaluation suite runs all of them in the same
-compiled episode loop. ``TECHNIQUES`` names them; ``get_technique(name)`` looks one up.
+compiled episode loop.
+
+``TECHNIQUES`` is the one registry of technique names (after gymnax's and Jumanji's
+``registration``): a ``TechniqueSpec`` per name with its one-line description, the filter layer's
+weight where it has one, and how to build its chooser. The evaluation suite, the command line and
+the robot-side ``Explorer`` all read it; ``get_technique(name, resolution)`` builds one. The
+learned policy is registered too, but its chooser needs a policy file
+(``jaxplore.learned.load_chooser``), so its entry has no builder.
 
 - ``cost``: the nearest frontier by path distance (paper: "Cost").
 - ``utility``: the largest information gain (paper: "Utility").
@@ -23,7 +30,9 @@ episode.
 
 from __future__ import annotations
 
-from typing import Callable
+import types
+from dataclasses import dataclass
+from typing import Callable, Mapping, Optional
 
 import jax
 import jax.numpy as jnp
@@ -52,13 +61,19 @@ def utility(state: EnvState, key: jax.Array | None = None) -> jax.Array:
     return _argmin_valid(-state.candidates.gain, state.candidates.valid)
 
 
+def hybrid_name(weight_distance: float) -> str:
+    """The name of the hybrid with ``w = weight_distance``: ``hybrid_<100 w>_<100 (1 - w)>``, e.g.
+    ``hybrid_75_25``."""
+    return f"hybrid_{int(round(weight_distance * 100))}_{int(round((1 - weight_distance) * 100))}"
+
+
 def hybrid(weight_distance: float) -> Technique:
     """Hybrid: the filter layer with ``w = weight_distance`` (and ``1 - w`` on information gain)."""
 
     def choose(state: EnvState, key: jax.Array | None = None) -> jax.Array:
         return select(state.candidates, jnp.float32(weight_distance))
 
-    choose.__name__ = f"hybrid_{int(round(weight_distance * 100))}_{int(round((1 - weight_distance) * 100))}"
+    choose.__name__ = hybrid_name(weight_distance)
     return choose
 
 
@@ -109,25 +124,88 @@ def explore_lite(
     return choose
 
 
-PAPER_BASELINES = ("cost", "utility", "hybrid_75_25", "hybrid_50_50", "hybrid_25_75", "policy")
+@dataclass(frozen=True)
+class TechniqueSpec:
+    """One registered technique.
+
+    Attributes:
+        name: what the command line, the studies and ``ExplorerConfig.technique`` call it.
+        description: one line for people (paper names in brackets).
+        weight: the filter layer's weight ``w`` on distance that the technique's choice amounts to,
+            reported as its w by the robot-side ``Explorer``: the hybrids' fixed weight, 1 for
+            ``cost`` (distance only), 0 for ``utility`` (gain only); None for the rules that are no
+            filter-layer weight and for ``learned`` (its w is the policy's, per decision).
+        build: ``build(resolution) -> Technique`` for a belief grid of ``resolution`` metres a
+            cell; None when the chooser needs a policy file (``learned``: ``jaxplore.learned``).
+        paper: one of the techniques of the paper's comparison.
+    """
+
+    name: str
+    description: str
+    weight: Optional[float] = None
+    build: Optional[Callable[[float], Technique]] = None
+    paper: bool = False
+
+    @property
+    def needs_policy(self) -> bool:
+        """True when the chooser is built from a policy file rather than by ``build``."""
+        return self.build is None
+
+
+def _hybrid_spec(weight_distance: float) -> TechniqueSpec:
+    gain_share = 1.0 - weight_distance
+    return TechniqueSpec(
+        hybrid_name(weight_distance),
+        f"the filter layer with w = {weight_distance:g} on distance, {gain_share:g} on gain (paper: Hybrid)",
+        weight=weight_distance, build=lambda resolution: hybrid(weight_distance), paper=True,
+    )
+
+
+_REGISTRY = (
+    TechniqueSpec("learned", "the trained CNN-LSTM policy choosing w at every decision (paper: A3C); "
+                  "needs a policy file"),
+    TechniqueSpec("cost", "the nearest frontier by path distance (paper: Cost)", weight=1.0,
+                  build=lambda resolution: nearest, paper=True),
+    TechniqueSpec("utility", "the frontier with the largest information gain (paper: Utility)", weight=0.0,
+                  build=lambda resolution: utility, paper=True),
+    _hybrid_spec(0.75),
+    _hybrid_spec(0.50),
+    _hybrid_spec(0.25),
+    TechniqueSpec("policy", f"the first frontier clockwise from the heading within {POLICY_RADIUS_M:g} m, "
+                  "else a random one (paper: Policy)", build=clockwise_policy, paper=True),
+    TechniqueSpec("explore_lite", f"ROS explore_lite's rule: the lowest {EXPLORE_LITE_POTENTIAL_SCALE:g} x "
+                  f"straight-line distance - {EXPLORE_LITE_GAIN_SCALE:g} x frontier size (m)",
+                  build=explore_lite),
+    TechniqueSpec("random", "a uniformly random valid frontier", build=lambda resolution: uniform_random),
+)
+
+TECHNIQUES: Mapping[str, TechniqueSpec] = types.MappingProxyType({spec.name: spec for spec in _REGISTRY})
+"""Every technique by name, in the order the studies list them (read-only)."""
+
+PAPER_BASELINES = tuple(name for name, spec in TECHNIQUES.items() if spec.paper)
 """The six techniques of the paper's comparison, in its order."""
 
-BASELINES = PAPER_BASELINES + ("explore_lite", "random")
-"""Every built-in technique (the learned policy joins through ``jaxplore.evaluation``)."""
+BASELINES = tuple(name for name, spec in TECHNIQUES.items() if not spec.needs_policy)
+"""Every built-in technique, i.e. every one with a builder (the learned policy needs a policy file)."""
+
+
+def technique_spec(name: str) -> TechniqueSpec:
+    """The registry entry called ``name``; ``ValueError`` naming the registered ones otherwise."""
+    if name not in TECHNIQUES:
+        raise ValueError(f"unknown technique {name!r}; choose from: {', '.join(TECHNIQUES)}")
+    return TECHNIQUES[name]
 
 
 def get_technique(name: str, resolution: float) -> Technique:
-    """The built-in technique called ``name`` for a belief grid of ``resolution`` metres a cell."""
-    table: dict[str, Callable[[], Technique]] = {
-        "cost": lambda: nearest,
-        "utility": lambda: utility,
-        "hybrid_75_25": lambda: hybrid(0.75),
-        "hybrid_50_50": lambda: hybrid(0.50),
-        "hybrid_25_75": lambda: hybrid(0.25),
-        "policy": lambda: clockwise_policy(resolution),
-        "explore_lite": lambda: explore_lite(resolution),
-        "random": lambda: uniform_random,
-    }
-    if name not in table:
+    """The built-in technique called ``name`` for a belief grid of ``resolution`` metres a cell.
+
+    ``ValueError`` for an unknown name (naming the built-in ones) and for ``learned``, whose
+    chooser needs a policy file (``jaxplore.learned.load_chooser``).
+    """
+    spec = TECHNIQUES.get(name)
+    if spec is None:
         raise ValueError(f"unknown technique {name!r}; the built-in ones are: {', '.join(BASELINES)}")
-    return table[name]()
+    if spec.needs_policy:
+        raise ValueError(f"technique {name!r} needs a policy file: build its chooser with "
+                         f"jaxplore.learned.load_chooser(path)")
+    return spec.build(resolution)

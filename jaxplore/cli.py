@@ -23,9 +23,6 @@ import numpy as np
 
 from jaxplore.config import SENSOR_PRESETS
 
-DEFAULT_TECHNIQUES = ("learned", "cost", "utility", "hybrid_75_25", "hybrid_50_50", "hybrid_25_75", "policy",
-                      "explore_lite", "random")
-
 PAPER_COVERAGE = {20.0: 0.984, 60.0: 0.981, 80.0: 0.976}
 
 
@@ -96,7 +93,10 @@ def _progress(total: int, desc: str):
 def _default_names(args) -> list[str]:
     if args.techniques:
         return list(args.techniques)
-    names = list(DEFAULT_TECHNIQUES)
+    # Every registered technique (imported here: the registry's module pulls in jax).
+    from jaxplore.baselines import TECHNIQUES
+
+    names = list(TECHNIQUES)
     if args.reference != "learned" and args.policy is None:
         from jaxplore import learned
 

@@ -30,7 +30,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxplore import metrics, statistics
-from jaxplore.baselines import BASELINES, get_technique
+from jaxplore.baselines import BASELINES, TECHNIQUES
 from jaxplore.config import EnvConfig
 from jaxplore.env import ExplorationEnv
 from jaxplore.rollout import Chooser, EpisodeLog, driven_route, from_baseline, run_episode
@@ -325,14 +325,21 @@ def analyse(study: StudyResult, n_resamples: int = 10_000) -> StudyResult:
 
 
 def resolve_techniques(names: Sequence[str], resolution: float, extra: Optional[dict] = None) -> dict[str, Chooser]:
-    """Choosers for technique names (built-ins, plus ``extra`` name -> Chooser, e.g. the learned policy)."""
+    """Choosers for technique names: ``extra`` name -> Chooser first (e.g. the learned policy, built
+    from its policy file by ``jaxplore.learned.load_chooser``), then the registry's built-ins
+    (``baselines.TECHNIQUES``). ``ValueError`` for an unknown name, and for a registered one whose
+    chooser needs a policy file when ``extra`` does not hold it."""
     extra = extra or {}
     out = {}
     for name in names:
+        spec = TECHNIQUES.get(name)
         if name in extra:
             out[name] = extra[name]
-        elif name in BASELINES:
-            out[name] = from_baseline(get_technique(name, resolution))
+        elif spec is not None and not spec.needs_policy:
+            out[name] = from_baseline(spec.build(resolution))
+        elif spec is not None:
+            raise ValueError(f"technique {name!r} needs a policy file: pass its chooser in extra "
+                             f"(jaxplore.learned.load_chooser)")
         else:
             known = list(BASELINES) + sorted(extra)
             raise ValueError(f"unknown technique {name!r}; choose from: {', '.join(known)}")

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from jaxplore import baselines
-from jaxplore.env import EnvState
+from jaxplore.env import EnvState, select
 from jaxplore.frontiers import Candidates
 from jaxplore.worlds import World
 
@@ -126,3 +126,48 @@ def test_every_technique_vmaps():
 def test_unknown_technique_names_the_choices():
     with pytest.raises(ValueError, match="unknown technique 'nearest'.*hybrid_75_25"):
         baselines.get_technique("nearest", RES)
+
+
+# ------------------------------------------------------------------------------------ registry
+
+
+def test_registry_lists_every_technique_once_in_the_study_order():
+    names = list(baselines.TECHNIQUES)
+    assert names == ["learned", "cost", "utility", "hybrid_75_25", "hybrid_50_50", "hybrid_25_75", "policy",
+                     "explore_lite", "random"]
+    assert all(spec.name == name for name, spec in baselines.TECHNIQUES.items())
+    assert baselines.BASELINES == tuple(names[1:])
+    assert baselines.PAPER_BASELINES == tuple(names[1:7])
+    for spec in baselines.TECHNIQUES.values():
+        assert spec.description and "\n" not in spec.description
+    with pytest.raises(TypeError):
+        baselines.TECHNIQUES["mine"] = baselines.TECHNIQUES["cost"]  # read-only
+
+
+def test_learned_is_registered_but_needs_a_policy_file():
+    spec = baselines.technique_spec("learned")
+    assert spec.needs_policy and spec.build is None and spec.weight is None
+    assert not any(baselines.TECHNIQUES[n].needs_policy for n in baselines.BASELINES)
+    with pytest.raises(ValueError, match="'learned' needs a policy file"):
+        baselines.get_technique("learned", RES)
+    with pytest.raises(ValueError, match="unknown technique 'a3c'; choose from: learned, cost"):
+        baselines.technique_spec("a3c")
+
+
+def test_registered_weights_are_the_filter_layer_weights_of_the_choices():
+    # Each registered weight w picks what the filter layer picks at that w, on random states
+    # (distinct distances and gains, so no ties); the hybrids are named after theirs.
+    weighted = {n: s.weight for n, s in baselines.TECHNIQUES.items() if s.weight is not None}
+    assert weighted == {"cost": 1.0, "utility": 0.0, "hybrid_75_25": 0.75, "hybrid_50_50": 0.5,
+                        "hybrid_25_75": 0.25}
+    for name, w in weighted.items():
+        if name.startswith("hybrid"):
+            assert baselines.hybrid_name(w) == name
+    rng = np.random.default_rng(0)
+    states = [make_state(rng.uniform(1, 9, (5, 2)), distance=rng.permutation(5) + 1.0,
+                         gain=(rng.permutation(5) + 1.0) * 20, valid=rng.uniform(size=5) < 0.8)
+              for _ in range(6)]
+    filter_layer = jax.jit(lambda s, w: select(s.candidates, w))
+    for state in states:
+        for name, w in weighted.items():
+            assert choose(name, state) == int(filter_layer(state, jnp.float32(w))), (name, w)

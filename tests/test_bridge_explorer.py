@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 
 import numpy as np
 import pytest
@@ -154,8 +155,27 @@ def test_bad_input_is_named(explorer_cfg, kwargs, message):
 
 
 def test_unknown_technique():
-    with pytest.raises(ValueError, match="unknown technique"):
+    with pytest.raises(ValueError, match="unknown technique 'astar'; choose from: learned, cost, utility"):
         Explorer(technique="astar")
+
+
+@pytest.mark.parametrize("technique, weight",
+                         [("hybrid_25_75", 0.25), ("utility", 0.0), ("explore_lite", None)])
+def test_decision_reports_the_registered_weight(technique, weight):
+    # The weight a decision reports is the registry's (baselines.TECHNIQUES), and its costs are the
+    # filter layer's at that weight, whose minimum the technique chose; a rule without one reports NaN.
+    occ = two_frontier_map()
+    occ[12:50, 60:62] = grid.OCCUPIED  # a wall inside the room: the two frontiers' distances differ more
+    ex = Explorer(ExplorerConfig(technique=technique, bucket_cells=64, k_max=4))
+    d = ex.decide(occ, RES, (0, 0, 0), Pose2D(4.0, 3.6, 1.0))
+    assert d.reason == technique and len(d.cost) >= 2
+    if weight is None:
+        assert math.isnan(d.w) and np.all(np.isnan(d.cost))
+        return
+    assert d.w == weight
+    d_norm, g_norm = d.distance_m / d.distance_m.max(), d.gain / d.gain.max()
+    np.testing.assert_allclose(d.cost, weight * d_norm + (1 - weight) * (1 - g_norm), rtol=1e-5, atol=1e-6)
+    assert d.chosen == int(np.argmin(d.cost))
 
 
 def test_replay_real_hokuyo_log(data_dir, tmp_path):

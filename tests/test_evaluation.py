@@ -39,6 +39,11 @@ def test_seed_ranges_are_checked():
 def test_unknown_technique_is_named():
     with pytest.raises(ValueError, match="unknown technique 'a3c'"):
         evaluation.resolve_techniques(["cost", "a3c"], 0.1)
+    # The learned policy is registered, but its chooser comes from a policy file (through extra).
+    with pytest.raises(ValueError, match="'learned' needs a policy file"):
+        evaluation.resolve_techniques(["cost", "learned"], 0.1)
+    mine = evaluation.resolve_techniques(["cost"], 0.1)["cost"]
+    assert evaluation.resolve_techniques(["learned"], 0.1, {"learned": mine})["learned"] is mine
 
 
 def test_same_world_and_start_for_every_technique(study):

@@ -54,7 +54,8 @@ class ExplorerConfig:
     """How the explorer decides (see the module docstring).
 
     Attributes:
-        technique: ``"learned"`` or a built-in baseline name (``jaxplore.baselines.BASELINES``).
+        technique: a name of the technique registry (``jaxplore.baselines.TECHNIQUES``): ``"learned"``
+            or a built-in baseline.
         policy_path: policy checkpoint for ``learned`` (None = the shipped policy).
         planning_resolution_m: cell of the grid the JAX core runs on, metres.
         bucket_cells: the planning grid's side is padded to a multiple of this.
@@ -162,11 +163,10 @@ class Explorer:
 
     def __init__(self, config: ExplorerConfig | None = None, **overrides):
         self.config = config if config is not None else ExplorerConfig(**overrides)
-        from jaxplore.baselines import BASELINES
+        from jaxplore.baselines import technique_spec
 
-        names = ("learned",) + BASELINES
-        if self.config.technique not in names:
-            raise ValueError(f"unknown technique {self.config.technique!r}; choose from: {', '.join(names)}")
+        # The registry entry: its name check, its builder and the weight the decision reports.
+        self._spec = technique_spec(self.config.technique)
         self._key = jax.random.PRNGKey(self.config.seed)
         self._blacklist: list[tuple[float, float]] = []
         self._last_goal: Optional[tuple[float, float]] = None
@@ -176,11 +176,9 @@ class Explorer:
         self._stages: dict = {}
         self.decisions = 0
         self._technique = None
-        if self.config.technique != "learned":
-            from jaxplore.baselines import get_technique
-
+        if not self._spec.needs_policy:
             # Built once: a jitted technique compiles per function object.
-            self._technique = get_technique(self.config.technique, self.config.planning_resolution_m)
+            self._technique = self._spec.build(self.config.planning_resolution_m)
 
     # ------------------------------------------------------------------ caller's feedback
     def report_failure(self, goal: Pose2D) -> None:
@@ -302,15 +300,15 @@ class Explorer:
 
     def _choose(self, state, key, side: int):
         cfg = self.config
-        if cfg.technique == "learned":
+        if self._spec.needs_policy:
             chooser = self._learned(side)
             if self._carry is None:
                 self._carry = chooser.init(key)
             slot, self._carry, w = _run_chooser(chooser, state, self._carry, key)
             return int(slot), float(w), "learned policy"
         slot = _run_technique(self._technique, state, key)
-        weights = {"hybrid_75_25": 0.75, "hybrid_50_50": 0.5, "hybrid_25_75": 0.25, "cost": 1.0, "utility": 0.0}
-        return int(slot), weights.get(cfg.technique, float("nan")), cfg.technique
+        weight = self._spec.weight  # the filter layer's w the technique amounts to, if any
+        return int(slot), float("nan") if weight is None else float(weight), cfg.technique
 
     def _learned(self, side: int):
         if side not in self._choosers:
