@@ -107,14 +107,29 @@ def select(candidates: Candidates, w: jax.Array) -> jax.Array:
 
 def filter_costs(candidates: Candidates, w: jax.Array) -> jax.Array:
     """float32[K]: the filter layer's cost of every candidate (``inf`` for invalid slots)."""
+    d_norm, g_norm = normalised_terms(candidates)
+    cost = w * d_norm + (1.0 - w) * (1.0 - g_norm)
+    return jnp.where(candidates.valid, cost, jnp.inf)
+
+
+def normalised_terms(candidates: Candidates) -> tuple[jax.Array, jax.Array]:
+    """The filter layer's normalisation: ``(d_norm, g_norm)``, float32[K] each, in [0, 1].
+
+    ``d_norm = d / max valid d`` and ``g_norm = g / max valid g`` over this decision's valid
+    candidates; a largest value of 0 leaves the term at 0, and invalid slots are 0. The one place
+    of this normalisation: ``filter_costs`` and the soft filter (``jaxplore.soft_filter``) both
+    build on it. Differentiable in ``distance`` and ``gain`` (the divisions never see a 0).
+
+    Args:
+        candidates: ``Candidates`` with ``valid bool[K]``, ``distance float32[K]`` (m), ``gain float32[K]``.
+    """
     valid = candidates.valid
     d = jnp.where(valid, candidates.distance, 0.0)
     g = jnp.where(valid, candidates.gain, 0.0)
     d_max, g_max = jnp.max(d), jnp.max(g)
     d_norm = jnp.where(d_max > 0, d / jnp.where(d_max > 0, d_max, 1.0), 0.0)
     g_norm = jnp.where(g_max > 0, g / jnp.where(g_max > 0, g_max, 1.0), 0.0)
-    cost = w * d_norm + (1.0 - w) * (1.0 - g_norm)
-    return jnp.where(valid, cost, jnp.inf)
+    return d_norm, g_norm
 
 
 class ExplorationEnv:

@@ -17,9 +17,9 @@ distance under that distribution::
 
     J(w, tau) = sum_k pi_k(w, tau) (g_norm_k - d_norm_k)
 
-with the normalisation of ``env.filter_costs`` (each term divided by its largest valid value).
-``surrogate_grad`` gives ``dJ/dw = -(1/tau) Cov_pi(c'_k, g_norm_k - d_norm_k)`` with ``c'_k =
-dc_k/dw = d_norm_k + g_norm_k - 1`` (computed by autodiff, checked against this formula).
+with the filter layer's own normalisation (``env.normalised_terms``, each term divided by its
+largest valid value). ``surrogate_grad`` gives ``dJ/dw = -(1/tau) Cov_pi(c'_k, g_norm_k - d_norm_k)``
+with ``c'_k = dc_k/dw = d_norm_k + g_norm_k - 1`` (computed by autodiff, checked against this formula).
 
 What it can be used for:
 
@@ -49,26 +49,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxplore.env import filter_costs
+# The filter layer's normalisation lives in ``env`` (one place for the hard and the soft filter);
+# ``soft_filter.normalised_terms`` is the same function.
+from jaxplore.env import filter_costs, normalised_terms
 from jaxplore.frontiers import Candidates
 
 _NEG = -1e30  # logit of an invalid slot (finite, so no inf - inf)
-
-
-def normalised_terms(candidates: Candidates) -> tuple[jax.Array, jax.Array]:
-    """``(d_norm, g_norm)``, float32[K] each, in [0, 1]; 0 in invalid slots.
-
-    The normalisation of ``env.filter_costs``: each divided by its largest value over the valid
-    candidates (a largest value of 0 leaves the term at 0); the costs built from these equal
-    ``filter_costs`` (tested).
-    """
-    valid = candidates.valid
-    d = jnp.where(valid, candidates.distance, 0.0)
-    g = jnp.where(valid, candidates.gain, 0.0)
-    d_max, g_max = jnp.max(d), jnp.max(g)
-    d_norm = jnp.where(d_max > 0, d / jnp.where(d_max > 0, d_max, 1.0), 0.0)
-    g_norm = jnp.where(g_max > 0, g / jnp.where(g_max > 0, g_max, 1.0), 0.0)
-    return d_norm, g_norm
 
 
 def soft_choice(candidates: Candidates, w: jax.Array, tau: jax.Array) -> jax.Array:

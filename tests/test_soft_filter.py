@@ -103,12 +103,29 @@ def test_objective_and_gradient_match_numpy(seed, tau):
 
 
 def test_normalisation_matches_filter_costs():
-    for seed in range(5):
-        c = random_candidates(seed)
+    # One normalisation for the hard and the soft filter (env.normalised_terms), checked against
+    # plain numpy, also where every gain is 0 and where no candidate is valid.
+    assert soft_filter.normalised_terms is env.normalised_terms
+    no_gain = make_candidates([1.0, 4.0, 2.0], [0.0, 0.0, 0.0], [True, True, False])
+    none_valid = make_candidates([1.0, 4.0], [5.0, 3.0], [False, False])
+    for c in [random_candidates(seed) for seed in range(5)] + [no_gain, none_valid]:
         d_norm, g_norm = soft_filter.normalised_terms(c)
+        d_ref, g_ref, valid = numpy_terms(c)
+        np.testing.assert_allclose(np.asarray(d_norm), d_ref, rtol=1e-6, atol=0)
+        np.testing.assert_allclose(np.asarray(g_norm), g_ref, rtol=1e-6, atol=0)
         for w in (0.0, 0.3, 1.0):
-            cost = np.where(np.asarray(c.valid), w * np.asarray(d_norm) + (1 - w) * (1 - np.asarray(g_norm)), np.inf)
-            np.testing.assert_allclose(cost, np.asarray(filter_costs(c, jnp.float32(w))), rtol=1e-5, atol=1e-6)
+            cost = np.where(valid, w * d_ref + (1 - w) * (1 - g_ref), np.inf)
+            got = np.asarray(filter_costs(c, jnp.float32(w)))
+            np.testing.assert_allclose(got, cost, rtol=1e-5, atol=1e-6)
+    # Differentiable in the raw distances and gains, with finite gradients even where a maximum is 0.
+    for c in (random_candidates(0), no_gain):
+
+        def loss(d, g, c=c):
+            d_norm, g_norm = soft_filter.normalised_terms(c.replace(distance=d, gain=g))
+            return jnp.sum(d_norm**2 + g_norm)
+
+        grads = jax.grad(loss, argnums=(0, 1))(c.distance, c.gain)
+        assert all(np.all(np.isfinite(np.asarray(x))) for x in grads)
 
 
 def test_hard_gradient_is_zero_almost_everywhere():
