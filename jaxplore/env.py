@@ -43,7 +43,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from jaxplore import frontiers, grid, mapping, observation, planning, worlds
+from jaxplore import frontiers, grid, mapping, metrics, observation, planning, worlds
 from jaxplore.config import EnvConfig
 from jaxplore.frontiers import Candidates
 from jaxplore.worlds import World
@@ -224,11 +224,14 @@ class ExplorationEnv:
         next_state = next_state.replace(done=state.done | next_state.done)
 
         horizon = jnp.float32(cfg.horizon_m)
-        objective = next_state.weighted_gain + (horizon - next_state.travelled_m) * next_state.total_gain
+        # Equations (2) and (6) from the running sums (``jaxplore.metrics``, their one source); the
+        # reward is paid on the step that ends the episode, 0 for an episode without gain.
+        objective = metrics.objective_from_sums(
+            next_state.weighted_gain, next_state.travelled_m, next_state.total_gain, horizon
+        )
         ended = next_state.done & ~state.done
-        # Equation (6) from the running sums: objective / (D_h * sum g), 0 for an episode without gain.
-        denominator = horizon * next_state.total_gain
-        reward = jnp.where(ended & (denominator > 0), objective / jnp.where(denominator > 0, denominator, 1.0), 0.0)
+        reward = metrics.reward_from_objective(objective, next_state.total_gain, horizon)
+        reward = jnp.where(ended, reward, 0.0)
         info = StepInfo(
             reward=reward.astype(jnp.float32),
             done=next_state.done,

@@ -22,7 +22,8 @@ a frontier, drive there, sense).
   ``"valid"`` int8[K] (``MultiBinary(K)``).
 - ``reward="episode"``: equation (6), the environment's own reward, paid on the decision that ends
   the episode (also when it ends at ``i_max``) and 0 before; ``reward="dense"``: each decision's
-  term of objective (2), ``jaxplore.training.rollout.dense_reward``. ``info`` carries both.
+  term of objective (2), ``jaxplore.metrics.dense_term`` (the dense training reward,
+  ``training.rollout.dense_reward``). ``info`` carries both.
 - ``terminated``: the episode ended because exploration is finished (coverage reached
   ``coverage_done``, or no reachable frontier is left). ``truncated``: it ended only because
   ``i_max`` decisions were taken. A step after the end changes nothing and repeats the flags with
@@ -68,11 +69,10 @@ import jax.numpy as jnp
 import numpy as np
 from matplotlib.colors import to_rgb
 
-from jaxplore import grid, viz
+from jaxplore import grid, metrics, viz
 from jaxplore.config import EnvConfig
 from jaxplore.env import EnvState, ExplorationEnv, _check_start, filter_costs, select
 from jaxplore.evaluation import EVAL_SEED_START
-from jaxplore.training.rollout import dense_reward
 from jaxplore.worlds import World
 
 ACTION_MODES = ("weight", "candidate")
@@ -172,7 +172,7 @@ def _step(core: ExplorationEnv, state: EnvState, w: jax.Array, slot: jax.Array, 
     slot = jnp.where(by_weight, select(state.candidates, w), slot).astype(jnp.int32)
     next_state, info = core.step(state, slot)
     explorable = jnp.sum(state.world.explorable, dtype=jnp.int32)  # the world of this decision
-    dense = dense_reward(info.gain, info.distance, info.travelled_m, core.cfg.horizon_m, explorable)
+    dense = metrics.dense_term(info.gain, info.distance, info.travelled_m, core.cfg.horizon_m, explorable)
     terminated, truncated = end_flags(core.cfg, next_state)
     w_used = jnp.where(by_weight, w, jnp.nan).astype(jnp.float32)
     return next_state, observation(core, next_state), info.reward, dense, terminated, truncated, _step_info(info, w_used, dense)

@@ -12,6 +12,11 @@ start of its drive, integrated up to the horizon ``D_h``. When the robot travels
 (``sum_i d_i > D_h``) the last term is negative; the formula is kept exactly as written, so such an
 episode is penalised for the distance beyond the horizon rather than truncated at it.
 
+This module is the one source of both formulas. Besides the per-step forms (``objective``,
+``episode_reward``) it has the running-sum forms the environment accumulates decision by decision
+(``objective_from_sums``, ``reward_from_sums`` / ``reward_from_objective``: ``jaxplore.env`` uses them) and the per-decision
+term of (2) that the dense training reward pays (``dense_term``: ``training.rollout.dense_reward``).
+
 Every function here is pure ``jax.numpy``: jit- and vmap-able, and it also accepts numpy arrays and
 Python scalars. Fixed-length (padded) episodes pass ``mask`` (True = a real step); a masked-out
 step counts as ``g = d = 0``, which is exactly the same as removing it from the arrays.
@@ -48,10 +53,72 @@ def objective(gains, distances, horizon, mask=None) -> jax.Array:
         the robot travelled past the horizon (kept as the paper writes it; see the module doc).
     """
     g, d = _masked(gains, distances, mask)
-    horizon = jnp.asarray(horizon, jnp.float32)
     cumulative = jnp.cumsum(g, axis=-1)
-    total_gain = jnp.sum(g, axis=-1)
-    return jnp.sum(cumulative * d, axis=-1) + (horizon - jnp.sum(d, axis=-1)) * total_gain
+    weighted_gain = jnp.sum(cumulative * d, axis=-1)
+    return objective_from_sums(weighted_gain, jnp.sum(d, axis=-1), jnp.sum(g, axis=-1), horizon)
+
+
+def objective_from_sums(weighted_gain, travelled, total_gain, horizon) -> jax.Array:
+    """Equation (2) from an episode's running sums: ``weighted_gain + (D_h - travelled) * total_gain``.
+
+    The form ``jaxplore.env`` keeps up decision by decision: after each step ``travelled += d_i``,
+    ``total_gain += g_i`` and ``weighted_gain += G_i d_i`` (with the updated ``total_gain = G_i``).
+
+    Args:
+        weighted_gain: float[...], ``sum_i G_i d_i`` so far (cell-metres).
+        travelled: float[...], ``sum_i d_i`` so far (metres).
+        total_gain: float[...], ``G_N = sum_i g_i`` so far (cells).
+        horizon: scalar D_h (metres).
+
+    Returns:
+        float32[...], cell-metres: ``objective`` of the steps summed so far.
+    """
+    weighted_gain = jnp.asarray(weighted_gain, jnp.float32)
+    travelled = jnp.asarray(travelled, jnp.float32)
+    total_gain = jnp.asarray(total_gain, jnp.float32)
+    horizon = jnp.asarray(horizon, jnp.float32)
+    return weighted_gain + (horizon - travelled) * total_gain
+
+
+def reward_from_objective(objective_value, total_gain, horizon) -> jax.Array:
+    """Equation (6) given the objective: ``objective / (D_h * G_N)``, 0 where ``D_h * G_N == 0``.
+
+    Args:
+        objective_value: float[...], equation (2) (cell-metres).
+        total_gain: float[...], ``G_N`` (cells); horizon: scalar D_h (metres).
+
+    Returns:
+        float32[...], dimensionless.
+    """
+    horizon = jnp.asarray(horizon, jnp.float32)
+    denominator = horizon * jnp.asarray(total_gain, jnp.float32)
+    return _safe_ratio(jnp.asarray(objective_value, jnp.float32), denominator)
+
+
+def reward_from_sums(weighted_gain, travelled, total_gain, horizon) -> jax.Array:
+    """Equation (6) from an episode's running sums (``objective_from_sums`` over ``D_h * total_gain``).
+
+    Args: as ``objective_from_sums``. Returns: float32[...], dimensionless; 0 without gain.
+    """
+    value = objective_from_sums(weighted_gain, travelled, total_gain, horizon)
+    return reward_from_objective(value, total_gain, horizon)
+
+
+def dense_term(gain, distance, travelled_after, horizon, explorable_cells) -> jax.Array:
+    """float32[...]: one decision's share of objective (2), ``g_i (D_h - D_(i-1)) / (D_h E)``.
+
+    Objective (2) regrouped by step is ``sum_i g_i (D_h - D_(i-1))`` with ``D_(i-1)`` the distance
+    travelled before step ``i``'s drive, so these terms sum over an episode to the objective divided
+    by ``D_h E``: ``area_normalised_objective`` (tested). ``E`` (at least 1) is fixed per world.
+
+    Args:
+        gain: float[...], g_i (cells); distance: float[...], d_i (metres).
+        travelled_after: float[...], ``D_i``, the episode's distance after step i (metres).
+        horizon: scalar D_h (metres); explorable_cells: int or float[...], the world's E (cells).
+    """
+    before = travelled_after - distance
+    scale = jnp.float32(horizon) * jnp.maximum(jnp.asarray(explorable_cells).astype(jnp.float32), 1.0)
+    return (gain * (horizon - before) / scale).astype(jnp.float32)
 
 
 def _safe_ratio(numerator, denominator):
@@ -71,8 +138,7 @@ def episode_reward(gains, distances, horizon, mask=None) -> jax.Array:
         horizon): an episode that revealed nothing earns nothing, and no NaN reaches the learner.
     """
     g, d = _masked(gains, distances, mask)
-    horizon = jnp.asarray(horizon, jnp.float32)
-    return _safe_ratio(objective(g, d, horizon), horizon * jnp.sum(g, axis=-1))
+    return reward_from_objective(objective(g, d, horizon), jnp.sum(g, axis=-1), horizon)
 
 
 def normalised_objective(gains, distances, horizon, mask=None, total_gain=None) -> jax.Array:
@@ -89,9 +155,8 @@ def normalised_objective(gains, distances, horizon, mask=None, total_gain=None) 
         float32 scalar, dimensionless.
     """
     g, d = _masked(gains, distances, mask)
-    horizon = jnp.asarray(horizon, jnp.float32)
-    total = jnp.sum(g, axis=-1) if total_gain is None else jnp.asarray(total_gain, jnp.float32)
-    return _safe_ratio(objective(g, d, horizon), horizon * total)
+    total = jnp.sum(g, axis=-1) if total_gain is None else total_gain
+    return reward_from_objective(objective(g, d, horizon), total, horizon)
 
 
 def area_normalised_objective(gains, distances, horizon, explorable_cells, mask=None) -> jax.Array:

@@ -97,6 +97,61 @@ def test_normalisations():
     assert float(metrics.area_normalised_objective(g, d, h, 1000.0)) == pytest.approx(140.0 / 10000.0)
 
 
+def running_sums(g, d):
+    """float32[N, 3]: the environment's bookkeeping after every step (``env.step``): D += d_i,
+    G += g_i, then W += G d_i, as (W, D, G) rows, in float32 as the environment keeps them."""
+    weighted = travelled = total = np.float32(0.0)
+    rows = []
+    for gi, di in zip(np.float32(g), np.float32(d)):
+        travelled, total = np.float32(travelled + di), np.float32(total + gi)
+        weighted = np.float32(weighted + total * di)
+        rows.append((weighted, travelled, total))
+    return np.array(rows, np.float32).reshape(-1, 3)
+
+
+def test_running_sums_hand_worked():
+    # The hand-worked episode above: after both steps W = 65, D = 5, G = 15 (D_h = 10).
+    rows = running_sums([10.0, 5.0], [2.0, 3.0])
+    np.testing.assert_array_equal(rows, [[20.0, 2.0, 10.0], [65.0, 5.0, 15.0]])
+    assert float(metrics.objective_from_sums(*rows[-1], 10.0)) == pytest.approx(140.0)
+    assert float(metrics.reward_from_sums(*rows[-1], 10.0)) == pytest.approx(140.0 / 150.0)
+    assert float(metrics.reward_from_sums(0.0, 3.0, 0.0, 10.0)) == 0.0  # no gain: 0, not NaN
+    assert float(metrics.reward_from_objective(140.0, 15.0, 10.0)) == pytest.approx(140.0 / 150.0)
+
+
+@settings(max_examples=25, deadline=None)
+@given(episodes)
+def test_running_sum_forms_equal_the_per_step_forms(ep):
+    """objective (2) and reward (6) from the running sums (the environment's) equal ``objective`` /
+    ``episode_reward`` of the steps so far, after every step of random episodes."""
+    g, d, horizon = (np.array(ep[0], np.float32), np.array(ep[1], np.float32), ep[2])
+    rows = running_sums(g, d)
+    from_sums = np.asarray(metrics.objective_from_sums(rows[:, 0], rows[:, 1], rows[:, 2], horizon))
+    rewards = np.asarray(metrics.reward_from_sums(rows[:, 0], rows[:, 1], rows[:, 2], horizon))
+    for i in range(len(g)):
+        want = float(metrics.objective(g[: i + 1], d[: i + 1], horizon))
+        scale = max(1.0, abs(horizon) * float(np.sum(g)) + float(np.sum(g)) * float(np.sum(d)))
+        assert float(from_sums[i]) == pytest.approx(want, abs=1e-5 * scale)
+        want_r = float(metrics.episode_reward(g[: i + 1], d[: i + 1], horizon))
+        assert float(rewards[i]) == pytest.approx(want_r, abs=1e-4)
+
+
+@settings(max_examples=25, deadline=None)
+@given(episodes, st.integers(0, 5000))
+def test_dense_terms_sum_to_the_area_normalised_objective(ep, explorable):
+    g, d, horizon = (np.array(ep[0], np.float32), np.array(ep[1], np.float32), ep[2])
+    travelled_after = np.cumsum(d, dtype=np.float32)
+    terms = np.asarray(metrics.dense_term(g, d, travelled_after, horizon, np.int32(explorable)))
+    assert terms.dtype == np.float32 and terms.shape == g.shape
+    want = float(metrics.area_normalised_objective(g, d, horizon, max(explorable, 1)))
+    area = max(1.0, abs(horizon) * float(np.sum(g)) + float(np.sum(g)) * float(np.sum(d)))
+    scale = area / (horizon * max(explorable, 1))
+    assert float(np.sum(terms, dtype=np.float64)) == pytest.approx(want, abs=1e-5 * scale)
+    # By hand: 10 cells revealed after 30 m of a 50 m horizon, in a world of 200 explorable cells.
+    by_hand = 10.0 * 20.0 / (50.0 * 200.0)
+    assert float(metrics.dense_term(10.0, 5.0, 35.0, 50.0, 200)) == pytest.approx(by_hand)
+
+
 def test_jit_and_vmap_match_loop():
     rng = np.random.default_rng(3)
     b, n = 6, 9

@@ -15,7 +15,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from jaxplore import policy
+from jaxplore import metrics, policy
 from jaxplore.training.config import LEARNER_SEEDS, world_key
 
 
@@ -95,17 +95,15 @@ REWARDS = ("episode", "dense")
 
 
 def dense_reward(gain, distance, travelled_after, horizon_m, explorable_cells):
-    """float32[...]: one decision's share of objective (2), ``g_i (D_h - D_(i-1)) / (D_h E)``.
+    """float32[...]: one decision's share of objective (2), ``g_i (D_h - D_(i-1)) / (D_h E)``
+    (``metrics.dense_term``, the formula's one source).
 
-    Objective (2) regrouped by step is ``sum_i g_i (D_h - D_(i-1))`` with ``D_(i-1)`` the distance
-    travelled before step ``i``'s drive, so these rewards sum over an episode to the objective
-    divided by ``D_h E``: the area-normalised objective of the comparison study, which ranks
-    techniques as the paper's Fig. 6 value does. ``E`` (the world's explorable cells) is fixed per
-    world, unlike eq. (6)'s own total gain, so each decision is paid for its own gain at once.
+    These rewards sum over an episode to the objective divided by ``D_h E``: the area-normalised
+    objective of the comparison study, which ranks techniques as the paper's Fig. 6 value does.
+    ``E`` (the world's explorable cells) is fixed per world, unlike eq. (6)'s own total gain, so
+    each decision is paid for its own gain at once.
     """
-    before = travelled_after - distance
-    scale = jnp.float32(horizon_m) * jnp.maximum(explorable_cells.astype(jnp.float32), 1.0)
-    return (gain * (horizon_m - before) / scale).astype(jnp.float32)
+    return metrics.dense_term(gain, distance, travelled_after, horizon_m, explorable_cells)
 
 
 def make_rollout(
