@@ -337,7 +337,7 @@ def test_shipped_policy_loads_strictly_and_shipped_yaml_is_its_config():
     shipped = yaml.safe_load((REPO / "train" / "configs" / "shipped.yaml").read_text())
     env = config_from_dict(EnvConfig, shipped["env"], strict=True)
     assert env == lp.env_cfg
-    assert config_from_dict(TrainConfig, shipped["train"], strict=True) == lp.file.train_cfg.replace(minutes=None, updates=lp.file.update, eval_every=50)
+    assert config_from_dict(TrainConfig, shipped["train"], strict=True) == lp.file.train_cfg.replace(minutes=None, updates=lp.file.update)
     run = REPO / "jaxplore" / "policies" / "default_run"
     summary = json.loads((run / "summary.json").read_text())
     assert summary["update"] == lp.file.update == shipped["train"]["updates"]

@@ -1,22 +1,22 @@
 # GENERATED from the metadata of default.msgpack (jaxplore.training.write_policy_sidecar): do not edit.
 # A hand edit changes nothing the code loads and fails the test that regenerates this file;
 # change the policy file instead, then: python -m train policy-sidecar PATH/TO/default.msgpack
-# policy file written by: python -m train export-policy runs/group40 --out jaxplore/policies/default.msgpack
-# from run: runs/group40 (update 315)
+# policy file written by: python -m train export-policy runs/whole40 --out jaxplore/policies/default.msgpack
+# from run: runs/whole40 (update 168)
 format: jaxplore-checkpoint/2
 kind: policy
-update: 315
+update: 168
 versions:
   jaxplore: 0.2.0
   jax: 0.10.2
   flax: 0.12.8
 provenance:
-  command: python -m train export-policy runs/group40 --out jaxplore/policies/default.msgpack
-  run: runs/group40
-  source: runs/group40/policy.msgpack
-  source_update: 315
+  command: python -m train export-policy runs/whole40 --out jaxplore/policies/default.msgpack
+  run: runs/whole40
+  source: runs/whole40/policy.msgpack
+  source_update: 168
   source_versions:
-    jaxplore: 0.1.0
+    jaxplore: 0.2.0
     jax: 0.10.2
     flax: 0.12.8
 migrations: []
@@ -25,11 +25,11 @@ env:
   size_m: 40.0
   resolution_m: 0.2
   robot_radius_m: 0.18
-  i_max: 30
+  i_max: 160
   scan_spacing_m: 0.5
   max_scans_per_step: 64
   coverage_done: 0.99
-  horizon_factor: 5.0
+  horizon_factor: 25.0
   visited_radius_m: 0.3
   sensor:
     fov_deg: 240.0
@@ -100,8 +100,8 @@ train:
   gae_lambda: 0.95
   group_normalise: true
   updates: 100000
-  minutes: 60.0
-  gamma: 0.99
+  minutes: 100
+  gamma: 1.0
   lr: 0.0003
   optimizer: adam
   rmsprop_decay: 0.99
@@ -112,8 +112,8 @@ train:
   n_threads: null
   seed: 0
   log_every: 1
-  checkpoint_every: 25
-  eval_every: 50
+  checkpoint_every: 5
+  eval_every: 20
   n_eval_worlds: 4
   exact_resume: true
   network:

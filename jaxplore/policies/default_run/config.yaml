@@ -3,11 +3,11 @@ env:
   size_m: 40.0
   resolution_m: 0.2
   robot_radius_m: 0.18
-  i_max: 30
+  i_max: 160
   scan_spacing_m: 0.5
   max_scans_per_step: 64
   coverage_done: 0.99
-  horizon_factor: 5.0
+  horizon_factor: 25.0
   visited_radius_m: 0.3
   sensor:
     fov_deg: 240.0
@@ -78,8 +78,8 @@ train:
   gae_lambda: 0.95
   group_normalise: true
   updates: 100000
-  minutes: 60.0
-  gamma: 0.99
+  minutes: 100
+  gamma: 1.0
   lr: 0.0003
   optimizer: adam
   rmsprop_decay: 0.99
@@ -90,8 +90,8 @@ train:
   n_threads: null
   seed: 0
   log_every: 1
-  checkpoint_every: 25
-  eval_every: 50
+  checkpoint_every: 5
+  eval_every: 20
   n_eval_worlds: 4
   exact_resume: true
   network:
