@@ -1,7 +1,9 @@
-# NOT YET RUN: the group-relative (RLOO) advantage on the shipped.yaml set-up (random cluttered
-# 40 x 40 m worlds at 0.2 m, i_max = 30, gamma 0.99, batched A2C), to test whether removing the
-# world-to-world variance of the reward lets the policy learn more than a copy of the hybrids
-# (the critic-baseline run sat at w = 0.55-0.6 after 376 updates).
+# The group-relative (RLOO) advantage on 30-decision episodes (random cluttered 40 x 40 m worlds at
+# 0.2 m, i_max = 30, gamma 0.99, batched A2C). Run on jaxplore 0.2.0 for 315 updates, it made the
+# shipped policy of that version: its w drifted to 0.87 and it ranked third (0.661 vs Hybrid
+# 0.50/0.50 0.701 on the 50 comparison worlds), because on a 30-decision task with D_h = 200 m the
+# nearest frontier is the best rule (eval/baseline_level.py). whole40.yaml trains on the
+# evaluation's task instead and made the policy shipped now.
 # advantage: group, group_size 4, n_envs 16: 4 worlds per update, each played by 4 environments
 # from the same start; a decision's advantage is its return minus the mean return of the other
 # 3 members at the same step, so the members' episodes differ only by the sampled w's and the
