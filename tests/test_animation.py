@@ -11,17 +11,9 @@ import pytest
 from PIL import Image
 
 from jaxplore import animation, evaluation, report
-from jaxplore.config import EnvConfig, FrontierConfig, SensorConfig, WorldConfig
 from jaxplore.env import ExplorationEnv
 
-TINY = EnvConfig(
-    size_m=8.0,
-    resolution_m=0.25,
-    max_scans_per_step=16,
-    sensor=SensorConfig.lidar_360(n_beams=48, range_max_m=2.5),
-    world=WorldConfig(room_min_m=2.5, max_splits=2, clutter_density=0.02),
-    frontier=FrontierConfig(k_max=4, max_frontier_length_m=51.2),
-)
+from tiny_configs import TINY
 T = 20
 EVAL = TINY.replace(i_max=max(TINY.i_max, T))  # as evaluation.compare raises i_max
 SEED = 1_000_007

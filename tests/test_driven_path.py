@@ -11,21 +11,14 @@ import pytest
 from matplotlib.figure import Figure
 
 from jaxplore import evaluation, report
-from jaxplore.config import EnvConfig, FrontierConfig, SensorConfig, WorldConfig
+from jaxplore.config import FrontierConfig
 from jaxplore.env import ExplorationEnv, driven_path
 from jaxplore.rollout import driven_route
+from tiny_configs import SMALL
 
 # Small worlds with a short scan cap (6 scans of 0.5 m = 3 m a decision), so that long trips are cut
 # mid-path and the driven part differs from the planned one.
-CFG = EnvConfig(
-    size_m=10.0,
-    resolution_m=0.25,
-    i_max=40,
-    max_scans_per_step=6,
-    sensor=SensorConfig.lidar_360(n_beams=48, range_max_m=3.0),
-    world=WorldConfig(room_min_m=2.5, max_splits=4, clutter_density=0.03),
-    frontier=FrontierConfig(k_max=6, max_frontier_length_m=102.4),
-)
+CFG = SMALL.replace(i_max=40, max_scans_per_step=6, frontier=FrontierConfig(k_max=6, max_frontier_length_m=102.4))
 T = 40
 SEEDS = evaluation.default_eval_seeds(4, start=1_000_300)
 TECHNIQUES = ("utility", "cost")

@@ -19,15 +19,7 @@ from jaxplore.worlds import World, explorable_mask
 
 from reference_body import clearance, valid_centres
 
-SMALL = EnvConfig(
-    size_m=10.0,
-    resolution_m=0.25,
-    i_max=10,
-    max_scans_per_step=16,
-    sensor=SensorConfig.lidar_360(n_beams=48, range_max_m=3.0),
-    world=WorldConfig(room_min_m=2.5, max_splits=4, clutter_density=0.03),
-    frontier=FrontierConfig(k_max=8, max_frontier_length_m=102.4),
-)
+from tiny_configs import SMALL
 
 
 @pytest.fixture(scope="module")

@@ -8,16 +8,8 @@ import numpy as np
 import pytest
 
 from jaxplore import evaluation, metrics, report
-from jaxplore.config import EnvConfig, FrontierConfig, SensorConfig, WorldConfig
 
-TINY = EnvConfig(
-    size_m=8.0,
-    resolution_m=0.25,
-    max_scans_per_step=16,
-    sensor=SensorConfig.lidar_360(n_beams=48, range_max_m=2.5),
-    world=WorldConfig(room_min_m=2.5, max_splits=2, clutter_density=0.02),
-    frontier=FrontierConfig(k_max=4, max_frontier_length_m=51.2),  # 128 points of 0.4 m
-)
+from tiny_configs import TINY
 
 
 @pytest.fixture(scope="module")
