@@ -56,10 +56,16 @@ def _study_env(args, size_m: float):
     return env_config(size_m, args.resolution, args.decimation, args.sensor, args.set)
 
 
-def _record_settings(study, args) -> None:
-    """Write the sensor preset and the ``--set`` overrides into the study's results."""
-    study.config["sensor_preset"] = args.sensor
-    study.config["overrides"] = list(args.set)
+def _settings(args) -> dict:
+    """The sensor preset and the ``--set`` overrides, as a study's results record them."""
+    return {"sensor_preset": args.sensor, "overrides": list(args.set)}
+
+
+def _decision_cap(args, size_m: float) -> int:
+    """``--max-decisions``, or the area-dependent default ``evaluation.decision_cap``."""
+    from jaxplore import evaluation
+
+    return args.max_decisions or evaluation.decision_cap(size_m)
 
 
 def _techniques(names, cfg, policy_path, migrate_policy: bool = False):
@@ -137,12 +143,12 @@ def cmd_compare(args) -> int:
     t0 = time.perf_counter()
     study = evaluation.compare(
         cfg, choosers, reference, seeds=seeds, worlds=world_list, world_names=world_names,
-        max_decisions=args.max_decisions or evaluation.decision_cap(cfg.size_m), n_victims=args.victims,
+        max_decisions=_decision_cap(args, cfg.size_m), n_victims=args.victims,
         batch_size=args.batch, progress=update, n_resamples=args.bootstrap, workers=args.workers,
     )
     bar.close()
     study.config["wall_s"] = time.perf_counter() - t0
-    _record_settings(study, args)
+    study.config.update(_settings(args))
     paths = report.write_study(study, Path(args.out))
     paths["exploration"] = Path(args.out) / "exploration.png"
     report.plot_exploration(study, paths["exploration"], cfg)
@@ -167,10 +173,10 @@ def cmd_run(args) -> int:
     choosers = _techniques(names, cfg, args.policy, args.migrate_policy)
     bar, update = _progress(len(choosers), f"run (world seed {seed})")
     study = evaluation.compare(cfg, choosers, reference, seeds=seeds,
-                               max_decisions=args.max_decisions or evaluation.decision_cap(cfg.size_m),
+                               max_decisions=_decision_cap(args, cfg.size_m),
                                n_victims=args.victims, batch_size=1, progress=update, n_resamples=200)
     bar.close()
-    _record_settings(study, args)
+    study.config.update(_settings(args))
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     figure = out / "exploration.png"
@@ -210,8 +216,7 @@ def cmd_scale(args) -> int:
         choosers = _techniques([technique], cfg, args.policy, args.migrate_policy)
         seeds = evaluation.default_eval_seeds(args.worlds, args.seed_start + int(size) * 10_000)
         bar, update = _progress(len(seeds), f"scale {size:.0f} m")
-        cap = args.max_decisions or evaluation.decision_cap(size)
-        study = evaluation.compare(cfg, choosers, technique, seeds=seeds, max_decisions=cap,
+        study = evaluation.compare(cfg, choosers, technique, seeds=seeds, max_decisions=_decision_cap(args, size),
                                    n_victims=args.victims, batch_size=args.batch, progress=update, n_resamples=200)
         bar.close()
         eps = study.results[technique]
@@ -234,8 +239,7 @@ def cmd_scale(args) -> int:
         lines.append(f"| {r['size_m']:.0f} x {r['size_m']:.0f} m | {r['worlds']} | {100 * r['final_coverage']:.1f} % | {paper} "
                      f"| {r['travelled_m']:.1f} | {r['decisions']:.1f} | {r['wall_s_per_decision']:.4f} |")
     table = "\n".join(lines) + "\n"
-    settings = {"sensor_preset": args.sensor, "overrides": list(args.set)}
-    report.atomic_write_text(out / "scale.json", json.dumps({"technique": technique, **settings, "rows": rows}, indent=1))
+    report.atomic_write_text(out / "scale.json", json.dumps({"technique": technique, **_settings(args), "rows": rows}, indent=1))
     report.atomic_write_text(out / "scale.md", table)
     report.plot_size_examples(examples, out / "examples.png", technique)
     print(table)

@@ -19,9 +19,9 @@ above it (``check_eval_seeds`` raises otherwise).
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from concurrent.futures import ThreadPoolExecutor
-import dataclasses
 from dataclasses import dataclass, field
 from typing import Callable, Optional, Sequence
 
@@ -49,8 +49,8 @@ DECISION_CAP_REFERENCE_M = 40.0
 
 def decision_cap(size_m: float) -> int:
     """The cap on decisions per evaluation episode for a ``size_m`` world: 300 up to 40 m, then
-    growing with the area (a whole exploration's decisions do: 37 / 128 / 229 at 20 / 40 / 60 m for
-    the shipped policy), so an 80 m exploration (about 500 decisions) is not cut at 300.
+    growing with the area (a whole exploration's decisions do: 31 / 104 / 194 / 344 at 20 / 40 / 60 /
+    80 m for the shipped policy), so an 80 m exploration is not cut at 300.
     A while-loop rollout stops when its batch is done, so a loose cap costs nothing."""
     if not size_m > 0:
         raise ValueError(f"decision_cap: size_m must be > 0, got {size_m}")

@@ -147,8 +147,8 @@ def wilcoxon_exact_p(x, y) -> float:
     doubled = np.rint(2.0 * sps.rankdata(np.abs(d))).astype(np.int64)
     counts = np.zeros(int(doubled.sum()) + 1, np.float64)
     counts[0] = 1.0
-    for r in doubled:  # add one rank: its sign is + (shift by r) or - (stay)
-        counts[r:] = counts[r:] + counts[:-r].copy() if r else 2 * counts[r:]
+    for r in doubled:  # add one rank (r >= 2): its sign is + (shift by r) or - (stay)
+        counts[r:] += counts[:-r].copy()
     probability = counts / counts.sum()
     w = int(doubled[d > 0].sum())
     lower, upper = probability[: w + 1].sum(), probability[w:].sum()
