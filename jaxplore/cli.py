@@ -84,7 +84,7 @@ def _techniques(names, cfg, policy_path, migrate_policy: bool = False):
 
         path = Path(policy_path) if policy_path else learned.default_policy_path()
         if not path.exists():
-            raise SystemExit(f"error: no policy checkpoint at {path}; train one (README) or pass --policy PATH")
+            raise SystemExit(f"error: no policy checkpoint at {path}; train one (docs/training.md) or pass --policy PATH")
         extra["learned"] = learned.load_chooser(path, env=ExplorationEnv(cfg), migrate=migrate_policy)
     return evaluation.resolve_techniques(names, cfg.resolution_m, extra)
 

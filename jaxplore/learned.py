@@ -18,7 +18,7 @@ POLICY_DIR = Path(__file__).resolve().parent / "policies"
 
 
 def default_policy_path() -> Path:
-    """The policy shipped with the package (trained by the README's training command).
+    """The policy shipped with the package (trained by the command in docs/training.md).
 
     A strict policy file (``jaxplore.training.checkpoint``): its metadata hold the whole env and
     training configs it was trained with; ``default.yaml`` beside it is generated from them
