@@ -318,11 +318,14 @@ def _start_rows(env: ExplorationEnv, keys: jax.Array, worlds, n_sets: int, n_vic
 
 
 def run_oracles(env: ExplorationEnv, option_sets: Sequence[str], keys: jax.Array, worlds, world_names: Sequence[str],
-                oc: OracleConfig, *, max_decisions: int, n_victims: int = 10, log_every: int = 0):
+                oc: OracleConfig, *, max_decisions: int, n_victims: int = 10, log_every: int = 0, on_decision=None):
     """Episodes of the per-decision oracles (``OPTION_SETS``) in every world, all in one host loop.
 
     Rows are (option set, world) pairs; every decision looks ahead for all rows' options together.
     ``env`` must allow ``max_decisions`` decisions (``i_max``), as in ``evaluation.compare``.
+    ``on_decision(t, states, active)``, if given, is called before decision ``t`` is executed with
+    the batched ``EnvState`` it is taken in and the int rows still running (e.g. to record the
+    policy's observation for imitation, ``train/imitate.py``); it does not change the run.
 
     Returns:
         ``({oracle name: [EpisodeResult per world]}, {oracle name: decision logs [n_worlds, T]}, run)``;
@@ -346,6 +349,8 @@ def run_oracles(env: ExplorationEnv, option_sets: Sequence[str], keys: jax.Array
             mask, base, by_w, distance = jax.device_get(masks_fn(states, set_index))
             ev = lambda rows, slots, states=states: _evaluate(lookahead, states, rows, slots, oc.chunk, pool)
             chosen = _choose(mask, base, distance, active, ev, decisions, t)
+            if on_decision is not None:
+                on_decision(t, states, active)
             states, record = advance(states, jnp.asarray(chosen, jnp.int32), victims)
             record = jax.device_get(record)
             for r in active:

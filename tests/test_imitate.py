@@ -1,0 +1,144 @@
+"""train/imitate.py: the selecting interval by hand, the interval mass against scipy, the cloning loss
+decreasing on a tiny synthetic dataset, and the label generation (its labels against the filter
+layer, its observations against ``env.observe``, its resume)."""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from scipy import stats
+
+from jaxplore.env import ExplorationEnv
+from jaxplore.policy import ActorCritic, Beta, NetworkConfig, init_params
+from tiny_configs import TINY
+
+REPO = Path(__file__).resolve().parents[1]
+_spec = importlib.util.spec_from_file_location("imitate", REPO / "train" / "imitate.py")
+imitate = importlib.util.module_from_spec(_spec)
+sys.modules["imitate"] = imitate
+_spec.loader.exec_module(imitate)
+
+W_GRID = tuple(round(0.1 * i, 1) for i in range(11))
+
+# Three candidates, worked by hand. Maxima d = 10 m, g = 100 cells, so (d_n, g_n) = A (1, 1),
+# B (0.2, 0.2), C (0.6, 0.85); costs w d_n + (1 - w)(1 - g_n): A = w, B = 0.8 - 0.6 w,
+# C = 0.15 + 0.45 w. A is cheapest up to w = 0.15 / 0.55 = 3/11, C up to 0.65 / 1.05 = 13/21, then B.
+HAND = dict(valid=np.array([[True, True, True, False]]), distance=np.array([[10.0, 2.0, 6.0, np.inf]], np.float32),
+            gain=np.array([[100.0, 20.0, 85.0, 0.0]], np.float32))
+HAND_INTERVALS = {0: (0.0, 3 / 11), 2: (3 / 11, 13 / 21), 1: (13 / 21, 1.0)}
+HAND_GRID = {0: (0.0, 0.1, 0.2), 2: (0.3, 0.4, 0.5, 0.6), 1: (0.7, 0.8, 0.9, 1.0)}
+
+
+@pytest.mark.parametrize("slot", [0, 1, 2])
+def test_selecting_interval_by_hand(slot):
+    lo, hi = imitate.selecting_interval(HAND["valid"], HAND["distance"], HAND["gain"], np.array([slot]))
+    assert (lo[0], hi[0]) == pytest.approx(HAND_INTERVALS[slot], abs=1e-6)
+    # The filter layer itself picks this slot exactly at the grid ws worked out by hand.
+    cands = imitate.Cands(*(jnp.asarray(HAND[k]) for k in ("valid", "distance", "gain")))
+    picked = [int(imitate.selects(cands, jnp.float32(w))[0]) for w in W_GRID]
+    assert tuple(w for w, p in zip(W_GRID, picked) if p == slot) == HAND_GRID[slot]
+    selected_by = np.array([[w in HAND_GRID[slot] for w in W_GRID]])
+    # The cloning target: the exact interval, already containing its grid ws.
+    L, H = imitate.label_interval(selected_by, lo, hi, ws=W_GRID)
+    assert (L[0], H[0]) == pytest.approx(HAND_INTERVALS[slot], abs=1e-6)
+
+
+def test_invalid_slot_wins_nowhere_and_targets_widen():
+    lo, hi = imitate.selecting_interval(HAND["valid"], HAND["distance"], HAND["gain"], np.array([3]))
+    assert lo[0] > hi[0]
+    # A grid w that selects a slot outside its float64 interval (a float32 tie) widens the target;
+    # a degenerate interval gets the minimum width around its middle.
+    L, H = imitate.label_interval(np.array([[False] * 5 + [True] + [False] * 5]), np.array([0.52]), np.array([0.6]), ws=W_GRID)
+    assert (L[0], H[0]) == pytest.approx((0.5, 0.6))
+    L, H = imitate.label_interval(np.zeros((1, 11), bool), np.array([0.3]), np.array([0.3]), ws=W_GRID, min_width=0.02)
+    assert (L[0], H[0]) == pytest.approx((0.29, 0.31))
+
+
+def test_observation_codes_round_trip_and_reject_other_values():
+    obs = np.array([0.0, 0.5, 1.0, 1.0], np.float32).reshape(1, 4)
+    codes = imitate.encode_obs(obs)
+    assert codes.dtype == np.uint8 and codes.tolist() == [[0, 1, 2, 2]]
+    np.testing.assert_array_equal(np.asarray(imitate.decode_obs(codes)), obs)
+    with pytest.raises(ValueError, match="0.5"):
+        imitate.encode_obs(np.array([0.25], np.float32))
+
+
+def test_interval_mass_matches_scipy():
+    a, b = jnp.array([1.5, 3.0, 20.0]), jnp.array([2.0, 7.0, 15.0])
+    lo, hi = jnp.array([0.1, 0.0, 0.5]), jnp.array([0.4, 0.62, 0.6])
+    got = np.exp(np.asarray(imitate.interval_log_mass(Beta(a, b), lo, hi)))
+    want = stats.beta.cdf(hi, a, b) - stats.beta.cdf(lo, a, b)
+    np.testing.assert_allclose(got, want, rtol=1e-4)
+    assert np.all(np.isfinite(jax.grad(lambda x: imitate.interval_log_mass(Beta(x, b), lo, hi).sum())(a)))
+
+
+def test_bc_loss_decreases_on_tiny_synthetic_data():
+    import optax
+
+    cfg = NetworkConfig(conv_features=(4, 4), first_kernel=3, skip_features=2, dense_features=8, lstm_features=8)
+    net = ActorCritic(cfg)
+    params = init_params(jax.random.PRNGKey(0), cfg, (3, 16, 16))
+    rng = np.random.default_rng(0)
+    obs = jnp.asarray(rng.integers(0, 3, (2, 5, 3, 16, 16)), jnp.uint8)
+    # Targets that need the policy to move its w away from 0.5 (the start's mean): high intervals.
+    lo, hi = jnp.full((2, 5), 0.8), jnp.full((2, 5), 0.95)
+    weight = jnp.ones((2, 5)).at[1, 4].set(0.0)
+    step = imitate.make_bc_step(net, optax.adam(1e-2))
+    opt_state = optax.adam(1e-2).init(params)
+    first = float(imitate.bc_loss(net, params, obs, lo, hi, weight))
+    for _ in range(30):
+        params, opt_state, loss = step(params, opt_state, obs, lo, hi, weight)
+    last = float(imitate.bc_loss(net, params, obs, lo, hi, weight))
+    assert last < 0.5 * first
+    assert float(imitate.unroll(net, params, obs).mean().mean()) > 0.7
+
+
+def test_split_and_seed_checks():
+    train, val = imitate.split_worlds(20, 0.15)
+    assert len(val) == 3 and len(train) == 17 and not set(train) & set(val)
+    with pytest.raises(ValueError, match="training range"):
+        imitate.check_train_seeds([5, 1_000_000])
+
+
+@pytest.fixture(scope="module")
+def labelled(tmp_path_factory):
+    hr = imitate.load_headroom()
+    env = ExplorationEnv(TINY.replace(i_max=5))
+    oc = hr.OracleConfig(window_m=3.0, cap=1, chunk=2, workers=2)
+    out = tmp_path_factory.mktemp("labels")
+    first = imitate.label_worlds(env, [3, 4], out, oc, max_decisions=5, batch=2, n_victims=2, log=lambda m: None)
+    return dict(env=env, oc=oc, out=out, first=first)
+
+
+def test_labels_agree_with_the_filter_layer_and_observe(labelled):
+    env, out = labelled["env"], labelled["out"]
+    assert labelled["first"]["labelled"] == [3, 4]
+    f = dict(np.load(imitate.world_path(out, 3)))
+    n = int(f["n_steps"])
+    assert n >= 2 and f["obs"].shape == (n, 3, 64, 64) and f["selected_by"].shape == (n, 11)
+    cands = imitate.Cands(*(jnp.asarray(f[k]) for k in ("valid", "distance", "gain")))
+    by_w = np.stack([np.asarray(imitate.selects(cands, jnp.float32(w))) for w in W_GRID], axis=1)
+    np.testing.assert_array_equal(f["selected_by"], by_w == f["chosen"][:, None])
+    assert np.all(f["selected_by"].any(axis=1))  # the w-oracle only picks what some grid w selects
+    np.testing.assert_array_equal(f["n_options"], [len(set(row)) for row in by_w])
+    # The first observation is env.observe of the reset state (same key split as the oracle).
+    reset_key = jax.random.split(jax.random.PRNGKey(3), 4)[0]
+    world = jax.tree.map(lambda x: x[0], env.make_worlds(reset_key[None]))
+    state = env.reset(reset_key, world)
+    np.testing.assert_array_equal(np.asarray(imitate.decode_obs(f["obs"][0])), np.asarray(env.observe(state)))
+
+
+def test_label_generation_resumes(labelled):
+    again = imitate.label_worlds(labelled["env"], [3, 4, 5], labelled["out"], labelled["oc"], max_decisions=5, batch=2,
+                                 n_victims=2, log=lambda m: None)
+    assert again["skipped"] == [3, 4] and again["labelled"] == [5]
+    assert sorted(p.name for p in labelled["out"].glob("seed_*.npz")) == [f"seed_000000{s}.npz" for s in (3, 4, 5)]
+    data = imitate.load_dataset(sorted(labelled["out"].glob("seed_*.npz")))
+    assert data.seeds.tolist() == [3, 4, 5] and data.obs.dtype == np.uint8
+    assert np.all(data.lo[data.step] <= data.hi[data.step])
