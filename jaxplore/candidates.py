@@ -129,7 +129,19 @@ def kmeans(points: jax.Array, weights: jax.Array, centroids: jax.Array, active: 
         means = jnp.stack([jnp.sum(member * px, axis=0), jnp.sum(member * py, axis=0)], axis=-1)
         return jnp.where((mass > 0)[:, None], means / jnp.maximum(mass, 1e-30)[:, None], c)
 
-    centroids = jax.lax.fori_loop(0, int(iters), update, centroids.astype(jnp.float32))
+    # Stop once an update changes nothing: the update is deterministic, so a fixed point stays one
+    # and the remaining iterations would return it unchanged (the result is the same bit for bit).
+    def cond(carry):
+        i, _, changed = carry
+        return changed & (i < int(iters))
+
+    def body(carry):
+        i, c, _ = carry
+        new = update(i, c)
+        return i + 1, new, jnp.any(new != c)
+
+    start = centroids.astype(jnp.float32)
+    _, centroids, _ = jax.lax.while_loop(cond, body, (jnp.int32(0), start, jnp.bool_(True)))
     assign, best = _assign(points, weights, centroids, active)
     onehot = (assign[:, None] == jnp.arange(k)[None, :]) & (weights > 0)[:, None]
     mass = jnp.sum(jnp.where(onehot, w, 0.0), axis=0)
@@ -172,7 +184,11 @@ def kmeans_plus_plus(key: jax.Array, points: jax.Array, weights: jax.Array, acti
         d2 = jnp.where(active[j], new_d2[best], d2)
         return seeds.at[j].set(seed), d2
 
-    seeds, _ = jax.lax.fori_loop(1, k, body, (jnp.broadcast_to(first, (k, 2)), d2))
+    # The active slots are a prefix in practice (``frontiers`` fills them largest first), but any
+    # slot pattern works: the loop runs to the last active slot, and the slots after it would only
+    # copy ``first`` and leave d2 unchanged.
+    last = jnp.max(jnp.where(active, jnp.arange(k), 0))
+    seeds, _ = jax.lax.fori_loop(1, last + 1, body, (jnp.broadcast_to(first, (k, 2)), d2))
     return seeds
 
 

@@ -43,7 +43,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from jaxplore import frontiers, grid, mapping, metrics, observation, planning, worlds
+from jaxplore import batching, frontiers, grid, mapping, metrics, observation, planning, worlds
 from jaxplore.config import EnvConfig
 from jaxplore.frontiers import Candidates
 from jaxplore.worlds import World
@@ -138,17 +138,25 @@ class ExplorationEnv:
     ``world_fn(key) -> World`` supplies worlds (default: ``jaxplore.worlds.generate`` with this
     config), so tests and the evaluation suite inject fixed or loaded maps. Methods are pure; wrap
     them in ``jax.jit`` / ``jax.vmap`` (``batched_reset`` / ``batched_step`` do it for you).
+
+    ``chunk``: how ``vmap`` of ``step`` runs a batch (``jaxplore.batching``): in chunks of this many
+    environments, ordered by the length of the drive each is about to make; ``"auto"`` (default)
+    chooses by backend (chunks on a CPU, one batch on an accelerator), ``None`` plain ``vmap``.
+    Results are the same bit for bit whatever the choice; only the speed differs.
     """
 
-    def __init__(self, cfg: EnvConfig, world_fn=None):
+    def __init__(self, cfg: EnvConfig, world_fn=None, chunk="auto"):
         self.cfg = cfg
         self._world_fn = world_fn
+        self.chunk = batching.default_chunk() if chunk == "auto" else chunk
+        self._step_batched = batching.chunked(self._step, self.chunk, order_by=self._drive_order)
 
     def __hash__(self):
-        return hash((self.cfg, id(self._world_fn)))
+        return hash((self.cfg, id(self._world_fn), self.chunk))
 
     def __eq__(self, other):
-        return isinstance(other, ExplorationEnv) and self.cfg == other.cfg and self._world_fn is other._world_fn
+        return (isinstance(other, ExplorationEnv) and self.cfg == other.cfg and self._world_fn is other._world_fn
+                and self.chunk == other.chunk)
 
     # ----------------------------------------------------------------------------------- sizes
     @property
@@ -189,7 +197,7 @@ class ExplorationEnv:
         cfg = self.cfg
         pose = world.start.astype(jnp.float32)
         # The robot knows the floor under its own body is free.
-        body = grid.dilate_footprint(_one_hot(grid.world_to_cell(pose[:2], cfg.resolution_m), cfg.shape), cfg.robot_radius_m / cfg.resolution_m)
+        body = grid.footprint_around(grid.world_to_cell(pose[:2], cfg.resolution_m), cfg.robot_radius_m / cfg.resolution_m, cfg.shape)
         belief = jnp.where(body & ~world.occupied, jnp.int8(grid.FREE), grid.unknown_belief(cfg.shape))
         belief, _ = self._sense(world.occupied, belief, pose, key_scan)
         visited = self._stop_mask(pose)
@@ -198,6 +206,15 @@ class ExplorationEnv:
 
     def step(self, state: EnvState, candidate_index: jax.Array) -> tuple[EnvState, StepInfo]:
         """Drive to candidate ``candidate_index``, sensing on the way, and re-plan."""
+        return self._step_batched(state, jnp.asarray(candidate_index, jnp.int32))
+
+    def _drive_order(self, state: EnvState, candidate_index: jax.Array) -> jax.Array:
+        """float32[]: the path distance of the drive ``step`` is about to make (0 for an ended
+        episode), the key by which a chunked batch groups drives of similar length."""
+        chosen = _valid_or_nearest(state.candidates, candidate_index)
+        return jnp.where(state.done, 0.0, jnp.minimum(state.candidates.distance[chosen], 1e9))
+
+    def _step(self, state: EnvState, candidate_index: jax.Array) -> tuple[EnvState, StepInfo]:
         self._check_shape(state.belief.shape, "state")
         cfg = self.cfg
         chosen = _valid_or_nearest(state.candidates, jnp.asarray(candidate_index, jnp.int32))
@@ -286,17 +303,17 @@ class ExplorationEnv:
         # real robot (``jaxplore.bridge``) can stand closer to a wall than the planner allows: then
         # the free cells under its body become passable too, so it can plan its way out.
         cfg = self.cfg
-        robot = _one_hot(grid.world_to_cell(pose[:2], cfg.resolution_m), cfg.shape)
+        rc = grid.world_to_cell(pose[:2], cfg.resolution_m)
+        robot = _one_hot(rc, cfg.shape)
         free = belief == grid.FREE
         stuck = ~jnp.any(passable & robot)
-        body = grid.dilate_footprint(robot, self.planning_inflation_cells)
+        body = grid.footprint_around(rc, self.planning_inflation_cells, cfg.shape)
         return passable | (robot & free) | (body & free & stuck)
 
     def _stop_mask(self, pose):
         """bool[H, W]: the cells within ``visited_radius_m`` of where the robot stopped and scanned."""
         cfg = self.cfg
-        centre = _one_hot(grid.world_to_cell(pose[:2], cfg.resolution_m), cfg.shape)
-        return grid.dilate(centre, cfg.visited_radius_m / cfg.resolution_m)
+        return grid.disc_around(grid.world_to_cell(pose[:2], cfg.resolution_m), cfg.visited_radius_m / cfg.resolution_m, cfg.shape)
 
     def _observe_belief(self, world, belief, pose, visited, key, *, step_count, travelled, total_gain, weighted_gain) -> EnvState:
         """Everything derived from a new belief and pose: field, frontiers, candidates, coverage, done."""

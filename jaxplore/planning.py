@@ -108,17 +108,33 @@ def _relax_line(line: jax.Array, prev: jax.Array, code: jax.Array) -> jax.Array:
     return jnp.where((code & _PASSABLE) > 0, best, _INF)
 
 
-def _sweep(field: jax.Array, codes: jax.Array, reverse: bool) -> jax.Array:
-    """One Gauss-Seidel sweep over the rows of ``field`` (in place: one dynamic row update a step)."""
-    n = field.shape[0]
+def _sweep(field: jax.Array, codes: jax.Array, reverse: bool, span: tuple[jax.Array, jax.Array]) -> jax.Array:
+    """One Gauss-Seidel sweep over the rows of ``field`` (in place: one dynamic row update a step).
+
+    ``span = (first, last)``: the rows that hold passable cells (``_line_span``). Rows outside
+    it are impassable, hence ``inf`` and unchanged by a sweep, and the first row of a sweep gains
+    nothing from the impassable row before it, so the sweep visits only the span's other rows: the
+    same updates in the same order, bit for bit, at the cost of the known region instead of the
+    whole grid (half the grid, measured, halfway through a 40 m exploration).
+    """
+    first, last = span
     row = lambda a, i: jax.lax.dynamic_index_in_dim(a, i, 0, keepdims=False)
 
     def body(k, f):
-        i = n - 1 - k if reverse else k
+        i = last - 1 - k if reverse else first + 1 + k
         src = i + 1 if reverse else i - 1
         return jax.lax.dynamic_update_index_in_dim(f, _relax_line(row(f, i), row(f, src), row(codes, i)), i, 0)
 
-    return jax.lax.fori_loop(1, n, body, field)
+    return jax.lax.fori_loop(0, jnp.maximum(last - first, 0), body, field)
+
+
+def _line_span(p: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """(int32 first, int32 last) row of ``bool[H, W]`` with a set cell (``(0, 0)`` if none)."""
+    any_set = jnp.any(p, axis=1)
+    n = any_set.shape[0]
+    first = jnp.argmax(any_set).astype(jnp.int32)
+    last = jnp.where(jnp.any(any_set), n - 1 - jnp.argmax(any_set[::-1]), 0).astype(jnp.int32)
+    return first, last
 
 
 def _initial_field(p: jax.Array, start_rc: jax.Array) -> jax.Array:
@@ -139,9 +155,11 @@ def _solve(p: jax.Array, init: jax.Array, max_cycles: int) -> tuple[jax.Array, j
     down, up = _sweep_codes(p, False), _sweep_codes(p, True)
     right, left = _sweep_codes(pt, False), _sweep_codes(pt, True)
 
+    rows, cols = _line_span(p), _line_span(pt)
+
     def cycle(f):
-        f = _sweep(_sweep(f, down, False), up, True)
-        return _sweep(_sweep(f.T, right, False), left, True).T
+        f = _sweep(_sweep(f, down, False, rows), up, True, rows)
+        return _sweep(_sweep(f.T, right, False, cols), left, True, cols).T
 
     def cond(carry):
         n, _, changed = carry

@@ -110,3 +110,30 @@ def test_require_square_grid_rejects(bad):
 def test_require_positive_resolution_rejects(bad):
     with pytest.raises(ValueError, match="resolution"):
         grid.require_positive_resolution(bad)
+
+
+@pytest.mark.parametrize("radius", [0.0, 0.9, 1.5, 1.8, 3.0, 6.2])
+def test_disc_and_footprint_around_equal_the_dilated_cell(radius):
+    shape = (13, 11)
+    rows, cols = np.arange(shape[0])[:, None], np.arange(shape[1])[None, :]
+    for rc in [(6, 5), (0, 0), (12, 10), (-2, 4), (3, 14), (-20, -20)]:
+        one = jnp.asarray((rows == rc[0]) & (cols == rc[1]))
+        cell = jnp.asarray(rc, jnp.int32)
+        np.testing.assert_array_equal(np.asarray(grid.disc_around(cell, radius, shape)), np.asarray(grid.dilate(one, radius)))
+        got = np.asarray(grid.footprint_around(cell, radius, shape))
+        np.testing.assert_array_equal(got, np.asarray(grid.dilate_footprint(one, radius)))
+        # Independent reference for a cell inside the grid: scipy's dilation of the one-cell mask.
+        if 0 <= rc[0] < shape[0] and 0 <= rc[1] < shape[1]:
+            structure = grid.offsets_structure(grid.footprint_offsets(radius))
+            ref = ndimage.binary_dilation(np.asarray(one), structure=structure)
+            np.testing.assert_array_equal(got, ref)
+
+
+def test_offsets_around_other_shapes_fall_back_to_the_dilation():
+    offsets = np.array([[0, -2], [0, 2], [1, 0]])  # row 0 is not contiguous
+    shape = (6, 7)
+    one = jnp.zeros(shape, bool).at[2, 3].set(True)
+    got = grid.offsets_around(jnp.array([2, 3]), offsets, shape)
+    np.testing.assert_array_equal(np.asarray(got), np.asarray(grid.dilate_offsets(one, offsets)))
+    assert int(got.sum()) == 3
+    assert not bool(grid.offsets_around(jnp.array([2, 3]), np.zeros((0, 2), int), shape).any())

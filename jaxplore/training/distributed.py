@@ -239,7 +239,7 @@ class PerEnvNet:
         return carry, dist, value
 
 
-def _per_device(fn, mesh: Mesh):
+def per_device(fn, mesh: Mesh):
     """``fn`` (one environment's function) that, when ``vmap``-ed over a batch divisible by the
     device count, runs ``vmap(fn)`` on each device's block (``shard_map``) instead of leaving the
     batched program to the SPMD partitioner."""
@@ -278,7 +278,7 @@ class PerDeviceEnv:
         self.cfg = env.cfg
         for name in self.METHODS:
             if hasattr(env, name):
-                setattr(self, name, _per_device(getattr(env, name), mesh))
+                setattr(self, name, per_device(getattr(env, name), mesh))
 
     def __getattr__(self, name):  # anything else: the wrapped environment's
         return getattr(self.env, name)
