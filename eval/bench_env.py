@@ -75,6 +75,21 @@ if "--one-thread" in sys.argv:
     except (AttributeError, OSError):
         pass
 
+def _devices_arg(argv) -> int:
+    """``--devices N`` read before jax starts (the host device count is fixed at start-up)."""
+    for i, a in enumerate(argv):
+        if a == "--devices" and i + 1 < len(argv):
+            return int(argv[i + 1])
+        if a.startswith("--devices="):
+            return int(a.split("=", 1)[1])
+    return 1
+
+
+if _devices_arg(sys.argv) > 1:
+    os.environ["XLA_FLAGS"] = (
+        os.environ.get("XLA_FLAGS", "") + f" --xla_force_host_platform_device_count={_devices_arg(sys.argv)}"
+    ).strip()
+
 import numpy as np  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
@@ -348,9 +363,33 @@ def _coarse(mask: np.ndarray, block: int) -> np.ndarray:
 
 
 # ==================================================================================== JAX side
-def step_fn(env: ExplorationEnv):
-    """The benchmarked decision: nearest frontier, then ``env.step``, vmapped and jitted."""
-    return jax.jit(jax.vmap(lambda s: env.step(s, baselines.nearest(s))))
+def step_fn(env: ExplorationEnv, mesh=None):
+    """The benchmarked decision: nearest frontier, then ``env.step``, vmapped and jitted; with a
+    device ``mesh``, each device steps its own block of the batch (``shard_map``, as data-parallel
+    training does)."""
+    one = lambda s: env.step(s, baselines.nearest(s))  # noqa: E731
+    if mesh is not None and mesh.size > 1:
+        from jaxplore.training.distributed import per_device
+        one = per_device(one, mesh)
+    return jax.jit(jax.vmap(one))
+
+
+def device_mesh(n: int):
+    """A 1-D mesh of the first ``n`` devices (``None`` for one)."""
+    if n <= 1:
+        return None
+    from jax.sharding import Mesh
+    if jax.device_count() < n:
+        raise SystemExit(f"--devices {n}: only {jax.device_count()} devices (set before jax starts?)")
+    return Mesh(np.array(jax.devices()[:n]), ("data",))
+
+
+def on_mesh(tree, mesh):
+    """``tree`` with its leading (batch) axis split over ``mesh`` (unchanged without one)."""
+    if mesh is None:
+        return tree
+    from jax.sharding import NamedSharding, PartitionSpec
+    return jax.device_put(tree, NamedSharding(mesh, PartitionSpec("data")))
 
 
 def compiled(fn, *args):
@@ -382,7 +421,17 @@ def scans_of(distance: np.ndarray, cfg: EnvConfig) -> np.ndarray:
     return np.ceil(np.asarray(distance) / cfg.scan_spacing_m - 1e-6).astype(int).clip(0)
 
 
-def run_trajectories(step, states, cfg: EnvConfig, steps: int, repeats: int) -> dict:
+def scans_run(n: np.ndarray, chunk) -> int:
+    """Scans a vmapped drive loop runs for drives of ``n`` scans: the longest drive's count for
+    every member of a batch, or of each chunk (``jaxplore.batching``; drives ordered by their
+    length, as the chunks order them by path distance, so this is an estimate)."""
+    n = np.sort(np.asarray(n).ravel())
+    if chunk is None or n.size <= chunk:
+        return int(n.max(initial=0)) * n.size
+    return int(sum(int(c.max()) * c.size for c in np.split(n, range(chunk, n.size, chunk))))
+
+
+def run_trajectories(step, states, cfg: EnvConfig, steps: int, repeats: int, chunk=None) -> dict:
     """Replay ``steps`` decisions from ``states`` ``repeats`` times; rates from active decisions.
 
     Returns the per-repeat rates, their median, the states halfway along (for the profile), and
@@ -411,7 +460,7 @@ def run_trajectories(step, states, cfg: EnvConfig, steps: int, repeats: int) -> 
                 dist += d[active].tolist()
                 gain += np.asarray(info.gain)[active].tolist()
                 scans += n[active].tolist()
-                executed += int(n.max(initial=0)) * len(n)
+                executed += scans_run(n, chunk)
             s = s_next
         rates.append(active_total / wall if wall > 0 else 0.0)
         cpu_rates.append(active_total / cpu if cpu > 0 else 0.0)
@@ -592,13 +641,16 @@ def bench_setting(cfg: EnvConfig, batches, args, *, numpy_worlds: int, profile_b
     reset_s = time.perf_counter() - t0
     print(f"  worlds {gen_s:.1f} s (compile included), reset compile {reset_compile:.1f} s, reset {reset_s / n_max * 1e3:.1f} ms/env", flush=True)
 
-    step = step_fn(env)
+    mesh = device_mesh(getattr(args, "devices", 1))
+    step = step_fn(env, mesh)
     rows, steppers = [], {}
     for b in batches:
-        states = take(states_all, b)
+        # A batch the devices cannot share evenly runs on the first device (plain vmap).
+        states = on_mesh(take(states_all, b), mesh if mesh is not None and b % mesh.size == 0 else None)
         c, compile_s = compiled(step, states)
         steppers[b] = (c, states)
-        traj = run_trajectories(c, states, cfg, args.steps, args.repeats)
+        per_device = b // mesh.size if mesh is not None and b % mesh.size == 0 else b
+        traj = run_trajectories(c, states, cfg, args.steps, args.repeats, env.chunk if per_device > (env.chunk or b) else None)
         steppers[b] = (c, traj.pop("middle"))
         row = {"batch": b, "compile_s": compile_s, **traj}
         rows.append(row)
@@ -612,7 +664,11 @@ def bench_setting(cfg: EnvConfig, batches, args, *, numpy_worlds: int, profile_b
         if b not in steppers:
             continue
         c, middle = steppers[b]
-        print(f"  profiling the parts of a decision at B={b} ...", flush=True)
+        if mesh is not None:  # the parts run on one device: its share of the batch
+            b_dev = b // mesh.size if b % mesh.size == 0 else b
+            middle = jax.device_put(take(middle, b_dev), jax.devices()[0])
+            c = compiled(step_fn(env), middle)[0]
+        print(f"  profiling the parts of a decision at B={int(np.shape(middle.done)[0])} ...", flush=True)
         profiles.append(profile(env, c, middle, max(args.repeats, 3)))
 
     np_result = None
@@ -631,6 +687,7 @@ def bench_setting(cfg: EnvConfig, batches, args, *, numpy_worlds: int, profile_b
                    "max_scans_per_step": cfg.max_scans_per_step, "k_max": cfg.frontier.k_max,
                    "max_frontier_length_m": cfg.frontier.max_frontier_length_m, "kmeans_inits": cfg.frontier.kmeans_inits,
                    "kmeans_iters": cfg.frontier.kmeans_iters, "planning_cell_m": cfg.planning.cell_m},
+        "devices": 1 if mesh is None else mesh.size, "chunk": env.chunk,
         "worlds_s": gen_s, "reset_compile_s": reset_compile, "reset_ms_per_env": reset_s / n_max * 1e3,
         "rows": rows, "best_batch": best["batch"], "profiles": profiles, "numpy": np_result,
     }
@@ -668,7 +725,8 @@ def print_report(result: dict) -> None:
     cfg = main["config"]
     print()
     print(f"Decisions per second, {cfg['size_m']:g} x {cfg['size_m']:g} m at {cfg['resolution_m']:g} m "
-          f"({cfg['grid'][0]} x {cfg['grid'][1]}), {cfg['beams']} beams, a scan every {cfg['scan_spacing_m']:g} m")
+          f"({cfg['grid'][0]} x {cfg['grid'][1]}), {cfg['beams']} beams, a scan every {cfg['scan_spacing_m']:g} m; "
+          f"{main.get('devices', 1)} device(s), chunks of {main.get('chunk')} per device")
     print(f"{'version':10s} {'batch':>5s} {'dec/s':>9s} {'dec/CPU s':>10s} {'ms/dec':>8s} {'compile s':>9s} "
           f"{'active':>9s} {'scans/dec':>9s} {'scan pad':>8s} {'ended':>5s} {'coverage':>8s}")
     for r in main["rows"]:
@@ -747,6 +805,8 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--quick", action="store_true", help="tiny 10 m worlds at 0.2 m, batch 1, two decisions, one repeat: a smoke run")
     ap.add_argument("--one-thread", action="store_true", help="pin XLA and this process to one core")
+    ap.add_argument("--devices", type=int, default=1,
+                    help="host devices (CPU cores) sharing each batch, as data-parallel training does (default 1)")
     ap.add_argument("--out", type=Path, default=REPO / "results" / "bench_env.json", help="JSON output (default results/bench_env.json)")
     args = ap.parse_args(argv)
     if min(args.batches) < 1 or args.steps < 1 or args.repeats < 1:
