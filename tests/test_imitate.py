@@ -142,3 +142,25 @@ def test_label_generation_resumes(labelled):
     data = imitate.load_dataset(sorted(labelled["out"].glob("seed_*.npz")))
     assert data.seeds.tolist() == [3, 4, 5] and data.obs.dtype == np.uint8
     assert np.all(data.lo[data.step] <= data.hi[data.step])
+
+
+def test_evaluate_bc_agreement_by_hand():
+    # Two episodes of two decisions over the hand-worked candidates; the oracle chose C (slot 2)
+    # three times and A (slot 0) once. C wins for w in [3/11, 13/21], A below 3/11.
+    cfg = NetworkConfig(conv_features=(4, 4), first_kernel=3, skip_features=2, dense_features=8, lstm_features=8)
+    net = ActorCritic(cfg)
+    params = init_params(jax.random.PRNGKey(1), cfg, (3, 16, 16))
+    tile = lambda a: np.broadcast_to(a, (2, 2) + a.shape[1:]).copy()
+    chosen = np.array([[2, 2], [2, 0]], np.int32)
+    lo, hi = imitate.selecting_interval(tile(HAND["valid"]).reshape(4, 4), tile(HAND["distance"]).reshape(4, 4),
+                                        tile(HAND["gain"]).reshape(4, 4), chosen.reshape(-1))
+    data = imitate.Dataset(obs=np.ones((2, 2, 3, 16, 16), np.uint8), step=np.ones((2, 2), bool),
+                           informative=np.ones((2, 2), bool), lo=lo.reshape(2, 2).astype(np.float32),
+                           hi=hi.reshape(2, 2).astype(np.float32), chosen=chosen,
+                           cands=imitate.Cands(tile(HAND["valid"]), tile(HAND["distance"]), tile(HAND["gain"])),
+                           seeds=np.array([0, 1]))
+    r = imitate.evaluate_bc(net, params, data, batch=1, fixed_ws=(0.2, 0.578, 0.7))
+    assert r["decisions"] == 4
+    assert r["agree_fixed"] == {"0.200": 0.25, "0.578": 0.75, "0.700": 0.0}
+    assert r["best_fixed_w"] == pytest.approx(0.3) and r["agree_best_fixed"] == 0.75
+    assert 3 / 11 < r["mean_w"] < 13 / 21 and r["agree"] == 0.75  # a fresh head's w is about 0.5: C

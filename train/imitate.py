@@ -328,9 +328,10 @@ def _weight(data: Dataset) -> np.ndarray:
     return (data.step & data.informative).astype(np.float32)
 
 
-def evaluate_bc(net: ActorCritic, params, data: Dataset, batch: int = 8, fixed_ws=(FIXED_W, 0.5, 0.6)) -> dict:
+def evaluate_bc(net: ActorCritic, params, data: Dataset, batch: int = 8, fixed_ws=(FIXED_W, 0.5, 0.6, 0.7)) -> dict:
     """Loss and agreement on ``data``'s informative decisions: ``loss`` (mean NLL), ``agree`` (the
-    mean w selects the oracle's candidate), ``agree_fixed`` per w of ``fixed_ws``, ``mean_w``/``std_w``."""
+    mean w selects the oracle's candidate), ``agree_fixed`` per w of ``fixed_ws``, the best fixed w
+    in 0.3..0.9 (``best_fixed_w``, ``agree_best_fixed``: in-sample), ``mean_w``/``std_w``."""
     weight = _weight(data)
     fwd = jax.jit(lambda p, o: unroll(net, p, o))
     nll, hit, ws = [], [], []
@@ -343,9 +344,13 @@ def evaluate_bc(net: ActorCritic, params, data: Dataset, batch: int = 8, fixed_w
     nll, hit, ws = np.concatenate(nll), np.concatenate(hit), np.concatenate(ws)
     m = weight > 0
     cands = jax.tree.map(jnp.asarray, data.cands)
-    fixed = {f"{w:.3f}": float((np.asarray(selects(cands, jnp.float32(w))) == data.chosen)[m].mean()) for w in fixed_ws}
+    agree_at = lambda w: float((np.asarray(selects(cands, jnp.float32(w))) == data.chosen)[m].mean())
+    fixed = {f"{w:.3f}": agree_at(w) for w in fixed_ws}
+    # The best fixed w in hindsight on these same decisions (0.01 steps): what adaptation must beat.
+    fine = {round(w, 2): agree_at(w) for w in np.arange(0.3, 0.91, 0.01)}
+    best_w = max(fine, key=fine.get)
     return {"decisions": int(m.sum()), "loss": float(nll[m].mean()), "agree": float(hit[m].mean()), "agree_fixed": fixed,
-            "mean_w": float(ws[m].mean()), "std_w": float(ws[m].std())}
+            "best_fixed_w": best_w, "agree_best_fixed": fine[best_w], "mean_w": float(ws[m].mean()), "std_w": float(ws[m].std())}
 
 
 def clone(net: ActorCritic, params, train: Dataset, val: Dataset, *, lr: float = 1e-4, batch: int = 8,
@@ -471,11 +476,12 @@ def cmd_evaluate(args) -> int:
     names = list(techniques)
     table = statistics.comparison_table(study.scores(), names, "imitation", n_resamples=args.bootstrap)
     print(f"{len(seeds)} comparison worlds, D_h = learned's distance, {wall:.0f} s, load {os.getloadavg()}")
-    print(f"{'technique':<14} {'mean':>7} {'95% CI':>17} {'vs imitation: diff':>19} {'p (Wilcoxon)':>12}")
+    # comparison_table's mean_difference is reference - technique: here imitation minus each row.
+    print(f"{'technique':<14} {'mean':>7} {'95% CI':>17} {'imitation - it':>15} {'p (Wilcoxon)':>12}")
     for r in table:
         p = "" if r["p"] is None else statistics.format_p(r["p"])
         diff = "" if r["mean_difference"] is None else f"{r['mean_difference']:+.4f}"
-        print(f"{r['technique']:<14} {r['mean']:7.4f} [{r['ci_low']:6.3f}, {r['ci_high']:6.3f}] {diff:>19} {p:>12}")
+        print(f"{r['technique']:<14} {r['mean']:7.4f} [{r['ci_low']:6.3f}, {r['ci_high']:6.3f}] {diff:>15} {p:>12}")
     per_world = {n: study.scores()[:, i].tolist() for i, n in enumerate(names)}
     _write_json(Path(args.out) / "evaluate.json", {"seeds": seeds, "table": table, "per_world": per_world, "wall_s": wall,
                                                    "load_average": list(os.getloadavg()), "policy": str(args.policy)})
