@@ -1,11 +1,16 @@
 """Benchmark of training throughput: synchronous A2C and asynchronous A3C side by side.
 
-Each mode trains ``--updates`` updates of ``--config`` (default ``train/configs/shipped.yaml``:
-random 40 x 40 m worlds at 0.2 m, 8 environments x 30 decisions per update) through the real
+Each mode trains ``--updates`` updates of ``--config`` (default ``train/configs/shipped.yaml``, the
+shipped run's: random 40 x 40 m worlds at 0.2 m, 16 environments, whole explorations of up to 160
+decisions) through the real
 training CLI (``python -m train``) in its own subprocess, in a temporary run folder, with the test
 agent and the figures off and no checkpoint until the end. The figures are the training code's
 own (``summary.json``): decisions per second and updates per second from the end of the first
 update (so the compile is left out; it is reported apart), wall time.
+
+Beside them, ``--simulator-steps`` decisions of the bare simulator in the same setting (the
+training config's environment, batch ``n_envs``, the nearest frontier choosing; no network, no
+gradient), so the cost of the learning on top of the simulation is visible.
 
 A3C runs ``--threads`` actor-learner threads (default 2, this machine's cores), each with the A2C
 batch (``n_envs`` environments) and its own copy of the parameters, so one A3C "update" is one
@@ -53,6 +58,43 @@ def run_mode(config: Path, mode: str, updates: int, threads: int, n_envs: int | 
     return summary
 
 
+def simulator_rate(config: Path, n_envs: int | None, steps: int) -> dict:
+    """The bare simulator in the training's setting, in this process: ``vmap`` of ``env.step`` over
+    the training's batch of environments (the nearest frontier choosing, no network, no gradient),
+    ``steps`` decisions from fresh resets after one compiled warm-up step, ended by
+    ``block_until_ready``. Decisions of episodes that had ended are not counted."""
+    import jax
+    import numpy as np
+
+    from jaxplore import baselines, worlds
+    from jaxplore.config import EnvConfig
+    from jaxplore.env import ExplorationEnv
+    from jaxplore.training.config import config_from_dict
+    from jaxplore.training.run import load_run_config
+
+    factory, env_dict, train_cfg = load_run_config(config)
+    if factory != "jaxplore.env:ExplorationEnv":
+        raise SystemExit(f"--simulator needs the default environment, {config} has {factory}")
+    env = ExplorationEnv(config_from_dict(EnvConfig, env_dict))
+    b = int(n_envs or train_cfg.n_envs)
+    keys = jax.random.split(jax.random.key(0), b)
+    states = jax.jit(jax.vmap(env.reset))(keys, worlds.generate_batch(keys, env.cfg))
+    step = jax.jit(jax.vmap(lambda s: env.step(s, baselines.nearest(s))))
+    t0 = time.perf_counter()
+    states, _ = jax.block_until_ready(step(states))
+    compile_s = time.perf_counter() - t0
+    active, wall, cpu = 0, 0.0, 0.0
+    for _ in range(steps):
+        w0, c0 = time.perf_counter(), time.process_time()
+        nxt, _ = jax.block_until_ready(step(states))
+        wall += time.perf_counter() - w0
+        cpu += time.process_time() - c0
+        active += int(np.sum(np.asarray(nxt.step_count - states.step_count) > 0))
+        states = nxt
+    return {"mode": f"simulator alone (batch {b})", "decisions_per_s": active / wall, "decisions_per_cpu_s": active / cpu,
+            "decisions": active, "compile_s": compile_s, "wall_s": wall, "chunk": env.chunk}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--config", type=Path, default=REPO / "train/configs/shipped.yaml", help="training config (YAML)")
@@ -60,6 +102,8 @@ def main(argv=None) -> int:
     ap.add_argument("--threads", type=int, default=os.cpu_count() or 2, help="A3C actor-learner threads")
     ap.add_argument("--n-envs", type=int, default=None, help="environments per batch (default: the config's)")
     ap.add_argument("--modes", nargs="+", default=["a2c", "a3c"], choices=["a2c", "a3c"])
+    ap.add_argument("--simulator-steps", type=int, default=30,
+                    help="decisions of the bare simulator in the same setting, for comparison (0 = skip; default 30)")
     ap.add_argument("--out", type=Path, default=REPO / "results/bench_training.json")
     args = ap.parse_args(argv)
     if args.updates < 2:
@@ -76,16 +120,26 @@ def main(argv=None) -> int:
             "compile_s": s["compile_s"], "wall_s": s["process_wall_s"], "thread_updates": s["thread_updates"],
         })  # fmt: skip
 
-    print(f"\n{'mode':<18} {'decisions/s':>12} {'updates/s':>10} {'decisions/update':>17} {'compile s':>10} {'wall s':>8}")
+    sim = None
+    if args.simulator_steps > 0:
+        print(f"the bare simulator, {args.simulator_steps} decisions ...", flush=True)
+        sim = simulator_rate(args.config, args.n_envs, args.simulator_steps)
+
+    print(f"\n{'mode':<26} {'decisions/s':>12} {'updates/s':>10} {'decisions/update':>17} {'compile s':>10} {'wall s':>8}")
     for r in rows:
         print(
-            f"{r['mode']:<18} {r['decisions_per_s']:>12.1f} {r['updates_per_s']:>10.3f} "
+            f"{r['mode']:<26} {r['decisions_per_s']:>12.1f} {r['updates_per_s']:>10.3f} "
             f"{r['decisions_per_update']:>17d} {r['compile_s']:>10.1f} {r['wall_s']:>8.1f}"
         )
+    if sim is not None:
+        print(f"{sim['mode']:<26} {sim['decisions_per_s']:>12.1f} {'':>10} {'':>17} {sim['compile_s']:>10.1f} {sim['wall_s']:>8.1f}"
+              f"   ({sim['decisions_per_cpu_s']:.1f} per CPU s)")
+        for r in rows:
+            print(f"  {r['mode']}: {r['decisions_per_s'] / sim['decisions_per_s']:.2f} of the bare simulator's rate")
     args.out.parent.mkdir(parents=True, exist_ok=True)
     meta = {"config": str(args.config), "machine": platform.processor() or platform.machine(), "cpus": os.cpu_count(),
             "load_average": os.getloadavg(), "python": platform.python_version()}  # fmt: skip
-    args.out.write_text(json.dumps({"meta": meta, "rows": rows}, indent=2))
+    args.out.write_text(json.dumps({"meta": meta, "rows": rows, "simulator": sim}, indent=2))
     print(f"\nwrote {args.out}")
     return 0
 

@@ -103,3 +103,23 @@ def test_quick_mode_writes_json(tmp_path):
     assert result["sizes"][0]["size_m"] == 10 and result["sizes"][0]["batch1"]["decisions_per_s"] > 0
     assert result["machine"]["cpu_count"] >= 1 and result["machine"]["jax"]
     assert len(result["load_before"]) == 3 and len(result["load_after"]) == 3
+
+
+def test_scans_run_counts_each_chunk_at_its_longest_drive():
+    n = np.array([5, 1, 3, 2, 8, 0])
+    assert bench_env.scans_run(n, None) == 8 * 6  # one batch: everyone runs the longest drive
+    assert bench_env.scans_run(n, 6) == 8 * 6
+    # Sorted [0 1 2 3 5 8] in chunks of 2: (1 + 3 + 8) * 2.
+    assert bench_env.scans_run(n, 2) == 24
+    assert bench_env.scans_run(n, 4) == 3 * 4 + 8 * 2
+
+
+def test_bench_training_simulator_row_counts_the_decisions_it_made():
+    spec = importlib.util.spec_from_file_location("bench_training", REPO / "eval" / "bench_training.py")
+    bench_training = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench_training)
+    row = bench_training.simulator_rate(REPO / "train/configs/tiny.yaml", 2, 3)
+    # tiny.yaml: 10 m worlds, i_max 5: three decisions after the warm-up step are all taken.
+    assert row["decisions"] == 2 * 3
+    assert row["decisions_per_s"] > 0 and row["decisions_per_cpu_s"] > 0
+    assert row["mode"] == "simulator alone (batch 2)"
