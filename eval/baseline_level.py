@@ -67,8 +67,11 @@ def policy_curve(test_csv: Path) -> list[tuple[int, float, float]]:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter,
-                                epilog="example: python eval/baseline_level.py runs/shipped")
+    p = argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="example: python eval/baseline_level.py runs/shipped",
+    )
     p.add_argument("run", type=Path, help="a training run folder (config.yaml, test_agent.csv)")
     p.add_argument("--baselines", nargs="+", default=list(DEFAULT_BASELINES), help="baseline names")
     p.add_argument("--out", type=Path, default=None, help="JSON path (default RUN/baseline_level.json)")
@@ -86,16 +89,26 @@ def main(argv=None) -> int:
         return 2
     n_worlds = int(data["train"]["n_eval_worlds"])
     levels = baseline_rewards(env, args.baselines, n_worlds)
-    result = {"run": str(args.run), "n_worlds": n_worlds, "policy": [dict(update=u, wall_s=w, reward=r) for u, w, r in curve],
-              "baselines": {}}
-    print(f"test agent: {n_worlds} worlds, {env.cfg.i_max} decisions, D_h = {env.cfg.horizon_m:.0f} m; "
-          f"policy reward {curve[0][2]:.3f} (update {curve[0][0]}) -> {curve[-1][2]:.3f} (update {curve[-1][0]})")
+    result = {
+        "run": str(args.run),
+        "n_worlds": n_worlds,
+        "policy": [dict(update=u, wall_s=w, reward=r) for u, w, r in curve],
+        "baselines": {},
+    }
+    print(
+        f"test agent: {n_worlds} worlds, {env.cfg.i_max} decisions, D_h = {env.cfg.horizon_m:.0f} m; "
+        f"policy reward {curve[0][2]:.3f} (update {curve[0][0]}) -> {curve[-1][2]:.3f} (update {curve[-1][0]})"
+    )
     print(f"{'baseline':<14} {'reward':>7}  {'first update >=':>15}  {'wall time':>9}")
     for name, rewards in levels.items():
         level = float(rewards.mean())
         reached = next(((u, w) for u, w, r in curve if r >= level), None)
-        result["baselines"][name] = {"reward": level, "per_world": rewards.tolist(),
-                                     "reached_update": reached and reached[0], "reached_wall_s": reached and reached[1]}
+        result["baselines"][name] = {
+            "reward": level,
+            "per_world": rewards.tolist(),
+            "reached_update": reached and reached[0],
+            "reached_wall_s": reached and reached[1],
+        }
         when = f"{reached[0]:>15}  {reached[1] / 60:8.1f}m" if reached else f"{'not reached':>15}  {'-':>9}"
         print(f"{name:<14} {level:7.3f}  {when}")
     out = args.out or args.run / "baseline_level.json"

@@ -20,8 +20,14 @@ from __future__ import annotations
 
 import os
 
-for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS",
-             "VECLIB_MAXIMUM_THREADS", "XLA_FLAGS"):
+for _var in (
+    "OMP_NUM_THREADS",
+    "OPENBLAS_NUM_THREADS",
+    "MKL_NUM_THREADS",
+    "NUMEXPR_NUM_THREADS",
+    "VECLIB_MAXIMUM_THREADS",
+    "XLA_FLAGS",
+):
     os.environ.setdefault(_var, "1" if _var != "XLA_FLAGS" else "--xla_cpu_multi_thread_eigen=false")
 
 import argparse  # noqa: E402
@@ -94,8 +100,15 @@ def hokuyo_scans(n_scans: int, mode: str, seed: int = 0):
             ranges = rng.uniform(5.0, 5.6, 682)
         else:
             ranges = np.full(682, np.inf)
-        scan = LaserScan(angle_min=-fov / 2, angle_max=fov / 2, angle_increment=fov / 681, range_min=0.02,
-                         range_max=5.6, ranges=ranges.astype(np.float32), stamp=0.1 * i)
+        scan = LaserScan(
+            angle_min=-fov / 2,
+            angle_max=fov / 2,
+            angle_increment=fov / 681,
+            range_min=0.02,
+            range_max=5.6,
+            ranges=ranges.astype(np.float32),
+            stamp=0.1 * i,
+        )
         pose = Pose2D(0.05 * i, 0.5 * math.sin(i / 20), 0.02 * i)
         records.append((scan, pose, Pose2D(), 0.1 * i))
     return records
@@ -149,8 +162,14 @@ def run(records, repeats: int):
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--data", type=Path, default=Path(os.environ.get("JAXPLORE_SHARED_DATA", REPO.parent / "shared" / "data")))
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument(
+        "--data",
+        type=Path,
+        default=Path(os.environ.get("JAXPLORE_SHARED_DATA", REPO.parent / "shared" / "data")),
+    )
     parser.add_argument("--out", type=Path, default=REPO / "results" / "bench_bridge.json")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--synthetic-scans", type=int, default=200)
@@ -168,24 +187,36 @@ def main(argv=None):
         workloads["intel"] = log_scans(lidar / "intel-corrected.log.gz")
 
     results = {}
-    header = f"{'workload':<16} {'scans':>5} {'beams':>5} {'median ms':>9} {'p90 ms':>7} {'max ms':>7} " \
-             f"{'loop ms':>8} {'speedup':>7} {'same map':>8}"
+    header = (
+        f"{'workload':<16} {'scans':>5} {'beams':>5} {'median ms':>9} {'p90 ms':>7} {'max ms':>7} "
+        f"{'loop ms':>8} {'speedup':>7} {'same map':>8}"
+    )
     print(header)
     print("-" * len(header))
     for name, records in workloads.items():
         r = run(records, args.repeats)
         results[name] = r
-        print(f"{name:<16} {r['scans']:>5} {r['beams']:>5.0f} {r['median_ms']:>9.3f} {r['p90_ms']:>7.3f} "
-              f"{r['max_ms']:>7.3f} {r['reference_median_ms']:>8.2f} {r['speedup']:>6.1f}x {str(r['maps_equal']):>8}")
+        print(
+            f"{name:<16} {r['scans']:>5} {r['beams']:>5.0f} {r['median_ms']:>9.3f} {r['p90_ms']:>7.3f} "
+            f"{r['max_ms']:>7.3f} {r['reference_median_ms']:>8.2f} {r['speedup']:>6.1f}x {str(r['maps_equal']):>8}"
+        )
     target = 5.0
     worst = max(r["median_ms"] for k, r in results.items() if k.startswith("hokuyo") or k == "mines")
-    print(f"\ntarget: 682-beam scan <= {target} ms median on one thread; worst 682-beam median {worst:.3f} ms "
-          f"-> {'PASS' if worst <= target else 'FAIL'}")
+    print(
+        f"\ntarget: 682-beam scan <= {target} ms median on one thread; worst 682-beam median {worst:.3f} ms "
+        f"-> {'PASS' if worst <= target else 'FAIL'}"
+    )
     payload = dict(
         benchmark="bridge log-odds mapping, one scan at a time",
         resolution_m=0.05,
-        machine=dict(platform=platform.platform(), processor=platform.processor(), python=platform.python_version(),
-                     numpy=np.__version__, cpus=os.cpu_count(), pinned=pinned),
+        machine=dict(
+            platform=platform.platform(),
+            processor=platform.processor(),
+            python=platform.python_version(),
+            numpy=np.__version__,
+            cpus=os.cpu_count(),
+            pinned=pinned,
+        ),
         target_ms=target,
         results=results,
     )

@@ -51,7 +51,9 @@ def _worker(args) -> None:
     from jaxplore.training import distributed
 
     if args.coordinator:
-        distributed.initialize(distributed.cluster_spec(args.coordinator, args.num_processes, args.process_id), timeout_s=300)
+        distributed.initialize(
+            distributed.cluster_spec(args.coordinator, args.num_processes, args.process_id), timeout_s=300
+        )
     import jax
 
     from jaxplore.training import compiled
@@ -62,7 +64,11 @@ def _worker(args) -> None:
     cfg = cfg.replace(n_envs=args.n_envs)
     env = make_env(factory, env_config)
     if args.plain:
-        init, grad_step, apply = compiled.init_a2c(env, cfg), compiled.grad_step(env, cfg), compiled.apply(cfg)
+        init, grad_step, apply = (
+            compiled.init_a2c(env, cfg),
+            compiled.grad_step(env, cfg),
+            compiled.apply(cfg),
+        )
         to_host = jax.device_get
     else:
         dp = distributed.DataParallel()
@@ -121,7 +127,9 @@ def _worker(args) -> None:
 
 def _env(n_devices: int) -> dict:
     env = {k: v for k, v in os.environ.items() if not k.startswith("JAXPLORE_")}
-    env["XLA_FLAGS"] = f"{env.get('XLA_FLAGS', '')} --xla_force_host_platform_device_count={n_devices}".strip()
+    env["XLA_FLAGS"] = (
+        f"{env.get('XLA_FLAGS', '')} --xla_force_host_platform_device_count={n_devices}".strip()
+    )
     env["JAX_PLATFORMS"] = "cpu"
     env["PYTHONPATH"] = os.pathsep.join([str(REPO)] + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
     return env
@@ -134,11 +142,27 @@ def _run(tag: str, n_devices: int, args, tmp: Path, extra=(), processes: int = 1
         with socket.socket() as s:
             s.bind(("127.0.0.1", 0))
             port = s.getsockname()[1]
-        cmds = [base + ["--coordinator", f"127.0.0.1:{port}", "--num-processes", str(processes), "--process-id", str(i)] for i in range(processes)]
+        cmds = [
+            base
+            + [
+                "--coordinator",
+                f"127.0.0.1:{port}",
+                "--num-processes",
+                str(processes),
+                "--process-id",
+                str(i),
+            ]
+            for i in range(processes)
+        ]
     else:
         cmds = [base]
     print(f"  {tag} ...", flush=True)
-    procs = [subprocess.Popen(c, cwd=REPO, env=_env(n_devices), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True) for c in cmds]
+    procs = [
+        subprocess.Popen(
+            c, cwd=REPO, env=_env(n_devices), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+        )
+        for c in cmds
+    ]
     try:
         logs = [p.communicate(timeout=TIMEOUT_S)[0] for p in procs]
     finally:
@@ -154,7 +178,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--config", type=Path, default=REPO / "train" / "configs" / "tiny.yaml")
     ap.add_argument("--n-envs", type=int, default=8, help="environments in total (divisible by 4)")
-    ap.add_argument("--updates", type=int, default=10, help="timed updates per set-up (after the compiling one)")
+    ap.add_argument(
+        "--updates", type=int, default=10, help="timed updates per set-up (after the compiling one)"
+    )
     ap.add_argument("--no-processes", action="store_true", help="skip the 2-process set-up")
     ap.add_argument("--out", type=Path, default=REPO / "results" / "bench_distributed.json")
     # worker-side
@@ -172,11 +198,18 @@ def main() -> None:
     if args.n_envs % 4:
         raise SystemExit(f"--n-envs must be divisible by 4 (the largest device count), got {args.n_envs}")
 
-    setups = [("1 device", 1, ["--plain"], 1), ("1 device, sharded", 1, [], 1), ("2 devices", 2, [], 1), ("4 devices", 4, [], 1)]
+    setups = [
+        ("1 device", 1, ["--plain"], 1),
+        ("1 device, sharded", 1, [], 1),
+        ("2 devices", 2, [], 1),
+        ("4 devices", 4, [], 1),
+    ]
     if not args.no_processes:
         setups.append(("2 processes x 2 devices", 2, [], 2))
     t_start = time.perf_counter()
-    print(f"A2C, {args.config.name}, {args.n_envs} environments in total, {args.updates} timed updates per set-up")
+    print(
+        f"A2C, {args.config.name}, {args.n_envs} environments in total, {args.updates} timed updates per set-up"
+    )
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         rows = [_run(tag, n, args, tmp, extra, processes) for tag, n, extra, processes in setups]
@@ -185,7 +218,9 @@ def main() -> None:
         for row in rows:
             with np.load(tmp / f"{row['setup']}.npz") as f:
                 got = [f[k] for k in sorted(f.files, key=lambda s: int(s.split("_")[1]))]
-            row["max_abs_param_diff_vs_1_device"] = float(max(np.max(np.abs(a - b)) for a, b in zip(got, ref)))
+            row["max_abs_param_diff_vs_1_device"] = float(
+                max(np.max(np.abs(a - b)) for a, b in zip(got, ref))
+            )
 
     base = rows[0]
     header = f"{'set-up':26s} {'envs/dev':>8s} {'decisions/s':>11s} {'updates/s':>9s} {'vs 1 dev':>8s} {'CPU s/upd':>9s} {'compile s':>9s} {'GFLOP/dev':>9s} {'max |dparam|':>12s}"
@@ -203,8 +238,13 @@ def main() -> None:
         "config": str(args.config.relative_to(REPO) if args.config.is_relative_to(REPO) else args.config),
         "n_envs": args.n_envs,
         "updates_timed": args.updates,
-        "machine": {"platform": platform.platform(), "processor": platform.processor(), "cpu_count": os.cpu_count(),
-                    "load_average_at_end": os.getloadavg(), "jax": jax.__version__},  # fmt: skip
+        "machine": {
+            "platform": platform.platform(),
+            "processor": platform.processor(),
+            "cpu_count": os.cpu_count(),
+            "load_average_at_end": os.getloadavg(),
+            "jax": jax.__version__,
+        },  # fmt: skip
         "wall_s": time.perf_counter() - t_start,
         "rows": rows,
     }

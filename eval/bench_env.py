@@ -75,6 +75,7 @@ if "--one-thread" in sys.argv:
     except (AttributeError, OSError):
         pass
 
+
 def _devices_arg(argv) -> int:
     """``--devices N`` read before jax starts (the host device count is fixed at start-up)."""
     for i, a in enumerate(argv):
@@ -108,7 +109,9 @@ from jaxplore import candidates as cand  # noqa: E402
 from jaxplore.planning_reference import grid_graph  # noqa: E402
 from jaxplore.config import EnvConfig, FrontierConfig, SensorConfig  # noqa: E402
 
-FOUR_NEIGHBOURS = ndimage.generate_binary_structure(2, 1)  # the default frontier rule (FrontierConfig.neighbourhood)
+FOUR_NEIGHBOURS = ndimage.generate_binary_structure(
+    2, 1
+)  # the default frontier rule (FrontierConfig.neighbourhood)
 from jaxplore.env import ExplorationEnv  # noqa: E402
 
 SQRT2 = math.sqrt(2.0)
@@ -143,7 +146,9 @@ class NumpyExplorer:
 
     STAGES = ("choose+path", "drive (scans)", "passable+field", "frontier mask", "candidates", "rest")
 
-    def __init__(self, cfg: EnvConfig, occupied: np.ndarray, start: np.ndarray, explorable: np.ndarray, seed: int = 0):
+    def __init__(
+        self, cfg: EnvConfig, occupied: np.ndarray, start: np.ndarray, explorable: np.ndarray, seed: int = 0
+    ):
         self.cfg = cfg
         self.res = cfg.resolution_m
         self.occupied = np.asarray(occupied, bool)
@@ -190,7 +195,8 @@ class NumpyExplorer:
         r = structure.shape[0] // 2
         r0, r1, c0, c1 = rc[0] - r, rc[0] + r + 1, rc[1] - r, rc[1] + r + 1
         out[max(r0, 0) : min(r1, h), max(c0, 0) : min(c1, w)] = structure[
-            max(0, -r0) : structure.shape[0] - max(0, r1 - h), max(0, -c0) : structure.shape[1] - max(0, c1 - w)
+            max(0, -r0) : structure.shape[0] - max(0, r1 - h),
+            max(0, -c0) : structure.shape[1] - max(0, c1 - w),
         ]
         return out
 
@@ -237,7 +243,9 @@ class NumpyExplorer:
         rc = self.cell(self.pose)
         p = self.passable()
         if p[rc]:
-            dist, pred = dijkstra(grid_graph(p), directed=False, indices=rc[0] * w + rc[1], return_predecessors=True)
+            dist, pred = dijkstra(
+                grid_graph(p), directed=False, indices=rc[0] * w + rc[1], return_predecessors=True
+            )
         else:
             dist, pred = np.full(h * w, np.inf), np.full(h * w, -9999)
         self.field, self.pred = dist.reshape(h, w), pred
@@ -252,7 +260,11 @@ class NumpyExplorer:
         t3 = time.perf_counter()
         known = self.belief != UNKNOWN
         self.coverage = float(np.count_nonzero(known & self.explorable)) / self.n_explorable
-        self.done = (not self.frontier_left) or self.coverage >= self.cfg.coverage_done or self.step_count >= self.cfg.i_max
+        self.done = (
+            (not self.frontier_left)
+            or self.coverage >= self.cfg.coverage_done
+            or self.step_count >= self.cfg.i_max
+        )
         t4 = time.perf_counter()
         self.timings["passable+field"] += t1 - t0
         self.timings["frontier mask"] += t2 - t1
@@ -288,8 +300,13 @@ class NumpyExplorer:
         start = seeds
         if fc.kmeans_inits > 1 and len(sub) >= k:
             seeded = KMeans(k, init=seeds, n_init=1, max_iter=fc.kmeans_iters).fit(sub)
-            restart = KMeans(k, init="k-means++", n_init=fc.kmeans_inits - 1, max_iter=fc.kmeans_iters,
-                             random_state=int(self.rng.integers(2**31))).fit(sub)
+            restart = KMeans(
+                k,
+                init="k-means++",
+                n_init=fc.kmeans_inits - 1,
+                max_iter=fc.kmeans_iters,
+                random_state=int(self.rng.integers(2**31)),
+            ).fit(sub)
             start = (restart if restart.inertia_ < seeded.inertia_ else seeded).cluster_centers_
         km = KMeans(k, init=start, n_init=1, max_iter=fc.kmeans_iters).fit(fpoints)
         assign, centres = km.labels_, km.cluster_centers_
@@ -302,7 +319,9 @@ class NumpyExplorer:
         rc = np.asarray(rc)[np.argsort(-np.asarray(sizes), kind="stable")]
         r = self.gain_disc.shape[0] // 2
         padded = np.pad(unknown.astype(np.int32), r)
-        gain = np.array([np.sum(padded[a : a + 2 * r + 1, b : b + 2 * r + 1] * self.gain_disc) for a, b in rc], float)
+        gain = np.array(
+            [np.sum(padded[a : a + 2 * r + 1, b : b + 2 * r + 1] * self.gain_disc) for a, b in rc], float
+        )
         distance = self.field[rc[:, 0], rc[:, 1]] * self.res
         return {"rc": rc, "gain": gain, "distance": distance}
 
@@ -370,6 +389,7 @@ def step_fn(env: ExplorationEnv, mesh=None):
     one = lambda s: env.step(s, baselines.nearest(s))  # noqa: E731
     if mesh is not None and mesh.size > 1:
         from jaxplore.training.distributed import per_device
+
         one = per_device(one, mesh)
     return jax.jit(jax.vmap(one))
 
@@ -379,6 +399,7 @@ def device_mesh(n: int):
     if n <= 1:
         return None
     from jax.sharding import Mesh
+
     if jax.device_count() < n:
         raise SystemExit(f"--devices {n}: only {jax.device_count()} devices (set before jax starts?)")
     return Mesh(np.array(jax.devices()[:n]), ("data",))
@@ -389,6 +410,7 @@ def on_mesh(tree, mesh):
     if mesh is None:
         return tree
     from jax.sharding import NamedSharding, PartitionSpec
+
     return jax.device_put(tree, NamedSharding(mesh, PartitionSpec("data")))
 
 
@@ -469,7 +491,9 @@ def run_trajectories(step, states, cfg: EnvConfig, steps: int, repeats: int, chu
         if rep == 0:
             # Episodes that ended with frontier cells left unreached before i_max and below the
             # coverage threshold: the env found no reachable frontier (worth a look when > 0).
-            ended = np.asarray(s.done & ~s.frontier_left & (s.step_count < cfg.i_max) & (s.coverage < cfg.coverage_done))
+            ended = np.asarray(
+                s.done & ~s.frontier_left & (s.step_count < cfg.i_max) & (s.coverage < cfg.coverage_done)
+            )
             work = {
                 "ended_no_reachable_frontier": int(ended.sum()),
                 "final_coverage_mean": float(np.mean(np.asarray(s.coverage))),
@@ -500,7 +524,9 @@ def component_fns(env: ExplorationEnv):
 
     def path(s):
         chosen = baselines.nearest(s)
-        return planning.extract_path(s.field, env._passable(s.belief, s.pose), s.candidates.rc[chosen], env.max_path_cells)
+        return planning.extract_path(
+            s.field, env._passable(s.belief, s.pose), s.candidates.rc[chosen], env.max_path_cells
+        )
 
     def drive(s, path_rc, n_path):
         active = ~s.done
@@ -508,7 +534,9 @@ def component_fns(env: ExplorationEnv):
 
     def field(belief, pose):
         rc = grid.world_to_cell(pose[:2], res)
-        return planning.distance_field_with_cycles(env._passable(belief, pose), rc, max_sweeps=cfg.planning.max_sweeps)
+        return planning.distance_field_with_cycles(
+            env._passable(belief, pose), rc, max_sweeps=cfg.planning.max_sweeps
+        )
 
     def mask(belief, visited, fld):
         f = frontiers.frontier_mask(belief, fc.neighbourhood) & ~visited
@@ -530,10 +558,21 @@ def component_fns(env: ExplorationEnv):
         return frontiers.cluster_frontier(reach, key, fc, res)
 
     def cand_gain(belief, rc):
-        return frontiers.information_gain(belief, rc, frontiers.gain_radius_cells(fc, res, cfg.sensor.range_max_m))
+        return frontiers.information_gain(
+            belief, rc, frontiers.gain_radius_cells(fc, res, cfg.sensor.range_max_m)
+        )
 
-    fns = {"path": path, "drive": drive, "field": field, "frontier_mask": mask, "candidates": candidates,
-           "cand_sample": cand_sample, "cand_boundaries": cand_boundaries, "cand_cluster": cand_cluster, "cand_gain": cand_gain}
+    fns = {
+        "path": path,
+        "drive": drive,
+        "field": field,
+        "frontier_mask": mask,
+        "candidates": candidates,
+        "cand_sample": cand_sample,
+        "cand_boundaries": cand_boundaries,
+        "cand_cluster": cand_cluster,
+        "cand_gain": cand_gain,
+    }
     return {name: jax.jit(jax.vmap(fn)) for name, fn in fns.items()}
 
 
@@ -568,12 +607,19 @@ def profile(env: ExplorationEnv, step, states, repeats: int) -> dict:
     run("cand_gain", belief, found.rc, into=sub)
     _, wall, cpu = timed(step, states, repeats=repeats)
     total = {"wall_ms": wall / b * 1e3, "cpu_ms": cpu / b * 1e3}
-    out["rest"] = {key: max(total[key] - sum(v[key] for v in out.values()), 0.0) for key in ("wall_ms", "cpu_ms")}
+    out["rest"] = {
+        key: max(total[key] - sum(v[key] for v in out.values()), 0.0) for key in ("wall_ms", "cpu_ms")
+    }
     out["step"] = total
-    return {"batch": b, "parts": out, "candidate_parts": sub, "compile_s": comp,
-            "field_cycles_mean": float(np.mean(np.asarray(cycles))),
-            "frontier_cells_mean": float(np.mean(np.asarray(jnp.sum(reach, axis=(-2, -1))))),
-            "valid_candidates_mean": float(np.mean(np.asarray(jnp.sum(found.valid, axis=-1))))}
+    return {
+        "batch": b,
+        "parts": out,
+        "candidate_parts": sub,
+        "compile_s": comp,
+        "field_cycles_mean": float(np.mean(np.asarray(cycles))),
+        "frontier_cells_mean": float(np.mean(np.asarray(jnp.sum(reach, axis=(-2, -1))))),
+        "valid_candidates_mean": float(np.mean(np.asarray(jnp.sum(found.valid, axis=-1)))),
+    }
 
 
 def run_numpy(cfg: EnvConfig, world, n_worlds: int, steps: int, seed: int) -> dict:
@@ -619,7 +665,9 @@ def run_numpy(cfg: EnvConfig, world, n_worlds: int, steps: int, seed: int) -> di
 def quick_config(size_m: float, resolution_m: float) -> EnvConfig:
     """A tiny setting for smoke runs: small grid, few candidates, short drives."""
     return EnvConfig.paper(
-        size_m=size_m, resolution_m=resolution_m, max_scans_per_step=8,
+        size_m=size_m,
+        resolution_m=resolution_m,
+        max_scans_per_step=8,
         sensor=SensorConfig.hokuyo_urg04lx(decimation=16),
         frontier=FrontierConfig(k_max=8, max_frontier_length_m=51.2, kmeans_inits=2),  # 128 points of 0.4 m
     )
@@ -630,7 +678,10 @@ def bench_setting(cfg: EnvConfig, batches, args, *, numpy_worlds: int, profile_b
     env = ExplorationEnv(cfg)
     n_max = max(batches)
     keys = jax.random.split(jax.random.key(args.seed), n_max)
-    print(f"[{cfg.size_m:g} m at {cfg.resolution_m:g} m, {cfg.grid_cells}^2 cells] generating {n_max} worlds ...", flush=True)
+    print(
+        f"[{cfg.size_m:g} m at {cfg.resolution_m:g} m, {cfg.grid_cells}^2 cells] generating {n_max} worlds ...",
+        flush=True,
+    )
     t0 = time.perf_counter()
     world = jax.block_until_ready(worlds.generate_batch(keys, cfg))
     gen_s = time.perf_counter() - t0
@@ -639,7 +690,10 @@ def bench_setting(cfg: EnvConfig, batches, args, *, numpy_worlds: int, profile_b
     t0 = time.perf_counter()
     states_all = jax.block_until_ready(reset_c(keys, world))
     reset_s = time.perf_counter() - t0
-    print(f"  worlds {gen_s:.1f} s (compile included), reset compile {reset_compile:.1f} s, reset {reset_s / n_max * 1e3:.1f} ms/env", flush=True)
+    print(
+        f"  worlds {gen_s:.1f} s (compile included), reset compile {reset_compile:.1f} s, reset {reset_s / n_max * 1e3:.1f} ms/env",
+        flush=True,
+    )
 
     mesh = device_mesh(getattr(args, "devices", 1))
     step = step_fn(env, mesh)
@@ -650,13 +704,18 @@ def bench_setting(cfg: EnvConfig, batches, args, *, numpy_worlds: int, profile_b
         c, compile_s = compiled(step, states)
         steppers[b] = (c, states)
         per_device = b // mesh.size if mesh is not None and b % mesh.size == 0 else b
-        traj = run_trajectories(c, states, cfg, args.steps, args.repeats, env.chunk if per_device > (env.chunk or b) else None)
+        traj = run_trajectories(
+            c, states, cfg, args.steps, args.repeats, env.chunk if per_device > (env.chunk or b) else None
+        )
         steppers[b] = (c, traj.pop("middle"))
         row = {"batch": b, "compile_s": compile_s, **traj}
         rows.append(row)
-        print(f"  B={b:4d}  {row['decisions_per_s']:8.2f} decisions/s wall, {row['decisions_per_cpu_s']:8.2f} per CPU s "
-              f"({row['active_decisions']}/{row['decisions_slots']} active, {row['mean_scans']:.1f} scans/decision, "
-              f"{row['scans_executed']} scans run for {row['scans_needed']} needed; compile {compile_s:.1f} s)", flush=True)
+        print(
+            f"  B={b:4d}  {row['decisions_per_s']:8.2f} decisions/s wall, {row['decisions_per_cpu_s']:8.2f} per CPU s "
+            f"({row['active_decisions']}/{row['decisions_slots']} active, {row['mean_scans']:.1f} scans/decision, "
+            f"{row['scans_executed']} scans run for {row['scans_needed']} needed; compile {compile_s:.1f} s)",
+            flush=True,
+        )
     best = max(rows, key=lambda r: r["decisions_per_s"])
 
     profiles = []
@@ -673,23 +732,43 @@ def bench_setting(cfg: EnvConfig, batches, args, *, numpy_worlds: int, profile_b
 
     np_result = None
     if numpy_worlds > 0:
-        print(f"  numpy/scipy/sklearn version on {numpy_worlds} world(s), {args.steps} decisions each ...", flush=True)
+        print(
+            f"  numpy/scipy/sklearn version on {numpy_worlds} world(s), {args.steps} decisions each ...",
+            flush=True,
+        )
         # One thread, as a plain single-environment implementation runs. On a loaded machine
         # scikit-learn's OpenMP threads spin against each other: KMeans then costs 20 to 80 times
         # more CPU than on one thread, which would flatter the JAX side absurdly.
         with threadpool_limits(limits=1):
             np_result = run_numpy(cfg, world, numpy_worlds, args.steps, args.seed)
-        print(f"  numpy: {np_result['decisions_per_s']:.2f} decisions/s wall, {np_result['decisions_per_cpu_s']:.2f} per CPU s "
-              f"(median {np_result['median_ms']:.0f} ms, {np_result['mean_scans']:.1f} scans/decision)", flush=True)
+        print(
+            f"  numpy: {np_result['decisions_per_s']:.2f} decisions/s wall, {np_result['decisions_per_cpu_s']:.2f} per CPU s "
+            f"(median {np_result['median_ms']:.0f} ms, {np_result['mean_scans']:.1f} scans/decision)",
+            flush=True,
+        )
     return {
-        "config": {"size_m": cfg.size_m, "resolution_m": cfg.resolution_m, "grid": list(cfg.shape),
-                   "beams": cfg.sensor.num_beams, "scan_spacing_m": cfg.scan_spacing_m,
-                   "max_scans_per_step": cfg.max_scans_per_step, "k_max": cfg.frontier.k_max,
-                   "max_frontier_length_m": cfg.frontier.max_frontier_length_m, "kmeans_inits": cfg.frontier.kmeans_inits,
-                   "kmeans_iters": cfg.frontier.kmeans_iters, "planning_cell_m": cfg.planning.cell_m},
-        "devices": 1 if mesh is None else mesh.size, "chunk": env.chunk,
-        "worlds_s": gen_s, "reset_compile_s": reset_compile, "reset_ms_per_env": reset_s / n_max * 1e3,
-        "rows": rows, "best_batch": best["batch"], "profiles": profiles, "numpy": np_result,
+        "config": {
+            "size_m": cfg.size_m,
+            "resolution_m": cfg.resolution_m,
+            "grid": list(cfg.shape),
+            "beams": cfg.sensor.num_beams,
+            "scan_spacing_m": cfg.scan_spacing_m,
+            "max_scans_per_step": cfg.max_scans_per_step,
+            "k_max": cfg.frontier.k_max,
+            "max_frontier_length_m": cfg.frontier.max_frontier_length_m,
+            "kmeans_inits": cfg.frontier.kmeans_inits,
+            "kmeans_iters": cfg.frontier.kmeans_iters,
+            "planning_cell_m": cfg.planning.cell_m,
+        },
+        "devices": 1 if mesh is None else mesh.size,
+        "chunk": env.chunk,
+        "worlds_s": gen_s,
+        "reset_compile_s": reset_compile,
+        "reset_ms_per_env": reset_s / n_max * 1e3,
+        "rows": rows,
+        "best_batch": best["batch"],
+        "profiles": profiles,
+        "numpy": np_result,
     }
 
 
@@ -699,8 +778,10 @@ def ratios(setting: dict) -> dict:
         return {}
     by_batch = {r["batch"]: r for r in setting["rows"]}
     best = by_batch[setting["best_batch"]]
-    out = {"best_vs_numpy_wall": best["decisions_per_s"] / npr["decisions_per_s"],
-           "best_vs_numpy_cpu": best["decisions_per_cpu_s"] / npr["decisions_per_cpu_s"]}
+    out = {
+        "best_vs_numpy_wall": best["decisions_per_s"] / npr["decisions_per_s"],
+        "best_vs_numpy_cpu": best["decisions_per_cpu_s"] / npr["decisions_per_cpu_s"],
+    }
     if 1 in by_batch:
         out["batch1_vs_numpy_wall"] = by_batch[1]["decisions_per_s"] / npr["decisions_per_s"]
         out["batch1_vs_numpy_cpu"] = by_batch[1]["decisions_per_cpu_s"] / npr["decisions_per_cpu_s"]
@@ -714,46 +795,70 @@ def machine_info() -> dict:
         affinity = None
     import jaxlib
 
-    return {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
-            "python": platform.python_version(), "cpu_count": os.cpu_count(), "cpus_usable": affinity,
-            "jax": jax.__version__, "jaxlib": jaxlib.__version__, "backend": jax.default_backend(),
-            "device": str(jax.devices()[0]), "xla_flags": os.environ.get("XLA_FLAGS", "")}
+    return {
+        "platform": platform.platform(),
+        "processor": platform.processor() or platform.machine(),
+        "python": platform.python_version(),
+        "cpu_count": os.cpu_count(),
+        "cpus_usable": affinity,
+        "jax": jax.__version__,
+        "jaxlib": jaxlib.__version__,
+        "backend": jax.default_backend(),
+        "device": str(jax.devices()[0]),
+        "xla_flags": os.environ.get("XLA_FLAGS", ""),
+    }
 
 
 def print_report(result: dict) -> None:
     main = result["main"]
     cfg = main["config"]
     print()
-    print(f"Decisions per second, {cfg['size_m']:g} x {cfg['size_m']:g} m at {cfg['resolution_m']:g} m "
-          f"({cfg['grid'][0]} x {cfg['grid'][1]}), {cfg['beams']} beams, a scan every {cfg['scan_spacing_m']:g} m; "
-          f"{main.get('devices', 1)} device(s), chunks of {main.get('chunk')} per device")
-    print(f"{'version':10s} {'batch':>5s} {'dec/s':>9s} {'dec/CPU s':>10s} {'ms/dec':>8s} {'compile s':>9s} "
-          f"{'active':>9s} {'scans/dec':>9s} {'scan pad':>8s} {'ended':>5s} {'coverage':>8s}")
+    print(
+        f"Decisions per second, {cfg['size_m']:g} x {cfg['size_m']:g} m at {cfg['resolution_m']:g} m "
+        f"({cfg['grid'][0]} x {cfg['grid'][1]}), {cfg['beams']} beams, a scan every {cfg['scan_spacing_m']:g} m; "
+        f"{main.get('devices', 1)} device(s), chunks of {main.get('chunk')} per device"
+    )
+    print(
+        f"{'version':10s} {'batch':>5s} {'dec/s':>9s} {'dec/CPU s':>10s} {'ms/dec':>8s} {'compile s':>9s} "
+        f"{'active':>9s} {'scans/dec':>9s} {'scan pad':>8s} {'ended':>5s} {'coverage':>8s}"
+    )
     for r in main["rows"]:
         pad = r["scans_executed"] / max(r["scans_needed"], 1)
-        print(f"{'jax':10s} {r['batch']:5d} {r['decisions_per_s']:9.2f} {r['decisions_per_cpu_s']:10.2f} "
-              f"{1e3 / max(r['decisions_per_s'], 1e-9):8.1f} {r['compile_s']:9.1f} "
-              f"{r['active_decisions']:4d}/{r['decisions_slots']:<4d} {r['mean_scans']:9.1f} {pad:7.2f}x "
-              f"{r['ended_no_reachable_frontier']:5d} {r['final_coverage_mean'] * 100:6.1f} %")
+        print(
+            f"{'jax':10s} {r['batch']:5d} {r['decisions_per_s']:9.2f} {r['decisions_per_cpu_s']:10.2f} "
+            f"{1e3 / max(r['decisions_per_s'], 1e-9):8.1f} {r['compile_s']:9.1f} "
+            f"{r['active_decisions']:4d}/{r['decisions_slots']:<4d} {r['mean_scans']:9.1f} {pad:7.2f}x "
+            f"{r['ended_no_reachable_frontier']:5d} {r['final_coverage_mean'] * 100:6.1f} %"
+        )
     npr = main["numpy"]
     if npr:
-        print(f"{'numpy':10s} {1:5d} {npr['decisions_per_s']:9.2f} {npr['decisions_per_cpu_s']:10.2f} "
-              f"{1e3 / max(npr['decisions_per_s'], 1e-9):8.1f} {0.0:9.1f} {npr['decisions']:>9d} {npr['mean_scans']:9.1f}")
+        print(
+            f"{'numpy':10s} {1:5d} {npr['decisions_per_s']:9.2f} {npr['decisions_per_cpu_s']:10.2f} "
+            f"{1e3 / max(npr['decisions_per_s'], 1e-9):8.1f} {0.0:9.1f} {npr['decisions']:>9d} {npr['mean_scans']:9.1f}"
+        )
     for k, v in result["ratios"].items():
         print(f"  {k}: {v:.2f}x")
-    print(f"  best batch {main['best_batch']}; targets (issue 3): 500 decisions/s at the best batch, 20x numpy")
-    print("  (active: decisions of episodes not yet ended / batch slots stepped; scan pad: scans the vmapped drive"
-          " loop ran / scans needed; ended: episodes that stopped with no reachable frontier before i_max and"
-          " below coverage_done; coverage: mean at the end of the trajectory)")
+    print(
+        f"  best batch {main['best_batch']}; targets (issue 3): 500 decisions/s at the best batch, 20x numpy"
+    )
+    print(
+        "  (active: decisions of episodes not yet ended / batch slots stepped; scan pad: scans the vmapped drive"
+        " loop ran / scans needed; ended: episodes that stopped with no reachable frontier before i_max and"
+        " below coverage_done; coverage: mean at the end of the trajectory)"
+    )
 
     for prof in main["profiles"]:
         print(f"\nParts of a decision at batch {prof['batch']} (ms per decision; wall / CPU)")
         step_cpu = prof["parts"]["step"]["cpu_ms"]
-        for name, v in list(prof["parts"].items()) + [("  " + k, v) for k, v in prof["candidate_parts"].items()]:
+        for name, v in list(prof["parts"].items()) + [
+            ("  " + k, v) for k, v in prof["candidate_parts"].items()
+        ]:
             share = v["cpu_ms"] / step_cpu * 100 if step_cpu else 0.0
             print(f"  {name:17s} {v['wall_ms']:9.2f} {v['cpu_ms']:9.2f}  {share:5.1f} %")
-        print(f"  (field: {prof['field_cycles_mean']:.1f} sweep cycles; {prof['frontier_cells_mean']:.0f} reachable frontier cells, "
-              f"{prof['valid_candidates_mean']:.1f} candidates; cand_cluster includes cand_sample and cand_boundaries)")
+        print(
+            f"  (field: {prof['field_cycles_mean']:.1f} sweep cycles; {prof['frontier_cells_mean']:.0f} reachable frontier cells, "
+            f"{prof['valid_candidates_mean']:.1f} candidates; cand_cluster includes cand_sample and cand_boundaries)"
+        )
     if npr:
         total = sum(npr["parts_ms"].values())
         print("\nParts of a numpy decision (ms per decision, wall)")
@@ -762,18 +867,26 @@ def print_report(result: dict) -> None:
 
     if result.get("sizes"):
         print("\nCost of a decision vs world size (ms per decision, wall / CPU)")
-        print(f"{'size m':>6s} {'cells':>8s} {'B=1 wall':>9s} {'B=1 CPU':>8s} {'best B':>6s} {'wall':>8s} {'CPU':>8s} "
-              f"{'numpy wall':>10s} {'numpy CPU':>9s} {'CPU ratio':>9s}")
+        print(
+            f"{'size m':>6s} {'cells':>8s} {'B=1 wall':>9s} {'B=1 CPU':>8s} {'best B':>6s} {'wall':>8s} {'CPU':>8s} "
+            f"{'numpy wall':>10s} {'numpy CPU':>9s} {'CPU ratio':>9s}"
+        )
         for s in result["sizes"]:
+
             def ms(rate):
                 return 1e3 / rate if rate else float("nan")
-            print(f"{s['size_m']:6g} {s['cells']:8d} {ms(s['batch1']['decisions_per_s']):9.1f} {ms(s['batch1']['decisions_per_cpu_s']):8.1f} "
-                  f"{s['best']['batch']:6d} {ms(s['best']['decisions_per_s']):8.1f} {ms(s['best']['decisions_per_cpu_s']):8.1f} "
-                  f"{ms(s['numpy']['decisions_per_s']) if s['numpy'] else float('nan'):10.1f} "
-                  f"{ms(s['numpy']['decisions_per_cpu_s']) if s['numpy'] else float('nan'):9.1f} "
-                  f"{(s['best']['decisions_per_cpu_s'] / s['numpy']['decisions_per_cpu_s']) if s['numpy'] else float('nan'):8.1f}x")
-    print(f"\nload average before {result['load_before']}, after {result['load_after']} "
-          f"({result['machine']['cpu_count']} CPUs); CPU = this process's CPU time, all threads")
+
+            print(
+                f"{s['size_m']:6g} {s['cells']:8d} {ms(s['batch1']['decisions_per_s']):9.1f} {ms(s['batch1']['decisions_per_cpu_s']):8.1f} "
+                f"{s['best']['batch']:6d} {ms(s['best']['decisions_per_s']):8.1f} {ms(s['best']['decisions_per_cpu_s']):8.1f} "
+                f"{ms(s['numpy']['decisions_per_s']) if s['numpy'] else float('nan'):10.1f} "
+                f"{ms(s['numpy']['decisions_per_cpu_s']) if s['numpy'] else float('nan'):9.1f} "
+                f"{(s['best']['decisions_per_cpu_s'] / s['numpy']['decisions_per_cpu_s']) if s['numpy'] else float('nan'):8.1f}x"
+            )
+    print(
+        f"\nload average before {result['load_before']}, after {result['load_after']} "
+        f"({result['machine']['cpu_count']} CPUs); CPU = this process's CPU time, all threads"
+    )
 
 
 def size_summary(setting: dict, best_batch: int) -> dict:
@@ -781,33 +894,96 @@ def size_summary(setting: dict, best_batch: int) -> dict:
     best = by_batch.get(best_batch) or max(setting["rows"], key=lambda r: r["decisions_per_s"])
 
     def brief(r):
-        return {k: r[k] for k in ("batch", "decisions_per_s", "decisions_per_cpu_s", "compile_s", "active_decisions", "mean_scans")}
+        return {
+            k: r[k]
+            for k in (
+                "batch",
+                "decisions_per_s",
+                "decisions_per_cpu_s",
+                "compile_s",
+                "active_decisions",
+                "mean_scans",
+            )
+        }
 
     npr = setting["numpy"]
-    return {"size_m": setting["config"]["size_m"], "cells": setting["config"]["grid"][0] * setting["config"]["grid"][1],
-            "batch1": brief(by_batch[1]), "best": brief(best),
-            "numpy": None if not npr else {k: npr[k] for k in ("decisions", "decisions_per_s", "decisions_per_cpu_s", "median_ms")}}
+    return {
+        "size_m": setting["config"]["size_m"],
+        "cells": setting["config"]["grid"][0] * setting["config"]["grid"][1],
+        "batch1": brief(by_batch[1]),
+        "best": brief(best),
+        "numpy": None
+        if not npr
+        else {k: npr[k] for k in ("decisions", "decisions_per_s", "decisions_per_cpu_s", "median_ms")},
+    }
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
-                                 formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__.split("\n\n", 1)[1])
-    ap.add_argument("--batches", type=int, nargs="+", default=[1, 4, 16, 64, 256], help="batch sizes (default 1 4 16 64 256)")
-    ap.add_argument("--size", type=float, default=40.0, help="world side in metres (default 40, the paper's training size)")
-    ap.add_argument("--resolution", type=float, default=0.1, help="cell size in metres (default 0.1; e.g. 0.2 for a coarser grid)")
-    ap.add_argument("--sizes", type=float, nargs="*", default=[], help="also measure these world sizes, e.g. 20 40 60 80")
-    ap.add_argument("--sizes-max-batch", type=int, default=16, help="cap on the best batch used in --sizes (default 16)")
-    ap.add_argument("--sizes-repeats", type=int, default=1, help="trajectories per batch in --sizes (default 1)")
-    ap.add_argument("--steps", type=int, default=30, help="decisions per timed trajectory (default 30: a whole training episode, i_max)")
-    ap.add_argument("--repeats", type=int, default=3, help="trajectories replayed; the median is reported (default 3)")
-    ap.add_argument("--numpy-worlds", type=int, default=2, help="worlds the numpy version runs on (default 2)")
+    ap = argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog=__doc__.split("\n\n", 1)[1],
+    )
+    ap.add_argument(
+        "--batches",
+        type=int,
+        nargs="+",
+        default=[1, 4, 16, 64, 256],
+        help="batch sizes (default 1 4 16 64 256)",
+    )
+    ap.add_argument(
+        "--size",
+        type=float,
+        default=40.0,
+        help="world side in metres (default 40, the paper's training size)",
+    )
+    ap.add_argument(
+        "--resolution",
+        type=float,
+        default=0.1,
+        help="cell size in metres (default 0.1; e.g. 0.2 for a coarser grid)",
+    )
+    ap.add_argument(
+        "--sizes", type=float, nargs="*", default=[], help="also measure these world sizes, e.g. 20 40 60 80"
+    )
+    ap.add_argument(
+        "--sizes-max-batch", type=int, default=16, help="cap on the best batch used in --sizes (default 16)"
+    )
+    ap.add_argument(
+        "--sizes-repeats", type=int, default=1, help="trajectories per batch in --sizes (default 1)"
+    )
+    ap.add_argument(
+        "--steps",
+        type=int,
+        default=30,
+        help="decisions per timed trajectory (default 30: a whole training episode, i_max)",
+    )
+    ap.add_argument(
+        "--repeats", type=int, default=3, help="trajectories replayed; the median is reported (default 3)"
+    )
+    ap.add_argument(
+        "--numpy-worlds", type=int, default=2, help="worlds the numpy version runs on (default 2)"
+    )
     ap.add_argument("--no-profile", action="store_true", help="skip the per-part profile")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--quick", action="store_true", help="tiny 10 m worlds at 0.2 m, batch 1, two decisions, one repeat: a smoke run")
+    ap.add_argument(
+        "--quick",
+        action="store_true",
+        help="tiny 10 m worlds at 0.2 m, batch 1, two decisions, one repeat: a smoke run",
+    )
     ap.add_argument("--one-thread", action="store_true", help="pin XLA and this process to one core")
-    ap.add_argument("--devices", type=int, default=1,
-                    help="host devices (CPU cores) sharing each batch, as data-parallel training does (default 1)")
-    ap.add_argument("--out", type=Path, default=REPO / "results" / "bench_env.json", help="JSON output (default results/bench_env.json)")
+    ap.add_argument(
+        "--devices",
+        type=int,
+        default=1,
+        help="host devices (CPU cores) sharing each batch, as data-parallel training does (default 1)",
+    )
+    ap.add_argument(
+        "--out",
+        type=Path,
+        default=REPO / "results" / "bench_env.json",
+        help="JSON output (default results/bench_env.json)",
+    )
     args = ap.parse_args(argv)
     if min(args.batches) < 1 or args.steps < 1 or args.repeats < 1:
         ap.error("--batches, --steps and --repeats must be >= 1")
@@ -828,10 +1004,20 @@ def main(argv=None) -> int:
         batches = [1] + batches  # the ratio at batch 1 and the --sizes table need it
 
     t_start = time.perf_counter()
-    main_setting = bench_setting(make_cfg(args.size), batches, args, numpy_worlds=args.numpy_worlds,
-                                 profile_batches=() if args.no_profile else (1, "best"))
-    result = {"machine": machine_info(), "load_before": load_before, "args": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()},
-              "main": main_setting, "ratios": ratios(main_setting)}
+    main_setting = bench_setting(
+        make_cfg(args.size),
+        batches,
+        args,
+        numpy_worlds=args.numpy_worlds,
+        profile_batches=() if args.no_profile else (1, "best"),
+    )
+    result = {
+        "machine": machine_info(),
+        "load_before": load_before,
+        "args": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()},
+        "main": main_setting,
+        "ratios": ratios(main_setting),
+    }
 
     if args.sizes:
         best = min(main_setting["best_batch"], args.sizes_max_batch)
@@ -841,7 +1027,9 @@ def main(argv=None) -> int:
                 setting = main_setting
             else:
                 size_args = argparse.Namespace(**{**vars(args), "repeats": args.sizes_repeats})
-                setting = bench_setting(make_cfg(size), sorted({1, best}), size_args, numpy_worlds=min(args.numpy_worlds, 1))
+                setting = bench_setting(
+                    make_cfg(size), sorted({1, best}), size_args, numpy_worlds=min(args.numpy_worlds, 1)
+                )
             sizes.append(size_summary(setting, best))
         result["sizes"] = sizes
     result["load_after"] = list(os.getloadavg())

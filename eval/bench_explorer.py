@@ -38,8 +38,13 @@ from __future__ import annotations
 
 import os
 
-for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS",
-             "VECLIB_MAXIMUM_THREADS"):
+for _var in (
+    "OMP_NUM_THREADS",
+    "OPENBLAS_NUM_THREADS",
+    "MKL_NUM_THREADS",
+    "NUMEXPR_NUM_THREADS",
+    "VECLIB_MAXIMUM_THREADS",
+):
     os.environ.setdefault(_var, "1")
 os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_cpu_multi_thread_eigen=false").strip()
 
@@ -109,9 +114,18 @@ def generated_map(seed: int = 1_000_001, coverage: float = 0.5, max_decisions: i
 
     def integrate(x, y, yaw):
         nonlocal scans
-        ranges = np.asarray(scan_at(jnp.array([x, y, yaw], jnp.float32), jax.random.PRNGKey(scans)), np.float32)
-        scan = LaserScan(angle_min=-fov / 2, angle_max=fov / 2, angle_increment=fov / (hokuyo.n_beams - 1),
-                         range_min=hokuyo.range_min_m, range_max=hokuyo.range_max_m, ranges=ranges, stamp=0.1 * scans)
+        ranges = np.asarray(
+            scan_at(jnp.array([x, y, yaw], jnp.float32), jax.random.PRNGKey(scans)), np.float32
+        )
+        scan = LaserScan(
+            angle_min=-fov / 2,
+            angle_max=fov / 2,
+            angle_increment=fov / (hokuyo.n_beams - 1),
+            range_min=hokuyo.range_min_m,
+            range_max=hokuyo.range_max_m,
+            ranges=ranges,
+            stamp=0.1 * scans,
+        )
         assert mapper.integrate(scan, Pose2D(float(x), float(y), float(yaw)), stamp=0.1 * scans)
         scans += 1
 
@@ -132,9 +146,14 @@ def generated_map(seed: int = 1_000_001, coverage: float = 0.5, max_decisions: i
         travelled = float(info.travelled_m)
     occupancy, _, origin = mapper.to_occupancy_grid()
     pose = Pose2D(*map(float, np.asarray(state.pose)))
-    info = dict(source=f"generated world seed {seed}, simulator (0.1 m, nearest frontier) to {100 * coverage:.0f} % coverage, "
-                       "682-beam scans every 0.5 m into LogOddsMap",
-                decisions=decisions, scans=scans, travelled_m=travelled, coverage=float(state.coverage))
+    info = dict(
+        source=f"generated world seed {seed}, simulator (0.1 m, nearest frontier) to {100 * coverage:.0f} % coverage, "
+        "682-beam scans every 0.5 m into LogOddsMap",
+        decisions=decisions,
+        scans=scans,
+        travelled_m=travelled,
+        coverage=float(state.coverage),
+    )
     return occupancy, origin, pose, info
 
 
@@ -156,8 +175,11 @@ def intel_map(path: Path, fraction: float = 0.5):
     robot = np.array([pose.x, pose.y])
     corner = np.clip(centre - SIDE_M / 2, robot - SIDE_M + 1.0, robot - 1.0)
     occupancy, corner = mapper.window(tuple(corner), (cells, cells))
-    info = dict(source=f"Intel lab log, first {100 * fraction:.0f} % ({len(records)} scans), 40 m window over the map's middle",
-                scans=len(records), full_map_shape=list(full.shape))
+    info = dict(
+        source=f"Intel lab log, first {100 * fraction:.0f} % ({len(records)} scans), 40 m window over the map's middle",
+        scans=len(records),
+        full_map_shape=list(full.shape),
+    )
     return occupancy, (corner[0], corner[1], 0.0), pose, info
 
 
@@ -202,16 +224,27 @@ def time_decisions(occupancy, origin, pose, technique: str, resolution: float, n
 
 def map_stats(occupancy: np.ndarray) -> dict:
     known = occupancy != grid.UNKNOWN
-    return dict(shape=list(occupancy.shape), known_fraction=float(known.mean()),
-                free_fraction=float((occupancy == grid.FREE).mean()))
+    return dict(
+        shape=list(occupancy.shape),
+        known_fraction=float(known.mean()),
+        free_fraction=float((occupancy == grid.FREE).mean()),
+    )
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--data", type=Path, default=Path(os.environ.get("JAXPLORE_SHARED_DATA", REPO.parent / "shared" / "data")))
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument(
+        "--data",
+        type=Path,
+        default=Path(os.environ.get("JAXPLORE_SHARED_DATA", REPO.parent / "shared" / "data")),
+    )
     parser.add_argument("--out", type=Path, default=REPO / "results" / "bench_explorer.json")
     parser.add_argument("--decisions", type=int, default=30, help="timed decisions per row (default 30)")
-    parser.add_argument("--warmup", type=int, default=3, help="untimed decisions after the compiling one (default 3)")
+    parser.add_argument(
+        "--warmup", type=int, default=3, help="untimed decisions after the compiling one (default 3)"
+    )
     parser.add_argument("--resolutions", type=float, nargs="+", default=[0.2, 0.1], help="planning cells, m")
     parser.add_argument("--techniques", nargs="+", default=["learned", "cost"])
     parser.add_argument("--maps", nargs="+", default=["generated", "intel"], choices=["generated", "intel"])
@@ -229,14 +262,20 @@ def main(argv=None):
                 print(f"skipping intel: {log} not found")
                 continue
             occupancy, origin, pose, info = intel_map(log)
-        info.update(map_stats(occupancy), built_s=time.perf_counter() - t0, robot=[pose.x, pose.y, pose.theta])
+        info.update(
+            map_stats(occupancy), built_s=time.perf_counter() - t0, robot=[pose.x, pose.y, pose.theta]
+        )
         maps[name] = (occupancy, origin, pose, info)
-        print(f"map {name}: {info['source']}; {100 * info['known_fraction']:.0f} % known "
-              f"(built in {info['built_s']:.0f} s)")
+        print(
+            f"map {name}: {info['source']}; {100 * info['known_fraction']:.0f} % known "
+            f"(built in {info['built_s']:.0f} s)"
+        )
 
     rows = []
-    header = (f"{'map':<10} {'plan m':>6} {'grid':>9} {'technique':<9} {'median ms':>9} {'p90 ms':>7} {'cpu ms':>7} "
-              f"{'map':>5} {'core':>6} {'choose':>6} {'other':>5} {'compile s':>9} {'cands':>5}")
+    header = (
+        f"{'map':<10} {'plan m':>6} {'grid':>9} {'technique':<9} {'median ms':>9} {'p90 ms':>7} {'cpu ms':>7} "
+        f"{'map':>5} {'core':>6} {'choose':>6} {'other':>5} {'compile s':>9} {'cands':>5}"
+    )
     print()
     print(header)
     print("-" * len(header))
@@ -248,22 +287,35 @@ def main(argv=None):
                 rows.append(r)
                 st = r["stage_median_ms"]
                 shape = "x".join(map(str, r["planning_shape"]))
-                print(f"{name:<10} {res:>6.2f} {shape:>9} {technique:<9} {r['median_ms']:>9.1f} {r['p90_ms']:>7.1f} "
-                      f"{r['cpu_median_ms']:>7.1f} {st['map']:>5.1f} {st['core']:>6.1f} {st['choose']:>6.1f} "
-                      f"{st['other']:>5.1f} {r['first_call_s']:>9.1f} {r['candidates']:>5}")
+                print(
+                    f"{name:<10} {res:>6.2f} {shape:>9} {technique:<9} {r['median_ms']:>9.1f} {r['p90_ms']:>7.1f} "
+                    f"{r['cpu_median_ms']:>7.1f} {st['map']:>5.1f} {st['core']:>6.1f} {st['choose']:>6.1f} "
+                    f"{st['other']:>5.1f} {r['first_call_s']:>9.1f} {r['candidates']:>5}"
+                )
     target = 100.0
     default_res = ExplorerConfig().planning_resolution_m
     at_default = [r for r in rows if math.isclose(r["planning_resolution_m"], default_res)]
     worst = max((r["median_ms"] for r in at_default), default=float("nan"))
-    print(f"\ntarget: one decision on a 40 x 40 m, 0.05 m map <= {target:.0f} ms median on one thread; "
-          f"worst at the default planning grid ({default_res} m): {worst:.1f} ms -> {'PASS' if worst <= target else 'FAIL'}")
+    print(
+        f"\ntarget: one decision on a 40 x 40 m, 0.05 m map <= {target:.0f} ms median on one thread; "
+        f"worst at the default planning grid ({default_res} m): {worst:.1f} ms -> {'PASS' if worst <= target else 'FAIL'}"
+    )
     load_end = os.getloadavg()
     print(f"load average {load_start[0]:.1f} at start, {load_end[0]:.1f} at end ({os.cpu_count()} CPUs)")
     payload = dict(
         benchmark="bridge Explorer.decide, one decision on a 40 x 40 m map at 0.05 m",
-        machine=dict(platform=platform.platform(), processor=_cpu_model(), python=platform.python_version(),
-                     jax=jax.__version__, numpy=np.__version__, cpus=os.cpu_count(), pinned=PINNED,
-                     xla_flags=os.environ.get("XLA_FLAGS"), load_average_start=load_start[0], load_average_end=load_end[0]),
+        machine=dict(
+            platform=platform.platform(),
+            processor=_cpu_model(),
+            python=platform.python_version(),
+            jax=jax.__version__,
+            numpy=np.__version__,
+            cpus=os.cpu_count(),
+            pinned=PINNED,
+            xla_flags=os.environ.get("XLA_FLAGS"),
+            load_average_start=load_start[0],
+            load_average_end=load_end[0],
+        ),
         target_ms=target,
         default_planning_resolution_m=default_res,
         worst_default_median_ms=worst,

@@ -44,7 +44,9 @@ import time
 from pathlib import Path
 
 if "--all-threads" not in sys.argv:
-    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1").strip()
+    os.environ["XLA_FLAGS"] = (
+        os.environ.get("XLA_FLAGS", "") + " --xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
+    ).strip()
     try:
         os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
     except (AttributeError, OSError):
@@ -93,7 +95,9 @@ def scan_jacobi_field(passable, start, max_iters=100_000):
         for dr in (-1, 1):
             for dc in (-1, 1):
                 ok = p & grid.shift(p, dr, 0) & grid.shift(p, 0, dc)
-                best = jnp.minimum(best, jnp.where(ok, grid.shift(f, dr, dc, fill=jnp.inf) + np.float32(SQRT2), jnp.inf))
+                best = jnp.minimum(
+                    best, jnp.where(ok, grid.shift(f, dr, dc, fill=jnp.inf) + np.float32(SQRT2), jnp.inf)
+                )
         return jnp.where(p, best, jnp.inf)
 
     def body(carry):
@@ -163,15 +167,22 @@ def main(argv=None) -> int:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--check", type=int, default=4, help="fields per batch checked against scipy")
-    ap.add_argument("--quick", action="store_true", help="smaller grids (20 m) and batches (1, 4): a smoke run")
+    ap.add_argument(
+        "--quick", action="store_true", help="smaller grids (20 m) and batches (1, 4): a smoke run"
+    )
     ap.add_argument("--out", type=Path, default=REPO / "results" / "bench_planning.json")
-    ap.add_argument("--all-threads", action="store_true", help="let XLA use every core (default: one pinned thread)")
+    ap.add_argument(
+        "--all-threads", action="store_true", help="let XLA use every core (default: one pinned thread)"
+    )
     args = ap.parse_args(argv)
 
     cfg = EnvConfig.paper(size_m=20.0) if args.quick else EnvConfig.paper()
     batches = [1, 4] if args.quick else args.batches
     n_max = max(batches)
-    print(f"building {n_max} worlds of {cfg.size_m:g} m at {cfg.resolution_m} m ({cfg.grid_cells}^2 cells) ...", flush=True)
+    print(
+        f"building {n_max} worlds of {cfg.size_m:g} m at {cfg.resolution_m} m ({cfg.grid_cells}^2 cells) ...",
+        flush=True,
+    )
     passable, starts, occupied = make_worlds(n_max, args.seed, cfg)
 
     n_check = min(args.check, n_max)
@@ -180,8 +191,17 @@ def main(argv=None) -> int:
     scipy_ms = (time.perf_counter() - t0) / n_check * 1e3
     scipy_cpu_ms = (time.process_time() - c0) / n_check * 1e3
 
-    rows = [{"variant": "scipy", "batch": 1, "ms_per_field": scipy_ms, "cpu_ms_per_field": scipy_cpu_ms,
-             "compile_s": 0.0, "max_rel_err": 0.0, "cycles": None}]
+    rows = [
+        {
+            "variant": "scipy",
+            "batch": 1,
+            "ms_per_field": scipy_ms,
+            "cpu_ms_per_field": scipy_cpu_ms,
+            "compile_s": 0.0,
+            "max_rel_err": 0.0,
+            "cycles": None,
+        }
+    ]
     variants = {
         "sweeps": jax.jit(jax.vmap(planning.distance_field_with_cycles)),
         "sweeps-batched": jax.jit(jax.vmap(lambda p, s: planning._single_field(p, s, 1024))),
@@ -197,17 +217,28 @@ def main(argv=None) -> int:
             out, compile_s, wall, cpu = timed(fn, p, s, repeats=args.repeats if name != "scan-jacobi" else 1)
             field, cycles = out if isinstance(out, tuple) else (out, None)
             checked = range(min(b, n_check))
-            row = {"variant": name, "batch": b, "ms_per_field": wall / b * 1e3, "cpu_ms_per_field": cpu / b * 1e3,
-                   "compile_s": compile_s, "cycles": None if cycles is None else [int(c) for c in np.asarray(cycles)]}
+            row = {
+                "variant": name,
+                "batch": b,
+                "ms_per_field": wall / b * 1e3,
+                "cpu_ms_per_field": cpu / b * 1e3,
+                "compile_s": compile_s,
+                "cycles": None if cycles is None else [int(c) for c in np.asarray(cycles)],
+            }
             if name.startswith("coarse"):
                 excess = [mean_excess(field[i], refs[i]) for i in checked]
                 err = float(np.mean([e for e, _ in excess]))
-                row.update(mean_rel_excess=err, reach=float(np.mean([r for _, r in excess])), max_rel_err=None)
+                row.update(
+                    mean_rel_excess=err, reach=float(np.mean([r for _, r in excess])), max_rel_err=None
+                )
             else:
                 err = max(max_rel_error(field[i], refs[i]) for i in checked)
                 row["max_rel_err"] = err
             rows.append(row)
-            print(f"  {name:15s} B={b:3d}  {wall / b * 1e3:8.2f} ms/field wall, {cpu / b * 1e3:8.2f} CPU (compile {compile_s:.1f} s, err {err:.1e})", flush=True)
+            print(
+                f"  {name:15s} B={b:3d}  {wall / b * 1e3:8.2f} ms/field wall, {cpu / b * 1e3:8.2f} CPU (compile {compile_s:.1f} s, err {err:.1e})",
+                flush=True,
+            )
 
     # The candidate step on half-explored beliefs.
     beliefs = np.stack([half_explored(occupied[i], starts[i], cfg.grid_cells // 4) for i in range(n_max)])
@@ -216,28 +247,47 @@ def main(argv=None) -> int:
     def decide(belief, start, key):
         field = planning.distance_field(planning.passable(belief, inflation), start)
         mask = frontiers.frontier_mask(belief)
-        return frontiers.find_candidates(belief, mask, field, key, cfg.frontier, cfg.resolution_m, cfg.sensor.range_max_m)
+        return frontiers.find_candidates(
+            belief, mask, field, key, cfg.frontier, cfg.resolution_m, cfg.sensor.range_max_m
+        )
 
     def candidates_only(belief, field, key):
         mask = frontiers.frontier_mask(belief)
-        return frontiers.find_candidates(belief, mask, field, key, cfg.frontier, cfg.resolution_m, cfg.sensor.range_max_m)
+        return frontiers.find_candidates(
+            belief, mask, field, key, cfg.frontier, cfg.resolution_m, cfg.sensor.range_max_m
+        )
 
     cand_rows = []
     for b in batches:
         bl, st = jnp.asarray(beliefs[:b]), jnp.asarray(starts[:b])
         keys = jax.random.split(jax.random.key(1), b)
-        fields = jax.jit(jax.vmap(lambda x, s: planning.distance_field(planning.passable(x, inflation), s)))(bl, st)
-        for name, fn, fargs in [("candidates", jax.jit(jax.vmap(candidates_only)), (bl, fields, keys)),
-                                ("field+candidates", jax.jit(jax.vmap(decide)), (bl, st, keys))]:
+        fields = jax.jit(jax.vmap(lambda x, s: planning.distance_field(planning.passable(x, inflation), s)))(
+            bl, st
+        )
+        for name, fn, fargs in [
+            ("candidates", jax.jit(jax.vmap(candidates_only)), (bl, fields, keys)),
+            ("field+candidates", jax.jit(jax.vmap(decide)), (bl, st, keys)),
+        ]:
             out, compile_s, wall, cpu = timed(fn, *fargs, repeats=args.repeats)
             n_valid = float(np.mean(np.asarray(out.valid).sum(axis=-1)))
-            cand_rows.append({"variant": name, "batch": b, "ms_per_field": wall / b * 1e3, "cpu_ms_per_field": cpu / b * 1e3,
-                              "compile_s": compile_s, "mean_valid_candidates": n_valid})
-            print(f"  {name:17s} B={b:3d}  {wall / b * 1e3:8.2f} ms/belief wall, {cpu / b * 1e3:8.2f} CPU (compile {compile_s:.1f} s, {n_valid:.1f} candidates)", flush=True)
+            cand_rows.append(
+                {
+                    "variant": name,
+                    "batch": b,
+                    "ms_per_field": wall / b * 1e3,
+                    "cpu_ms_per_field": cpu / b * 1e3,
+                    "compile_s": compile_s,
+                    "mean_valid_candidates": n_valid,
+                }
+            )
+            print(
+                f"  {name:17s} B={b:3d}  {wall / b * 1e3:8.2f} ms/belief wall, {cpu / b * 1e3:8.2f} CPU (compile {compile_s:.1f} s, {n_valid:.1f} candidates)",
+                flush=True,
+            )
 
     # How the exact field's cost grows with the world size (batch 1).
     size_rows = []
-    for size in ([10.0, 20.0] if args.quick else [20.0, 40.0, 80.0]):
+    for size in [10.0, 20.0] if args.quick else [20.0, 40.0, 80.0]:
         scfg = EnvConfig.paper(size_m=size)
         sp, ss, _ = make_worlds(2, args.seed + 1, scfg)
         t0, c0 = time.perf_counter(), time.process_time()
@@ -246,33 +296,69 @@ def main(argv=None) -> int:
         fn = jax.jit(planning.distance_field_with_cycles)
         cpus, cyc = [], []
         for i in range(2):
-            (field, cycles), _, _, cpu = timed(fn, jnp.asarray(sp[i]), jnp.asarray(ss[i]), repeats=args.repeats)
+            (field, cycles), _, _, cpu = timed(
+                fn, jnp.asarray(sp[i]), jnp.asarray(ss[i]), repeats=args.repeats
+            )
             assert max_rel_error(field, sref[i]) < 1e-4
             cpus.append(cpu * 1e3)
             cyc.append(int(cycles))
-        size_rows.append({"size_m": size, "cells": scfg.grid_cells, "cpu_ms_per_field": float(np.mean(cpus)),
-                          "scipy_cpu_ms": s_cpu, "cycles": cyc})
-        print(f"  size {size:4.0f} m  {np.mean(cpus):8.2f} ms/field CPU, scipy {s_cpu:8.2f} ms, cycles {cyc}", flush=True)
+        size_rows.append(
+            {
+                "size_m": size,
+                "cells": scfg.grid_cells,
+                "cpu_ms_per_field": float(np.mean(cpus)),
+                "scipy_cpu_ms": s_cpu,
+                "cycles": cyc,
+            }
+        )
+        print(
+            f"  size {size:4.0f} m  {np.mean(cpus):8.2f} ms/field CPU, scipy {s_cpu:8.2f} ms, cycles {cyc}",
+            flush=True,
+        )
 
     print()
-    print(f"{'variant':17s} {'batch':>5s} {'wall ms':>9s} {'CPU ms':>8s} {'compile s':>9s} {'max rel err':>11s} {'CPU vs scipy':>12s}")
+    print(
+        f"{'variant':17s} {'batch':>5s} {'wall ms':>9s} {'CPU ms':>8s} {'compile s':>9s} {'max rel err':>11s} {'CPU vs scipy':>12s}"
+    )
     for r in rows:
-        err = f"{r['max_rel_err']:11.1e}" if r.get("max_rel_err") is not None else f"+{100 * r['mean_rel_excess']:4.1f}% r{r['reach']:.2f}"
-        print(f"{r['variant']:17s} {r['batch']:5d} {r['ms_per_field']:9.2f} {r['cpu_ms_per_field']:8.2f} {r['compile_s']:9.1f} "
-              f"{err:>11s} {scipy_cpu_ms / r['cpu_ms_per_field']:11.1f}x")
+        err = (
+            f"{r['max_rel_err']:11.1e}"
+            if r.get("max_rel_err") is not None
+            else f"+{100 * r['mean_rel_excess']:4.1f}% r{r['reach']:.2f}"
+        )
+        print(
+            f"{r['variant']:17s} {r['batch']:5d} {r['ms_per_field']:9.2f} {r['cpu_ms_per_field']:8.2f} {r['compile_s']:9.1f} "
+            f"{err:>11s} {scipy_cpu_ms / r['cpu_ms_per_field']:11.1f}x"
+        )
     for r in cand_rows:
-        print(f"{r['variant']:17s} {r['batch']:5d} {r['ms_per_field']:9.2f} {r['cpu_ms_per_field']:8.2f} {r['compile_s']:9.1f}")
-    print("(ms per field or per belief; CPU = this process's CPU time; coarse: mean excess over exact, r = reach)")
+        print(
+            f"{r['variant']:17s} {r['batch']:5d} {r['ms_per_field']:9.2f} {r['cpu_ms_per_field']:8.2f} {r['compile_s']:9.1f}"
+        )
+    print(
+        "(ms per field or per belief; CPU = this process's CPU time; coarse: mean excess over exact, r = reach)"
+    )
     print(f"\n{'world':>6s} {'cells':>6s} {'sweeps CPU ms':>13s} {'scipy CPU ms':>12s} {'cycles':>8s}")
     for r in size_rows:
-        print(f"{r['size_m']:5.0f}m {r['cells']:5d}^2 {r['cpu_ms_per_field']:13.2f} {r['scipy_cpu_ms']:12.2f} {str(r['cycles']):>8s}")
+        print(
+            f"{r['size_m']:5.0f}m {r['cells']:5d}^2 {r['cpu_ms_per_field']:13.2f} {r['scipy_cpu_ms']:12.2f} {str(r['cycles']):>8s}"
+        )
 
     result = {
-        "grid": list(cfg.shape), "resolution_m": cfg.resolution_m, "size_m": cfg.size_m, "repeats": args.repeats,
+        "grid": list(cfg.shape),
+        "resolution_m": cfg.resolution_m,
+        "size_m": cfg.size_m,
+        "repeats": args.repeats,
         "xla_threads": "all" if args.all_threads else 1,
-        "machine": {"platform": platform.platform(), "processor": platform.processor(), "cpus": os.cpu_count(),
-                    "jax": jax.__version__, "device": str(jax.devices()[0])},
-        "fields": rows, "candidates": cand_rows, "sizes": size_rows,
+        "machine": {
+            "platform": platform.platform(),
+            "processor": platform.processor(),
+            "cpus": os.cpu_count(),
+            "jax": jax.__version__,
+            "device": str(jax.devices()[0]),
+        },
+        "fields": rows,
+        "candidates": cand_rows,
+        "sizes": size_rows,
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2))

@@ -91,7 +91,15 @@ def numpy_scan_integrate(occ, belief, pose, sensor: SensorConfig, res: float):
     h, w = occ.shape
     reach = sensor.range_max_m / res
     c, s = math.cos(pose[2]), math.sin(pose[2])
-    o = np.array([pose[0] + c * sensor.mount_x_m - s * sensor.mount_y_m, pose[1] + s * sensor.mount_x_m + c * sensor.mount_y_m]) / res
+    o = (
+        np.array(
+            [
+                pose[0] + c * sensor.mount_x_m - s * sensor.mount_y_m,
+                pose[1] + s * sensor.mount_x_m + c * sensor.mount_y_m,
+            ]
+        )
+        / res
+    )
     cell = np.floor(o)
     frac = np.clip(o - cell, lidar.ORIGIN_NUDGE, 1 - lidar.ORIGIN_NUDGE)
     r_o, c_o = int(cell[1]), int(cell[0])
@@ -249,14 +257,18 @@ def main(argv=None):
     load_before = os.getloadavg()
     worlds, source = make_worlds(cfg, min(max(batches), 16), args.seed)
     print(f"world {cfg.size_m:g} m at {res} m ({cfg.grid_cells}^2 cells), {sensor.num_beams} beams, {source}")
-    print(f"{os.cpu_count()} CPUs, jax {jax.__version__} on {jax.devices()[0].platform}, load average {load_before[0]:.1f}")
+    print(
+        f"{os.cpu_count()} CPUs, jax {jax.__version__} on {jax.devices()[0].platform}, load average {load_before[0]:.1f}"
+    )
 
     rows = {"fused": [], "composed": []}
     for path in rows:
         for b in batches:
             r = bench_jax(worlds, rng, b, args.scans, args.repeats, sensor, res, path == "fused")
             rows[path].append(r)
-            print(f"  {path:8s} B={b:4d}: {r['scans_per_s']:9.0f} scans/s   {r['cpu_us_per_scan']:6.1f} us CPU/scan   compile {r['compile_s']:.2f} s")
+            print(
+                f"  {path:8s} B={b:4d}: {r['scans_per_s']:9.0f} scans/s   {r['cpu_us_per_scan']:6.1f} us CPU/scan   compile {r['compile_s']:.2f} s"
+            )
     ref = bench_numpy(worlds, rng, args.numpy_scans, max(1, args.repeats // 2), sensor, res)
     load_after = os.getloadavg()
     best = max(rows["fused"] + rows["composed"], key=lambda r: r["scans_per_s"])
@@ -265,12 +277,18 @@ def main(argv=None):
     print(f"{'path':10s}{'batch':>7s}{'scans/s':>12s}{'x numpy':>9s}{'CPU us/scan':>13s}{'compile s':>11s}")
     for path, rs in rows.items():
         for r in rs:
-            print(f"{path:10s}{r['batch']:7d}{r['scans_per_s']:12.0f}{r['scans_per_s'] / ref['scans_per_s']:9.1f}{r['cpu_us_per_scan']:13.1f}{r['compile_s']:11.2f}")
+            print(
+                f"{path:10s}{r['batch']:7d}{r['scans_per_s']:12.0f}{r['scans_per_s'] / ref['scans_per_s']:9.1f}{r['cpu_us_per_scan']:13.1f}{r['compile_s']:11.2f}"
+            )
     print(f"{'numpy':10s}{1:7d}{ref['scans_per_s']:12.0f}{1.0:9.1f}{ref['cpu_us_per_scan']:13.1f}{'':11s}")
     lean = min(rows["fused"] + rows["composed"], key=lambda r: r["cpu_us_per_scan"])
-    print(f"CPU time per scan: numpy / JAX = {ref['cpu_us_per_scan'] / lean['cpu_us_per_scan']:.1f}x (less sensitive to other jobs than wall time)")
-    print(f"best: {best['scans_per_s']:.0f} scans/s (target 20000), {best['scans_per_s'] / ref['scans_per_s']:.1f}x numpy (target 20x); "
-          f"numpy and JAX beliefs agree on {100 * ref['belief_agreement']:.3f}% of cells; load average {load_before[0]:.1f} -> {load_after[0]:.1f}")
+    print(
+        f"CPU time per scan: numpy / JAX = {ref['cpu_us_per_scan'] / lean['cpu_us_per_scan']:.1f}x (less sensitive to other jobs than wall time)"
+    )
+    print(
+        f"best: {best['scans_per_s']:.0f} scans/s (target 20000), {best['scans_per_s'] / ref['scans_per_s']:.1f}x numpy (target 20x); "
+        f"numpy and JAX beliefs agree on {100 * ref['belief_agreement']:.3f}% of cells; load average {load_before[0]:.1f} -> {load_after[0]:.1f}"
+    )
 
     out = {
         "benchmark": "scan + integrate_scan, scans integrated per second",
@@ -283,7 +301,8 @@ def main(argv=None):
         "best_scans_per_s": best["scans_per_s"],
         "best": {"path": "fused" if best in rows["fused"] else "composed", "batch": best["batch"]},
         "speedup_vs_numpy": best["scans_per_s"] / ref["scans_per_s"],
-        "cpu_time_ratio_numpy_over_jax": ref["cpu_us_per_scan"] / min(r["cpu_us_per_scan"] for r in rows["fused"] + rows["composed"]),
+        "cpu_time_ratio_numpy_over_jax": ref["cpu_us_per_scan"]
+        / min(r["cpu_us_per_scan"] for r in rows["fused"] + rows["composed"]),
         "machine": {
             "platform": platform.platform(),
             "cpus": os.cpu_count(),

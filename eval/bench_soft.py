@@ -32,8 +32,9 @@ import os
 import sys
 
 if "all" not in sys.argv:  # before jax is imported
-    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_cpu_multi_thread_eigen=false"
-                               " intra_op_parallelism_threads=1").strip()
+    os.environ["XLA_FLAGS"] = (
+        os.environ.get("XLA_FLAGS", "") + " --xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
+    ).strip()
     try:
         os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
     except (AttributeError, OSError):
@@ -113,23 +114,29 @@ def main(argv=None) -> int:
     params = SensorParams.from_config(sensor)
     t0 = time.perf_counter()
     made = [worlds.generate(jax.random.PRNGKey(1000 + i), cfg) for i in range(args.worlds)]
-    print(f"{args.worlds} worlds of {cfg.shape[0]} x {cfg.shape[1]} cells in {time.perf_counter() - t0:.1f} s; "
-          f"{sensor.num_beams} beams, {soft_lidar.slots_per_beam(sensor, res)} slots per soft beam, "
-          f"{lidar.crossings_per_beam(sensor, res)} per hard beam; jax {jax.__version__} on "
-          f"{jax.devices()[0].platform}")
+    print(
+        f"{args.worlds} worlds of {cfg.shape[0]} x {cfg.shape[1]} cells in {time.perf_counter() - t0:.1f} s; "
+        f"{sensor.num_beams} beams, {soft_lidar.slots_per_beam(sensor, res)} slots per soft beam, "
+        f"{lidar.crossings_per_beam(sensor, res)} per hard beam; jax {jax.__version__} on "
+        f"{jax.devices()[0].platform}"
+    )
     occ_all = jnp.stack([w.occupied for w in made])
     sig_all = jax.vmap(soft_lidar.extinction)(occ_all.astype(jnp.float32))
 
     hard = jax.jit(jax.vmap(lambda o, p: lidar.scan_unchecked(o, p, sensor, res)))
     soft = jax.jit(jax.vmap(lambda o, p: soft_lidar._soft_scan(o, p, params, sensor, res).expected_m))
     soft_chunked = jax.jit(lambda o, p: soft_lidar.soft_scan_batch(o, p, params, sensor, res).expected_m)
-    soft_sigma = jax.jit(jax.vmap(lambda s, p: soft_lidar.soft_scan_from_extinction(s, p, params, sensor, res)
-                                  .expected_m))
+    soft_sigma = jax.jit(
+        jax.vmap(lambda s, p: soft_lidar.soft_scan_from_extinction(s, p, params, sensor, res).expected_m)
+    )
 
     @jax.jit
     def soft_grad(occ, poses):
         def total(p):
-            return jnp.sum(jax.vmap(lambda o, q: soft_lidar._soft_scan(o, q, params, sensor, res).expected_m)(occ, p))
+            return jnp.sum(
+                jax.vmap(lambda o, q: soft_lidar._soft_scan(o, q, params, sensor, res).expected_m)(occ, p)
+            )
+
         return jax.value_and_grad(total)(poses)
 
     # name: (function, takes the extinction grids rather than the bool worlds)
@@ -138,11 +145,17 @@ def main(argv=None) -> int:
         def one(o, p):
             dist = soft_lidar.stop_distribution(o, p, params, sensor, res)
             return soft_lidar._scan_from_distribution(dist, params, sensor, res).expected_m
+
         return jax.vmap(one)(occ, poses)
 
-    variants = {"hard": (hard, False), "soft": (soft, False), "soft, chunked": (soft_chunked, False),
-                "soft, float grid": (soft_sigma, True), "soft, vectorised": (soft_vectorised, False),
-                "soft + grad": (soft_grad, False)}
+    variants = {
+        "hard": (hard, False),
+        "soft": (soft, False),
+        "soft, chunked": (soft_chunked, False),
+        "soft, float grid": (soft_sigma, True),
+        "soft, vectorised": (soft_vectorised, False),
+        "soft + grad": (soft_grad, False),
+    }
     rng = np.random.default_rng(0)
     rows = []
     for b in batches:
@@ -163,11 +176,14 @@ def main(argv=None) -> int:
                 times[name].append(timed(fn, sig if on_sigma else occ, poses))
         med = {name: float(np.median(v)) for name, v in times.items()}
         best = {name: float(np.min(v)) for name, v in times.items()}
-        row = dict(batch=b, median_ms={k: 1e3 * v for k, v in med.items()},
-                   min_ms={k: 1e3 * v for k, v in best.items()},
-                   compile_s=compile_s,
-                   ratio_median={k: med[k] / med["hard"] for k in variants if k != "hard"},
-                   ratio_min={k: best[k] / best["hard"] for k in variants if k != "hard"})
+        row = dict(
+            batch=b,
+            median_ms={k: 1e3 * v for k, v in med.items()},
+            min_ms={k: 1e3 * v for k, v in best.items()},
+            compile_s=compile_s,
+            ratio_median={k: med[k] / med["hard"] for k in variants if k != "hard"},
+            ratio_min={k: best[k] / best["hard"] for k in variants if k != "hard"},
+        )
         if b == 1:
             sig_np = np.asarray(sig[0], np.float64)
             ref = numpy_soft_scan(sig_np, np.asarray(poses[0], np.float64), sensor, res)
@@ -186,22 +202,34 @@ def main(argv=None) -> int:
     print(header)
     print("-" * len(header))
     for r in rows:
-        print(f"{r['batch']:>5} {r['median_ms']['hard']:>9.3f} "
-              + " ".join(f"{r['median_ms'][n]:>16.3f} {r['ratio_median'][n]:>5.2f}" for n in names))
+        print(
+            f"{r['batch']:>5} {r['median_ms']['hard']:>9.3f} "
+            + " ".join(f"{r['median_ms'][n]:>16.3f} {r['ratio_median'][n]:>5.2f}" for n in names)
+        )
     first = rows[0]
     if "numpy_soft_ms" in first:
-        print(f"\nplain numpy soft scan, one robot: {first['numpy_soft_ms']:.3f} ms "
-              f"({first['numpy_soft_ms'] / first['median_ms']['soft']:.1f}x the JAX soft scan); "
-              f"max |numpy - jax| = {first['numpy_max_abs_diff_m']:.2e} m")
+        print(
+            f"\nplain numpy soft scan, one robot: {first['numpy_soft_ms']:.3f} ms "
+            f"({first['numpy_soft_ms'] / first['median_ms']['soft']:.1f}x the JAX soft scan); "
+            f"max |numpy - jax| = {first['numpy_max_abs_diff_m']:.2e} m"
+        )
     worst = max(r["ratio_median"]["soft"] for r in rows)
     worst_min = max(r["ratio_min"]["soft"] for r in rows)
-    print(f"target: soft <= 3x hard at every batch size; worst ratio of medians {worst:.2f}x, of minima "
-          f"{worst_min:.2f}x -> {'PASS' if worst <= 3.0 else 'FAIL'}  (compile times in the JSON)")
+    print(
+        f"target: soft <= 3x hard at every batch size; worst ratio of medians {worst:.2f}x, of minima "
+        f"{worst_min:.2f}x -> {'PASS' if worst <= 3.0 else 'FAIL'}  (compile times in the JSON)"
+    )
     payload = dict(
         benchmark="soft vs hard laser scan, per batch of robots (40 m world, 0.1 m, 171 beams)",
-        machine=dict(platform=platform.platform(), processor=platform.processor(), cpus=os.cpu_count(),
-                     threads=args.threads,
-                     python=platform.python_version(), jax=jax.__version__, device=str(jax.devices()[0])),
+        machine=dict(
+            platform=platform.platform(),
+            processor=platform.processor(),
+            cpus=os.cpu_count(),
+            threads=args.threads,
+            python=platform.python_version(),
+            jax=jax.__version__,
+            device=str(jax.devices()[0]),
+        ),
         target_ratio=3.0,
         rows=rows,
     )

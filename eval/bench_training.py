@@ -91,19 +91,34 @@ def simulator_rate(config: Path, n_envs: int | None, steps: int) -> dict:
         cpu += time.process_time() - c0
         active += int(np.sum(np.asarray(nxt.step_count - states.step_count) > 0))
         states = nxt
-    return {"mode": f"simulator alone (batch {b})", "decisions_per_s": active / wall, "decisions_per_cpu_s": active / cpu,
-            "decisions": active, "compile_s": compile_s, "wall_s": wall, "chunk": env.chunk}
+    return {
+        "mode": f"simulator alone (batch {b})",
+        "decisions_per_s": active / wall,
+        "decisions_per_cpu_s": active / cpu,
+        "decisions": active,
+        "compile_s": compile_s,
+        "wall_s": wall,
+        "chunk": env.chunk,
+    }
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--config", type=Path, default=REPO / "train/configs/shipped.yaml", help="training config (YAML)")
+    ap = argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument(
+        "--config", type=Path, default=REPO / "train/configs/shipped.yaml", help="training config (YAML)"
+    )
     ap.add_argument("--updates", type=int, default=6, help="updates per mode (the first one compiles)")
     ap.add_argument("--threads", type=int, default=os.cpu_count() or 2, help="A3C actor-learner threads")
     ap.add_argument("--n-envs", type=int, default=None, help="environments per batch (default: the config's)")
     ap.add_argument("--modes", nargs="+", default=["a2c", "a3c"], choices=["a2c", "a3c"])
-    ap.add_argument("--simulator-steps", type=int, default=30,
-                    help="decisions of the bare simulator in the same setting, for comparison (0 = skip; default 30)")
+    ap.add_argument(
+        "--simulator-steps",
+        type=int,
+        default=30,
+        help="decisions of the bare simulator in the same setting, for comparison (0 = skip; default 30)",
+    )
     ap.add_argument("--out", type=Path, default=REPO / "results/bench_training.json")
     args = ap.parse_args(argv)
     if args.updates < 2:
@@ -125,17 +140,23 @@ def main(argv=None) -> int:
         print(f"the bare simulator, {args.simulator_steps} decisions ...", flush=True)
         sim = simulator_rate(args.config, args.n_envs, args.simulator_steps)
 
-    print(f"\n{'mode':<26} {'decisions/s':>12} {'updates/s':>10} {'decisions/update':>17} {'compile s':>10} {'wall s':>8}")
+    print(
+        f"\n{'mode':<26} {'decisions/s':>12} {'updates/s':>10} {'decisions/update':>17} {'compile s':>10} {'wall s':>8}"
+    )
     for r in rows:
         print(
             f"{r['mode']:<26} {r['decisions_per_s']:>12.1f} {r['updates_per_s']:>10.3f} "
             f"{r['decisions_per_update']:>17d} {r['compile_s']:>10.1f} {r['wall_s']:>8.1f}"
         )
     if sim is not None:
-        print(f"{sim['mode']:<26} {sim['decisions_per_s']:>12.1f} {'':>10} {'':>17} {sim['compile_s']:>10.1f} {sim['wall_s']:>8.1f}"
-              f"   ({sim['decisions_per_cpu_s']:.1f} per CPU s)")
+        print(
+            f"{sim['mode']:<26} {sim['decisions_per_s']:>12.1f} {'':>10} {'':>17} {sim['compile_s']:>10.1f} {sim['wall_s']:>8.1f}"
+            f"   ({sim['decisions_per_cpu_s']:.1f} per CPU s)"
+        )
         for r in rows:
-            print(f"  {r['mode']}: {r['decisions_per_s'] / sim['decisions_per_s']:.2f} of the bare simulator's rate")
+            print(
+                f"  {r['mode']}: {r['decisions_per_s'] / sim['decisions_per_s']:.2f} of the bare simulator's rate"
+            )
     args.out.parent.mkdir(parents=True, exist_ok=True)
     meta = {"config": str(args.config), "machine": platform.processor() or platform.machine(), "cpus": os.cpu_count(),
             "load_average": os.getloadavg(), "python": platform.python_version()}  # fmt: skip

@@ -35,8 +35,12 @@ def clearance_m(occupied: np.ndarray, xy: np.ndarray, resolution: float) -> floa
 
 
 def measure(resolution: float, args) -> dict:
-    cfg = EnvConfig(size_m=args.size, resolution_m=resolution, i_max=args.decisions,
-                    sensor=SensorConfig.hokuyo_urg04lx(decimation=4))
+    cfg = EnvConfig(
+        size_m=args.size,
+        resolution_m=resolution,
+        i_max=args.decisions,
+        sensor=SensorConfig.hokuyo_urg04lx(decimation=4),
+    )
     env = ExplorationEnv(cfg)
     reset, step = jax.jit(env.reset), jax.jit(env.step)
     rng = np.random.default_rng(args.seed)
@@ -53,8 +57,15 @@ def measure(resolution: float, args) -> dict:
             stops += 1
             overlapping += gap <= cfg.robot_radius_m
             worst = min(worst, gap)
-    return {"resolution_m": resolution, "episodes": args.episodes, "stops": stops, "overlapping_stops": int(overlapping),
-            "smallest_clearance_m": worst, "robot_radius_m": cfg.robot_radius_m, "wall_s": time.perf_counter() - t0}
+    return {
+        "resolution_m": resolution,
+        "episodes": args.episodes,
+        "stops": stops,
+        "overlapping_stops": int(overlapping),
+        "smallest_clearance_m": worst,
+        "robot_radius_m": cfg.robot_radius_m,
+        "wall_s": time.perf_counter() - t0,
+    }
 
 
 def main(argv=None) -> int:
@@ -67,10 +78,14 @@ def main(argv=None) -> int:
     parser.add_argument("--out", type=Path, default=Path("results/body_overlap"))
     args = parser.parse_args(argv)
     rows = [measure(res, args) for res in args.resolutions]
-    print(f"{'resolution':>10} {'stops':>6} {'overlapping':>12} {'smallest clearance (m)':>23} {'radius (m)':>10}")
+    print(
+        f"{'resolution':>10} {'stops':>6} {'overlapping':>12} {'smallest clearance (m)':>23} {'radius (m)':>10}"
+    )
     for r in rows:
-        print(f"{r['resolution_m']:>10.2f} {r['stops']:>6d} {r['overlapping_stops']:>12d} {r['smallest_clearance_m']:>23.3f} "
-              f"{r['robot_radius_m']:>10.2f}")
+        print(
+            f"{r['resolution_m']:>10.2f} {r['stops']:>6d} {r['overlapping_stops']:>12d} {r['smallest_clearance_m']:>23.3f} "
+            f"{r['robot_radius_m']:>10.2f}"
+        )
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "body_overlap.json").write_text(json.dumps(rows, indent=2))
     print(f"wrote {args.out / 'body_overlap.json'}")

@@ -50,8 +50,14 @@ def residual_table(rows: dict[str, dict[str, float]]) -> str:
     return "\n".join(lines)
 
 
-def scan_figure(path: Path, data: calibration.CalibrationData, before: SensorParams, after: SensorParams,
-                res_before: np.ndarray, res_after: np.ndarray) -> None:
+def scan_figure(
+    path: Path,
+    data: calibration.CalibrationData,
+    before: SensorParams,
+    after: SensorParams,
+    res_before: np.ndarray,
+    res_after: np.ndarray,
+) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -65,15 +71,23 @@ def scan_figure(path: Path, data: calibration.CalibrationData, before: SensorPar
     pose = held.poses[i]
     sensor = data.sensor
     measured = held.ranges[i]
-    sims = {name: np.asarray(expected_ranges(data.prob, pose, sensor, data.resolution, p)) for name, p in
-            (("before", before), ("after", after))}
+    sims = {
+        name: np.asarray(expected_ranges(data.prob, pose, sensor, data.resolution, p))
+        for name, p in (("before", before), ("after", after))
+    }
     fig, axes = plt.subplots(1, 3, figsize=(17, 5.6), gridspec_kw={"width_ratios": [1.2, 1.4, 1.0]})
 
     ax = axes[0]
     ox, oy = data.origin_xy
     h, w = data.prob.shape
-    ax.imshow(data.prob, origin="lower", cmap="gray_r", vmin=0, vmax=1,
-              extent=(ox, ox + w * data.resolution, oy, oy + h * data.resolution))
+    ax.imshow(
+        data.prob,
+        origin="lower",
+        cmap="gray_r",
+        vmin=0,
+        vmax=1,
+        extent=(ox, ox + w * data.resolution, oy, oy + h * data.resolution),
+    )
     x, y = pose[0] + ox, pose[1] + oy
 
     def endpoints(ranges, params):
@@ -112,8 +126,13 @@ def scan_figure(path: Path, data: calibration.CalibrationData, before: SensorPar
     bins = np.linspace(-0.3, 0.3, 61)
     for r, name, colour in ((res_before, "before", "r"), (res_after, "after", "b")):
         v = r[np.isfinite(r)]
-        ax.hist(np.clip(v, bins[0], bins[-1]), bins=bins, histtype="step", color=colour,
-                label=f"{name}: median |r| {np.median(np.abs(v)):.3f} m")
+        ax.hist(
+            np.clip(v, bins[0], bins[-1]),
+            bins=bins,
+            histtype="step",
+            color=colour,
+            label=f"{name}: median |r| {np.median(np.abs(v)):.3f} m",
+        )
     ax.set_xlabel("measured - expected range (m), held-back scans")
     ax.set_ylabel("returns")
     ax.set_title("held-back residuals")
@@ -137,8 +156,11 @@ def main(argv=None) -> int:
     ap.add_argument("--held-scans", type=int, default=100, help="score at most this many held-back scans")
     ap.add_argument("--decimation", type=int, default=1, help="use every N-th beam (default 1)")
     ap.add_argument("--max-records", type=int, default=None, help="read at most this many scans of the log")
-    ap.add_argument("--fields", default=",".join(calibration.FIT_FIELDS),
-                    help=f"parameters to fit, comma-separated (default all: {','.join(calibration.FIT_FIELDS)})")
+    ap.add_argument(
+        "--fields",
+        default=",".join(calibration.FIT_FIELDS),
+        help=f"parameters to fit, comma-separated (default all: {','.join(calibration.FIT_FIELDS)})",
+    )
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = ap.parse_args(argv)
     if not args.log.exists():
@@ -148,14 +170,23 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     try:
         data = calibration.prepare_log(
-            args.log, resolution_m=args.resolution, range_max_m=args.range_max, held_every=args.held_every,
-            fit_every=args.fit_every, max_fit_scans=args.fit_scans, max_held_scans=args.held_scans,
-            max_records=args.max_records, decimation=args.decimation)
+            args.log,
+            resolution_m=args.resolution,
+            range_max_m=args.range_max,
+            held_every=args.held_every,
+            fit_every=args.fit_every,
+            max_fit_scans=args.fit_scans,
+            max_held_scans=args.held_scans,
+            max_records=args.max_records,
+            decimation=args.decimation,
+        )
     except ValueError as err:
         ap.error(str(err))
-    print(f"{args.log.name}: map {data.prob.shape[1]} x {data.prob.shape[0]} cells at {data.resolution} m, "
-          f"{len(data.fit)} fit scans, {len(data.held)} held-back scans, {data.sensor.num_beams} beams "
-          f"({time.perf_counter() - t0:.1f} s)")
+    print(
+        f"{args.log.name}: map {data.prob.shape[1]} x {data.prob.shape[0]} cells at {data.resolution} m, "
+        f"{len(data.fit)} fit scans, {len(data.held)} held-back scans, {data.sensor.num_beams} beams "
+        f"({time.perf_counter() - t0:.1f} s)"
+    )
 
     bar = None
     if not args.no_progress:
@@ -170,7 +201,9 @@ def main(argv=None) -> int:
 
     t1 = time.perf_counter()
     try:
-        result = calibration.fit(data, fields=fields, steps=args.steps, learning_rate=args.lr, progress=progress)
+        result = calibration.fit(
+            data, fields=fields, steps=args.steps, learning_rate=args.lr, progress=progress
+        )
     except ValueError as err:
         ap.error(str(err))
     finally:
@@ -189,23 +222,38 @@ def main(argv=None) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     stem = args.log.name.split(".")[0]
     json_path = calibration.save_params(
-        args.out / f"{stem}_sensor.json", result.params, data.sensor,
+        args.out / f"{stem}_sensor.json",
+        result.params,
+        data.sensor,
         source=str(args.log),
-        settings={k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items() if k != "no_progress"},
+        settings={
+            k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items() if k != "no_progress"
+        },
         fitted_fields=list(result.fields),
         initial=result.initial.as_dict(),
         residuals=rows,
         loss_first_last=[float(result.loss[0]), float(result.loss[-1])],
         fit_seconds=fit_s,
-        note=("range_bias_m on a map built from the same log is mostly the map's discretisation "
-              f"(about one {data.resolution} m cell); noise_std_m is the spread of all residuals"),
+        note=(
+            "range_bias_m on a map built from the same log is mostly the map's discretisation "
+            f"(about one {data.resolution} m cell); noise_std_m is the spread of all residuals"
+        ),
     )
     md_path = args.out / f"{stem}_residuals.md"
-    md_path.write_text(f"# Calibration of {args.log.name}\n\n{table}\n\nFitted: "
-                       + ", ".join(f"{k} = {v:.5g}" for k, v in result.params.as_dict().items()) + "\n")
+    md_path.write_text(
+        f"# Calibration of {args.log.name}\n\n{table}\n\nFitted: "
+        + ", ".join(f"{k} = {v:.5g}" for k, v in result.params.as_dict().items())
+        + "\n"
+    )
     fig_path = args.out / f"{stem}_scan.png"
-    scan_figure(fig_path, data, result.initial, result.params, raw[("held-back", "before")],
-                raw[("held-back", "after")])
+    scan_figure(
+        fig_path,
+        data,
+        result.initial,
+        result.params,
+        raw[("held-back", "before")],
+        raw[("held-back", "after")],
+    )
 
     print(table)
     print("fitted:", json.dumps({k: round(v, 6) for k, v in result.params.as_dict().items()}))

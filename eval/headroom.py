@@ -106,8 +106,16 @@ rule, a check of the loop against ``rollout.run_episode``)."""
 
 ORACLE_NAMES = {"w": "w_oracle", "candidate": "candidate_oracle", "base": "base_replay"}
 REFERENCES = ("learned", "hybrid_75_25", "hybrid_50_50", "cost")
-QUICK = dict(worlds=2, size=12.0, max_decisions=20, window_m=6.0, lookahead_cap=2, chunk=4, bootstrap=200,
-             out="results/headroom_quick")
+QUICK = dict(
+    worlds=2,
+    size=12.0,
+    max_decisions=20,
+    window_m=6.0,
+    lookahead_cap=2,
+    chunk=4,
+    bootstrap=200,
+    out="results/headroom_quick",
+)
 
 
 def w_name(w: float) -> str:
@@ -150,7 +158,11 @@ def make_option_masks(env: ExplorationEnv, option_sets: Sequence[str], base_w: f
         k = cands.valid.shape[0]
         by_w = jax.vmap(lambda w: select(cands, w))(ws)
         base = select(cands, jnp.float32(base_w))
-        table = {"w": jnp.zeros(k, bool).at[by_w].set(True), "candidate": jnp.ones(k, bool), "base": jnp.zeros(k, bool)}
+        table = {
+            "w": jnp.zeros(k, bool).at[by_w].set(True),
+            "candidate": jnp.ones(k, bool),
+            "base": jnp.zeros(k, bool),
+        }
         masks = jnp.stack([table[s] for s in option_sets])
         mask = (masks[set_index] | (jnp.arange(k) == base)) & cands.valid
         return mask, base, by_w, cands.distance
@@ -170,7 +182,12 @@ class Lookahead:
     """
 
     def __init__(self, env: ExplorationEnv, base_w: float, window_m: float, cap: int):
-        self.env, self.base, self.window_m, self.n = env, baselines.hybrid(base_w), float(window_m), int(cap) + 1
+        self.env, self.base, self.window_m, self.n = (
+            env,
+            baselines.hybrid(base_w),
+            float(window_m),
+            int(cap) + 1,
+        )
         self.traces = 0
         self._jitted = jax.jit(self._options)
 
@@ -209,11 +226,17 @@ def make_advance(env: ExplorationEnv):
     def one(state: EnvState, slot, victims_rc):
         nxt, info = env.step(state, slot)
         record = dict(
-            gain=info.gain, distance=info.distance, coverage=info.coverage, travelled_m=info.travelled_m,
-            pose=info.pose, goal_rc=state.candidates.rc[info.chosen],
+            gain=info.gain,
+            distance=info.distance,
+            coverage=info.coverage,
+            travelled_m=info.travelled_m,
+            pose=info.pose,
+            goal_rc=state.candidates.rc[info.chosen],
             n_candidates=jnp.sum(state.candidates.valid, dtype=jnp.int32),
             # Found = its cell is known, as rollout counts them.
-            victims_found=jnp.sum(nxt.belief[victims_rc[:, 0], victims_rc[:, 1]] != grid.UNKNOWN, dtype=jnp.int32),
+            victims_found=jnp.sum(
+                nxt.belief[victims_rc[:, 0], victims_rc[:, 1]] != grid.UNKNOWN, dtype=jnp.int32
+            ),
         )
         return nxt, record
 
@@ -237,10 +260,14 @@ class OracleConfig:
         if not self.window_m > 0:
             raise ValueError(f"window_m must be > 0, got {self.window_m}")
         if self.cap < 0 or self.chunk < 1 or self.workers < 1:
-            raise ValueError(f"need lookahead cap >= 0, chunk >= 1, workers >= 1; got {self.cap}, {self.chunk}, {self.workers}")
+            raise ValueError(
+                f"need lookahead cap >= 0, chunk >= 1, workers >= 1; got {self.cap}, {self.chunk}, {self.workers}"
+            )
 
 
-def _evaluate(lookahead: Lookahead, states, rows: np.ndarray, slots: np.ndarray, chunk: int, pool) -> tuple[np.ndarray, ...]:
+def _evaluate(
+    lookahead: Lookahead, states, rows: np.ndarray, slots: np.ndarray, chunk: int, pool
+) -> tuple[np.ndarray, ...]:
     """Look-ahead of every (row, slot) option, ``chunk`` at a time (the last chunk padded with the first
     option), the chunks spread over ``pool``'s threads."""
     n = rows.size
@@ -249,7 +276,9 @@ def _evaluate(lookahead: Lookahead, states, rows: np.ndarray, slots: np.ndarray,
     slots = np.concatenate([slots, np.repeat(slots[:1], pad)]).astype(np.int32)
 
     def run(lo):
-        return jax.device_get(lookahead(states, jnp.asarray(rows[lo:lo + chunk]), jnp.asarray(slots[lo:lo + chunk])))
+        return jax.device_get(
+            lookahead(states, jnp.asarray(rows[lo : lo + chunk]), jnp.asarray(slots[lo : lo + chunk]))
+        )
 
     starts = list(range(0, rows.size, chunk))
     # The first call compiles: in this thread, before the worker threads share the compiled program.
@@ -276,28 +305,42 @@ def _choose(mask, base, distance, rows_active, ev, decisions, t):
     score, steps, capped, first_gain = (x[inverse] for x in ev(rows[order], slots[order]))
     lo = 0
     for r, s in looked:
-        sc = score[lo:lo + s.size]
+        sc = score[lo : lo + s.size]
         base_i = int(np.flatnonzero(s == base[r])[0])
         best_i = base_i if sc[base_i] == sc.max() else int(np.argmax(sc))
         chosen[r] = s[best_i]
         decisions["score"][r, t], decisions["base_score"][r, t] = sc[best_i], sc[base_i]
         decisions["first_gain"][r, t] = first_gain[lo + best_i]
-        decisions["capped"][r, t] = capped[lo:lo + s.size].mean()
-        decisions["base_steps"][r, t] = steps[lo:lo + s.size].mean()
+        decisions["capped"][r, t] = capped[lo : lo + s.size].mean()
+        decisions["base_steps"][r, t] = steps[lo : lo + s.size].mean()
         lo += s.size
     return chosen
 
 
 def _buffers(n_rows: int, t: int, n_w: int) -> tuple[dict, dict]:
-    log = dict(gain=np.zeros((n_rows, t), np.float32), distance=np.zeros((n_rows, t), np.float32),
-               coverage=np.zeros((n_rows, t), np.float32), travelled_m=np.zeros((n_rows, t), np.float32),
-               pose=np.zeros((n_rows, t, 3), np.float32), goal_rc=np.zeros((n_rows, t, 2), np.int32),
-               w=np.full((n_rows, t), np.nan, np.float32), n_candidates=np.zeros((n_rows, t), np.int32),
-               victims_found=np.zeros((n_rows, t), np.int32))
+    log = dict(
+        gain=np.zeros((n_rows, t), np.float32),
+        distance=np.zeros((n_rows, t), np.float32),
+        coverage=np.zeros((n_rows, t), np.float32),
+        travelled_m=np.zeros((n_rows, t), np.float32),
+        pose=np.zeros((n_rows, t, 3), np.float32),
+        goal_rc=np.zeros((n_rows, t, 2), np.int32),
+        w=np.full((n_rows, t), np.nan, np.float32),
+        n_candidates=np.zeros((n_rows, t), np.int32),
+        victims_found=np.zeros((n_rows, t), np.int32),
+    )
     nan = lambda: np.full((n_rows, t), np.nan)
-    decisions = dict(n_options=np.zeros((n_rows, t), np.int32), score=nan(), base_score=nan(), first_gain=nan(),
-                     capped=nan(), base_steps=nan(), chosen=np.zeros((n_rows, t), np.int32),
-                     base=np.zeros((n_rows, t), np.int32), selected_by=np.zeros((n_rows, t, n_w), bool))
+    decisions = dict(
+        n_options=np.zeros((n_rows, t), np.int32),
+        score=nan(),
+        base_score=nan(),
+        first_gain=nan(),
+        capped=nan(),
+        base_steps=nan(),
+        chosen=np.zeros((n_rows, t), np.int32),
+        base=np.zeros((n_rows, t), np.int32),
+        selected_by=np.zeros((n_rows, t, n_w), bool),
+    )
     return log, decisions
 
 
@@ -317,8 +360,19 @@ def _start_rows(env: ExplorationEnv, keys: jax.Array, worlds, n_sets: int, n_vic
     return states, victims
 
 
-def run_oracles(env: ExplorationEnv, option_sets: Sequence[str], keys: jax.Array, worlds, world_names: Sequence[str],
-                oc: OracleConfig, *, max_decisions: int, n_victims: int = 10, log_every: int = 0, on_decision=None):
+def run_oracles(
+    env: ExplorationEnv,
+    option_sets: Sequence[str],
+    keys: jax.Array,
+    worlds,
+    world_names: Sequence[str],
+    oc: OracleConfig,
+    *,
+    max_decisions: int,
+    n_victims: int = 10,
+    log_every: int = 0,
+    on_decision=None,
+):
     """Episodes of the per-decision oracles (``OPTION_SETS``) in every world, all in one host loop.
 
     Rows are (option set, world) pairs; every decision looks ahead for all rows' options together.
@@ -337,8 +391,14 @@ def run_oracles(env: ExplorationEnv, option_sets: Sequence[str], keys: jax.Array
     masks_fn, advance = make_option_masks(env, option_sets, oc.base_w), make_advance(env)
     lookahead = Lookahead(env, oc.base_w, oc.window_m, oc.cap)
     t0 = time.perf_counter()
-    initial = jax.device_get((states.coverage, jax.vmap(lambda s, v: jnp.sum(
-        s.belief[v[:, 0], v[:, 1]] != grid.UNKNOWN, dtype=jnp.int32))(states, victims)))
+    initial = jax.device_get(
+        (
+            states.coverage,
+            jax.vmap(lambda s, v: jnp.sum(s.belief[v[:, 0], v[:, 1]] != grid.UNKNOWN, dtype=jnp.int32))(
+                states, victims
+            ),
+        )
+    )
     log, decisions = _buffers(n_sets * n_worlds, max_decisions, len(W_GRID))
     n_steps = np.zeros(n_sets * n_worlds, np.int32)
     with ThreadPoolExecutor(max_workers=oc.workers) as pool:
@@ -362,52 +422,79 @@ def run_oracles(env: ExplorationEnv, option_sets: Sequence[str], keys: jax.Array
                 decisions["selected_by"][r, t] = by_w[r] == chosen[r]
             n_steps[active] += 1
             if log_every and t % log_every == 0:
-                print(f"  oracle decision {t}: {active.size} episodes running, {time.perf_counter() - t0:.0f} s",
-                      file=sys.stderr)
+                print(
+                    f"  oracle decision {t}: {active.size} episodes running, {time.perf_counter() - t0:.0f} s",
+                    file=sys.stderr,
+                )
     wall = time.perf_counter() - t0
     final = jax.device_get(states)
     results, logs = {}, {}
     for o, name in enumerate(option_sets):
         rows = range(o * n_worlds, (o + 1) * n_worlds)
         results[ORACLE_NAMES[name]] = [
-            evaluation.summarise(_episode_log(log, final, victims, initial, n_steps, r), ORACLE_NAMES[name],
-                                 world_names[r - o * n_worlds], wall / n_worlds)
-            for r in rows]
-        logs[ORACLE_NAMES[name]] = {k: v[o * n_worlds:(o + 1) * n_worlds] for k, v in decisions.items()}
-        logs[ORACLE_NAMES[name]]["n_steps"] = n_steps[o * n_worlds:(o + 1) * n_worlds]
+            evaluation.summarise(
+                _episode_log(log, final, victims, initial, n_steps, r),
+                ORACLE_NAMES[name],
+                world_names[r - o * n_worlds],
+                wall / n_worlds,
+            )
+            for r in rows
+        ]
+        logs[ORACLE_NAMES[name]] = {k: v[o * n_worlds : (o + 1) * n_worlds] for k, v in decisions.items()}
+        logs[ORACLE_NAMES[name]]["n_steps"] = n_steps[o * n_worlds : (o + 1) * n_worlds]
     return results, logs, {"wall_s": wall, "lookahead_traces": lookahead.traces}
 
 
 def _episode_log(log: dict, final: EnvState, victims, initial, n_steps, r: int) -> EpisodeLog:
     """Row ``r``'s episode as the ``EpisodeLog`` that ``rollout.run_episode`` would have written."""
     return EpisodeLog(
-        n_steps=n_steps[r], initial_coverage=initial[0][r], initial_victims=initial[1][r],
-        final_coverage=final.coverage[r], explorable_cells=np.sum(final.world.explorable[r], dtype=np.int32),
-        start=final.world.start[r], belief=final.belief[r], victims_rc=np.asarray(victims[r]),
+        n_steps=n_steps[r],
+        initial_coverage=initial[0][r],
+        initial_victims=initial[1][r],
+        final_coverage=final.coverage[r],
+        explorable_cells=np.sum(final.world.explorable[r], dtype=np.int32),
+        start=final.world.start[r],
+        belief=final.belief[r],
+        victims_rc=np.asarray(victims[r]),
         **{name: buf[r] for name, buf in log.items()},
     )
 
 
 def run_fixed(cfg, seeds: Sequence[int], args, policy_path: Optional[str] = None) -> evaluation.StudyResult:
     """(a) and (c): the references and every grid w, through ``evaluation.compare`` (D_h = learned)."""
-    techniques = {"learned": learned.load_chooser(policy_path or learned.default_policy_path(), env=ExplorationEnv(cfg))}
+    techniques = {
+        "learned": learned.load_chooser(policy_path or learned.default_policy_path(), env=ExplorationEnv(cfg))
+    }
     techniques.update(evaluation.resolve_techniques(["hybrid_75_25", "cost"], cfg.resolution_m))
     techniques.update({w_name(w): from_baseline(baselines.hybrid(w)) for w in W_GRID})
-    return evaluation.compare(cfg, techniques, "learned", seeds=seeds, max_decisions=args.max_decisions,
-                              n_victims=args.victims, batch_size=args.batch, n_resamples=args.bootstrap,
-                              keep_examples=0, workers=args.workers)
+    return evaluation.compare(
+        cfg,
+        techniques,
+        "learned",
+        seeds=seeds,
+        max_decisions=args.max_decisions,
+        n_victims=args.victims,
+        batch_size=args.batch,
+        n_resamples=args.bootstrap,
+        keep_examples=0,
+        workers=args.workers,
+    )
 
 
 # ------------------------------------------------------------------------------- analysis
-def assemble(fixed: dict[str, list[EpisodeResult]], oracles: dict[str, list[EpisodeResult]]) -> dict[str, list[EpisodeResult]]:
+def assemble(
+    fixed: dict[str, list[EpisodeResult]], oracles: dict[str, list[EpisodeResult]]
+) -> dict[str, list[EpisodeResult]]:
     """All episodes by technique, ``hybrid_50_50`` = the w = 0.5 episodes; ``ValueError`` if worlds differ."""
     results = dict(fixed)
     results["hybrid_50_50"] = [dataclasses.replace(ep, technique="hybrid_50_50") for ep in fixed[w_name(0.5)]]
     for name, eps in oracles.items():
         for ep, ref in zip(eps, fixed["learned"]):
             if ep.world != ref.world or ep.explorable_cells != ref.explorable_cells:
-                raise ValueError(f"{name} ran in another world than the comparison: {ep.world} with "
-                                 f"{ep.explorable_cells} explorable cells, not {ref.world} with {ref.explorable_cells}")
+                raise ValueError(
+                    f"{name} ran in another world than the comparison: {ep.world} with "
+                    f"{ep.explorable_cells} explorable cells, not {ref.world} with {ref.explorable_cells}"
+                )
         results[name] = eps
     return results
 
@@ -428,8 +515,11 @@ def headroom_columns(results: dict[str, list[EpisodeResult]], key: str) -> tuple
     columns.update({name: values(name) for name in ORACLE_NAMES.values() if name in results})
     best_hybrid = max(("hybrid_75_25", "best_single_w"), key=lambda n: columns[n].mean())
     grid_columns = {w_name(w): grid_scores[:, j] for j, w in enumerate(W_GRID)}
-    fixed = {"best_single_w": W_GRID[best_single], "best_w_per_world": [W_GRID[j] for j in np.argmax(grid_scores, axis=1)],
-             "best_hybrid": best_hybrid}
+    fixed = {
+        "best_single_w": W_GRID[best_single],
+        "best_w_per_world": [W_GRID[j] for j in np.argmax(grid_scores, axis=1)],
+        "best_hybrid": best_hybrid,
+    }
     return {**columns, **grid_columns}, fixed
 
 
@@ -456,7 +546,8 @@ def oracle_diagnostics(logs: dict) -> dict:
         n_looked = int(looked.sum())
         margin = (d["score"] - d["base_score"])[looked]
         out[name] = {
-            "decisions": int(real.sum()), "looked_ahead": n_looked,
+            "decisions": int(real.sum()),
+            "looked_ahead": n_looked,
             "option_evaluations": int(d["n_options"][looked].sum()),
             "mean_options": float(d["n_options"][looked].mean()) if n_looked else 0.0,
             "deviated_from_base": int((real & (d["chosen"] != d["base"])).sum()),
@@ -489,9 +580,22 @@ def decision_logs_json(logs: dict, world_names: Sequence[str]) -> dict:
         out[name] = {}
         for i, world in enumerate(world_names):
             n = int(d["n_steps"][i])
-            entry = {k: d[k][i, :n] for k in ("n_options", "score", "base_score", "first_gain", "capped", "base_steps",
-                                               "chosen", "base")}
-            entry["w_selecting_chosen"] = [[w for w, hit in zip(W_GRID, row) if hit] for row in d["selected_by"][i, :n]]
+            entry = {
+                k: d[k][i, :n]
+                for k in (
+                    "n_options",
+                    "score",
+                    "base_score",
+                    "first_gain",
+                    "capped",
+                    "base_steps",
+                    "chosen",
+                    "base",
+                )
+            }
+            entry["w_selecting_chosen"] = [
+                [w for w, hit in zip(W_GRID, row) if hit] for row in d["selected_by"][i, :n]
+            ]
             out[name][world] = entry
     return out
 
@@ -503,8 +607,10 @@ def worlds_csv(columns: dict[str, np.ndarray], fixed: dict, results, seeds) -> s
     names = list(columns)
     writer.writerow(["world", "seed", "horizon_m", "best_w"] + names)
     for i, ep in enumerate(results["learned"]):
-        writer.writerow([ep.world, seeds[i], f"{ep.horizon_m:.3f}", f"{fixed['best_w_per_world'][i]:.1f}"]
-                        + [f"{columns[n][i]:.6f}" for n in names])
+        writer.writerow(
+            [ep.world, seeds[i], f"{ep.horizon_m:.3f}", f"{fixed['best_w_per_world'][i]:.1f}"]
+            + [f"{columns[n][i]:.6f}" for n in names]
+        )
     return buf.getvalue()
 
 
@@ -521,43 +627,76 @@ def grid_summary(columns: dict[str, np.ndarray], n_resamples: int) -> list[dict]
 def format_report(table: list[dict], area: list[dict], grid_rows: list[dict], fixed: dict, diag: dict) -> str:
     """The printed tables: Fig. 6 value, gain over the best hybrid, area-normalised objective, fixed w, oracles."""
     area_mean = {r["technique"]: r["mean"] for r in area}
-    lines = [f"Fig. 6 value (D_h = learned's distance); gain over the best hybrid = {fixed['best_hybrid']}"
-             f" (best single w = {fixed['best_single_w']:.1f})",
-             f"{'technique':<18} {'mean':>7} {'95% CI':>17} {'gain':>8} {'gain 95% CI':>19} {'p (Wilcoxon)':>12} {'area-norm':>9}"]
+    lines = [
+        f"Fig. 6 value (D_h = learned's distance); gain over the best hybrid = {fixed['best_hybrid']}"
+        f" (best single w = {fixed['best_single_w']:.1f})",
+        f"{'technique':<18} {'mean':>7} {'95% CI':>17} {'gain':>8} {'gain 95% CI':>19} {'p (Wilcoxon)':>12} {'area-norm':>9}",
+    ]
     for r in table:
         p = "" if r["p"] is None else statistics.format_p(r["p"])
-        lines.append(f"{r['technique']:<18} {r['mean']:7.3f} [{r['ci_low']:6.3f}, {r['ci_high']:6.3f}] {r['gain']:+8.3f} "
-                     f"[{r['gain_ci_low']:+7.3f}, {r['gain_ci_high']:+7.3f}] {p:>12} {area_mean[r['technique']]:9.3f}")
+        lines.append(
+            f"{r['technique']:<18} {r['mean']:7.3f} [{r['ci_low']:6.3f}, {r['ci_high']:6.3f}] {r['gain']:+8.3f} "
+            f"[{r['gain_ci_low']:+7.3f}, {r['gain_ci_high']:+7.3f}] {p:>12} {area_mean[r['technique']]:9.3f}"
+        )
     lines.append("fixed w:  " + "  ".join(f"{r['w']:.1f}: {r['mean']:.3f}" for r in grid_rows))
     lines.append("best w per world: " + " ".join(f"{w:.1f}" for w in fixed["best_w_per_world"]))
     for name, d in diag.items():
-        lines.append(f"{name}: {d['decisions']} decisions, {d['looked_ahead']} looked ahead "
-                     f"({d['mean_options']:.1f} options each, {d['mean_base_steps']:.1f} base decisions a look-ahead, "
-                     f"{100 * d['capped_fraction']:.0f} % capped), {d['deviated_from_base']} deviated from the base rule")
+        lines.append(
+            f"{name}: {d['decisions']} decisions, {d['looked_ahead']} looked ahead "
+            f"({d['mean_options']:.1f} options each, {d['mean_base_steps']:.1f} base decisions a look-ahead, "
+            f"{100 * d['capped_fraction']:.0f} % capped), {d['deviated_from_base']} deviated from the base rule"
+        )
     return "\n".join(lines)
 
 
 def parse_args(argv=None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter,
-                                epilog="example: python eval/headroom.py --worlds 10 --out results/headroom")
-    p.add_argument("--worlds", type=int, default=20, help="comparison worlds, seeds from --seed-start (default 20)")
-    p.add_argument("--seed-start", type=int, default=evaluation.EVAL_SEED_START, help="first evaluation seed (default 1000000)")
+    p = argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="example: python eval/headroom.py --worlds 10 --out results/headroom",
+    )
+    p.add_argument(
+        "--worlds", type=int, default=20, help="comparison worlds, seeds from --seed-start (default 20)"
+    )
+    p.add_argument(
+        "--seed-start",
+        type=int,
+        default=evaluation.EVAL_SEED_START,
+        help="first evaluation seed (default 1000000)",
+    )
     p.add_argument("--size", type=float, default=40.0, help="world side, m (default 40)")
     p.add_argument("--resolution", type=float, default=0.2, help="cell, m (default 0.2, the comparison's)")
     p.add_argument("--decimation", type=int, default=4, help="every k-th Hokuyo beam (default 4, as compare)")
-    p.add_argument("--max-decisions", type=int, default=300, help="decisions per episode at most (default 300)")
+    p.add_argument(
+        "--max-decisions", type=int, default=300, help="decisions per episode at most (default 300)"
+    )
     p.add_argument("--window-m", type=float, default=30.0, help="look-ahead window Delta, m (default 30)")
-    p.add_argument("--lookahead-cap", type=int, default=6, help="base-rule decisions per look-ahead at most (default 6)")
-    p.add_argument("--base-w", type=float, default=0.5, help="the base rule's w (default 0.5: Hybrid 0.50/0.50)")
+    p.add_argument(
+        "--lookahead-cap", type=int, default=6, help="base-rule decisions per look-ahead at most (default 6)"
+    )
+    p.add_argument(
+        "--base-w", type=float, default=0.5, help="the base rule's w (default 0.5: Hybrid 0.50/0.50)"
+    )
     p.add_argument("--chunk", type=int, default=4, help="option look-aheads per vmapped call (default 4)")
-    p.add_argument("--workers", type=int, default=2, help="threads: techniques in compare, chunks in the oracles (default 2)")
-    p.add_argument("--batch", type=int, default=None,
-                   help="episodes run together per technique (default: equal batches of at most 10, so none is padded)")
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=2,
+        help="threads: techniques in compare, chunks in the oracles (default 2)",
+    )
+    p.add_argument(
+        "--batch",
+        type=int,
+        default=None,
+        help="episodes run together per technique (default: equal batches of at most 10, so none is padded)",
+    )
     p.add_argument("--victims", type=int, default=10, help="victims per world (default 10, as compare)")
     p.add_argument("--bootstrap", type=int, default=10_000, help="bootstrap resamples (default 10000)")
     p.add_argument("--policy", default=None, help="policy for 'learned' (default: the shipped one)")
     p.add_argument("--out", default="results/headroom", help="output folder (default results/headroom)")
-    p.add_argument("--quick", action="store_true", help="a test size: " + ", ".join(f"{k}={v}" for k, v in QUICK.items()))
+    p.add_argument(
+        "--quick", action="store_true", help="a test size: " + ", ".join(f"{k}={v}" for k, v in QUICK.items())
+    )
     args = p.parse_args(argv)
     if args.quick:
         # The quick sizes replace the defaults only; options given on the command line still win.
@@ -575,8 +714,13 @@ def main(argv=None) -> int:
     args = parse_args(argv)
     t_start, cpu_start = time.perf_counter(), time.process_time()
     try:
-        oc = OracleConfig(base_w=args.base_w, window_m=args.window_m, cap=args.lookahead_cap, chunk=args.chunk,
-                          workers=args.workers)
+        oc = OracleConfig(
+            base_w=args.base_w,
+            window_m=args.window_m,
+            cap=args.lookahead_cap,
+            chunk=args.chunk,
+            workers=args.workers,
+        )
         cfg = env_config(args.size, args.resolution, args.decimation)
         seeds = evaluation.check_eval_seeds(evaluation.default_eval_seeds(args.worlds, args.seed_start))
         policy = Path(args.policy) if args.policy else learned.default_policy_path()
@@ -585,8 +729,11 @@ def main(argv=None) -> int:
     except ValueError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
-    print(f"headroom: {args.worlds} worlds of {cfg.size_m:.0f} m at {cfg.resolution_m} m, <= {args.max_decisions} decisions; "
-          f"window {oc.window_m:g} m, cap {oc.cap}, base w {oc.base_w}", file=sys.stderr)
+    print(
+        f"headroom: {args.worlds} worlds of {cfg.size_m:.0f} m at {cfg.resolution_m} m, <= {args.max_decisions} decisions; "
+        f"window {oc.window_m:g} m, cap {oc.cap}, base w {oc.base_w}",
+        file=sys.stderr,
+    )
     study = run_fixed(cfg, seeds, args, policy)
     t_fixed, cpu_fixed = time.perf_counter() - t_start, time.process_time() - cpu_start
     print(f"references and {len(W_GRID)} fixed w: {t_fixed:.0f} s", file=sys.stderr)
@@ -594,8 +741,17 @@ def main(argv=None) -> int:
     keys = jnp.stack([jax.random.PRNGKey(s) for s in seeds])
     # The worlds exactly as run_technique draws them for these keys.
     worlds = env.make_worlds(jax.vmap(lambda k: jax.random.split(k, 4)[0])(keys))
-    oracles, logs, run = run_oracles(env, ("w", "candidate"), keys, worlds, study.worlds, oc,
-                                           max_decisions=args.max_decisions, n_victims=args.victims, log_every=25)
+    oracles, logs, run = run_oracles(
+        env,
+        ("w", "candidate"),
+        keys,
+        worlds,
+        study.worlds,
+        oc,
+        max_decisions=args.max_decisions,
+        n_victims=args.victims,
+        log_every=25,
+    )
     t_oracles = run["wall_s"]
     results = assemble(study.results, oracles)
     evaluation.score_against_reference(results, "learned")
@@ -606,25 +762,64 @@ def main(argv=None) -> int:
     area = headroom_table({n: area_columns[n] for n in main_names}, fixed["best_hybrid"], args.bootstrap)
     grid_rows, diag = grid_summary(columns, args.bootstrap), oracle_diagnostics(logs)
     wall = time.perf_counter() - t_start
-    timing = {"cpu_s": time.process_time() - cpu_start, "cpu_fixed_and_references_s": cpu_fixed,
-              "load_average": list(os.getloadavg()),
-              "fixed_and_references_s": t_fixed, "oracles_s": t_oracles, "total_s": wall, "per_world_s": wall / len(seeds),
-              "oracles_per_world_s": t_oracles / len(seeds), "lookahead_traces": run["lookahead_traces"],
-              "fixed_per_world_s": t_fixed / len(seeds)}
+    timing = {
+        "cpu_s": time.process_time() - cpu_start,
+        "cpu_fixed_and_references_s": cpu_fixed,
+        "load_average": list(os.getloadavg()),
+        "fixed_and_references_s": t_fixed,
+        "oracles_s": t_oracles,
+        "total_s": wall,
+        "per_world_s": wall / len(seeds),
+        "oracles_per_world_s": t_oracles / len(seeds),
+        "lookahead_traces": run["lookahead_traces"],
+        "fixed_per_world_s": t_fixed / len(seeds),
+    }
     out = Path(args.out)
-    payload = {"config": {**vars(args), "size_m": cfg.size_m, "resolution_m": cfg.resolution_m, "seeds": seeds,
-                          "w_grid": list(W_GRID), "reference": "learned"},
-               "wall": timing, "fixed": fixed, "table": table, "area_table": area, "fixed_w": grid_rows,
-               "per_world": columns, "per_world_area": area_columns, "oracles": diag,
-               "decisions": decision_logs_json(logs, study.worlds),
-               "episodes": {t: [{k: getattr(ep, k) for k in ("world", "n_steps", "travelled_m", "final_coverage",
-                                                             "total_gain", "normalised_objective", "gains", "distances")} for ep in eps]
-                            for t, eps in results.items()}}
+    payload = {
+        "config": {
+            **vars(args),
+            "size_m": cfg.size_m,
+            "resolution_m": cfg.resolution_m,
+            "seeds": seeds,
+            "w_grid": list(W_GRID),
+            "reference": "learned",
+        },
+        "wall": timing,
+        "fixed": fixed,
+        "table": table,
+        "area_table": area,
+        "fixed_w": grid_rows,
+        "per_world": columns,
+        "per_world_area": area_columns,
+        "oracles": diag,
+        "decisions": decision_logs_json(logs, study.worlds),
+        "episodes": {
+            t: [
+                {
+                    k: getattr(ep, k)
+                    for k in (
+                        "world",
+                        "n_steps",
+                        "travelled_m",
+                        "final_coverage",
+                        "total_gain",
+                        "normalised_objective",
+                        "gains",
+                        "distances",
+                    )
+                }
+                for ep in eps
+            ]
+            for t, eps in results.items()
+        },
+    }
     atomic_write_text(out / "headroom.json", json.dumps(_clean(payload), indent=1))
     atomic_write_text(out / "headroom_worlds.csv", worlds_csv(columns, fixed, results, seeds))
     print(format_report(table, area, grid_rows, fixed, diag))
-    print(f"wall time: {wall:.0f} s ({wall / len(seeds):.1f} s a world: references + fixed w {t_fixed:.0f} s, "
-          f"oracles {t_oracles:.0f} s); CPU time {timing['cpu_s']:.0f} s; load average {os.getloadavg()[0]:.1f}")
+    print(
+        f"wall time: {wall:.0f} s ({wall / len(seeds):.1f} s a world: references + fixed w {t_fixed:.0f} s, "
+        f"oracles {t_oracles:.0f} s); CPU time {timing['cpu_s']:.0f} s; load average {os.getloadavg()[0]:.1f}"
+    )
     print(f"wrote {out / 'headroom.json'} and {out / 'headroom_worlds.csv'}")
     return 0
 

@@ -57,15 +57,20 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     run = jax.jit(jax.vmap(lambda k: run_episode(env, chooser, k, None, args.max_decisions, 0)))
     logs = jax.device_get(run(keys))
-    summary = {"seeds": seeds, "wall_s": time.perf_counter() - t0,
-               "policy": str(args.policy or learned.default_policy_path()),
-               **weight_summary(np.asarray(logs.w), np.asarray(logs.n_steps))}
+    summary = {
+        "seeds": seeds,
+        "wall_s": time.perf_counter() - t0,
+        "policy": str(args.policy or learned.default_policy_path()),
+        **weight_summary(np.asarray(logs.w), np.asarray(logs.n_steps)),
+    }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(summary, indent=1))
-    print(f"{summary['decisions']} decisions in {len(seeds)} worlds ({summary['wall_s']:.0f} s): w mean "
-          f"{summary['mean']:.3f}, std {summary['std_all']:.3f} (within an episode {summary['mean_std_within_episode']:.3f}, "
-          f"of episode means {summary['std_of_episode_means']:.3f}); 5/25/50/75/95 % quantiles "
-          + " / ".join(f"{q:.2f}" for q in summary["quantiles_5_25_50_75_95"]))
+    print(
+        f"{summary['decisions']} decisions in {len(seeds)} worlds ({summary['wall_s']:.0f} s): w mean "
+        f"{summary['mean']:.3f}, std {summary['std_all']:.3f} (within an episode {summary['mean_std_within_episode']:.3f}, "
+        f"of episode means {summary['std_of_episode_means']:.3f}); 5/25/50/75/95 % quantiles "
+        + " / ".join(f"{q:.2f}" for q in summary["quantiles_5_25_50_75_95"])
+    )
     print(f"wrote {args.out}")
     return 0
 

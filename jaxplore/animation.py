@@ -40,7 +40,16 @@ from jaxplore.env import ExplorationEnv
 from jaxplore.rollout import driven_route, episode_keys
 from jaxplore.worlds import World
 
-ROUTE_COLOURS = ("tab:blue", "tab:green", "tab:purple", "tab:brown", "tab:pink", "tab:olive", "tab:cyan", "tab:gray")
+ROUTE_COLOURS = (
+    "tab:blue",
+    "tab:green",
+    "tab:purple",
+    "tab:brown",
+    "tab:pink",
+    "tab:olive",
+    "tab:cyan",
+    "tab:gray",
+)
 """One colour per technique (its route and its coverage trace); red and orange mark robot and candidates."""
 
 MAX_FRAMES = 120
@@ -86,12 +95,16 @@ def _slot_of(candidates, goal_rc, decision: int) -> int:
     rc, valid = np.asarray(candidates.rc), np.asarray(candidates.valid)
     match = np.flatnonzero(valid & np.all(rc == np.asarray(goal_rc)[None], axis=1))
     if not match.size:
-        raise ValueError(f"replay diverged at decision {decision}: no valid candidate at the recorded goal cell "
-                         f"{np.asarray(goal_rc).tolist()} (the episode was run with another key, world or config?)")
+        raise ValueError(
+            f"replay diverged at decision {decision}: no valid candidate at the recorded goal cell "
+            f"{np.asarray(goal_rc).tolist()} (the episode was run with another key, world or config?)"
+        )
     return int(match[0])
 
 
-def replay(env: ExplorationEnv, key: jax.Array, world: Optional[World], goals_rc, technique: str = "") -> EpisodeFrames:
+def replay(
+    env: ExplorationEnv, key: jax.Array, world: Optional[World], goals_rc, technique: str = ""
+) -> EpisodeFrames:
     """Run a logged episode again on the host, decision by decision, keeping every frame's state.
 
     Args:
@@ -124,13 +137,19 @@ def _frames(env: ExplorationEnv, technique: str, states: list, infos: list) -> E
     chosen = np.array([int(info.chosen) for info in infos] + [-1], np.int32)
     valid = np.stack([np.asarray(s.candidates.valid) for s in states])
     valid[-1] = False
-    paths = np.stack([np.asarray(info.driven_path) for info in infos]) if infos else np.zeros((0, env.max_path_cells, 2))
+    paths = (
+        np.stack([np.asarray(info.driven_path) for info in infos])
+        if infos
+        else np.zeros((0, env.max_path_cells, 2))
+    )
     return EpisodeFrames(
         technique=technique,
         beliefs=np.stack([np.asarray(s.belief) for s in states]),
         poses=np.stack([np.asarray(s.pose) for s in states]),
         # Cell centres (x, y) of (row, col), as grid.cell_to_world.
-        candidates_xy=((np.stack([np.asarray(s.candidates.rc) for s in states])[..., ::-1] + 0.5) * res).reshape(-1, k, 2),
+        candidates_xy=(
+            (np.stack([np.asarray(s.candidates.rc) for s in states])[..., ::-1] + 0.5) * res
+        ).reshape(-1, k, 2),
         valid=valid,
         chosen=chosen,
         driven_path=paths.astype(np.float32),
@@ -140,8 +159,13 @@ def _frames(env: ExplorationEnv, technique: str, states: list, infos: list) -> E
     )
 
 
-def replay_study(study, cfg, world: Optional[World] = None, world_index: int = 0,
-                 techniques: Optional[Sequence[str]] = None) -> list[EpisodeFrames]:
+def replay_study(
+    study,
+    cfg,
+    world: Optional[World] = None,
+    world_index: int = 0,
+    techniques: Optional[Sequence[str]] = None,
+) -> list[EpisodeFrames]:
     """Replays of the example episodes that ``study`` (``evaluation.compare``) kept in one world.
 
     Args:
@@ -150,11 +174,15 @@ def replay_study(study, cfg, world: Optional[World] = None, world_index: int = 0
         world: that world when the study ran on given worlds (``compare(worlds=...)``); None for seeds.
         techniques: which ones (default: every technique that kept an example there).
     """
-    names = list(techniques or [n for n in study.techniques if study.results[n][world_index].example is not None])
+    names = list(
+        techniques or [n for n in study.techniques if study.results[n][world_index].example is not None]
+    )
     missing = [n for n in names if n not in study.results or study.results[n][world_index].example is None]
     if missing or not names:
-        raise ValueError(f"no example episode kept for {missing or 'any technique'} in world {world_index} "
-                         "(compare(..., keep_examples=world_index + 1))")
+        raise ValueError(
+            f"no example episode kept for {missing or 'any technique'} in world {world_index} "
+            "(compare(..., keep_examples=world_index + 1))"
+        )
     env = ExplorationEnv(cfg.replace(i_max=max(cfg.i_max, int(study.config["max_decisions"]))))
     key = jax.random.PRNGKey(int(study.config["seeds"][world_index]))
     frames = []
@@ -163,7 +191,9 @@ def replay_study(study, cfg, world: Optional[World] = None, world_index: int = 0
         replayed = replay(env, key, world, ep.example["goals_rc"], name)
         # The replay must be the study's episode (same stops), or the movie would show another one.
         if not np.allclose(replayed.poses[1:, :2], ep.example["poses"][1:, :2], atol=1e-3):
-            raise ValueError(f"the replay of {name} in {study.worlds[world_index]} stopped elsewhere than the study's episode")
+            raise ValueError(
+                f"the replay of {name} in {study.worlds[world_index]} stopped elsewhere than the study's episode"
+            )
         frames.append(replayed)
     return frames
 
@@ -185,7 +215,9 @@ class MovieFigure:
     frame shows can be read back.
     """
 
-    def __init__(self, frames: Sequence[EpisodeFrames], size_m: float, panel_in: float = 3.0, cols_max: int = 4):
+    def __init__(
+        self, frames: Sequence[EpisodeFrames], size_m: float, panel_in: float = 3.0, cols_max: int = 4
+    ):
         from matplotlib.colors import ListedColormap
 
         from jaxplore.report import BELIEF_COLOURS
@@ -202,8 +234,17 @@ class MovieFigure:
         self.images, self._artists = [], []
         for i, ep in enumerate(self.frames):
             ax = self.figure.add_subplot(spec[i // cols, i % cols])
-            self.images.append(ax.imshow(np.zeros(ep.beliefs.shape[1:], np.int8), origin="lower", cmap=cmap, vmin=0, vmax=2,
-                                         extent=(0.0, size_m, 0.0, size_m), interpolation="nearest"))
+            self.images.append(
+                ax.imshow(
+                    np.zeros(ep.beliefs.shape[1:], np.int8),
+                    origin="lower",
+                    cmap=cmap,
+                    vmin=0,
+                    vmax=2,
+                    extent=(0.0, size_m, 0.0, size_m),
+                    interpolation="nearest",
+                )
+            )
             self._artists.append(self._panel_artists(ax, ROUTE_COLOURS[i % len(ROUTE_COLOURS)]))
             ax.set_xticks([])
             ax.set_yticks([])
@@ -229,7 +270,12 @@ class MovieFigure:
         lines = []
         for i, ep in enumerate(self.frames):
             colour = ROUTE_COLOURS[i % len(ROUTE_COLOURS)]
-            lines.append((ax.plot([], [], "-", color=colour, lw=1.4, label=ep.technique)[0], ax.plot([], [], "o", color=colour, ms=3)[0]))
+            lines.append(
+                (
+                    ax.plot([], [], "-", color=colour, lw=1.4, label=ep.technique)[0],
+                    ax.plot([], [], "o", color=colour, ms=3)[0],
+                )
+            )
         ax.set_xlim(0.0, max(1.0, max(float(ep.travelled_m[-1]) for ep in self.frames)) * 1.02)
         ax.set_ylim(0.0, 100.0)
         ax.set_xlabel("distance travelled (m)")
@@ -247,7 +293,7 @@ class MovieFigure:
             image.set_data(belief_codes(ep.beliefs[j]))
             route = ep.route(j)
             art["route"].set_data(route[:, 0], route[:, 1])
-            art["stops"].set_data(ep.poses[1:j + 1, 0], ep.poses[1:j + 1, 1])
+            art["stops"].set_data(ep.poses[1 : j + 1, 0], ep.poses[1 : j + 1, 1])
             cands = ep.candidates_xy[j][ep.valid[j]]
             art["candidates"].set_data(cands[:, 0], cands[:, 1])
             pick = ep.candidates_xy[j][ep.chosen[j]] if ep.chosen[j] >= 0 else np.full(2, np.nan)
@@ -256,8 +302,11 @@ class MovieFigure:
             art["robot"].set_data([x], [y])
             art["heading"].set_data([x, x + 1.2 * np.cos(yaw)], [y, y + 1.2 * np.sin(yaw)])
             end = " (done)" if j == ep.n_frames - 1 and j > 0 else ""
-            art["ax"].set_title(f"{ep.technique}: decision {j}{end}\n{100 * ep.coverage[j]:.1f} %, {ep.travelled_m[j]:.0f} m", fontsize=8)
-            trace.set_data(ep.travelled_m[:j + 1], 100 * ep.coverage[:j + 1])
+            art["ax"].set_title(
+                f"{ep.technique}: decision {j}{end}\n{100 * ep.coverage[j]:.1f} %, {ep.travelled_m[j]:.0f} m",
+                fontsize=8,
+            )
+            trace.set_data(ep.travelled_m[: j + 1], 100 * ep.coverage[: j + 1])
             dot.set_data([ep.travelled_m[j]], [100 * ep.coverage[j]])
 
 
@@ -275,8 +324,15 @@ def movie_writer(path, fps: int = FPS):
     raise ValueError(f"movie file {path} must end in .gif or .mp4")
 
 
-def write_movie(frames: Sequence[EpisodeFrames], path, size_m: float, *, max_frames: int = MAX_FRAMES, dpi: int = DPI,
-                fps: int = FPS) -> Path:
+def write_movie(
+    frames: Sequence[EpisodeFrames],
+    path,
+    size_m: float,
+    *,
+    max_frames: int = MAX_FRAMES,
+    dpi: int = DPI,
+    fps: int = FPS,
+) -> Path:
     """Draw the replays ``frames`` side by side into a movie file (GIF or MP4, by ``path``'s suffix).
 
     Shows frames ``frame_schedule(longest episode's frames, max_frames)``; returns the path.
@@ -292,8 +348,17 @@ def write_movie(frames: Sequence[EpisodeFrames], path, size_m: float, *, max_fra
     return path
 
 
-def animate_study(study, cfg, path, *, world: Optional[World] = None, world_index: int = 0,
-                  techniques: Optional[Sequence[str]] = None, max_frames: int = MAX_FRAMES, dpi: int = DPI) -> Path:
+def animate_study(
+    study,
+    cfg,
+    path,
+    *,
+    world: Optional[World] = None,
+    world_index: int = 0,
+    techniques: Optional[Sequence[str]] = None,
+    max_frames: int = MAX_FRAMES,
+    dpi: int = DPI,
+) -> Path:
     """The movie of one world of ``study``: ``replay_study`` then ``write_movie``; returns the path."""
     frames = replay_study(study, cfg, world, world_index, techniques)
     return write_movie(frames, path, cfg.size_m, max_frames=max_frames, dpi=dpi)

@@ -157,25 +157,47 @@ def _hybrid_spec(weight_distance: float) -> TechniqueSpec:
     return TechniqueSpec(
         hybrid_name(weight_distance),
         f"the filter layer with w = {weight_distance:g} on distance, {gain_share:g} on gain (paper: Hybrid)",
-        weight=weight_distance, build=lambda resolution: hybrid(weight_distance), paper=True,
+        weight=weight_distance,
+        build=lambda resolution: hybrid(weight_distance),
+        paper=True,
     )
 
 
 _REGISTRY = (
-    TechniqueSpec("learned", "the trained CNN-LSTM policy choosing w at every decision (paper: A3C); "
-                  "needs a policy file"),
-    TechniqueSpec("cost", "the nearest frontier by path distance (paper: Cost)", weight=1.0,
-                  build=lambda resolution: nearest, paper=True),
-    TechniqueSpec("utility", "the frontier with the largest information gain (paper: Utility)", weight=0.0,
-                  build=lambda resolution: utility, paper=True),
+    TechniqueSpec(
+        "learned",
+        "the trained CNN-LSTM policy choosing w at every decision (paper: A3C); needs a policy file",
+    ),
+    TechniqueSpec(
+        "cost",
+        "the nearest frontier by path distance (paper: Cost)",
+        weight=1.0,
+        build=lambda resolution: nearest,
+        paper=True,
+    ),
+    TechniqueSpec(
+        "utility",
+        "the frontier with the largest information gain (paper: Utility)",
+        weight=0.0,
+        build=lambda resolution: utility,
+        paper=True,
+    ),
     _hybrid_spec(0.75),
     _hybrid_spec(0.50),
     _hybrid_spec(0.25),
-    TechniqueSpec("policy", f"the first frontier clockwise from the heading within {POLICY_RADIUS_M:g} m, "
-                  "else a random one (paper: Policy)", build=clockwise_policy, paper=True),
-    TechniqueSpec("explore_lite", f"ROS explore_lite's rule: the lowest {EXPLORE_LITE_POTENTIAL_SCALE:g} x "
-                  f"straight-line distance - {EXPLORE_LITE_GAIN_SCALE:g} x frontier size (m)",
-                  build=explore_lite),
+    TechniqueSpec(
+        "policy",
+        f"the first frontier clockwise from the heading within {POLICY_RADIUS_M:g} m, "
+        "else a random one (paper: Policy)",
+        build=clockwise_policy,
+        paper=True,
+    ),
+    TechniqueSpec(
+        "explore_lite",
+        f"ROS explore_lite's rule: the lowest {EXPLORE_LITE_POTENTIAL_SCALE:g} x "
+        f"straight-line distance - {EXPLORE_LITE_GAIN_SCALE:g} x frontier size (m)",
+        build=explore_lite,
+    ),
     TechniqueSpec("random", "a uniformly random valid frontier", build=lambda resolution: uniform_random),
 )
 
@@ -206,6 +228,8 @@ def get_technique(name: str, resolution: float) -> Technique:
     if spec is None:
         raise ValueError(f"unknown technique {name!r}; the built-in ones are: {', '.join(BASELINES)}")
     if spec.needs_policy:
-        raise ValueError(f"technique {name!r} needs a policy file: build its chooser with "
-                         f"jaxplore.learned.load_chooser(path)")
+        raise ValueError(
+            f"technique {name!r} needs a policy file: build its chooser with "
+            f"jaxplore.learned.load_chooser(path)"
+        )
     return spec.build(resolution)

@@ -77,7 +77,9 @@ class ScanSet:
 
     poses: np.ndarray  # float32[N, 3]: robot poses (x m, y m, yaw rad), metres from the grid corner
     ranges: np.ndarray  # float32[N, n_beams]: measured ranges, metres (REP 117: inf no return, NaN invalid)
-    index: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))  # int64[N]: record numbers in the log
+    index: np.ndarray = field(
+        default_factory=lambda: np.zeros(0, np.int64)
+    )  # int64[N]: record numbers in the log
 
     def __len__(self) -> int:
         return int(self.poses.shape[0])
@@ -96,7 +98,9 @@ class CalibrationData:
     source: str = ""
 
 
-def sensor_from_scan(scan, laser_offset=None, decimation: int = 1, range_max_m: float | None = None) -> SensorConfig:
+def sensor_from_scan(
+    scan, laser_offset=None, decimation: int = 1, range_max_m: float | None = None
+) -> SensorConfig:
     """The nominal ``SensorConfig`` of a ``bridge.LaserScan``: same beams, no calibration.
 
     ``SensorConfig`` centres its beams on the sensor's forward axis, so a scan whose beams are not
@@ -120,8 +124,13 @@ def sensor_from_scan(scan, laser_offset=None, decimation: int = 1, range_max_m: 
     )
 
 
-def probability_grid(log_odds: np.ndarray, free_thresh: float = 0.196, occupied_thresh: float = 0.65,
-                     temperature: float = 0.1, unknown: float = 0.5) -> np.ndarray:
+def probability_grid(
+    log_odds: np.ndarray,
+    free_thresh: float = 0.196,
+    occupied_thresh: float = 0.65,
+    temperature: float = 0.1,
+    unknown: float = 0.5,
+) -> np.ndarray:
     """float32[H, W]: occupancy probabilities of a log-odds map (see the module docstring).
 
     Observed cells: ``p = sigmoid((l - l_mid) / temperature)``, ``l_mid = (logit(free) +
@@ -141,8 +150,12 @@ def probability_grid(log_odds: np.ndarray, free_thresh: float = 0.196, occupied_
 
 
 def _scan_set(records: Sequence, index: np.ndarray, origin, decimation: int) -> ScanSet:
-    poses = np.array([[r.pose.x - origin[0], r.pose.y - origin[1], r.pose.theta] for r in records], np.float32)
-    ranges = np.stack([np.asarray(r.scan.ranges, np.float32)[::decimation] for r in records]).astype(np.float32)
+    poses = np.array(
+        [[r.pose.x - origin[0], r.pose.y - origin[1], r.pose.theta] for r in records], np.float32
+    )
+    ranges = np.stack([np.asarray(r.scan.ranges, np.float32)[::decimation] for r in records]).astype(
+        np.float32
+    )
     return ScanSet(poses=poses.reshape(-1, 3), ranges=ranges, index=np.asarray(index, np.int64))
 
 
@@ -191,10 +204,17 @@ def prepare_log(
     if len(kept) < 2 * held_every:
         raise ValueError(f"{path}: {len(kept)} scans with a pose, need at least {2 * held_every}")
     first = kept[0].scan
-    same = [r for r in kept if r.scan.num_beams == first.num_beams and abs(r.scan.angle_min - first.angle_min) < 1e-9
-            and abs(r.scan.angle_increment - first.angle_increment) < 1e-12]
+    same = [
+        r
+        for r in kept
+        if r.scan.num_beams == first.num_beams
+        and abs(r.scan.angle_min - first.angle_min) < 1e-9
+        and abs(r.scan.angle_increment - first.angle_increment) < 1e-12
+    ]
     if len(same) != len(kept):
-        raise ValueError(f"{path}: scans of differing geometry ({len(kept) - len(same)} differ from the first)")
+        raise ValueError(
+            f"{path}: scans of differing geometry ({len(kept) - len(same)} differ from the first)"
+        )
     offsets = {(r.laser_offset.x, r.laser_offset.y, r.laser_offset.theta) for r in kept}
     if len(offsets) != 1:
         raise ValueError(f"{path}: the laser's mounting changes during the log")
@@ -207,7 +227,9 @@ def prepare_log(
         warnings.simplefilter("ignore", BridgeWarning)  # time going backwards etc.: dropped, as on a robot
         for record in map_records:
             mapper.integrate_record(record)
-    prob = probability_grid(mapper.log_odds, mapper.config.free_thresh, mapper.config.occupied_thresh, map_temperature)
+    prob = probability_grid(
+        mapper.log_odds, mapper.config.free_thresh, mapper.config.occupied_thresh, map_temperature
+    )
     origin = mapper.origin
 
     map_index = index[~held_mask]
@@ -238,7 +260,9 @@ def valid_returns(ranges, sensor: SensorConfig):
 
 def expected_readings(sigma, poses, params: SensorParams, sensor: SensorConfig, resolution: float):
     """float32[N, n_beams]: the soft laser's expected readings for a batch of poses."""
-    return jax.vmap(lambda p: soft_scan_from_extinction(sigma, p, params, sensor, resolution).expected_m)(poses)
+    return jax.vmap(lambda p: soft_scan_from_extinction(sigma, p, params, sensor, resolution).expected_m)(
+        poses
+    )
 
 
 def _to_raw(params: SensorParams) -> dict:
@@ -273,8 +297,15 @@ _RAW_OF = {
 }
 
 
-def scan_loss(params: SensorParams, sigma, poses, ranges, sensor: SensorConfig, resolution: float,
-              outlier_logit: jax.Array = jnp.float32(-2.0)) -> jax.Array:
+def scan_loss(
+    params: SensorParams,
+    sigma,
+    poses,
+    ranges,
+    sensor: SensorConfig,
+    resolution: float,
+    outlier_logit: jax.Array = jnp.float32(-2.0),
+) -> jax.Array:
     """float[]: the robust beam model's negative log-likelihood per valid return (module docstring).
 
     ``outlier_logit`` is ``logit(eps)``, the outliers' share (default: 12 %).
@@ -365,7 +396,9 @@ def fit(
     optimiser = optax.adam(schedule)
 
     def loss_fn(raw):
-        return scan_loss(_from_raw(raw), sigma, poses, ranges, sensor, float(resolution), raw["outlier_logit"])
+        return scan_loss(
+            _from_raw(raw), sigma, poses, ranges, sensor, float(resolution), raw["outlier_logit"]
+        )
 
     @jax.jit
     def step(raw, state):
@@ -381,12 +414,18 @@ def fit(
         losses.append(float(value))
         if progress is not None:
             progress(i, losses[-1])
-    return FitResult(params=_from_raw(raw), initial=init, loss=np.asarray(losses), fields=tuple(fields),
-                     outlier_share=float(jax.nn.sigmoid(raw["outlier_logit"])))
+    return FitResult(
+        params=_from_raw(raw),
+        initial=init,
+        loss=np.asarray(losses),
+        fields=tuple(fields),
+        outlier_share=float(jax.nn.sigmoid(raw["outlier_logit"])),
+    )
 
 
-def residuals(prob, scans: ScanSet, params: SensorParams, sensor: SensorConfig, resolution: float,
-              chunk: int = 16) -> np.ndarray:
+def residuals(
+    prob, scans: ScanSet, params: SensorParams, sensor: SensorConfig, resolution: float, chunk: int = 16
+) -> np.ndarray:
     """float32[N, n_beams]: measured minus expected range (metres), NaN where not a valid return."""
     sigma = extinction(jnp.asarray(prob))
     run = jax.jit(lambda p: expected_readings(sigma, p, params, sensor, float(resolution)))
@@ -402,8 +441,13 @@ def residual_summary(res: np.ndarray) -> dict[str, float]:
     """Median absolute error, mean error, RMS within 0.5 m, and the share of |r| > 0.5 m (metres)."""
     r = res[np.isfinite(res)]
     if r.size == 0:
-        return {"median_abs_m": float("nan"), "mean_m": float("nan"), "rms_inlier_m": float("nan"),
-                "outlier_share": float("nan"), "returns": 0}
+        return {
+            "median_abs_m": float("nan"),
+            "mean_m": float("nan"),
+            "rms_inlier_m": float("nan"),
+            "outlier_share": float("nan"),
+            "returns": 0,
+        }
     inlier = np.abs(r) <= 0.5
     return {
         "median_abs_m": float(np.median(np.abs(r))),
@@ -446,7 +490,9 @@ def load_params(path) -> dict[str, float]:
     except (OSError, json.JSONDecodeError) as err:
         raise ValueError(f"{path}: not a readable calibration file ({err})") from err
     if not isinstance(doc, dict) or doc.get("format") != FORMAT or not isinstance(doc.get("params"), dict):
-        raise ValueError(f"{path}: not a jaxplore sensor calibration (format {FORMAT!r} with a 'params' object)")
+        raise ValueError(
+            f"{path}: not a jaxplore sensor calibration (format {FORMAT!r} with a 'params' object)"
+        )
     params = doc["params"]
     unknown = set(params) - set(PARAM_FIELDS)
     if unknown:

@@ -101,7 +101,9 @@ def _assign(points, weights, centroids, active):
     return assign, best
 
 
-def kmeans(points: jax.Array, weights: jax.Array, centroids: jax.Array, active: jax.Array, iters: int) -> KMeansResult:
+def kmeans(
+    points: jax.Array, weights: jax.Array, centroids: jax.Array, active: jax.Array, iters: int
+) -> KMeansResult:
     """Weighted Lloyd's algorithm from ``centroids``.
 
     Args:
@@ -148,7 +150,9 @@ def kmeans(points: jax.Array, weights: jax.Array, centroids: jax.Array, active: 
     return KMeansResult(centroids=centroids, assign=assign, mass=mass, inertia=jnp.sum(best))
 
 
-def kmeans_plus_plus(key: jax.Array, points: jax.Array, weights: jax.Array, active: jax.Array, trials: int = 0) -> jax.Array:
+def kmeans_plus_plus(
+    key: jax.Array, points: jax.Array, weights: jax.Array, active: jax.Array, trials: int = 0
+) -> jax.Array:
     """float32[K, 2]: greedy weighted k-means++ seeds (Arthur and Vassilvitskii 2007, as scikit-learn).
 
     The first seed is drawn with probability ~ weight; each next one is the best, by the remaining
@@ -192,10 +196,14 @@ def kmeans_plus_plus(key: jax.Array, points: jax.Array, weights: jax.Array, acti
     return seeds
 
 
-def best_of_restarts(key: jax.Array, points: jax.Array, weights: jax.Array, active: jax.Array, iters: int, restarts: int) -> KMeansResult:
+def best_of_restarts(
+    key: jax.Array, points: jax.Array, weights: jax.Array, active: jax.Array, iters: int, restarts: int
+) -> KMeansResult:
     """The lowest-inertia weighted k-means run over ``restarts`` greedy k-means++ starts (vmapped)."""
     keys = jax.random.split(key, int(restarts))
-    runs = jax.vmap(lambda kk: kmeans(points, weights, kmeans_plus_plus(kk, points, weights, active), active, iters))(keys)
+    runs = jax.vmap(
+        lambda kk: kmeans(points, weights, kmeans_plus_plus(kk, points, weights, active), active, iters)
+    )(keys)
     best = jnp.argmin(runs.inertia)
     return jax.tree.map(lambda x: x[best], runs)
 

@@ -84,7 +84,9 @@ def _techniques(names, cfg, policy_path, migrate_policy: bool = False):
 
         path = Path(policy_path) if policy_path else learned.default_policy_path()
         if not path.exists():
-            raise SystemExit(f"error: no policy checkpoint at {path}; train one (docs/training.md) or pass --policy PATH")
+            raise SystemExit(
+                f"error: no policy checkpoint at {path}; train one (docs/training.md) or pass --policy PATH"
+            )
         extra["learned"] = learned.load_chooser(path, env=ExplorationEnv(cfg), migrate=migrate_policy)
     return evaluation.resolve_techniques(names, cfg.resolution_m, extra)
 
@@ -130,7 +132,9 @@ def cmd_compare(args) -> int:
             except ValueError as err:
                 print(f"warning: skipping {path}: {err}", file=sys.stderr)
         if not loaded:
-            raise ValueError(f"none of the maps in {' '.join(args.maps)} could be loaded into a {cfg.size_m} m world")
+            raise ValueError(
+                f"none of the maps in {' '.join(args.maps)} could be loaded into a {cfg.size_m} m world"
+            )
         world_list, world_names = [w for w, _ in loaded], [n for _, n in loaded]
         seeds = None
     else:
@@ -142,9 +146,18 @@ def cmd_compare(args) -> int:
     bar, update = _progress(n_worlds * len(choosers), "compare")
     t0 = time.perf_counter()
     study = evaluation.compare(
-        cfg, choosers, reference, seeds=seeds, worlds=world_list, world_names=world_names,
-        max_decisions=_decision_cap(args, cfg.size_m), n_victims=args.victims,
-        batch_size=args.batch, progress=update, n_resamples=args.bootstrap, workers=args.workers,
+        cfg,
+        choosers,
+        reference,
+        seeds=seeds,
+        worlds=world_list,
+        world_names=world_names,
+        max_decisions=_decision_cap(args, cfg.size_m),
+        n_victims=args.victims,
+        batch_size=args.batch,
+        progress=update,
+        n_resamples=args.bootstrap,
+        workers=args.workers,
     )
     bar.close()
     study.config["wall_s"] = time.perf_counter() - t0
@@ -172,9 +185,17 @@ def cmd_run(args) -> int:
     seeds = evaluation.check_eval_seeds([seed])
     choosers = _techniques(names, cfg, args.policy, args.migrate_policy)
     bar, update = _progress(len(choosers), f"run (world seed {seed})")
-    study = evaluation.compare(cfg, choosers, reference, seeds=seeds,
-                               max_decisions=_decision_cap(args, cfg.size_m),
-                               n_victims=args.victims, batch_size=1, progress=update, n_resamples=200)
+    study = evaluation.compare(
+        cfg,
+        choosers,
+        reference,
+        seeds=seeds,
+        max_decisions=_decision_cap(args, cfg.size_m),
+        n_victims=args.victims,
+        batch_size=1,
+        progress=update,
+        n_resamples=200,
+    )
     bar.close()
     study.config.update(_settings(args))
     out = Path(args.out)
@@ -184,12 +205,16 @@ def cmd_run(args) -> int:
     report.plot_coverage_vs_distance(study, out / "coverage_vs_distance.png")
     report.atomic_write_text(out / "results.json", json.dumps(study.to_dict(), indent=1))
     rows = report.summary_rows(study)
-    print(f"world seed {seed}, {cfg.size_m:.0f} x {cfg.size_m:.0f} m at {cfg.resolution_m} m; D_h = {reference}'s distance")
+    print(
+        f"world seed {seed}, {cfg.size_m:.0f} x {cfg.size_m:.0f} m at {cfg.resolution_m} m; D_h = {reference}'s distance"
+    )
     print(f"{'technique':<14} {'objective':>9} {'coverage':>9} {'distance':>9} {'decisions':>9}")
     for row, name in zip(rows, study.techniques):
         ep = study.results[name][0]
-        print(f"{name:<14} {ep.normalised_objective:9.3f} {100 * row['final_coverage']:8.1f}% {row['travelled_m']:8.1f}m "
-              f"{row['decisions']:9.0f}")
+        print(
+            f"{name:<14} {ep.normalised_objective:9.3f} {100 * row['final_coverage']:8.1f}% {row['travelled_m']:8.1f}m "
+            f"{row['decisions']:9.0f}"
+        )
     print(f"wrote {figure}, {out / 'coverage_vs_distance.png'}, {out / 'results.json'}")
     if args.animate is not None:
         print(f"wrote {_write_movie(args, study, cfg)}")
@@ -216,34 +241,53 @@ def cmd_scale(args) -> int:
         choosers = _techniques([technique], cfg, args.policy, args.migrate_policy)
         seeds = evaluation.default_eval_seeds(args.worlds, args.seed_start + int(size) * 10_000)
         bar, update = _progress(len(seeds), f"scale {size:.0f} m")
-        study = evaluation.compare(cfg, choosers, technique, seeds=seeds, max_decisions=_decision_cap(args, size),
-                                   n_victims=args.victims, batch_size=args.batch, progress=update, n_resamples=200)
+        study = evaluation.compare(
+            cfg,
+            choosers,
+            technique,
+            seeds=seeds,
+            max_decisions=_decision_cap(args, size),
+            n_victims=args.victims,
+            batch_size=args.batch,
+            progress=update,
+            n_resamples=200,
+        )
         bar.close()
         eps = study.results[technique]
         examples.append((cfg, eps[0]))
         decisions = sum(e.n_steps for e in eps)
-        rows.append({
-            "size_m": size,
-            "worlds": len(eps),
-            "final_coverage": float(sum(e.final_coverage for e in eps) / len(eps)),
-            "paper_coverage": PAPER_COVERAGE.get(float(size)),
-            "travelled_m": float(sum(e.travelled_m for e in eps) / len(eps)),
-            "decisions": decisions / len(eps),
-            "wall_s_per_decision": sum(e.wall_s for e in eps) / max(decisions, 1),
-        })
+        rows.append(
+            {
+                "size_m": size,
+                "worlds": len(eps),
+                "final_coverage": float(sum(e.final_coverage for e in eps) / len(eps)),
+                "paper_coverage": PAPER_COVERAGE.get(float(size)),
+                "travelled_m": float(sum(e.travelled_m for e in eps) / len(eps)),
+                "decisions": decisions / len(eps),
+                "wall_s_per_decision": sum(e.wall_s for e in eps) / max(decisions, 1),
+            }
+        )
     out = Path(args.out)
-    lines = [f"| world | worlds | coverage ({technique}) | paper (A3C) | distance (m) | decisions | wall s / decision |",
-             "|---|---:|---:|---:|---:|---:|---:|"]
+    lines = [
+        f"| world | worlds | coverage ({technique}) | paper (A3C) | distance (m) | decisions | wall s / decision |",
+        "|---|---:|---:|---:|---:|---:|---:|",
+    ]
     for r in rows:
         paper = "-" if r["paper_coverage"] is None else f"{100 * r['paper_coverage']:.1f} %"
-        lines.append(f"| {r['size_m']:.0f} x {r['size_m']:.0f} m | {r['worlds']} | {100 * r['final_coverage']:.1f} % | {paper} "
-                     f"| {r['travelled_m']:.1f} | {r['decisions']:.1f} | {r['wall_s_per_decision']:.4f} |")
+        lines.append(
+            f"| {r['size_m']:.0f} x {r['size_m']:.0f} m | {r['worlds']} | {100 * r['final_coverage']:.1f} % | {paper} "
+            f"| {r['travelled_m']:.1f} | {r['decisions']:.1f} | {r['wall_s_per_decision']:.4f} |"
+        )
     table = "\n".join(lines) + "\n"
-    report.atomic_write_text(out / "scale.json", json.dumps({"technique": technique, **_settings(args), "rows": rows}, indent=1))
+    report.atomic_write_text(
+        out / "scale.json", json.dumps({"technique": technique, **_settings(args), "rows": rows}, indent=1)
+    )
     report.atomic_write_text(out / "scale.md", table)
     report.plot_size_examples(examples, out / "examples.png", technique)
     print(table)
-    print(f"wrote {out / 'scale.json'}, {out / 'scale.md'} and {out / 'examples.png'} (one world of each size, paper Fig. 5)")
+    print(
+        f"wrote {out / 'scale.json'}, {out / 'scale.md'} and {out / 'examples.png'} (one world of each size, paper Fig. 5)"
+    )
     return 0
 
 
@@ -260,12 +304,22 @@ def cmd_replay(args) -> int:
             print("note: no shipped policy yet; replaying with the 'cost' technique", file=sys.stderr)
             technique = "cost"
     bar = tqdm(desc=f"replay {Path(args.log).name}", unit="scan", dynamic_ncols=True, file=sys.stderr)
-    result = replay(args.log, args.out, decide_every=args.every, technique=technique, policy_path=args.policy,
-                    resolution_m=args.map_resolution, max_scans=args.max_scans, progress=bar.update)
+    result = replay(
+        args.log,
+        args.out,
+        decide_every=args.every,
+        technique=technique,
+        policy_path=args.policy,
+        resolution_m=args.map_resolution,
+        max_scans=args.max_scans,
+        progress=bar.update,
+    )
     bar.close()
     lat = np.median(result.latencies_s[1:]) if len(result.latencies_s) > 1 else float("nan")
-    print(f"{result.scans} scans, {result.integrated} mapped, {result.decisions} decisions "
-          f"(median {1000 * lat:.1f} ms after the first), {len(result.goals)} goals")
+    print(
+        f"{result.scans} scans, {result.integrated} mapped, {result.decisions} decisions "
+        f"(median {1000 * lat:.1f} ms after the first), {len(result.goals)} goals"
+    )
     print("wrote:")
     for path in result.paths.values():
         print(f"  {path}")
@@ -274,70 +328,150 @@ def cmd_replay(args) -> int:
 
 def _add_common(p, *, size=True):
     if size:
-        p.add_argument("--size", type=float, default=40.0, help="world side in metres (default 40, the paper's training size)")
-    p.add_argument("--resolution", type=float, default=0.1, help="grid cell in metres (default 0.1; run: 0.2)")
-    p.add_argument("--decimation", type=int, default=4, help="simulate every k-th of the Hokuyo's 682 beams (default 4: 171 beams)")
-    p.add_argument("--max-decisions", type=int, default=None, help="cap on decisions per episode (default 300 up to "
-                   "40 m worlds, growing with the area beyond: evaluation.decision_cap)")
-    p.add_argument("--sensor", choices=SENSOR_PRESETS, default="hokuyo", help="laser preset: hokuyo (the paper's URG-04LX, "
-                   "240 deg, 5.6 m; default) or lidar360 (360 deg, 720 beams, 8 m); --decimation thins its beams")
-    p.add_argument("--set", action="append", default=[], metavar="env.FIELD=VALUE", help="override an environment "
-                   "field after --sensor, e.g. env.sensor.range_max_m=8 or env.robot_radius_m=0.2 (repeatable; VALUE "
-                   "is read as YAML; recorded in the results)")
+        p.add_argument(
+            "--size",
+            type=float,
+            default=40.0,
+            help="world side in metres (default 40, the paper's training size)",
+        )
+    p.add_argument(
+        "--resolution", type=float, default=0.1, help="grid cell in metres (default 0.1; run: 0.2)"
+    )
+    p.add_argument(
+        "--decimation",
+        type=int,
+        default=4,
+        help="simulate every k-th of the Hokuyo's 682 beams (default 4: 171 beams)",
+    )
+    p.add_argument(
+        "--max-decisions",
+        type=int,
+        default=None,
+        help="cap on decisions per episode (default 300 up to "
+        "40 m worlds, growing with the area beyond: evaluation.decision_cap)",
+    )
+    p.add_argument(
+        "--sensor",
+        choices=SENSOR_PRESETS,
+        default="hokuyo",
+        help="laser preset: hokuyo (the paper's URG-04LX, "
+        "240 deg, 5.6 m; default) or lidar360 (360 deg, 720 beams, 8 m); --decimation thins its beams",
+    )
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="env.FIELD=VALUE",
+        help="override an environment "
+        "field after --sensor, e.g. env.sensor.range_max_m=8 or env.robot_radius_m=0.2 (repeatable; VALUE "
+        "is read as YAML; recorded in the results)",
+    )
     p.add_argument("--victims", type=int, default=10, help="victims placed per world (default 10)")
-    p.add_argument("--policy", default=None, help="policy checkpoint for the 'learned' technique (default: the shipped one)")
+    p.add_argument(
+        "--policy",
+        default=None,
+        help="policy checkpoint for the 'learned' technique (default: the shipped one)",
+    )
     p.add_argument("--migrate-policy", action="store_true", help="load an old policy file whose config lacks fields (or has "
                    "unknown ones) with today's defaults, warning what was filled; default: refuse it, naming the fields")  # fmt: skip
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="jaxplore", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        prog="jaxplore", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
 
-    p = sub.add_parser("run", help="the main job: shipped policy vs baselines in one fresh world, with figures",
-                       description="Explore one fresh random world with the shipped policy and every baseline "
-                                   "from the same start; write a picture of the run and print the results.\n\n"
-                                   "example: jaxplore run --size 40 --seed 1000123 --out out/run",
-                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = sub.add_parser(
+        "run",
+        help="the main job: shipped policy vs baselines in one fresh world, with figures",
+        description="Explore one fresh random world with the shipped policy and every baseline "
+        "from the same start; write a picture of the run and print the results.\n\n"
+        "example: jaxplore run --size 40 --seed 1000123 --out out/run",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     _add_common(p)
-    p.add_argument("--seed", type=int, default=None, help=">= 1000000 (evaluation range); default: from the clock")
+    p.add_argument(
+        "--seed", type=int, default=None, help=">= 1000000 (evaluation range); default: from the clock"
+    )
     p.add_argument("--techniques", nargs="+", default=None, help="technique names (default: all)")
     p.add_argument("--reference", default="learned", help=argparse.SUPPRESS)
     p.add_argument("--out", default="out/run", help="output folder (default out/run)")
-    p.add_argument("--animate", nargs="?", const="", default=None, metavar="FILE", help="also write a movie, one frame "
-                   "per decision: FILE.gif, or FILE.mp4 with ffmpeg on PATH (default FILE: OUT/exploration.gif)")
+    p.add_argument(
+        "--animate",
+        nargs="?",
+        const="",
+        default=None,
+        metavar="FILE",
+        help="also write a movie, one frame "
+        "per decision: FILE.gif, or FILE.mp4 with ffmpeg on PATH (default FILE: OUT/exploration.gif)",
+    )
     # The shipped policy was trained at 0.2 m cells; the main job runs there by default (4x faster).
     p.set_defaults(func=cmd_run, resolution=0.2)
 
-    p = sub.add_parser("compare", help="the paper's comparison study with statistics and figures",
-                       description="Run every technique in the same worlds from the same start poses and write "
-                                   "JSON, a Markdown table and the paper's figures.\n\n"
-                                   "examples:\n  jaxplore compare --worlds 50 --out results/compare\n"
-                                   "  jaxplore compare --techniques cost hybrid_75_25 --reference hybrid_75_25 --worlds 10\n"
-                                   "  jaxplore compare --maps ../shared/data/maps/dungeon --out results/dungeon",
-                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = sub.add_parser(
+        "compare",
+        help="the paper's comparison study with statistics and figures",
+        description="Run every technique in the same worlds from the same start poses and write "
+        "JSON, a Markdown table and the paper's figures.\n\n"
+        "examples:\n  jaxplore compare --worlds 50 --out results/compare\n"
+        "  jaxplore compare --techniques cost hybrid_75_25 --reference hybrid_75_25 --worlds 10\n"
+        "  jaxplore compare --maps ../shared/data/maps/dungeon --out results/dungeon",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     _add_common(p)
-    p.add_argument("--worlds", type=int, default=50, help="number of worlds (default 50; with --maps: at most this many maps)")
+    p.add_argument(
+        "--worlds",
+        type=int,
+        default=50,
+        help="number of worlds (default 50; with --maps: at most this many maps)",
+    )
     p.add_argument("--seed-start", type=int, default=1_000_000, help="first evaluation seed (>= 1000000)")
-    p.add_argument("--techniques", nargs="+", default=None, help="technique names (default: learned if shipped + all baselines)")
+    p.add_argument(
+        "--techniques",
+        nargs="+",
+        default=None,
+        help="technique names (default: learned if shipped + all baselines)",
+    )
     p.add_argument("--reference", default="learned", help="technique whose distance is D_h (default learned)")
     p.add_argument("--maps", nargs="+", default=None, help="map files or folders instead of random worlds")
-    p.add_argument("--map-size-m", type=float, default=80.0, help="square simulator world that maps are padded into (default 80)")
+    p.add_argument(
+        "--map-size-m",
+        type=float,
+        default=80.0,
+        help="square simulator world that maps are padded into (default 80)",
+    )
     p.add_argument("--batch", type=int, default=16, help="episodes run together (default 16)")
-    p.add_argument("--workers", type=int, default=2, help="techniques run at once, one thread each (default 2)")
-    p.add_argument("--bootstrap", type=int, default=10_000, help="bootstrap resamples for the CIs (default 10000)")
+    p.add_argument(
+        "--workers", type=int, default=2, help="techniques run at once, one thread each (default 2)"
+    )
+    p.add_argument(
+        "--bootstrap", type=int, default=10_000, help="bootstrap resamples for the CIs (default 10000)"
+    )
     p.add_argument("--out", default="results/compare", help="output folder (default results/compare)")
-    p.add_argument("--animate", nargs="?", const="", default=None, metavar="FILE", help="also write a movie of the "
-                   "first world, one frame per decision: FILE.gif, or FILE.mp4 with ffmpeg on PATH (default FILE: "
-                   "OUT/exploration.gif)")
+    p.add_argument(
+        "--animate",
+        nargs="?",
+        const="",
+        default=None,
+        metavar="FILE",
+        help="also write a movie of the "
+        "first world, one frame per decision: FILE.gif, or FILE.mp4 with ffmpeg on PATH (default FILE: "
+        "OUT/exploration.gif)",
+    )
     p.set_defaults(func=cmd_compare)
 
-    p = sub.add_parser("scale", help="the scalability study: coverage on 20-80 m worlds",
-                       description="Coverage, distance and decisions of one technique on worlds of several sizes, "
-                                   "next to the paper's numbers.\n\nexample: jaxplore scale --worlds 30 --sizes 20 40 60 80",
-                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = sub.add_parser(
+        "scale",
+        help="the scalability study: coverage on 20-80 m worlds",
+        description="Coverage, distance and decisions of one technique on worlds of several sizes, "
+        "next to the paper's numbers.\n\nexample: jaxplore scale --worlds 30 --sizes 20 40 60 80",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     _add_common(p, size=False)
-    p.add_argument("--sizes", type=float, nargs="+", default=[20.0, 40.0, 60.0, 80.0], help="world sides in metres")
+    p.add_argument(
+        "--sizes", type=float, nargs="+", default=[20.0, 40.0, 60.0, 80.0], help="world sides in metres"
+    )
     p.add_argument("--worlds", type=int, default=30, help="worlds per size (default 30)")
     p.add_argument("--seed-start", type=int, default=2_000_000, help="first evaluation seed (>= 1000000)")
     p.add_argument("--technique", default="learned", help="technique to run (default learned)")
@@ -345,17 +479,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="results/scale", help="output folder (default results/scale)")
     p.set_defaults(func=cmd_scale)
 
-    p = sub.add_parser("replay", help="stream a real laser log through mapping and decisions",
-                       description="Map a real log (CARMEN, Mines .dat, ROS1/ROS2 bag) with the log-odds mapper and "
-                                   "ask the explorer every N scans where it would send the robot; write the map "
-                                   "(PNG, map_server YAML + PGM), an overlay of trajectory and goals, and a JSON "
-                                   "of decision latencies.\n\nexample: jaxplore replay "
-                                   "../shared/data/lidar/intel-corrected.log.gz --out results/replay_intel --every 20",
-                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = sub.add_parser(
+        "replay",
+        help="stream a real laser log through mapping and decisions",
+        description="Map a real log (CARMEN, Mines .dat, ROS1/ROS2 bag) with the log-odds mapper and "
+        "ask the explorer every N scans where it would send the robot; write the map "
+        "(PNG, map_server YAML + PGM), an overlay of trajectory and goals, and a JSON "
+        "of decision latencies.\n\nexample: jaxplore replay "
+        "../shared/data/lidar/intel-corrected.log.gz --out results/replay_intel --every 20",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     p.add_argument("log", help="the log file (or ROS2 bag folder)")
     p.add_argument("--out", default="results/replay", help="output folder (default results/replay)")
     p.add_argument("--every", type=int, default=20, help="decide every N mapped scans (default 20)")
-    p.add_argument("--technique", default="learned", help="learned (default, the shipped policy) or a baseline name")
+    p.add_argument(
+        "--technique", default="learned", help="learned (default, the shipped policy) or a baseline name"
+    )
     p.add_argument("--policy", default=None, help="policy checkpoint for 'learned'")
     p.add_argument("--map-resolution", type=float, default=0.05, help="map cell in metres (default 0.05)")
     p.add_argument("--max-scans", type=int, default=None, help="stop after this many scans")

@@ -26,12 +26,19 @@ def _check(condition: bool, message: str) -> None:
 
 def _check_length(name: str, value) -> None:
     """A length in metres must be a finite number > 0."""
-    ok = isinstance(value, numbers.Real) and not isinstance(value, bool) and math.isfinite(value) and value > 0
+    ok = (
+        isinstance(value, numbers.Real) and not isinstance(value, bool) and math.isfinite(value) and value > 0
+    )
     _check(ok, f"{name} must be a finite length > 0 m, got {value!r}")
 
 
 def _check_resolution(where: str, resolution) -> None:
-    ok = isinstance(resolution, numbers.Real) and not isinstance(resolution, bool) and math.isfinite(resolution) and resolution > 0
+    ok = (
+        isinstance(resolution, numbers.Real)
+        and not isinstance(resolution, bool)
+        and math.isfinite(resolution)
+        and resolution > 0
+    )
     _check(ok, f"{where}: resolution must be a finite cell size > 0 m, got {resolution!r}")
 
 
@@ -82,9 +89,15 @@ class SensorConfig:
             f"SensorConfig needs 0 <= range_min_m < range_max_m, got {self.range_min_m}, {self.range_max_m}",
         )
         _check(self.noise_std_m >= 0.0, f"SensorConfig.noise_std_m must be >= 0, got {self.noise_std_m}")
-        _check(0.0 <= self.dropout_prob < 1.0, f"SensorConfig.dropout_prob must be in [0, 1), got {self.dropout_prob}")
+        _check(
+            0.0 <= self.dropout_prob < 1.0,
+            f"SensorConfig.dropout_prob must be in [0, 1), got {self.dropout_prob}",
+        )
         _check(self.range_scale > 0.0, f"SensorConfig.range_scale must be > 0, got {self.range_scale}")
-        _check(0.0 < self.step_fraction <= 1.0, f"SensorConfig.step_fraction must be in (0, 1], got {self.step_fraction}")
+        _check(
+            0.0 < self.step_fraction <= 1.0,
+            f"SensorConfig.step_fraction must be in (0, 1], got {self.step_fraction}",
+        )
 
     @property
     def full_circle(self) -> bool:
@@ -195,24 +208,53 @@ class WorldConfig:
     start_tries: int = 4
 
     def __post_init__(self):
-        _check(self.start_clearance_m >= 0, f"WorldConfig.start_clearance_m must be >= 0, got {self.start_clearance_m}")
-        _check(self.corridor_width_m > 0, f"WorldConfig.corridor_width_m must be > 0, got {self.corridor_width_m}")
+        _check(
+            self.start_clearance_m >= 0,
+            f"WorldConfig.start_clearance_m must be >= 0, got {self.start_clearance_m}",
+        )
+        _check(
+            self.corridor_width_m > 0,
+            f"WorldConfig.corridor_width_m must be > 0, got {self.corridor_width_m}",
+        )
         for name in ("corridor_prob", "extra_door_prob", "breach_prob"):
             value = getattr(self, name)
             _check(0.0 <= value <= 1.0, f"WorldConfig.{name} must be in [0, 1], got {value}")
-        _check(self.door_clearance_m >= 0, f"WorldConfig.door_clearance_m must be >= 0, got {self.door_clearance_m}")
-        _check(0 < self.breach_min_m <= self.breach_max_m, "WorldConfig needs 0 < breach_min_m <= breach_max_m")
-        _check(0.0 <= self.clutter_variation <= 1.0, f"WorldConfig.clutter_variation must be in [0, 1], got {self.clutter_variation}")
-        _check(self.split_candidates >= 1, f"WorldConfig.split_candidates must be >= 1, got {self.split_candidates}")
+        _check(
+            self.door_clearance_m >= 0,
+            f"WorldConfig.door_clearance_m must be >= 0, got {self.door_clearance_m}",
+        )
+        _check(
+            0 < self.breach_min_m <= self.breach_max_m, "WorldConfig needs 0 < breach_min_m <= breach_max_m"
+        )
+        _check(
+            0.0 <= self.clutter_variation <= 1.0,
+            f"WorldConfig.clutter_variation must be in [0, 1], got {self.clutter_variation}",
+        )
+        _check(
+            self.split_candidates >= 1,
+            f"WorldConfig.split_candidates must be >= 1, got {self.split_candidates}",
+        )
         _check(self.start_tries >= 1, f"WorldConfig.start_tries must be >= 1, got {self.start_tries}")
         _check(self.room_min_m > 0, f"WorldConfig.room_min_m must be > 0, got {self.room_min_m}")
-        _check(self.wall_thickness_m > 0, f"WorldConfig.wall_thickness_m must be > 0, got {self.wall_thickness_m}")
+        _check(
+            self.wall_thickness_m > 0,
+            f"WorldConfig.wall_thickness_m must be > 0, got {self.wall_thickness_m}",
+        )
         _check(self.door_width_m > 0, f"WorldConfig.door_width_m must be > 0, got {self.door_width_m}")
         _check(self.max_splits >= 0, f"WorldConfig.max_splits must be >= 0, got {self.max_splits}")
-        _check(0.0 <= self.clutter_density < 1.0, f"WorldConfig.clutter_density must be in [0, 1), got {self.clutter_density}")
+        _check(
+            0.0 <= self.clutter_density < 1.0,
+            f"WorldConfig.clutter_density must be in [0, 1), got {self.clutter_density}",
+        )
         _check(0 < self.box_min_m <= self.box_max_m, "WorldConfig needs 0 < box_min_m <= box_max_m")
-        _check(0 < self.rubble_radius_min_m <= self.rubble_radius_max_m, "WorldConfig needs 0 < rubble_radius_min_m <= rubble_radius_max_m")
-        _check(0.0 <= self.rubble_fraction <= 1.0, f"WorldConfig.rubble_fraction must be in [0, 1], got {self.rubble_fraction}")
+        _check(
+            0 < self.rubble_radius_min_m <= self.rubble_radius_max_m,
+            "WorldConfig needs 0 < rubble_radius_min_m <= rubble_radius_max_m",
+        )
+        _check(
+            0.0 <= self.rubble_fraction <= 1.0,
+            f"WorldConfig.rubble_fraction must be in [0, 1], got {self.rubble_fraction}",
+        )
 
 
 @dataclass(frozen=True)
@@ -270,9 +312,15 @@ class FrontierConfig:
             f"points of link_m = {self.link_m} m, fewer than k_max = {self.k_max} "
             f"(needs at least {self.k_max * self.link_m:g} m)",
         )
-        _check(self.gain_radius_m is None or self.gain_radius_m > 0, "FrontierConfig.gain_radius_m must be > 0 or None")
+        _check(
+            self.gain_radius_m is None or self.gain_radius_m > 0,
+            "FrontierConfig.gain_radius_m must be > 0 or None",
+        )
         _check(self.kmeans_inits >= 1, f"FrontierConfig.kmeans_inits must be >= 1, got {self.kmeans_inits}")
-        _check(self.neighbourhood in (4, 8), f"FrontierConfig.neighbourhood must be 4 or 8, got {self.neighbourhood}")
+        _check(
+            self.neighbourhood in (4, 8),
+            f"FrontierConfig.neighbourhood must be 4 or 8, got {self.neighbourhood}",
+        )
 
     @property
     def max_points(self) -> int:
@@ -316,7 +364,10 @@ class PlanningConfig:
 
     def __post_init__(self):
         _check(self.cell_m is None or self.cell_m > 0, "PlanningConfig.cell_m must be > 0 or None")
-        _check(self.inflation_m is None or self.inflation_m >= 0, "PlanningConfig.inflation_m must be >= 0 or None")
+        _check(
+            self.inflation_m is None or self.inflation_m >= 0,
+            "PlanningConfig.inflation_m must be >= 0 or None",
+        )
         _check(self.max_sweeps >= 1, "PlanningConfig.max_sweeps must be >= 1")
 
 
@@ -404,10 +455,16 @@ class EnvConfig:
         _check(self.i_max >= 1, f"EnvConfig.i_max must be >= 1, got {self.i_max}")
         _check(self.scan_spacing_m > 0, f"EnvConfig.scan_spacing_m must be > 0, got {self.scan_spacing_m}")
         _check(self.max_scans_per_step >= 1, "EnvConfig.max_scans_per_step must be >= 1")
-        _check(0.0 < self.coverage_done <= 1.0, f"EnvConfig.coverage_done must be in (0, 1], got {self.coverage_done}")
+        _check(
+            0.0 < self.coverage_done <= 1.0,
+            f"EnvConfig.coverage_done must be in (0, 1], got {self.coverage_done}",
+        )
         _check(self.horizon_factor > 0, "EnvConfig.horizon_factor must be > 0")
         _check(self.visited_radius_m >= 0, "EnvConfig.visited_radius_m must be >= 0")
-        _check(self.grid_cells >= 8, f"EnvConfig: a {self.size_m} m world at {self.resolution_m} m is under 8 cells a side")
+        _check(
+            self.grid_cells >= 8,
+            f"EnvConfig: a {self.size_m} m world at {self.resolution_m} m is under 8 cells a side",
+        )
 
     @property
     def grid_cells(self) -> int:
@@ -481,7 +538,12 @@ def upgrade_env_dict(env: dict) -> tuple[dict, list[str]]:
 
     def count(section: str, key: str):
         value = out[section][key]
-        ok = isinstance(value, numbers.Real) and not isinstance(value, bool) and math.isfinite(value) and value >= 1
+        ok = (
+            isinstance(value, numbers.Real)
+            and not isinstance(value, bool)
+            and math.isfinite(value)
+            and value >= 1
+        )
         _check(ok, f"upgrade_env_dict: {section}.{key} must be a count of cells >= 1, got {value!r}")
         return value
 
@@ -492,19 +554,27 @@ def upgrade_env_dict(env: dict) -> tuple[dict, list[str]]:
     if converted or section_with("frontier", "max_frontier_points"):
         _check_resolution("upgrade_env_dict", res)
     for section, old, new in converted:
-        _check(new not in out[section], f"upgrade_env_dict: {section} has both the old {old} and the new {new}")
+        _check(
+            new not in out[section], f"upgrade_env_dict: {section} has both the old {old} and the new {new}"
+        )
         cells = count(section, old)
         out[section] = _renamed(out[section], old, new, _metres(cells * res))
-        notes.append(f"{section}.{old} = {cells} cells at {where} -> {section}.{new} = {out[section][new]:g} m")
+        notes.append(
+            f"{section}.{old} = {cells} cells at {where} -> {section}.{new} = {out[section][new]:g} m"
+        )
     if section_with("frontier", "max_frontier_points"):
-        _check("max_frontier_length_m" not in out["frontier"],
-               "upgrade_env_dict: frontier has both the old max_frontier_points and the new max_frontier_length_m")
+        _check(
+            "max_frontier_length_m" not in out["frontier"],
+            "upgrade_env_dict: frontier has both the old max_frontier_points and the new max_frontier_length_m",
+        )
         points = count("frontier", "max_frontier_points")
         link_m = out["frontier"].get("link_m", FrontierConfig.link_m)
         length = _metres(points * link_m)
         out["frontier"] = _renamed(out["frontier"], "max_frontier_points", "max_frontier_length_m", length)
-        notes.append(f"frontier.max_frontier_points = {points} blocks of {link_m:g} m -> "
-                     f"frontier.max_frontier_length_m = {length:g} m (still {points} points)")
+        notes.append(
+            f"frontier.max_frontier_points = {points} blocks of {link_m:g} m -> "
+            f"frontier.max_frontier_length_m = {length:g} m (still {points} points)"
+        )
     return out, notes
 
 
@@ -520,7 +590,9 @@ def apply_override(sections: dict[str, dict], assignment: str) -> None:
 
     key, eq, raw = assignment.partition("=")
     if not eq or "." not in key:
-        raise ValueError(f"--set expects SECTION.FIELD=VALUE with SECTION one of {sorted(sections)}, got {assignment!r}")
+        raise ValueError(
+            f"--set expects SECTION.FIELD=VALUE with SECTION one of {sorted(sections)}, got {assignment!r}"
+        )
     section, *path = key.strip().split(".")
     target = sections.get(section)
     if target is None:

@@ -58,8 +58,12 @@ class EnvState:
     pose: jax.Array  # float32[3]: (x m, y m, yaw rad)
     field: jax.Array  # float32[H, W]: distance field from the robot, cells (inf = unreachable)
     candidates: Candidates  # K candidate frontier locations with rc, valid, size, gain, distance (m)
-    visited: jax.Array  # bool[H, W]: cells near where the robot has stopped (their frontiers are unobservable)
-    frontier_left: jax.Array  # bool[]: some observable frontier cell is reachable (or in the body of a reachable robot)
+    visited: (
+        jax.Array
+    )  # bool[H, W]: cells near where the robot has stopped (their frontiers are unobservable)
+    frontier_left: (
+        jax.Array
+    )  # bool[]: some observable frontier cell is reachable (or in the body of a reachable robot)
     coverage: jax.Array  # float32[]: known explorable / explorable, in [0, 1]
     step_count: jax.Array  # int32[]: decisions taken in this episode
     travelled_m: jax.Array  # float32[]: distance driven in this episode, metres
@@ -155,8 +159,12 @@ class ExplorationEnv:
         return hash((self.cfg, id(self._world_fn), self.chunk))
 
     def __eq__(self, other):
-        return (isinstance(other, ExplorationEnv) and self.cfg == other.cfg and self._world_fn is other._world_fn
-                and self.chunk == other.chunk)
+        return (
+            isinstance(other, ExplorationEnv)
+            and self.cfg == other.cfg
+            and self._world_fn is other._world_fn
+            and self.chunk == other.chunk
+        )
 
     # ----------------------------------------------------------------------------------- sizes
     @property
@@ -197,12 +205,23 @@ class ExplorationEnv:
         cfg = self.cfg
         pose = world.start.astype(jnp.float32)
         # The robot knows the floor under its own body is free.
-        body = grid.footprint_around(grid.world_to_cell(pose[:2], cfg.resolution_m), cfg.robot_radius_m / cfg.resolution_m, cfg.shape)
+        body = grid.footprint_around(
+            grid.world_to_cell(pose[:2], cfg.resolution_m), cfg.robot_radius_m / cfg.resolution_m, cfg.shape
+        )
         belief = jnp.where(body & ~world.occupied, jnp.int8(grid.FREE), grid.unknown_belief(cfg.shape))
         belief, _ = self._sense(world.occupied, belief, pose, key_scan)
         visited = self._stop_mask(pose)
-        return self._observe_belief(world, belief, pose, visited, key_state, step_count=jnp.int32(0),
-                                    travelled=jnp.float32(0.0), total_gain=jnp.float32(0.0), weighted_gain=jnp.float32(0.0))
+        return self._observe_belief(
+            world,
+            belief,
+            pose,
+            visited,
+            key_state,
+            step_count=jnp.int32(0),
+            travelled=jnp.float32(0.0),
+            total_gain=jnp.float32(0.0),
+            weighted_gain=jnp.float32(0.0),
+        )
 
     def step(self, state: EnvState, candidate_index: jax.Array) -> tuple[EnvState, StepInfo]:
         """Drive to candidate ``candidate_index``, sensing on the way, and re-plan."""
@@ -222,7 +241,10 @@ class ExplorationEnv:
         key_drive, key_next = jax.random.split(state.key)
 
         path, n_path = planning.extract_path(
-            state.field, self._passable(state.belief, state.pose), state.candidates.rc[chosen], self.max_path_cells
+            state.field,
+            self._passable(state.belief, state.pose),
+            state.candidates.rc[chosen],
+            self.max_path_cells,
         )
         belief, pose, gain, distance = self._drive(state, path, n_path, active, key_drive)
         centres, arc = _path_arc(state.pose, path, n_path, cfg.resolution_m)
@@ -232,9 +254,15 @@ class ExplorationEnv:
         total_gain = state.total_gain + gain
         weighted = state.weighted_gain + total_gain * distance
         next_state = self._observe_belief(
-            state.world, belief, pose, state.visited | self._stop_mask(pose), key_next,
+            state.world,
+            belief,
+            pose,
+            state.visited | self._stop_mask(pose),
+            key_next,
             step_count=state.step_count + active.astype(jnp.int32),
-            travelled=travelled, total_gain=total_gain, weighted_gain=weighted,
+            travelled=travelled,
+            total_gain=total_gain,
+            weighted_gain=weighted,
         )
         # A finished episode stays exactly as it was.
         next_state = jax.tree.map(lambda new, old: jnp.where(active, new, old), next_state, state)
@@ -265,7 +293,9 @@ class ExplorationEnv:
         )
         return next_state, info
 
-    def step_autoreset(self, state: EnvState, candidate_index: jax.Array, key: jax.Array) -> tuple[EnvState, StepInfo]:
+    def step_autoreset(
+        self, state: EnvState, candidate_index: jax.Array, key: jax.Array
+    ) -> tuple[EnvState, StepInfo]:
         """``step``, then, where the episode has ended, a fresh episode from ``key`` (for training)."""
         next_state, info = self.step(state, candidate_index)
         fresh = self.reset(key)
@@ -279,8 +309,14 @@ class ExplorationEnv:
     def observe(self, state: EnvState) -> jax.Array:
         """float32[3, S, S]: the network input (``jaxplore.observation.observe``)."""
         robot_rc = grid.world_to_cell(state.pose[:2], self.cfg.resolution_m)
-        return observation.observe(state.belief, robot_rc, state.candidates.rc, state.candidates.valid, self.cfg.observation,
-                                   self.cfg.resolution_m)
+        return observation.observe(
+            state.belief,
+            robot_rc,
+            state.candidates.rc,
+            state.candidates.valid,
+            self.cfg.observation,
+            self.cfg.resolution_m,
+        )
 
     # ------------------------------------------------------------------------------ internals
     def _check_shape(self, shape, what: str) -> None:
@@ -293,7 +329,9 @@ class ExplorationEnv:
     def _sense(self, occupied, belief, pose, key):
         cfg = self.cfg
         # The fused path traces every beam once for both the ranges and the belief update.
-        belief, gain, _ = mapping.scan_and_integrate(occupied, belief, pose, cfg.sensor, cfg.resolution_m, key=key)
+        belief, gain, _ = mapping.scan_and_integrate(
+            occupied, belief, pose, cfg.sensor, cfg.resolution_m, key=key
+        )
         return belief, gain
 
     def _passable(self, belief, pose):
@@ -313,14 +351,20 @@ class ExplorationEnv:
     def _stop_mask(self, pose):
         """bool[H, W]: the cells within ``visited_radius_m`` of where the robot stopped and scanned."""
         cfg = self.cfg
-        return grid.disc_around(grid.world_to_cell(pose[:2], cfg.resolution_m), cfg.visited_radius_m / cfg.resolution_m, cfg.shape)
+        return grid.disc_around(
+            grid.world_to_cell(pose[:2], cfg.resolution_m), cfg.visited_radius_m / cfg.resolution_m, cfg.shape
+        )
 
-    def _observe_belief(self, world, belief, pose, visited, key, *, step_count, travelled, total_gain, weighted_gain) -> EnvState:
+    def _observe_belief(
+        self, world, belief, pose, visited, key, *, step_count, travelled, total_gain, weighted_gain
+    ) -> EnvState:
         """Everything derived from a new belief and pose: field, frontiers, candidates, coverage, done."""
         cfg = self.cfg
         key_cand, key_next = jax.random.split(key)
         robot_rc = grid.world_to_cell(pose[:2], cfg.resolution_m)
-        field = planning.distance_field(self._passable(belief, pose), robot_rc, max_sweeps=cfg.planning.max_sweeps)
+        field = planning.distance_field(
+            self._passable(belief, pose), robot_rc, max_sweeps=cfg.planning.max_sweeps
+        )
         # A frontier cell the robot has stood next to and scanned from, and that is still a
         # frontier, borders unknown cells no beam can reach (e.g. seen only diagonally between two
         # occupied corners): it is unobservable, and chasing it again would loop forever.
@@ -339,10 +383,20 @@ class ExplorationEnv:
         coverage = worlds.coverage(belief, world.explorable)
         done = (~frontier_left) | (coverage >= cfg.coverage_done) | (step_count >= cfg.i_max)
         return EnvState(
-            world=world, belief=belief, pose=pose.astype(jnp.float32), field=field, candidates=candidates,
-            visited=visited, frontier_left=frontier_left, coverage=coverage, step_count=step_count, travelled_m=travelled.astype(jnp.float32),
-            total_gain=total_gain.astype(jnp.float32), weighted_gain=weighted_gain.astype(jnp.float32),
-            done=done, key=key_next,
+            world=world,
+            belief=belief,
+            pose=pose.astype(jnp.float32),
+            field=field,
+            candidates=candidates,
+            visited=visited,
+            frontier_left=frontier_left,
+            coverage=coverage,
+            step_count=step_count,
+            travelled_m=travelled.astype(jnp.float32),
+            total_gain=total_gain.astype(jnp.float32),
+            weighted_gain=weighted_gain.astype(jnp.float32),
+            done=done,
+            key=key_next,
         )
 
     def _drive(self, state: EnvState, path, n_path, active, key):
@@ -385,7 +439,9 @@ class ExplorationEnv:
         # Stopped by an obstacle it could not see: it is now known (the bumper's contact, or the
         # local costmap's), so the next plan goes around it instead of stopping here again.
         bump = bump & active & (safe <= max_drive) & (belief[bump_rc[:, 0], bump_rc[:, 1]] == grid.UNKNOWN)
-        belief = belief.at[bump_rc[:, 0], bump_rc[:, 1]].max(jnp.where(bump, grid.OCCUPIED, grid.UNKNOWN).astype(belief.dtype))
+        belief = belief.at[bump_rc[:, 0], bump_rc[:, 1]].max(
+            jnp.where(bump, grid.OCCUPIED, grid.UNKNOWN).astype(belief.dtype)
+        )
         return belief, pose, gain + jnp.sum(bump, dtype=jnp.float32), drive
 
     def _safe_arc(self, occupied, belief, path, n_path, arc):
@@ -410,10 +466,16 @@ class ExplorationEnv:
         offsets = jnp.asarray(grid.footprint_offsets(self.planning_inflation_cells))  # int[n, 2]
         h, w = occupied.shape
         before = jnp.concatenate([path[:1], path[:-1]], axis=0)  # the cell each step starts from
-        beside = jnp.stack([path, jnp.stack([before[:, 0], path[:, 1]], -1), jnp.stack([path[:, 0], before[:, 1]], -1)], 1)
-        cells = (beside[:, :, None, :] + offsets[None, None]).reshape(path.shape[0], -1, 2)  # int32[L, 3 n, 2]
+        beside = jnp.stack(
+            [path, jnp.stack([before[:, 0], path[:, 1]], -1), jnp.stack([path[:, 0], before[:, 1]], -1)], 1
+        )
+        cells = (beside[:, :, None, :] + offsets[None, None]).reshape(
+            path.shape[0], -1, 2
+        )  # int32[L, 3 n, 2]
         cells = jnp.stack([jnp.clip(cells[..., 0], 0, h - 1), jnp.clip(cells[..., 1], 0, w - 1)], axis=-1)
-        unseen = occupied[cells[..., 0], cells[..., 1]] & (belief[cells[..., 0], cells[..., 1]] == grid.UNKNOWN)
+        unseen = occupied[cells[..., 0], cells[..., 1]] & (
+            belief[cells[..., 0], cells[..., 1]] == grid.UNKNOWN
+        )
         index = jnp.arange(path.shape[0])
         # The start cell is where the robot already is; it may only move away.
         touching = jnp.any(unseen, axis=-1) & (index >= 1) & (index < n_path)
@@ -440,9 +502,13 @@ class ExplorationEnv:
         if valid.ndim != 1:
             raise ValueError("check_action takes one (unbatched) state")
         if not 0 <= index < valid.shape[0]:
-            raise ValueError(f"candidate index {index} is out of range: this config has {valid.shape[0]} candidate slots")
+            raise ValueError(
+                f"candidate index {index} is out of range: this config has {valid.shape[0]} candidate slots"
+            )
         if not valid[index]:
-            raise ValueError(f"candidate index {index} is not a valid candidate (valid slots: {np.flatnonzero(valid).tolist()})")
+            raise ValueError(
+                f"candidate index {index} is not a valid candidate (valid slots: {np.flatnonzero(valid).tolist()})"
+            )
 
 
 def _check_start(world: World, cfg: EnvConfig) -> None:
@@ -461,12 +527,16 @@ def _check_start(world: World, cfg: EnvConfig) -> None:
         raise ValueError("the world has no free space")
     row, col = int(np.floor(start[1] / cfg.resolution_m)), int(np.floor(start[0] / cfg.resolution_m))
     if not (0 <= row < occupied.shape[0] and 0 <= col < occupied.shape[1]):
-        raise ValueError(f"world start ({start[0]:.2f}, {start[1]:.2f}) m lies outside the {cfg.size_m} m map")
+        raise ValueError(
+            f"world start ({start[0]:.2f}, {start[1]:.2f}) m lies outside the {cfg.size_m} m map"
+        )
     if occupied[row, col]:
         raise ValueError(f"world start ({start[0]:.2f}, {start[1]:.2f}) m lies inside an obstacle")
 
 
-def _path_arc(pose: jax.Array, path: jax.Array, n_path: jax.Array, resolution: float) -> tuple[jax.Array, jax.Array]:
+def _path_arc(
+    pose: jax.Array, path: jax.Array, n_path: jax.Array, resolution: float
+) -> tuple[jax.Array, jax.Array]:
     """The metric polyline of a planned path and its arc length.
 
     Args:
@@ -484,7 +554,9 @@ def _path_arc(pose: jax.Array, path: jax.Array, n_path: jax.Array, resolution: f
     return centres, jnp.concatenate([jnp.zeros(1), jnp.cumsum(steps)])
 
 
-def driven_path(centres: jax.Array, arc: jax.Array, drive: jax.Array, stop_xy: jax.Array) -> tuple[jax.Array, jax.Array]:
+def driven_path(
+    centres: jax.Array, arc: jax.Array, drive: jax.Array, stop_xy: jax.Array
+) -> tuple[jax.Array, jax.Array]:
     """The part of a planned polyline the robot drove: the points before ``drive`` metres, then the stop.
 
     The drive follows the polyline and stops ``drive`` metres along it (``_drive``: the arrival, the

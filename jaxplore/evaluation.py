@@ -126,15 +126,22 @@ def _distance_until(cumulative: np.ndarray, counts: np.ndarray, needed: int) -> 
     return float(cumulative[reached[0]]) if reached.size else float("inf")
 
 
-def summarise(log: EpisodeLog, technique: str, world: str, wall_s: float, keep_example: bool = False) -> EpisodeResult:
+def summarise(
+    log: EpisodeLog, technique: str, world: str, wall_s: float, keep_example: bool = False
+) -> EpisodeResult:
     """An ``EpisodeResult`` from one (unbatched, host-side) ``EpisodeLog``."""
     n = int(log.n_steps)
     example = None
     if keep_example:
         poses = np.concatenate([np.asarray(log.start)[None], np.asarray(log.pose[:n])])
         route = None if log.driven_path is None else driven_route(log.driven_path, log.n_driven, n)
-        example = {"belief": np.asarray(log.belief), "poses": poses, "goals_rc": np.asarray(log.goal_rc[:n]),
-                   "victims_rc": np.asarray(log.victims_rc), "route": route}
+        example = {
+            "belief": np.asarray(log.belief),
+            "poses": poses,
+            "goals_rc": np.asarray(log.goal_rc[:n]),
+            "victims_rc": np.asarray(log.victims_rc),
+            "route": route,
+        }
     gains = np.asarray(log.gain[:n], np.float64)
     distances = np.asarray(log.distance[:n], np.float64)
     cumulative = np.concatenate([[0.0], np.asarray(log.travelled_m[:n], np.float64)])
@@ -142,7 +149,8 @@ def summarise(log: EpisodeLog, technique: str, world: str, wall_s: float, keep_e
     victims = np.concatenate([[int(log.initial_victims)], np.asarray(log.victims_found[:n])])
     n_victims = int(np.asarray(log.victims_rc).shape[0])
     distance_to = {
-        f"{round(level * 100)}": float(metrics.distance_to_coverage(cumulative, coverage, level)) for level in COVERAGE_LEVELS
+        f"{round(level * 100)}": float(metrics.distance_to_coverage(cumulative, coverage, level))
+        for level in COVERAGE_LEVELS
     }
     return EpisodeResult(
         technique=technique,
@@ -169,7 +177,9 @@ def summarise(log: EpisodeLog, technique: str, world: str, wall_s: float, keep_e
 def score_against_reference(results: dict[str, list[EpisodeResult]], reference: str) -> None:
     """Fill in the objectives of every episode with D_h = the reference's distance in that world."""
     if reference not in results:
-        raise ValueError(f"reference technique {reference!r} is not among the evaluated ones: {sorted(results)}")
+        raise ValueError(
+            f"reference technique {reference!r} is not among the evaluated ones: {sorted(results)}"
+        )
     for i, ref in enumerate(results[reference]):
         horizon = ref.travelled_m
         for episodes in results.values():
@@ -178,9 +188,13 @@ def score_against_reference(results: dict[str, list[EpisodeResult]], reference: 
                 raise ValueError("episodes of different techniques are not aligned by world")
             ep.horizon_m = horizon
             ep.objective = float(metrics.objective(ep.gains, ep.distances, horizon)) if ep.gains else 0.0
-            ep.normalised_objective = float(metrics.normalised_objective(ep.gains, ep.distances, horizon)) if ep.gains else 0.0
+            ep.normalised_objective = (
+                float(metrics.normalised_objective(ep.gains, ep.distances, horizon)) if ep.gains else 0.0
+            )
             ep.area_normalised_objective = (
-                float(metrics.area_normalised_objective(ep.gains, ep.distances, horizon, ep.explorable_cells)) if ep.gains else 0.0
+                float(metrics.area_normalised_objective(ep.gains, ep.distances, horizon, ep.explorable_cells))
+                if ep.gains
+                else 0.0
             )
 
 
@@ -210,7 +224,8 @@ def _same_carry(a: Chooser, b: Chooser) -> bool:
     key = jax.random.PRNGKey(0)
     sa, sb = jax.eval_shape(a.init, key), jax.eval_shape(b.init, key)
     return jax.tree.structure(sa) == jax.tree.structure(sb) and all(
-        x.shape == y.shape and x.dtype == y.dtype for x, y in zip(jax.tree.leaves(sa), jax.tree.leaves(sb)))
+        x.shape == y.shape and x.dtype == y.dtype for x, y in zip(jax.tree.leaves(sa), jax.tree.leaves(sb))
+    )
 
 
 def group_techniques(techniques: dict[str, Chooser]) -> list[list[str]]:
@@ -265,14 +280,18 @@ def run_technique(
         if pad and n > batch_size:
             # Keep one compiled batch shape: pad the last batch by repeating its first entry.
             batch_keys = jnp.concatenate([batch_keys, jnp.repeat(batch_keys[:1], pad, axis=0)])
-            batch_worlds = jax.tree.map(lambda x: jnp.concatenate([x, jnp.repeat(x[:1], pad, axis=0)]), batch_worlds)
+            batch_worlds = jax.tree.map(
+                lambda x: jnp.concatenate([x, jnp.repeat(x[:1], pad, axis=0)]), batch_worlds
+            )
         t0 = time.perf_counter()
         logs = jax.block_until_ready(runner(batch_keys, batch_worlds, jnp.int32(index)))
         wall = (time.perf_counter() - t0) / max(hi - lo, 1)
         logs = jax.device_get(logs)
         for j in range(hi - lo):
             log = jax.tree.map(lambda x: x[j], logs)
-            results.append(summarise(log, name, world_names[lo + j], wall, keep_example=lo + j < keep_examples))
+            results.append(
+                summarise(log, name, world_names[lo + j], wall, keep_example=lo + j < keep_examples)
+            )
         if progress is not None:
             progress(hi - lo)
     return results
@@ -301,7 +320,9 @@ class StudyResult:
             "reference": self.reference,
             "worlds": self.worlds,
             "config": self.config,
-            "friedman": None if self.friedman is None else dict(zip(("chi2", "p", "dof"), map(float, self.friedman))),
+            "friedman": None
+            if self.friedman is None
+            else dict(zip(("chi2", "p", "dof"), map(float, self.friedman))),
             "table": self.table,
             "area_table": self.area_table,
             "episodes": {t: [ep.to_dict() for ep in eps] for t, eps in self.results.items()},
@@ -318,13 +339,17 @@ def analyse(study: StudyResult, n_resamples: int = 10_000) -> StudyResult:
         # numbers only, nothing to test.
         return study
     study.table = statistics.comparison_table(scores, names, study.reference, n_resamples=n_resamples)
-    study.area_table = statistics.comparison_table(study.scores("area_normalised_objective"), names, study.reference, n_resamples=n_resamples)
+    study.area_table = statistics.comparison_table(
+        study.scores("area_normalised_objective"), names, study.reference, n_resamples=n_resamples
+    )
     if len(names) >= 3 and scores.shape[0] >= 2:
         study.friedman = statistics.friedman(scores)
     return study
 
 
-def resolve_techniques(names: Sequence[str], resolution: float, extra: Optional[dict] = None) -> dict[str, Chooser]:
+def resolve_techniques(
+    names: Sequence[str], resolution: float, extra: Optional[dict] = None
+) -> dict[str, Chooser]:
     """Choosers for technique names: ``extra`` name -> Chooser first (e.g. the learned policy, built
     from its policy file by ``jaxplore.learned.load_chooser``), then the registry's built-ins
     (``baselines.TECHNIQUES``). ``ValueError`` for an unknown name, and for a registered one whose
@@ -338,8 +363,10 @@ def resolve_techniques(names: Sequence[str], resolution: float, extra: Optional[
         elif spec is not None and not spec.needs_policy:
             out[name] = from_baseline(spec.build(resolution))
         elif spec is not None:
-            raise ValueError(f"technique {name!r} needs a policy file: pass its chooser in extra "
-                             f"(jaxplore.learned.load_chooser)")
+            raise ValueError(
+                f"technique {name!r} needs a policy file: pass its chooser in extra "
+                f"(jaxplore.learned.load_chooser)"
+            )
         else:
             known = list(BASELINES) + sorted(extra)
             raise ValueError(f"unknown technique {name!r}; choose from: {', '.join(known)}")
@@ -373,7 +400,9 @@ def compare(
     until exploration is finished.
     """
     if reference not in techniques:
-        raise ValueError(f"reference technique {reference!r} is not among the techniques {sorted(techniques)}")
+        raise ValueError(
+            f"reference technique {reference!r} is not among the techniques {sorted(techniques)}"
+        )
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
     if worlds is not None:
@@ -399,9 +428,18 @@ def compare(
     def run(task):
         runner, index, name = task
         return name, run_technique(
-            env, runner, index, name, keys, names, stacked,
-            max_decisions=max_decisions, n_victims=n_victims, batch_size=batch_size,
-            progress=progress, keep_examples=keep_examples,
+            env,
+            runner,
+            index,
+            name,
+            keys,
+            names,
+            stacked,
+            max_decisions=max_decisions,
+            n_victims=n_victims,
+            batch_size=batch_size,
+            progress=progress,
+            keep_examples=keep_examples,
         )
 
     # Techniques run in parallel threads: a compiled episode batch releases the GIL, and one batch
@@ -411,8 +449,17 @@ def compare(
         done = dict(pool.map(run, tasks))
     results = {name: done[name] for name in techniques}
     study = StudyResult(
-        techniques=list(techniques), reference=reference, worlds=names, results=results,
-        config={"size_m": cfg.size_m, "resolution_m": cfg.resolution_m, "max_decisions": max_decisions,
-                "n_victims": n_victims, "seeds": list(seeds), "env": dataclasses.asdict(cfg)},
+        techniques=list(techniques),
+        reference=reference,
+        worlds=names,
+        results=results,
+        config={
+            "size_m": cfg.size_m,
+            "resolution_m": cfg.resolution_m,
+            "max_decisions": max_decisions,
+            "n_victims": n_victims,
+            "seeds": list(seeds),
+            "env": dataclasses.asdict(cfg),
+        },
     )
     return analyse(study, n_resamples=n_resamples)

@@ -127,7 +127,9 @@ def information_gain(belief: jax.Array, rc: jax.Array, radius_cells: float) -> j
     return cand.disc_counts(belief == grid.UNKNOWN, rc, radius_cells).astype(jnp.float32)
 
 
-def cluster_frontier(frontier: jax.Array, key: jax.Array, cfg: FrontierConfig, resolution: float) -> Clustering:
+def cluster_frontier(
+    frontier: jax.Array, key: jax.Array, cfg: FrontierConfig, resolution: float
+) -> Clustering:
     """Steps 2-4 of the module docstring on a bool[H, W] mask of (reachable) frontier cells.
 
     ``cfg`` and ``resolution`` (the cell size in metres, a Python number) are static: they give the
@@ -179,10 +181,14 @@ def cluster_frontier(frontier: jax.Array, key: jax.Array, cfg: FrontierConfig, r
     if cfg.kmeans_inits > 1:
         sub_points, sub_weights = points[:n_seed], weights[:n_seed]
         boundary = cand.kmeans(sub_points, sub_weights, seeds, active, cfg.kmeans_iters)
-        restart = cand.best_of_restarts(key_init, sub_points, sub_weights, active, cfg.kmeans_iters, cfg.kmeans_inits - 1)
+        restart = cand.best_of_restarts(
+            key_init, sub_points, sub_weights, active, cfg.kmeans_iters, cfg.kmeans_inits - 1
+        )
         start = jnp.where(restart.inertia < boundary.inertia, restart.centroids, boundary.centroids)
     result = cand.kmeans(points, weights, start, active, cfg.kmeans_iters)
-    return Clustering(points=points, weights=weights, blocks=blocks, k=k, active=active, result=result, scale=scale)
+    return Clustering(
+        points=points, weights=weights, blocks=blocks, k=k, active=active, result=result, scale=scale
+    )
 
 
 def _snap(frontier: jax.Array, clustering: Clustering, block: int) -> tuple[jax.Array, jax.Array]:
@@ -261,7 +267,11 @@ def find_candidates(
     rc, valid, counts = rc[order], valid[order], counts[order]
     rc = jnp.where(valid[:, None], rc, 0).astype(jnp.int32)
     size = jnp.where(valid, jnp.round(counts.astype(jnp.float32) * clustering.scale), 0).astype(jnp.int32)
-    gain = jnp.where(valid, information_gain(belief, rc, gain_radius_cells(cfg, resolution, sensor_range_m)), 0.0)
+    gain = jnp.where(
+        valid, information_gain(belief, rc, gain_radius_cells(cfg, resolution, sensor_range_m)), 0.0
+    )
     cell_m = float(resolution if field_cell_m is None else field_cell_m)
     distance = jnp.where(valid, field[rc[:, 0], rc[:, 1]] * cell_m, jnp.inf)
-    return Candidates(rc=rc, valid=valid, size=size, gain=gain.astype(jnp.float32), distance=distance.astype(jnp.float32))
+    return Candidates(
+        rc=rc, valid=valid, size=size, gain=gain.astype(jnp.float32), distance=distance.astype(jnp.float32)
+    )

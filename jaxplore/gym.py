@@ -116,7 +116,15 @@ def candidate_features(core: ExplorationEnv, state: EnvState) -> jax.Array:
     d_norm = filter_costs(cand, jnp.float32(1.0))
     g_norm = 1.0 - filter_costs(cand, jnp.float32(0.0))
     offset = grid.cell_to_world(cand.rc, core.cfg.resolution_m) - state.pose[:2]
-    columns = [d_norm, g_norm, cand.distance, cand.gain, offset[:, 0], offset[:, 1], cand.size.astype(jnp.float32)]
+    columns = [
+        d_norm,
+        g_norm,
+        cand.distance,
+        cand.gain,
+        offset[:, 0],
+        offset[:, 1],
+        cand.size.astype(jnp.float32),
+    ]
     features = jnp.stack([c.astype(jnp.float32) for c in columns], axis=-1)
     return jnp.where(valid[:, None], features, 0.0)
 
@@ -142,9 +150,16 @@ def end_flags(cfg: EnvConfig, state: EnvState) -> tuple[jax.Array, jax.Array]:
 
 def _step_info(info, w, dense) -> dict:
     return {
-        "reward_episode": info.reward, "reward_dense": dense, "w": w, "chosen": info.chosen,
-        "gain": info.gain, "distance": info.distance, "coverage": info.coverage,
-        "travelled_m": info.travelled_m, "step_count": info.step_count, "objective": info.objective,
+        "reward_episode": info.reward,
+        "reward_dense": dense,
+        "w": w,
+        "chosen": info.chosen,
+        "gain": info.gain,
+        "distance": info.distance,
+        "coverage": info.coverage,
+        "travelled_m": info.travelled_m,
+        "step_count": info.step_count,
+        "objective": info.objective,
     }
 
 
@@ -175,7 +190,15 @@ def _step(core: ExplorationEnv, state: EnvState, w: jax.Array, slot: jax.Array, 
     dense = metrics.dense_term(info.gain, info.distance, info.travelled_m, core.cfg.horizon_m, explorable)
     terminated, truncated = end_flags(core.cfg, next_state)
     w_used = jnp.where(by_weight, w, jnp.nan).astype(jnp.float32)
-    return next_state, observation(core, next_state), info.reward, dense, terminated, truncated, _step_info(info, w_used, dense)
+    return (
+        next_state,
+        observation(core, next_state),
+        info.reward,
+        dense,
+        terminated,
+        truncated,
+        _step_info(info, w_used, dense),
+    )
 
 
 class _Compiled(NamedTuple):
@@ -214,7 +237,12 @@ def compiled(core: ExplorationEnv) -> _Compiled:
     def step_autoreset_batch(states, w, slot, by_weight, reset_mask, seed_keys):
         return _step_autoreset(core, states, w, slot, by_weight, reset_mask, seed_keys)
 
-    return _Compiled(*(_jit(f) for f in (make_world, reset, step, make_worlds, reset_batch, step_batch, step_autoreset_batch)))
+    return _Compiled(
+        *(
+            _jit(f)
+            for f in (make_world, reset, step, make_worlds, reset_batch, step_batch, step_autoreset_batch)
+        )
+    )
 
 
 def _step_autoreset(core, states, w, slot, by_weight, reset_mask, seed_keys):
@@ -236,7 +264,15 @@ def _step_autoreset(core, states, w, slot, by_weight, reset_mask, seed_keys):
     info = {**info, **jax.tree.map(pick, fresh_info, {k: info[k] for k in fresh_info})}
     zero = jnp.zeros_like(r_episode)
     off = jnp.zeros_like(terminated)
-    return (state, obs, pick(zero, r_episode), pick(zero, r_dense), pick(off, terminated), pick(off, truncated), info)
+    return (
+        state,
+        obs,
+        pick(zero, r_episode),
+        pick(zero, r_dense),
+        pick(off, terminated),
+        pick(off, truncated),
+        info,
+    )
 
 
 # ---------------------------------------------------------------------------------- host side
@@ -247,7 +283,9 @@ def _core(env) -> ExplorationEnv:
         return ExplorationEnv(env)
     if isinstance(env, ExplorationEnv):
         return env
-    raise ValueError(f"env must be an EnvConfig or an ExplorationEnv (or None for the default config), got {type(env).__name__}")
+    raise ValueError(
+        f"env must be an EnvConfig or an ExplorationEnv (or None for the default config), got {type(env).__name__}"
+    )
 
 
 def _check_modes(action_mode: str, reward: str, render_mode: Optional[str], render_scale) -> None:
@@ -279,11 +317,18 @@ def _spaces(core: ExplorationEnv, action_mode: str) -> tuple[spaces.Space, space
     side = max(cfg.shape) * cfg.resolution_m
     low = np.array([0.0, 0.0, 0.0, 0.0, -side, -side, 0.0], np.float32)
     high = np.array([1.0, 1.0, longest, cells, side, side, cells], np.float32)
-    observation_space = spaces.Dict({
-        "picture": spaces.Box(picture_low, picture_high, (3, size, size), np.float32),
-        "candidates": spaces.Box(np.broadcast_to(low, (k, n_features)), np.broadcast_to(high, (k, n_features)), (k, n_features), np.float32),
-        "valid": spaces.MultiBinary(k),
-    })
+    observation_space = spaces.Dict(
+        {
+            "picture": spaces.Box(picture_low, picture_high, (3, size, size), np.float32),
+            "candidates": spaces.Box(
+                np.broadcast_to(low, (k, n_features)),
+                np.broadcast_to(high, (k, n_features)),
+                (k, n_features),
+                np.float32,
+            ),
+            "valid": spaces.MultiBinary(k),
+        }
+    )
     return action, observation_space
 
 
@@ -297,11 +342,16 @@ def _as_world(world, core: ExplorationEnv) -> World:
     """A given world as the arrays the jitted reset takes (fixed dtypes: no retrace), checked."""
     if not isinstance(world, World):
         raise ValueError(f'options["world"] must be a jaxplore.worlds.World, got {type(world).__name__}')
-    world = World(occupied=jnp.asarray(world.occupied, bool), start=jnp.asarray(world.start, jnp.float32),
-                  explorable=jnp.asarray(world.explorable, bool))
+    world = World(
+        occupied=jnp.asarray(world.occupied, bool),
+        start=jnp.asarray(world.start, jnp.float32),
+        explorable=jnp.asarray(world.explorable, bool),
+    )
     if world.occupied.shape != core.cfg.shape or world.explorable.shape != core.cfg.shape:
-        raise ValueError(f'options["world"] has grids of shape {world.occupied.shape} / {world.explorable.shape}, '
-                         f"but this environment's config needs {core.cfg.shape}")
+        raise ValueError(
+            f'options["world"] has grids of shape {world.occupied.shape} / {world.explorable.shape}, '
+            f"but this environment's config needs {core.cfg.shape}"
+        )
     _check_start(world, core.cfg)
     return world
 
@@ -310,7 +360,9 @@ def _check_options(options) -> dict:
     options = {} if options is None else dict(options)
     unknown = sorted(set(options) - {"world"})
     if unknown:
-        raise ValueError(f"unknown reset options {unknown}; the only option is 'world' (a jaxplore.worlds.World)")
+        raise ValueError(
+            f"unknown reset options {unknown}; the only option is 'world' (a jaxplore.worlds.World)"
+        )
     return options
 
 
@@ -340,8 +392,10 @@ def _slots(action, k: int, n: Optional[int]) -> np.ndarray:
         raise ValueError(f"a candidate action must have shape {expected}, got shape {a.shape}")
     out = (a < 0) | (a >= k)
     if np.any(out):
-        raise ValueError(f"candidate slot(s) {np.atleast_1d(a)[np.atleast_1d(out)].tolist()} outside Discrete({k}): "
-                         f"slots are 0 .. {k - 1}")
+        raise ValueError(
+            f"candidate slot(s) {np.atleast_1d(a)[np.atleast_1d(out)].tolist()} outside Discrete({k}): "
+            f"slots are 0 .. {k - 1}"
+        )
     return a.astype(np.int32)
 
 
@@ -354,7 +408,9 @@ def _scalars(info: dict) -> dict:
     return {k: v.item() for k, v in info.items()}
 
 
-def render_rgb(belief, pose, candidate_rc, candidate_valid, resolution: float, robot_radius_m: float, scale: int) -> np.ndarray:
+def render_rgb(
+    belief, pose, candidate_rc, candidate_valid, resolution: float, robot_radius_m: float, scale: int
+) -> np.ndarray:
     """uint8[H * scale, W * scale, 3]: the belief with the valid candidates and the robot, north up.
 
     Args:
@@ -373,9 +429,13 @@ def render_rgb(belief, pose, candidate_rc, candidate_valid, resolution: float, r
     px, py = np.meshgrid(xs, ys)
     pose = np.asarray(pose, np.float64)
     half = max(0.15, 1.5 * resolution / scale)
-    centres = np.asarray(grid.cell_to_world(np.asarray(candidate_rc), resolution), np.float64)[np.asarray(candidate_valid, bool)]
+    centres = np.asarray(grid.cell_to_world(np.asarray(candidate_rc), resolution), np.float64)[
+        np.asarray(candidate_valid, bool)
+    ]
     if len(centres):
-        near = (np.abs(px[..., None] - centres[:, 0]) <= half) & (np.abs(py[..., None] - centres[:, 1]) <= half)
+        near = (np.abs(px[..., None] - centres[:, 0]) <= half) & (
+            np.abs(py[..., None] - centres[:, 1]) <= half
+        )
         rgb[near.any(axis=-1)] = _CANDIDATE_RGB
     radius = max(robot_radius_m, 1.5 * resolution / scale)
     dx, dy = px - pose[0], py - pose[1]
@@ -405,8 +465,15 @@ class ExplorationGymEnv(gymnasium.Env):
 
     metadata = {"render_modes": list(RENDER_MODES), "render_fps": 4}
 
-    def __init__(self, env=None, *, action_mode: str = "weight", reward: str = "episode",
-                 render_mode: Optional[str] = None, render_scale: Optional[int] = None):
+    def __init__(
+        self,
+        env=None,
+        *,
+        action_mode: str = "weight",
+        reward: str = "episode",
+        render_mode: Optional[str] = None,
+        render_scale: Optional[int] = None,
+    ):
         _check_modes(action_mode, reward, render_mode, render_scale)
         self.core = _core(env)
         self.action_mode, self.reward_mode, self.render_mode = action_mode, reward, render_mode
@@ -444,9 +511,17 @@ class ExplorationGymEnv(gymnasium.Env):
         if self.action_mode == "weight":
             w, slot, by_weight = _weights(action, None), np.int32(0), np.bool_(True)
         else:
-            w, slot, by_weight = np.float32(0.0), _slots(action, self.core.num_candidates, None), np.bool_(False)
-        self._state, obs, r_episode, r_dense, terminated, truncated, info = self._fns.step(state, w, slot, by_weight)
-        obs, (r_episode, r_dense, terminated, truncated), info = _host((obs, (r_episode, r_dense, terminated, truncated), info))
+            w, slot, by_weight = (
+                np.float32(0.0),
+                _slots(action, self.core.num_candidates, None),
+                np.bool_(False),
+            )
+        self._state, obs, r_episode, r_dense, terminated, truncated, info = self._fns.step(
+            state, w, slot, by_weight
+        )
+        obs, (r_episode, r_dense, terminated, truncated), info = _host(
+            (obs, (r_episode, r_dense, terminated, truncated), info)
+        )
         info = _scalars(info)
         if self.action_mode == "candidate":
             del info["w"]  # no weight was used (and NaN would compare unequal to itself)
@@ -457,11 +532,20 @@ class ExplorationGymEnv(gymnasium.Env):
     def render(self):
         """uint8[H * s, W * s, 3] of the current belief, robot and candidates (``render_mode="rgb_array"``)."""
         if self.render_mode is None:
-            gymnasium.logger.warn('render() called without a render_mode; create the env with render_mode="rgb_array"')
+            gymnasium.logger.warn(
+                'render() called without a render_mode; create the env with render_mode="rgb_array"'
+            )
             return None
         state = jax.device_get(self.state)
-        return render_rgb(state.belief, state.pose, state.candidates.rc, state.candidates.valid,
-                          self.core.cfg.resolution_m, self.core.cfg.robot_radius_m, self.render_scale)
+        return render_rgb(
+            state.belief,
+            state.pose,
+            state.candidates.rc,
+            state.candidates.valid,
+            self.core.cfg.resolution_m,
+            self.core.cfg.robot_radius_m,
+            self.render_scale,
+        )
 
 
 class ExplorationVectorEnv(gymnasium.vector.VectorEnv):
@@ -472,11 +556,23 @@ class ExplorationVectorEnv(gymnasium.vector.VectorEnv):
     autoresets always draw generated worlds (or the ``ExplorationEnv``'s world source).
     """
 
-    metadata = {"render_modes": list(RENDER_MODES), "render_fps": 4,
-                "autoreset_mode": getattr(gymnasium.vector, "AutoresetMode", None) and gymnasium.vector.AutoresetMode.NEXT_STEP}
+    metadata = {
+        "render_modes": list(RENDER_MODES),
+        "render_fps": 4,
+        "autoreset_mode": getattr(gymnasium.vector, "AutoresetMode", None)
+        and gymnasium.vector.AutoresetMode.NEXT_STEP,
+    }
 
-    def __init__(self, num_envs: int, env=None, *, action_mode: str = "weight", reward: str = "episode",
-                 render_mode: Optional[str] = None, render_scale: Optional[int] = None):
+    def __init__(
+        self,
+        num_envs: int,
+        env=None,
+        *,
+        action_mode: str = "weight",
+        reward: str = "episode",
+        render_mode: Optional[str] = None,
+        render_scale: Optional[int] = None,
+    ):
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs must be an int >= 1, got {num_envs!r}")
         _check_modes(action_mode, reward, render_mode, render_scale)
@@ -509,7 +605,9 @@ class ExplorationVectorEnv(gymnasium.vector.VectorEnv):
             one = _as_world(world, self.core)
             return jax.tree.map(lambda x: jnp.repeat(x[None], self.num_envs, axis=0), one)
         if np.shape(world.occupied)[0] != self.num_envs:
-            raise ValueError(f'options["world"] holds {np.shape(world.occupied)[0]} worlds for {self.num_envs} environments')
+            raise ValueError(
+                f'options["world"] holds {np.shape(world.occupied)[0]} worlds for {self.num_envs} environments'
+            )
         checked = [_as_world(jax.tree.map(lambda x: x[i], world), self.core) for i in range(self.num_envs)]
         return jax.tree.map(lambda *xs: jnp.stack(xs), *checked)
 
@@ -540,7 +638,11 @@ class ExplorationVectorEnv(gymnasium.vector.VectorEnv):
         if self.action_mode == "weight":
             w, slot, by_weight = _weights(actions, n), np.zeros(n, np.int32), np.bool_(True)
         else:
-            w, slot, by_weight = np.zeros(n, np.float32), _slots(actions, self.core.num_candidates, n), np.bool_(False)
+            w, slot, by_weight = (
+                np.zeros(n, np.float32),
+                _slots(actions, self.core.num_candidates, n),
+                np.bool_(False),
+            )
         mask = self._autoreset.copy()
         if mask.any():
             seeds = self._world_seeds.copy()
@@ -557,19 +659,37 @@ class ExplorationVectorEnv(gymnasium.vector.VectorEnv):
             del info["w"]
         info["world_seed"] = self._world_seeds.copy()
         reward = (r_episode if self.reward_mode == "episode" else r_dense).astype(np.float32)
-        return obs, reward, terminated, truncated, _with_masks(info, ~mask, set(_reset_info_keys()) | {"world_seed"})
+        return (
+            obs,
+            reward,
+            terminated,
+            truncated,
+            _with_masks(info, ~mask, set(_reset_info_keys()) | {"world_seed"}),
+        )
 
     def render(self):
         """A tuple of ``num_envs`` RGB images (``render_mode="rgb_array"``), as Gymnasium's vector envs give."""
         if self.render_mode is None:
-            gymnasium.logger.warn('render() called without a render_mode; create the env with render_mode="rgb_array"')
+            gymnasium.logger.warn(
+                'render() called without a render_mode; create the env with render_mode="rgb_array"'
+            )
             return None
         if self._states is None:
             raise RuntimeError("call reset() before render()")
         s = jax.device_get(self._states)
         cfg = self.core.cfg
-        return tuple(render_rgb(s.belief[i], s.pose[i], s.candidates.rc[i], s.candidates.valid[i], cfg.resolution_m,
-                                cfg.robot_radius_m, self.render_scale) for i in range(self.num_envs))
+        return tuple(
+            render_rgb(
+                s.belief[i],
+                s.pose[i],
+                s.candidates.rc[i],
+                s.candidates.valid[i],
+                cfg.resolution_m,
+                cfg.robot_radius_m,
+                self.render_scale,
+            )
+            for i in range(self.num_envs)
+        )
 
     @property
     def states(self) -> EnvState:
@@ -582,8 +702,11 @@ class ExplorationVectorEnv(gymnasium.vector.VectorEnv):
 ENV_ID = "jaxplore/Exploration-v0"
 """The registered id: ``gymnasium.make(ENV_ID, env=cfg, ...)``, ``gymnasium.make_vec(ENV_ID, n, env=cfg, ...)``."""
 if ENV_ID not in gymnasium.registry:
-    gymnasium.register(id=ENV_ID, entry_point="jaxplore.gym:ExplorationGymEnv",
-                       vector_entry_point="jaxplore.gym:ExplorationVectorEnv")
+    gymnasium.register(
+        id=ENV_ID,
+        entry_point="jaxplore.gym:ExplorationGymEnv",
+        vector_entry_point="jaxplore.gym:ExplorationVectorEnv",
+    )
 
 
 def _reset_info_keys() -> tuple[str, ...]:

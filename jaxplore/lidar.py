@@ -210,7 +210,9 @@ def _occupied_at(occupied: jax.Array, row: jax.Array, col: jax.Array, batch_ids=
     return jnp.take(occupied.reshape(-1), flat, mode="clip") & inside
 
 
-def true_ranges_from(occupied: jax.Array, geom: dict, cross: dict, resolution: float, batch_ids=None) -> jax.Array:
+def true_ranges_from(
+    occupied: jax.Array, geom: dict, cross: dict, resolution: float, batch_ids=None
+) -> jax.Array:
     """float32[..., num_beams]: first-hit distance in metres, ``inf`` for none (precomputed geometry)."""
     hit = _occupied_at(occupied, cross["row"], cross["col"], batch_ids) & cross["valid"]
     first = jnp.min(jnp.where(hit, cross["dist"], jnp.inf), axis=-2)
@@ -272,7 +274,9 @@ def validate_scan_inputs(grid, pose, sensor: SensorConfig, resolution) -> None:
         raise ValueError(f"pose must be finite, got {p.tolist()}")
     size = np.asarray(np.shape(grid)[::-1], np.float64) * float(resolution)
     if np.any(p[:2] < 0) or np.any(p[:2] >= size):
-        raise ValueError(f"pose {p.tolist()} is outside the map, which spans [0, {size[0]:g}) x [0, {size[1]:g}) m")
+        raise ValueError(
+            f"pose {p.tolist()} is outside the map, which spans [0, {size[0]:g}) x [0, {size[1]:g}) m"
+        )
 
 
 def scan(occupied, pose, sensor: SensorConfig, resolution: float, key=None) -> jax.Array:

@@ -132,8 +132,12 @@ def _hit_cells(geom: dict, rho: jax.Array):
     end_row = jnp.floor(fv + rho * cy).astype(jnp.int32)
     end_col = jnp.floor(fu + rho * cx).astype(jnp.int32)
     across_x, across_y = fv + dx * cy, fu + dy * cx  # where each crossing meets its grid line
-    row = jnp.where(use_x, jnp.floor(across_x).astype(jnp.int32), jnp.where(use_y, sy * ky.astype(jnp.int32), end_row))
-    col = jnp.where(use_x, sx * kx.astype(jnp.int32), jnp.where(use_y, jnp.floor(across_y).astype(jnp.int32), end_col))
+    row = jnp.where(
+        use_x, jnp.floor(across_x).astype(jnp.int32), jnp.where(use_y, sy * ky.astype(jnp.int32), end_row)
+    )
+    col = jnp.where(
+        use_x, sx * kx.astype(jnp.int32), jnp.where(use_y, jnp.floor(across_y).astype(jnp.int32), end_col)
+    )
     across = jnp.where(use_x, across_x, across_y)
     at_corner = (use_x | use_y) & (jnp.abs(across - jnp.round(across)) < CORNER_EPS)
     return row + geom["cell"][..., 0:1], col + geom["cell"][..., 1:2], at_corner
@@ -217,7 +221,9 @@ def _merge(beliefs: jax.Array, marks: jax.Array, r0: jax.Array, c0: jax.Array, i
     return jax.lax.scan(body, beliefs, jnp.arange(marks.shape[0], dtype=jnp.int32))
 
 
-def _scan_integrate_chunk(occupied, beliefs, poses, ranges, keys, ids, sensor: SensorConfig, resolution: float):
+def _scan_integrate_chunk(
+    occupied, beliefs, poses, ranges, keys, ids, sensor: SensorConfig, resolution: float
+):
     """Scan (when ``occupied`` is given) and integrate a chunk of scans into beliefs ``ids``.
 
     ``beliefs`` is int8[N, H, W]; ``poses`` float32[B, 3]; ``ranges`` float32[B, n] (ignored when
@@ -318,7 +324,9 @@ def validate_integrate_inputs(belief, pose, ranges, sensor: SensorConfig, resolu
     """Raise ``ValueError`` on bad ``integrate_scan`` inputs (call outside jit)."""
     validate_scan_inputs(belief, pose, sensor, resolution)
     if np.shape(ranges) != (sensor.num_beams,):
-        raise ValueError(f"ranges must have shape [{sensor.num_beams}] (sensor.num_beams), got shape {np.shape(ranges)}")
+        raise ValueError(
+            f"ranges must have shape [{sensor.num_beams}] (sensor.num_beams), got shape {np.shape(ranges)}"
+        )
     dtype = getattr(belief, "dtype", None)
     if dtype is not None and np.dtype(dtype) != np.int8:
         raise ValueError(f"belief must be int8 with codes -1/0/100, got dtype {dtype}")
@@ -358,4 +366,6 @@ def scan_and_integrate(occupied, belief, pose, sensor: SensorConfig, resolution:
     """
     fn = _scan_integrate_fn(sensor, float(resolution), key is not None)
     dummy = jnp.zeros((), jnp.uint32) if key is None else key
-    return fn(jnp.asarray(occupied, bool), jnp.asarray(belief, jnp.int8), jnp.asarray(pose, jnp.float32), dummy)
+    return fn(
+        jnp.asarray(occupied, bool), jnp.asarray(belief, jnp.int8), jnp.asarray(pose, jnp.float32), dummy
+    )

@@ -133,7 +133,9 @@ def downscale_belief(belief: jax.Array, cfg: ObservationConfig, resolution: floa
     return resize_nearest(region_vote(belief, cfg, resolution), cfg.size)
 
 
-def cell_to_pixel(rc: jax.Array, grid_shape: tuple[int, int], cfg: ObservationConfig, resolution: float) -> jax.Array:
+def cell_to_pixel(
+    rc: jax.Array, grid_shape: tuple[int, int], cfg: ObservationConfig, resolution: float
+) -> jax.Array:
     """int32[..., 2]: the image pixel ``(row, col)`` holding each grid cell ``(row, col)``.
 
     ``floor((r + 0.5) * size / Hp)`` per axis with ``Hp`` the padded grid side (module doc). Cells
@@ -178,7 +180,9 @@ def observe(
         raise ValueError(f"candidate_rc must be int[K, 2], got shape {candidate_rc.shape}")
     candidate_valid = jnp.asarray(candidate_valid, bool)
     if candidate_valid.shape != candidate_rc.shape[:1]:
-        raise ValueError(f"candidate_valid must be bool[{candidate_rc.shape[0]}], got shape {candidate_valid.shape}")
+        raise ValueError(
+            f"candidate_valid must be bool[{candidate_rc.shape[0]}], got shape {candidate_valid.shape}"
+        )
     size = cfg.size
     h, w = belief.shape
 
@@ -190,12 +194,17 @@ def observe(
     )
 
     inside = (
-        (candidate_rc[:, 0] >= 0) & (candidate_rc[:, 0] < h) & (candidate_rc[:, 1] >= 0) & (candidate_rc[:, 1] < w)
+        (candidate_rc[:, 0] >= 0)
+        & (candidate_rc[:, 0] < h)
+        & (candidate_rc[:, 1] >= 0)
+        & (candidate_rc[:, 1] < w)
     )
     show = candidate_valid & inside
     cand_px = jnp.clip(cell_to_pixel(candidate_rc, (h, w), cfg, resolution), 0, size - 1)
     flat = cand_px[:, 0] * size + cand_px[:, 1]
-    candidates = jnp.zeros(size * size, jnp.float32).at[flat].max(show.astype(jnp.float32)).reshape(size, size)
+    candidates = (
+        jnp.zeros(size * size, jnp.float32).at[flat].max(show.astype(jnp.float32)).reshape(size, size)
+    )
 
     robot = jnp.clip(jnp.asarray(robot_rc, jnp.int32), 0, jnp.asarray([h - 1, w - 1], jnp.int32))
     robot_px = cell_to_pixel(robot, (h, w), cfg, resolution)

@@ -123,7 +123,9 @@ def _sweep(field: jax.Array, codes: jax.Array, reverse: bool, span: tuple[jax.Ar
     def body(k, f):
         i = last - 1 - k if reverse else first + 1 + k
         src = i + 1 if reverse else i - 1
-        return jax.lax.dynamic_update_index_in_dim(f, _relax_line(row(f, i), row(f, src), row(codes, i)), i, 0)
+        return jax.lax.dynamic_update_index_in_dim(
+            f, _relax_line(row(f, i), row(f, src), row(codes, i)), i, 0
+        )
 
     return jax.lax.fori_loop(0, jnp.maximum(last - first, 0), body, field)
 
@@ -193,12 +195,16 @@ def _check_field_inputs(passable_grid, start_rc, max_sweeps) -> None:
     if 0 in np.shape(passable_grid):
         raise ValueError(f"distance_field: passable is empty (shape {np.shape(passable_grid)})")
     if np.shape(start_rc) != (2,):
-        raise ValueError(f"distance_field: start_rc must be (row, col) of shape (2,), got shape {np.shape(start_rc)}")
+        raise ValueError(
+            f"distance_field: start_rc must be (row, col) of shape (2,), got shape {np.shape(start_rc)}"
+        )
     if int(max_sweeps) < 1:
         raise ValueError(f"distance_field: max_sweeps must be >= 1, got {max_sweeps}")
 
 
-def distance_field_with_cycles(passable: jax.Array, start_rc: jax.Array, max_sweeps: int = 4096) -> tuple[jax.Array, jax.Array]:
+def distance_field_with_cycles(
+    passable: jax.Array, start_rc: jax.Array, max_sweeps: int = 4096
+) -> tuple[jax.Array, jax.Array]:
     """``distance_field`` and the int32 number of sweep cycles it ran (4 sweeps a cycle)."""
     _check_field_inputs(passable, start_rc, max_sweeps)
     return _field_fn(max(1, -(-int(max_sweeps) // 4)))(passable, start_rc)
@@ -235,7 +241,9 @@ def coarsen_passable(passable: jax.Array, factor: int) -> jax.Array:
         raise ValueError(f"coarsen_passable: factor must be >= 1, got {factor}")
     h, w = passable.shape
     blocked = jnp.pad(~passable.astype(bool), ((0, -h % factor), (0, -w % factor)), constant_values=True)
-    any_blocked = jax.lax.reduce_window(blocked.astype(jnp.int8), jnp.int8(0), jax.lax.max, (factor, factor), (factor, factor), "VALID")
+    any_blocked = jax.lax.reduce_window(
+        blocked.astype(jnp.int8), jnp.int8(0), jax.lax.max, (factor, factor), (factor, factor), "VALID"
+    )
     return any_blocked == 0
 
 
@@ -245,7 +253,9 @@ def planning_factor(cell_m: float | None, resolution: float) -> int:
         return 1
     factor = int(round(float(cell_m) / float(resolution)))
     if factor < 1 or abs(factor * float(resolution) - float(cell_m)) > 1e-6 * max(float(cell_m), 1.0):
-        raise ValueError(f"PlanningConfig.cell_m = {cell_m} m must be a whole multiple of the belief resolution {resolution} m")
+        raise ValueError(
+            f"PlanningConfig.cell_m = {cell_m} m must be a whole multiple of the belief resolution {resolution} m"
+        )
     return factor
 
 
@@ -254,7 +264,9 @@ def _octile(dr, dc):
     return np.maximum(dr, dc) + (SQRT2 - 1.0) * np.minimum(dr, dc)
 
 
-def _coarse_fine_field(p: jax.Array, start_rc: jax.Array, factor: int, max_cycles: int, refine_cycles: int) -> jax.Array:
+def _coarse_fine_field(
+    p: jax.Array, start_rc: jax.Array, factor: int, max_cycles: int, refine_cycles: int
+) -> jax.Array:
     f = factor
     h, w = p.shape
     p = p.astype(bool)
@@ -269,7 +281,9 @@ def _coarse_fine_field(p: jax.Array, start_rc: jax.Array, factor: int, max_cycle
     local, _ = _solve(window, _initial_field(window, jnp.array([half, half], jnp.int32)), 8 * half)
     inside = grid.in_bounds(start_rc, (h, w))
     local = jnp.where(inside, local, _INF)
-    near = jax.lax.dynamic_update_slice(jnp.full(pp.shape, _INF), local, (corner[0], corner[1]))[pad : pad + h, pad : pad + w]
+    near = jax.lax.dynamic_update_slice(jnp.full(pp.shape, _INF), local, (corner[0], corner[1]))[
+        pad : pad + h, pad : pad + w
+    ]
     # 2. Exact distances on the planning grid, in belief cells, from every planning cell whose
     #    reference (top-left) belief cell got a distance in step 1.
     coarse = coarsen_passable(p, f)
@@ -292,11 +306,15 @@ def _coarse_fine_field(p: jax.Array, start_rc: jax.Array, factor: int, max_cycle
 @functools.lru_cache(maxsize=None)
 def _coarse_fn(factor: int, max_cycles: int, refine_cycles: int):
     return jax.custom_batching.sequential_vmap(
-        functools.partial(_coarse_fine_field, factor=factor, max_cycles=max_cycles, refine_cycles=refine_cycles)
+        functools.partial(
+            _coarse_fine_field, factor=factor, max_cycles=max_cycles, refine_cycles=refine_cycles
+        )
     )
 
 
-def distance_field_coarse(passable: jax.Array, start_rc: jax.Array, factor: int, max_sweeps: int = 4096, refine_cycles: int = 1) -> jax.Array:
+def distance_field_coarse(
+    passable: jax.Array, start_rc: jax.Array, factor: int, max_sweeps: int = 4096, refine_cycles: int = 1
+) -> jax.Array:
     """float32[H, W]: distances in belief cells from ``start_rc``, planned on a coarser grid.
 
     A faster, conservative stand-in for ``distance_field`` (``PlanningConfig.cell_m``; ``factor``
@@ -343,7 +361,9 @@ def plan_field(passable: jax.Array, start_rc: jax.Array, cfg, resolution: float)
 _MOVES = tuple((dr, dc) for dr in (-1, 0, 1) for dc in (-1, 0, 1) if (dr, dc) != (0, 0))
 
 
-def extract_path(field: jax.Array, passable: jax.Array, goal_rc: jax.Array, max_len: int) -> tuple[jax.Array, jax.Array]:
+def extract_path(
+    field: jax.Array, passable: jax.Array, goal_rc: jax.Array, max_len: int
+) -> tuple[jax.Array, jax.Array]:
     """The shortest path from the field's start to ``goal_rc``, by descending the field.
 
     From the goal, each step goes to the neighbour with the smallest ``field + step cost`` (the same
@@ -371,7 +391,9 @@ def extract_path(field: jax.Array, passable: jax.Array, goal_rc: jax.Array, max_
     if int(max_len) < 1:
         raise ValueError(f"extract_path: max_len must be >= 1, got {max_len}")
     if np.ndim(field) != 2 or np.shape(field) != np.shape(passable):
-        raise ValueError(f"extract_path: field {np.shape(field)} and passable {np.shape(passable)} must be the same 2-D shape")
+        raise ValueError(
+            f"extract_path: field {np.shape(field)} and passable {np.shape(passable)} must be the same 2-D shape"
+        )
     max_len = int(max_len)
     field, passable = jnp.asarray(field, jnp.float32), jnp.asarray(passable, bool)
     h, w = field.shape
@@ -383,7 +405,9 @@ def extract_path(field: jax.Array, passable: jax.Array, goal_rc: jax.Array, max_
 
     inside = grid.in_bounds(goal, (h, w))
     safe_goal = jnp.clip(goal, 0, jnp.array([h - 1, w - 1]))
-    reachable = inside & jnp.isfinite(field[safe_goal[0], safe_goal[1]]) & passable[safe_goal[0], safe_goal[1]]
+    reachable = (
+        inside & jnp.isfinite(field[safe_goal[0], safe_goal[1]]) & passable[safe_goal[0], safe_goal[1]]
+    )
 
     def step(cur):
         # ``cur`` in padded coordinates; the one-cell border is impassable and inf.

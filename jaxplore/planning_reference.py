@@ -33,7 +33,9 @@ def grid_graph(passable: np.ndarray) -> csr_matrix:
         rows += [i, j]
         cols += [j, i]
         weights += [np.full(i.size, SQRT2 if dr and dc else 1.0)] * 2
-    return csr_matrix((np.concatenate(weights), (np.concatenate(rows), np.concatenate(cols))), shape=(h * w, h * w))
+    return csr_matrix(
+        (np.concatenate(weights), (np.concatenate(rows), np.concatenate(cols))), shape=(h * w, h * w)
+    )
 
 
 def dijkstra_field(passable: np.ndarray, start) -> np.ndarray:
@@ -42,4 +44,6 @@ def dijkstra_field(passable: np.ndarray, start) -> np.ndarray:
     h, w = passable.shape
     if not passable[start[0], start[1]]:
         return np.full((h, w), np.inf)
-    return dijkstra(grid_graph(passable), directed=False, indices=int(start[0]) * w + int(start[1])).reshape(h, w)
+    return dijkstra(grid_graph(passable), directed=False, indices=int(start[0]) * w + int(start[1])).reshape(
+        h, w
+    )

@@ -97,7 +97,11 @@ class Beta:
 
     def log_prob(self, w: jax.Array) -> jax.Array:
         w = jnp.clip(w, _W_EPS, 1.0 - _W_EPS)
-        return (self.alpha - 1.0) * jnp.log(w) + (self.beta - 1.0) * jnp.log1p(-w) - betaln(self.alpha, self.beta)
+        return (
+            (self.alpha - 1.0) * jnp.log(w)
+            + (self.beta - 1.0) * jnp.log1p(-w)
+            - betaln(self.alpha, self.beta)
+        )
 
     def entropy(self) -> jax.Array:
         a, b = self.alpha, self.beta
@@ -161,7 +165,11 @@ class ActorCritic(nn.Module):
             for i, m in enumerate(maps[:-1]):
                 sh, sw = m.shape[1] // out_h, m.shape[2] // out_w
                 parts.append(
-                    nn.elu(nn.Conv(cfg.skip_features, (sh, sw), strides=(sh, sw), padding="VALID", name=f"skip{i}")(m))
+                    nn.elu(
+                        nn.Conv(
+                            cfg.skip_features, (sh, sw), strides=(sh, sw), padding="VALID", name=f"skip{i}"
+                        )(m)
+                    )
                 )
         x = jnp.concatenate(parts, axis=-1).reshape((t, b, -1))
         x = nn.elu(nn.Dense(cfg.dense_features, name="dense")(x))

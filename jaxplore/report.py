@@ -63,7 +63,9 @@ def summary_rows(study) -> list[dict]:
             "decisions": float(np.mean([e.n_steps for e in eps])),
             "victims_half_m": _finite_mean([e.victims_half_m for e in eps]),
             "victims_all_m": _finite_mean([e.victims_all_m for e in eps]),
-            "wall_s_per_decision": float(np.sum([e.wall_s for e in eps]) / max(1, np.sum([e.n_steps for e in eps]))),
+            "wall_s_per_decision": float(
+                np.sum([e.wall_s for e in eps]) / max(1, np.sum([e.n_steps for e in eps]))
+            ),
         }
         for level in ("90", "95", "99"):
             values = [e.distance_to[level] for e in eps]
@@ -85,8 +87,10 @@ def summary_markdown(rows: list[dict], n_worlds: int) -> str:
             f"| {reach('90')} | {reach('95')} | {reach('99')} | {r['victims_half_m']:.1f} | {r['victims_all_m']:.1f} |"
         )
     lines.append("")
-    lines.append("Distances to a coverage level average the worlds where it was reached (count in brackets); "
-                 "victim distances average the worlds where they were found.")
+    lines.append(
+        "Distances to a coverage level average the worlds where it was reached (count in brackets); "
+        "victim distances average the worlds where they were found."
+    )
     return "\n".join(lines) + "\n"
 
 
@@ -125,7 +129,12 @@ def plot_coverage_vs_distance(study, path: Path, world_index: int = 0) -> None:
     fig, ax = _subplots((6, 4))
     for name in study.techniques:
         ep = study.results[name][world_index]
-        ax.plot(ep.cumulative_m, 100 * np.asarray(ep.coverage), label=name, lw=2 if name == study.reference else 1.2)
+        ax.plot(
+            ep.cumulative_m,
+            100 * np.asarray(ep.coverage),
+            label=name,
+            lw=2 if name == study.reference else 1.2,
+        )
     ax.set_xlabel("distance travelled (m)")
     ax.set_ylabel("explored (%)")
     ax.set_title(f"Coverage vs distance, {study.worlds[world_index]}")
@@ -153,7 +162,10 @@ def plot_victims(study, path: Path) -> None:
     max_d = max(max(e.cumulative_m[-1] for e in eps) for eps in study.results.values())
     grid = np.linspace(0.0, max(max_d, 1.0), 200)
     for name in study.techniques:
-        curves = [np.interp(grid, e.cumulative_m, np.asarray(e.victims_found) / max(e.n_victims, 1)) for e in study.results[name]]
+        curves = [
+            np.interp(grid, e.cumulative_m, np.asarray(e.victims_found) / max(e.n_victims, 1))
+            for e in study.results[name]
+        ]
         ax.plot(grid, 100 * np.mean(curves, axis=0), label=name)
     ax.set_xlabel("distance travelled (m)")
     ax.set_ylabel("victims found (%)")
@@ -163,9 +175,20 @@ def plot_victims(study, path: Path) -> None:
     fig.savefig(path, dpi=120)
 
 
-PER_WORLD_COLUMNS = ("technique", "world", "normalised_objective", "area_normalised_objective", "horizon_m",
-                     "final_coverage", "travelled_m", "n_steps", "distance_to_90_m", "distance_to_95_m",
-                     "victims_half_m", "victims_all_m")
+PER_WORLD_COLUMNS = (
+    "technique",
+    "world",
+    "normalised_objective",
+    "area_normalised_objective",
+    "horizon_m",
+    "final_coverage",
+    "travelled_m",
+    "n_steps",
+    "distance_to_90_m",
+    "distance_to_95_m",
+    "victims_half_m",
+    "victims_all_m",
+)
 
 
 def per_world_csv(study) -> str:
@@ -173,9 +196,20 @@ def per_world_csv(study) -> str:
     rows = [",".join(PER_WORLD_COLUMNS)]
     for name in study.techniques:
         for ep in study.results[name]:
-            values = (name, ep.world, ep.normalised_objective, ep.area_normalised_objective, ep.horizon_m,
-                      ep.final_coverage, ep.travelled_m, ep.n_steps, ep.distance_to["90"], ep.distance_to["95"],
-                      ep.victims_half_m, ep.victims_all_m)
+            values = (
+                name,
+                ep.world,
+                ep.normalised_objective,
+                ep.area_normalised_objective,
+                ep.horizon_m,
+                ep.final_coverage,
+                ep.travelled_m,
+                ep.n_steps,
+                ep.distance_to["90"],
+                ep.distance_to["95"],
+                ep.victims_half_m,
+                ep.victims_all_m,
+            )
             rows.append(",".join(f"{v:.6g}" if isinstance(v, float) else str(v) for v in values))
     return "\n".join(rows) + "\n"
 
@@ -221,8 +255,15 @@ def _draw_episode(ax, ep, size_m: float, resolution_m: float, title: str) -> Non
     from jaxplore import viz
 
     cmap = ListedColormap(list(BELIEF_COLOURS))
-    ax.imshow(belief_codes(ep.example["belief"]), origin="lower", cmap=cmap, vmin=0, vmax=2, extent=(0.0, size_m, 0.0, size_m),
-              interpolation="nearest")
+    ax.imshow(
+        belief_codes(ep.example["belief"]),
+        origin="lower",
+        cmap=cmap,
+        vmin=0,
+        vmax=2,
+        extent=(0.0, size_m, 0.0, size_m),
+        interpolation="nearest",
+    )
     poses = ep.example["poses"]
     viz.plot_route(ax, ep.example.get("route"), poses[1:])
     goals = (ep.example["goals_rc"][:, ::-1] + 0.5) * resolution_m
@@ -255,7 +296,13 @@ def plot_exploration(study, path: Path, cfg, world_index: int = 0) -> None:
     fig, axes = _panel_grid(len(names))
     for ax, name in zip(axes, names):
         ep = study.results[name][world_index]
-        _draw_episode(ax, ep, cfg.size_m, cfg.resolution_m, f"{name}: {100 * ep.final_coverage:.1f} %, {ep.travelled_m:.0f} m")
+        _draw_episode(
+            ax,
+            ep,
+            cfg.size_m,
+            cfg.resolution_m,
+            f"{name}: {100 * ep.final_coverage:.1f} %, {ep.travelled_m:.0f} m",
+        )
     fig.tight_layout()
     fig.savefig(path, dpi=110)
 

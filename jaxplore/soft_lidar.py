@@ -126,7 +126,9 @@ class SoftScan:
 
     expected_m: jax.Array  # float[n_beams]: expected reading, metres; a no return reads range_max_m
     hit_prob: jax.Array  # float[n_beams]: probability that the beam stops within range
-    hit_range_m: jax.Array  # float[n_beams]: expected reading given a hit, metres (range_max_m where hit_prob = 0)
+    hit_range_m: (
+        jax.Array
+    )  # float[n_beams]: expected reading given a hit, metres (range_max_m where hit_prob = 0)
 
 
 @struct.dataclass
@@ -180,7 +182,10 @@ def sensor_origin(pose: jax.Array, params: SensorParams) -> jax.Array:
     """float[2]: the sensor origin ``(x, y)`` in metres for a robot pose ``(x, y, yaw)``."""
     c, s = jnp.cos(pose[2]), jnp.sin(pose[2])
     return jnp.stack(
-        [pose[0] + c * params.mount_x_m - s * params.mount_y_m, pose[1] + s * params.mount_x_m + c * params.mount_y_m]
+        [
+            pose[0] + c * params.mount_x_m - s * params.mount_y_m,
+            pose[1] + s * params.mount_x_m + c * params.mount_y_m,
+        ]
     )
 
 
@@ -205,7 +210,9 @@ class BeamGeometry:
     reach: jax.Array  # float[]: true range, cells (``true_reach_cells``)
 
 
-def beam_geometry(pose: jax.Array, params: SensorParams, sensor: SensorConfig, resolution: float) -> BeamGeometry:
+def beam_geometry(
+    pose: jax.Array, params: SensorParams, sensor: SensorConfig, resolution: float
+) -> BeamGeometry:
     """The per-beam constants of one scan's traversal."""
     origin = sensor_origin(pose, params) / resolution
     angles = beam_angles(pose, params, sensor)[:, None]
@@ -218,10 +225,16 @@ def beam_geometry(pose: jax.Array, params: SensorParams, sensor: SensorConfig, r
     inv_y = 1.0 / jnp.maximum(jnp.abs(sin), _TINY)
     t = jnp.abs(sin) * inv_x
     return BeamGeometry(
-        first_x=first_x, first_y=first_y, inv_x=inv_x, inv_y=inv_y, offset=(first_x - 1.0) * t - first_y,
-        inv_slope=1.0 / (1.0 + t), step_x=jnp.where(cos >= 0, 1, -1).astype(jnp.int32),
+        first_x=first_x,
+        first_y=first_y,
+        inv_x=inv_x,
+        inv_y=inv_y,
+        offset=(first_x - 1.0) * t - first_y,
+        inv_slope=1.0 / (1.0 + t),
+        step_x=jnp.where(cos >= 0, 1, -1).astype(jnp.int32),
         step_y=jnp.where(sin >= 0, 1, -1).astype(jnp.int32),
-        origin_cell=jnp.stack([cell[1], cell[0]]).astype(jnp.int32), reach=true_reach_cells(params, sensor, resolution),
+        origin_cell=jnp.stack([cell[1], cell[0]]).astype(jnp.int32),
+        reach=true_reach_cells(params, sensor, resolution),
     )
 
 
@@ -313,7 +326,9 @@ def _inclusive_cumsum(x: jax.Array) -> jax.Array:
     return jnp.matmul(x, upper, precision=jax.lax.Precision.HIGHEST)
 
 
-def stop_distribution_from_extinction(sigma, pose, params: SensorParams, sensor: SensorConfig, resolution: float):
+def stop_distribution_from_extinction(
+    sigma, pose, params: SensorParams, sensor: SensorConfig, resolution: float
+):
     """``(StopDistribution, Traversal)`` for a grid of extinctions (see ``extinction``)."""
     return _stop_distribution(lambda r, c: _lookup(sigma, r, c), pose, params, sensor, resolution)
 
@@ -339,22 +354,30 @@ def _stop_distribution(sigma_at, pose, params: SensorParams, sensor: SensorConfi
     return dist, tr
 
 
-def stop_distribution_and_traversal(prob, pose, params: SensorParams, sensor: SensorConfig, resolution: float):
+def stop_distribution_and_traversal(
+    prob, pose, params: SensorParams, sensor: SensorConfig, resolution: float
+):
     """``(StopDistribution, Traversal)`` for a grid of occupancy probabilities (or a bool grid).
 
     The probabilities are read at the traversed cells and turned into extinctions there, so a
     call costs nothing per cell of the grid (and a bool world is read as bytes, as ``lidar``).
     """
     prob = jnp.asarray(prob)
-    return _stop_distribution(lambda r, c: _extinction_of(_lookup(prob, r, c)), pose, params, sensor, resolution)
+    return _stop_distribution(
+        lambda r, c: _extinction_of(_lookup(prob, r, c)), pose, params, sensor, resolution
+    )
 
 
-def stop_distribution(prob, pose, params: SensorParams, sensor: SensorConfig, resolution: float) -> StopDistribution:
+def stop_distribution(
+    prob, pose, params: SensorParams, sensor: SensorConfig, resolution: float
+) -> StopDistribution:
     """Where each beam first stops, for a grid of occupancy probabilities (or a bool grid)."""
     return stop_distribution_and_traversal(prob, pose, params, sensor, resolution)[0]
 
 
-def _scan_from_distribution(dist: StopDistribution, params: SensorParams, sensor: SensorConfig, resolution: float):
+def _scan_from_distribution(
+    dist: StopDistribution, params: SensorParams, sensor: SensorConfig, resolution: float
+):
     reach_cells = true_reach_cells(params, sensor, resolution)
     trans = dist.transmittance
     hit_prob = 1.0 - trans
@@ -370,7 +393,9 @@ def _cell_integral(chord, depth, e):
     """The integral of T over a cell, per unit of ``T`` at its entry: ``c (1 - exp(-d)) / d``
     (``e = exp(-d)``), with its series below ``d = 1e-3`` where the closed form cancels."""
     small = depth < 1e-3
-    return chord * jnp.where(small, 1.0 - depth * (0.5 - depth / 6.0), (1.0 - e) / jnp.where(small, 1.0, depth))
+    return chord * jnp.where(
+        small, 1.0 - depth * (0.5 - depth / 6.0), (1.0 - e) / jnp.where(small, 1.0, depth)
+    )
 
 
 def _streamed(sigma_at, pose, params: SensorParams, sensor: SensorConfig, resolution: float, unroll: int = 8):
@@ -403,7 +428,9 @@ def _sigma_reader(grid, kind: str):
 
 
 @partial(jax.custom_jvp, nondiff_argnums=(3, 4, 5))
-def _integral_and_transmittance(grid, pose, params: SensorParams, sensor: SensorConfig, resolution: float, kind: str):
+def _integral_and_transmittance(
+    grid, pose, params: SensorParams, sensor: SensorConfig, resolution: float, kind: str
+):
     """``(E[min(stop, R')] in cells, T_end)`` per beam: streamed when evaluated, vectorised when
     differentiated (its derivatives cost a third of the streamed form's, see ``custom_jvp`` below)."""
     return _streamed(_sigma_reader(grid, kind), pose, params, sensor, resolution)
@@ -421,18 +448,23 @@ def _integral_and_transmittance_jvp(sensor, resolution, kind, primals, tangents)
 
 
 def _scan_from_integral(integral, trans, params: SensorParams, sensor: SensorConfig, resolution: float):
-    dist = StopDistribution(weight=None, reach=None, depth=None, mean_stop=None, integral=integral, transmittance=trans)
+    dist = StopDistribution(
+        weight=None, reach=None, depth=None, mean_stop=None, integral=integral, transmittance=trans
+    )
     return _scan_from_distribution(dist, params, sensor, resolution)
 
 
-def soft_scan_from_extinction(sigma, pose, params: SensorParams, sensor: SensorConfig, resolution: float) -> SoftScan:
+def soft_scan_from_extinction(
+    sigma, pose, params: SensorParams, sensor: SensorConfig, resolution: float
+) -> SoftScan:
     """``soft_scan`` for a precomputed ``extinction(prob)`` grid (unchecked; jit it yourself)."""
     integral, trans = _integral_and_transmittance(sigma, pose, params, sensor, resolution, "sigma")
     return _scan_from_integral(integral, trans, params, sensor, resolution)
 
 
-def soft_scan_batch(prob, poses, params: SensorParams, sensor: SensorConfig, resolution: float,
-                    chunk: int = 4) -> SoftScan:
+def soft_scan_batch(
+    prob, poses, params: SensorParams, sensor: SensorConfig, resolution: float, chunk: int = 4
+) -> SoftScan:
     """The soft scans of a batch of poses, ``chunk`` robots at a time (unchecked; jit it yourself).
 
     ``prob`` is float[H, W] probabilities or a bool[H, W] world shared by all, or [B, H, W] (a
@@ -486,7 +518,9 @@ def validate_soft_inputs(prob, pose, sensor: SensorConfig, resolution) -> None:
         p = np.asarray(prob)
         if p.dtype != bool:
             if not np.issubdtype(p.dtype, np.floating):
-                raise ValueError(f"prob must be occupancy probabilities (float) or a bool grid, got dtype {p.dtype}")
+                raise ValueError(
+                    f"prob must be occupancy probabilities (float) or a bool grid, got dtype {p.dtype}"
+                )
             if not (np.all(p >= 0.0) and np.all(p <= 1.0)):
                 raise ValueError("prob must hold probabilities in [0, 1] (no NaN)")
     if not isinstance(pose, jax.core.Tracer) and not np.all(np.isfinite(np.asarray(pose, np.float64))):
@@ -502,7 +536,9 @@ def _prepare(prob, pose, sensor, params):
     return prob, pose, params
 
 
-def soft_scan(prob, pose, sensor: SensorConfig, resolution: float, params: SensorParams | None = None) -> SoftScan:
+def soft_scan(
+    prob, pose, sensor: SensorConfig, resolution: float, params: SensorParams | None = None
+) -> SoftScan:
     """Expected laser readings over an occupancy-probability grid.
 
     Args:
@@ -524,14 +560,16 @@ def soft_scan(prob, pose, sensor: SensorConfig, resolution: float, params: Senso
     return soft_scan_unchecked(prob, pose, params, sensor, float(resolution))
 
 
-def expected_ranges(prob, pose, sensor: SensorConfig, resolution: float,
-                    params: SensorParams | None = None) -> jax.Array:
+def expected_ranges(
+    prob, pose, sensor: SensorConfig, resolution: float, params: SensorParams | None = None
+) -> jax.Array:
     """float[num_beams]: ``soft_scan(...).expected_m`` (a no return reads ``range_max_m``)."""
     return soft_scan(prob, pose, sensor, resolution, params).expected_m
 
 
-def beam_log_likelihood(measured, prob, pose, sensor: SensorConfig, resolution: float,
-                        params: SensorParams | None = None):
+def beam_log_likelihood(
+    measured, prob, pose, sensor: SensorConfig, resolution: float, params: SensorParams | None = None
+):
     """float[num_beams]: log-likelihood of measured ranges (metres) under the soft laser.
 
     A hit (``range_min <= z <= range_max``) has the density ``sum_j w_j N(z; reading_j, sigma)``,

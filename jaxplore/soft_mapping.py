@@ -117,7 +117,9 @@ def _log_not(p):
     return jnp.log(jnp.maximum(1.0 - p, _FLOOR))
 
 
-def scan_observation(sigma, pose, params: SensorParams, sensor: SensorConfig, resolution: float, cfg: SoftMapConfig):
+def scan_observation(
+    sigma, pose, params: SensorParams, sensor: SensorConfig, resolution: float, cfg: SoftMapConfig
+):
     """Per cell, the log-probabilities that one scan does NOT see it (any / occupied / free).
 
     Args:
@@ -137,8 +139,15 @@ def scan_observation(sigma, pose, params: SensorParams, sensor: SensorConfig, re
     return summed[..., 0], summed[..., 1], summed[..., 2]
 
 
-def _update(belief: SoftBelief, sigma, pose, params: SensorParams, sensor: SensorConfig, resolution: float,
-            cfg: SoftMapConfig):
+def _update(
+    belief: SoftBelief,
+    sigma,
+    pose,
+    params: SensorParams,
+    sensor: SensorConfig,
+    resolution: float,
+    cfg: SoftMapConfig,
+):
     log_unseen, log_not_hit, log_not_free = scan_observation(sigma, pose, params, sensor, resolution, cfg)
     unseen = jnp.exp(log_unseen)
     known = 1.0 - (1.0 - belief.known) * unseen
@@ -148,8 +157,15 @@ def _update(belief: SoftBelief, sigma, pose, params: SensorParams, sensor: Senso
     return SoftBelief(log_odds=log_odds, known=known), gain
 
 
-def expected_update_from_extinction(belief: SoftBelief, sigma, pose, params: SensorParams, sensor: SensorConfig,
-                                    resolution: float, cfg: SoftMapConfig = SoftMapConfig()):
+def expected_update_from_extinction(
+    belief: SoftBelief,
+    sigma,
+    pose,
+    params: SensorParams,
+    sensor: SensorConfig,
+    resolution: float,
+    cfg: SoftMapConfig = SoftMapConfig(),
+):
     """``expected_update`` for a precomputed world extinction (unchecked; jit it yourself)."""
     return _update(belief, sigma, pose, params, sensor, resolution, cfg)
 
@@ -162,8 +178,15 @@ expected_update_unchecked = jax.jit(_expected_update, static_argnames=("sensor",
 """``expected_update`` without input checks and with ``params`` required."""
 
 
-def expected_update(belief: SoftBelief, world_prob, pose, sensor: SensorConfig, resolution: float,
-                    params: SensorParams | None = None, cfg: SoftMapConfig = SoftMapConfig()):
+def expected_update(
+    belief: SoftBelief,
+    world_prob,
+    pose,
+    sensor: SensorConfig,
+    resolution: float,
+    params: SensorParams | None = None,
+    cfg: SoftMapConfig = SoftMapConfig(),
+):
     """The belief after one scan from ``pose``, in expectation over the soft laser, and its gain.
 
     Args:
@@ -196,7 +219,14 @@ def expected_update(belief: SoftBelief, world_prob, pose, sensor: SensorConfig, 
     return expected_update_unchecked(belief, world_prob, pose, params, sensor, float(resolution), cfg)
 
 
-def expected_gain(belief: SoftBelief, world_prob, pose, sensor: SensorConfig, resolution: float,
-                  params: SensorParams | None = None, cfg: SoftMapConfig = SoftMapConfig()) -> jax.Array:
+def expected_gain(
+    belief: SoftBelief,
+    world_prob,
+    pose,
+    sensor: SensorConfig,
+    resolution: float,
+    params: SensorParams | None = None,
+    cfg: SoftMapConfig = SoftMapConfig(),
+) -> jax.Array:
     """float[]: the expected number of cells a scan from ``pose`` would make known (see ``expected_update``)."""
     return expected_update(belief, world_prob, pose, sensor, resolution, params, cfg)[1]

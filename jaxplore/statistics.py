@@ -185,7 +185,9 @@ def _names(names, n_tech: int) -> list[str]:
     return names
 
 
-def wilcoxon_vs_reference(scores, reference=0, names=None, n_tests: int | None = None) -> list[WilcoxonResult]:
+def wilcoxon_vs_reference(
+    scores, reference=0, names=None, n_tests: int | None = None
+) -> list[WilcoxonResult]:
     """Wilcoxon signed-rank test of the reference column against each other column (Table I).
 
     Args:
@@ -222,7 +224,9 @@ def wilcoxon_vs_reference(scores, reference=0, names=None, n_tests: int | None =
     ]
 
 
-def bootstrap_ci(values, n_resamples: int = 10_000, confidence: float = 0.95, seed: int = 0) -> tuple[float, float]:
+def bootstrap_ci(
+    values, n_resamples: int = 10_000, confidence: float = 0.95, seed: int = 0
+) -> tuple[float, float]:
     """Percentile-bootstrap confidence interval of the mean.
 
     Resamples ``values`` with replacement ``n_resamples`` times (numpy ``default_rng(seed)``, so the
@@ -332,7 +336,9 @@ def format_p(p: float | None) -> str:
     return "< 0.0001" if p < 1e-4 else f"{p:.4g}"
 
 
-def comparison_markdown(rows: list[dict], friedman_result: FriedmanResult | None = None, digits: int = 3) -> str:
+def comparison_markdown(
+    rows: list[dict], friedman_result: FriedmanResult | None = None, digits: int = 3
+) -> str:
     """A Markdown table of ``comparison_table`` rows (and the Friedman line under it, if given)."""
     f = f"{{:.{digits}f}}"
     lines = [
@@ -350,7 +356,9 @@ def comparison_markdown(rows: list[dict], friedman_result: FriedmanResult | None
         chi2, p, dof = friedman_result
         n = rows[0]["n"] if rows else 0
         lines.append("")
-        lines.append(f"Friedman test over {len(rows)} techniques and {n} worlds: chi2({dof}) = {chi2:.2f}, p {_p_phrase(p)}.")
+        lines.append(
+            f"Friedman test over {len(rows)} techniques and {n} worlds: chi2({dof}) = {chi2:.2f}, p {_p_phrase(p)}."
+        )
     return "\n".join(lines) + "\n"
 
 

@@ -92,7 +92,14 @@ def plot_path(ax, path, color="red", label: str | None = "path"):
         ax.plot(path[:, 0], path[:, 1], "-", color=color, lw=1.2, label=label, zorder=4)
 
 
-def plot_route(ax, route, stops=None, color="tab:blue", label: str | None = "driven path", stop_label: str | None = "stops"):
+def plot_route(
+    ax,
+    route,
+    stops=None,
+    color="tab:blue",
+    label: str | None = "driven path",
+    stop_label: str | None = "stops",
+):
     """Draw the path a robot drove, ``float[P, 2]`` (x, y) metres, with its stops marked on it.
 
     Args:
@@ -111,7 +118,17 @@ def plot_route(ax, route, stops=None, color="tab:blue", label: str | None = "dri
     line_xy = route if len(route) else stops[:, :2]
     (line,) = ax.plot(line_xy[:, 0], line_xy[:, 1], "-", color=color, lw=1.2, label=label, zorder=4)
     if len(stops):
-        ax.plot(stops[:, 0], stops[:, 1], "o", color=color, mec="white", mew=0.6, ms=3.5, label=stop_label, zorder=5)
+        ax.plot(
+            stops[:, 0],
+            stops[:, 1],
+            "o",
+            color=color,
+            mec="white",
+            mew=0.6,
+            ms=3.5,
+            label=stop_label,
+            zorder=5,
+        )
     return line
 
 
@@ -123,10 +140,14 @@ def plot_candidates(ax, candidates, valid=None, color="tab:blue", label: str | N
     valid = np.ones(len(candidates), bool) if valid is None else np.asarray(valid, bool)
     ax.scatter(candidates[valid, 0], candidates[valid, 1], s=28, c=color, marker="o", label=label, zorder=6)
     if (~valid).any():
-        ax.scatter(candidates[~valid, 0], candidates[~valid, 1], s=28, facecolors="none", edgecolors=color, zorder=6)
+        ax.scatter(
+            candidates[~valid, 0], candidates[~valid, 1], s=28, facecolors="none", edgecolors=color, zorder=6
+        )
 
 
-def plot_world(ax, world, resolution: float, *, show_explorable: bool = True, show_start: bool = True, title=None):
+def plot_world(
+    ax, world, resolution: float, *, show_explorable: bool = True, show_start: bool = True, title=None
+):
     """Draw a ground truth: a ``World`` (with its explorable area and start) or a bool[H, W] grid.
 
     Args:
@@ -202,7 +223,9 @@ def compare_figure(
     if path is not None:
         plot_path(left, path)
     title = "belief" if coverage is None else f"belief (coverage {100.0 * float(coverage):.1f} %)"
-    plot_belief(right, belief, resolution, pose, path, candidates, valid=valid, frontier=frontier, title=title)
+    plot_belief(
+        right, belief, resolution, pose, path, candidates, valid=valid, frontier=frontier, title=title
+    )
     return fig
 
 

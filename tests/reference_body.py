@@ -67,7 +67,12 @@ def reachable(passable: np.ndarray, start_rc) -> np.ndarray:
         for dr in (-1, 0, 1):
             for dc in (-1, 0, 1):
                 nr, nc = r + dr, c + dc
-                if not (dr or dc) or not (0 <= nr < h and 0 <= nc < w) or seen[nr, nc] or not passable[nr, nc]:
+                if (
+                    not (dr or dc)
+                    or not (0 <= nr < h and 0 <= nc < w)
+                    or seen[nr, nc]
+                    or not passable[nr, nc]
+                ):
                     continue
                 if dr and dc and not (passable[r + dr, c] and passable[r, c + dc]):
                     continue

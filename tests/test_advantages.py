@@ -87,8 +87,12 @@ def _random_rollout(seed, t_len=7, b_len=4):
 def test_gae_matches_a_numpy_transcription():
     rewards, values, dones, last_value = _random_rollout(0)
     for gamma, lam in [(0.9, 0.8), (0.99, 0.95), (0.5, 0.0)]:
-        got = losses.gae(jnp.asarray(rewards), jnp.asarray(values), jnp.asarray(dones), jnp.asarray(last_value), gamma, lam)
-        np.testing.assert_allclose(got, np_gae(rewards, values, dones, last_value, gamma, lam), rtol=1e-5, atol=1e-6)
+        got = losses.gae(
+            jnp.asarray(rewards), jnp.asarray(values), jnp.asarray(dones), jnp.asarray(last_value), gamma, lam
+        )
+        np.testing.assert_allclose(
+            got, np_gae(rewards, values, dones, last_value, gamma, lam), rtol=1e-5, atol=1e-6
+        )
 
 
 def test_gae_by_hand_and_its_lambda_limits():
@@ -102,11 +106,16 @@ def test_gae_by_hand_and_its_lambda_limits():
     rewards, values, dones, last_value = (jnp.asarray(x) for x in _random_rollout(1))
     # lambda = 1: the n-step advantage R - V of the default critic, same done/bootstrap rules.
     n_step = losses.n_step_returns(rewards, dones, last_value, 0.9) - values
-    np.testing.assert_allclose(losses.gae(rewards, values, dones, last_value, 0.9, 1.0), n_step, rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(
+        losses.gae(rewards, values, dones, last_value, 0.9, 1.0), n_step, rtol=1e-5, atol=1e-5
+    )
     # lambda = 0: the one-step TD error r + gamma V(s') - V(s), V(s') = 0 past an episode end.
     next_v = jnp.where(dones, 0.0, jnp.concatenate([values[1:], last_value[None]]))
     np.testing.assert_allclose(
-        losses.gae(rewards, values, dones, last_value, 0.9, 0.0), rewards + 0.9 * next_v - values, rtol=1e-5, atol=1e-6
+        losses.gae(rewards, values, dones, last_value, 0.9, 0.0),
+        rewards + 0.9 * next_v - values,
+        rtol=1e-5,
+        atol=1e-6,
     )
 
 
@@ -116,19 +125,27 @@ def test_gae_by_hand_and_its_lambda_limits():
 def test_rloo_group_advantage_matches_a_numpy_transcription():
     # 3 steps, 2 groups of 3. Group 0: member 1's episode ended after step 0, member 2's after
     # step 1, so at step 2 member 0 runs alone (the fallback). Group 1: all run throughout.
-    returns = np.array([[3.0, 1.0, 2.0, 0.5, 0.7, 0.9], [2.0, 0.0, 1.0, 0.4, 0.8, 0.6], [1.0, 0.0, 0.0, 0.3, 0.1, 0.2]])
+    returns = np.array(
+        [[3.0, 1.0, 2.0, 0.5, 0.7, 0.9], [2.0, 0.0, 1.0, 0.4, 0.8, 0.6], [1.0, 0.0, 0.0, 0.3, 0.1, 0.2]]
+    )
     valid = np.ones_like(returns, bool)
     valid[1:, 1] = False
     valid[2:, 2] = False
     fallback = np.full_like(returns, 0.25)
-    got = losses.group_advantages(jnp.asarray(returns, jnp.float32), jnp.asarray(valid), 3, jnp.asarray(fallback, jnp.float32))
+    got = losses.group_advantages(
+        jnp.asarray(returns, jnp.float32), jnp.asarray(valid), 3, jnp.asarray(fallback, jnp.float32)
+    )
     want = np_rloo(returns, valid, 3, fallback)
     np.testing.assert_allclose(got, want, rtol=1e-6, atol=1e-7)
     # By hand: step 0, member 0: 3 - (1 + 2) / 2 = 1.5; step 1, member 0 (member 1 left out):
     # 2 - 1 = 1; step 2, member 0 alone: 1 - 0.25 (fallback); members that ended get 0.
-    np.testing.assert_allclose([got[0, 0], got[1, 0], got[2, 0], got[1, 1], got[2, 2]], [1.5, 1.0, 0.75, 0.0, 0.0], rtol=1e-6)
+    np.testing.assert_allclose(
+        [got[0, 0], got[1, 0], got[2, 0], got[1, 1], got[2, 2]], [1.5, 1.0, 0.75, 0.0, 0.0], rtol=1e-6
+    )
     # Without a fallback the lone member's baseline is 0; normalised: divided by the group's std.
-    np.testing.assert_allclose(losses.group_advantages(jnp.asarray(returns), jnp.asarray(valid), 3)[2, 0], 1.0)
+    np.testing.assert_allclose(
+        losses.group_advantages(jnp.asarray(returns), jnp.asarray(valid), 3)[2, 0], 1.0
+    )
     norm = losses.group_advantages(jnp.asarray(returns), jnp.asarray(valid), 3, normalise=True)
     np.testing.assert_allclose(norm, np_rloo(returns, valid, 3, normalise=True), rtol=1e-5, atol=1e-6)
     np.testing.assert_allclose(norm[0, 0], 1.5 / (np.std([3.0, 1.0, 2.0]) + losses.GROUP_STD_EPS), rtol=1e-6)
@@ -144,7 +161,9 @@ def test_rloo_is_zero_mean_within_each_group():
     np.testing.assert_allclose(adv.reshape(5, 3, 4).sum(-1), 0.0, atol=1e-5)
     # Leave-one-out over G members = G / (G - 1) times the deviation from the group mean.
     group_mean = returns.reshape(5, 3, 4).mean(-1, keepdims=True)
-    np.testing.assert_allclose(adv.reshape(5, 3, 4), 4 / 3 * (returns.reshape(5, 3, 4) - group_mean), rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(
+        adv.reshape(5, 3, 4), 4 / 3 * (returns.reshape(5, 3, 4) - group_mean), rtol=1e-5, atol=1e-6
+    )
 
 
 def test_the_learner_picks_the_configured_advantage():
@@ -155,12 +174,20 @@ def test_the_learner_picks_the_configured_advantage():
     ret, adv = learner.policy_advantage(base, traj, values, last_value)
     np.testing.assert_array_equal(ret, n_step)
     assert adv is None  # the default: R - V inside actor_critic_loss, as before
-    ret, adv = learner.policy_advantage(base.replace(advantage="gae", gae_lambda=0.7), traj, values, last_value)
-    np.testing.assert_allclose(adv, np_gae(*map(np.asarray, (rewards, values, dones, last_value)), 0.9, 0.7), rtol=1e-5, atol=1e-6)
+    ret, adv = learner.policy_advantage(
+        base.replace(advantage="gae", gae_lambda=0.7), traj, values, last_value
+    )
+    np.testing.assert_allclose(
+        adv, np_gae(*map(np.asarray, (rewards, values, dones, last_value)), 0.9, 0.7), rtol=1e-5, atol=1e-6
+    )
     np.testing.assert_allclose(ret, adv + values, rtol=1e-6)  # the value target
-    ret, adv = learner.policy_advantage(base.replace(advantage="group", group_size=2), traj, values, last_value)
+    ret, adv = learner.policy_advantage(
+        base.replace(advantage="group", group_size=2), traj, values, last_value
+    )
     np.testing.assert_array_equal(ret, n_step)
-    np.testing.assert_allclose(adv, np_rloo(np.asarray(n_step), np.ones((7, 4), bool), 2), rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(
+        adv, np_rloo(np.asarray(n_step), np.ones((7, 4), bool), 2), rtol=1e-5, atol=1e-6
+    )
 
 
 # ------------------------------------------------------------------------------ group rollouts
@@ -231,7 +258,10 @@ def test_group_a2c_learns_the_known_best_weight():
     rows = []
     for _ in range(60):
         ts, runner, m = update(ts, runner)
-        rows.append({k: float(m[k]) for k in ("mean_w", "ep_reward", "advantage", "loss", "episodes")} | {"finite": bool(m["finite"])})
+        rows.append(
+            {k: float(m[k]) for k in ("mean_w", "ep_reward", "advantage", "loss", "episodes")}
+            | {"finite": bool(m["finite"])}
+        )
     w = np.array([r["mean_w"] for r in rows])
     reward = np.array([r["ep_reward"] for r in rows])
     assert all(r["finite"] and np.isfinite(r["loss"]) for r in rows)
@@ -244,8 +274,12 @@ def test_group_a2c_learns_the_known_best_weight():
 
 def test_group_needs_whole_episodes_and_divisible_device_batches():
     with pytest.raises(ValueError, match="whole episodes"):
-        learner.make_grad_step(ENV, policy.ActorCritic(TINY), TrainConfig(n_envs=4, n_steps=3, advantage="group", group_size=2))
-    learner.make_grad_step(ENV, policy.ActorCritic(TINY), TrainConfig(n_envs=4, n_steps=7, advantage="group", group_size=2))
+        learner.make_grad_step(
+            ENV, policy.ActorCritic(TINY), TrainConfig(n_envs=4, n_steps=3, advantage="group", group_size=2)
+        )
+    learner.make_grad_step(
+        ENV, policy.ActorCritic(TINY), TrainConfig(n_envs=4, n_steps=7, advantage="group", group_size=2)
+    )
     from jaxplore.training.distributed import DataParallel
 
     dp = DataParallel()

@@ -14,6 +14,7 @@ from jaxplore import animation, evaluation, report
 from jaxplore.env import ExplorationEnv
 
 from tiny_configs import TINY
+
 T = 20
 EVAL = TINY.replace(i_max=max(TINY.i_max, T))  # as evaluation.compare raises i_max
 SEED = 1_000_007
@@ -24,8 +25,17 @@ TECHNIQUES = ("cost", "utility")
 def study():
     choosers = evaluation.resolve_techniques(TECHNIQUES, TINY.resolution_m)
     # Two worlds in one batch, as ``jaxplore compare --animate`` runs them (the movie shows the first).
-    return evaluation.compare(TINY, choosers, "cost", seeds=[SEED, SEED + 1], max_decisions=T, n_victims=2,
-                              batch_size=2, n_resamples=10, keep_examples=1)
+    return evaluation.compare(
+        TINY,
+        choosers,
+        "cost",
+        seeds=[SEED, SEED + 1],
+        max_decisions=T,
+        n_victims=2,
+        batch_size=2,
+        n_resamples=10,
+        keep_examples=1,
+    )
 
 
 @pytest.fixture(scope="module")
@@ -95,7 +105,9 @@ def test_frames_carry_the_route_and_choices(study, frames):
         np.testing.assert_allclose(chosen_xy, (example["goals_rc"][:, ::-1] + 0.5) * TINY.resolution_m)
         assert np.all(ep.valid[np.arange(ep.n_frames - 1), ep.chosen[:-1]])
         assert ep.chosen[-1] == -1 and not ep.valid[-1].any()
-        assert np.all(np.diff(ep.travelled_m) >= 0) and ep.coverage[0] == pytest.approx(study.results[ep.technique][0].coverage[0])
+        assert np.all(np.diff(ep.travelled_m) >= 0) and ep.coverage[0] == pytest.approx(
+            study.results[ep.technique][0].coverage[0]
+        )
 
 
 def test_replay_of_another_episode_is_refused(study):

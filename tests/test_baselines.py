@@ -33,10 +33,20 @@ def make_state(xy_m, valid=None, gain=None, distance=None, size=None, pose=(5.05
     )
     z = jnp.zeros((4, 4), bool)
     return EnvState(
-        world=World(occupied=z, start=pose, explorable=z), belief=jnp.zeros((4, 4), jnp.int8), pose=pose,
-        field=jnp.zeros((4, 4)), candidates=cands, visited=z, frontier_left=jnp.bool_(True),
-        coverage=jnp.float32(0.5), step_count=jnp.int32(0), travelled_m=jnp.float32(0), total_gain=jnp.float32(0),
-        weighted_gain=jnp.float32(0), done=jnp.bool_(False), key=jax.random.PRNGKey(0),
+        world=World(occupied=z, start=pose, explorable=z),
+        belief=jnp.zeros((4, 4), jnp.int8),
+        pose=pose,
+        field=jnp.zeros((4, 4)),
+        candidates=cands,
+        visited=z,
+        frontier_left=jnp.bool_(True),
+        coverage=jnp.float32(0.5),
+        step_count=jnp.int32(0),
+        travelled_m=jnp.float32(0),
+        total_gain=jnp.float32(0),
+        weighted_gain=jnp.float32(0),
+        done=jnp.bool_(False),
+        key=jax.random.PRNGKey(0),
     )
 
 
@@ -133,8 +143,17 @@ def test_unknown_technique_names_the_choices():
 
 def test_registry_lists_every_technique_once_in_the_study_order():
     names = list(baselines.TECHNIQUES)
-    assert names == ["learned", "cost", "utility", "hybrid_75_25", "hybrid_50_50", "hybrid_25_75", "policy",
-                     "explore_lite", "random"]
+    assert names == [
+        "learned",
+        "cost",
+        "utility",
+        "hybrid_75_25",
+        "hybrid_50_50",
+        "hybrid_25_75",
+        "policy",
+        "explore_lite",
+        "random",
+    ]
     assert all(spec.name == name for name, spec in baselines.TECHNIQUES.items())
     assert baselines.BASELINES == tuple(names[1:])
     assert baselines.PAPER_BASELINES == tuple(names[1:7])
@@ -158,15 +177,26 @@ def test_registered_weights_are_the_filter_layer_weights_of_the_choices():
     # Each registered weight w picks what the filter layer picks at that w, on random states
     # (distinct distances and gains, so no ties); the hybrids are named after theirs.
     weighted = {n: s.weight for n, s in baselines.TECHNIQUES.items() if s.weight is not None}
-    assert weighted == {"cost": 1.0, "utility": 0.0, "hybrid_75_25": 0.75, "hybrid_50_50": 0.5,
-                        "hybrid_25_75": 0.25}
+    assert weighted == {
+        "cost": 1.0,
+        "utility": 0.0,
+        "hybrid_75_25": 0.75,
+        "hybrid_50_50": 0.5,
+        "hybrid_25_75": 0.25,
+    }
     for name, w in weighted.items():
         if name.startswith("hybrid"):
             assert baselines.hybrid_name(w) == name
     rng = np.random.default_rng(0)
-    states = [make_state(rng.uniform(1, 9, (5, 2)), distance=rng.permutation(5) + 1.0,
-                         gain=(rng.permutation(5) + 1.0) * 20, valid=rng.uniform(size=5) < 0.8)
-              for _ in range(6)]
+    states = [
+        make_state(
+            rng.uniform(1, 9, (5, 2)),
+            distance=rng.permutation(5) + 1.0,
+            gain=(rng.permutation(5) + 1.0) * 20,
+            valid=rng.uniform(size=5) < 0.8,
+        )
+        for _ in range(6)
+    ]
     filter_layer = jax.jit(lambda s, w: select(s.candidates, w))
     for state in states:
         for name, w in weighted.items():

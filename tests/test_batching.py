@@ -69,8 +69,10 @@ def test_env_chunk_is_part_of_its_identity():
 
 
 def _leaves(tree):
-    return [np.asarray(jax.random.key_data(x) if jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key) else x)
-            for x in jax.tree.leaves(tree)]
+    return [
+        np.asarray(jax.random.key_data(x) if jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key) else x)
+        for x in jax.tree.leaves(tree)
+    ]
 
 
 def test_env_step_in_chunks_is_the_ordered_chunks_run_one_by_one():
@@ -89,7 +91,10 @@ def test_env_step_in_chunks_is_the_ordered_chunks_run_one_by_one():
     order = np.argsort(np.asarray(jax.vmap(env._drive_order)(state, action)), kind="stable")
     assert not np.array_equal(order, np.arange(5))  # the ordering is exercised
     step = jax.jit(jax.vmap(plain.step))
-    pieces = [step(jax.tree.map(lambda x: x[order[i:i + 2]], state), action[order[i:i + 2]]) for i in range(0, 5, 2)]
+    pieces = [
+        step(jax.tree.map(lambda x: x[order[i : i + 2]], state), action[order[i : i + 2]])
+        for i in range(0, 5, 2)
+    ]
     by_hand = jax.tree.map(lambda *xs: jnp.concatenate(xs)[np.argsort(order)], *pieces)
     for a, b in zip(_leaves(got), _leaves(by_hand)):
         np.testing.assert_array_equal(a, b)

@@ -44,7 +44,9 @@ def test_numpy_graph_matches_jax_distance_field():
     rng = np.random.default_rng(3)
     passable = rng.random((32, 32)) > 0.3
     passable[5, 5] = True
-    ref = bench_env.dijkstra(bench_env.grid_graph(passable), directed=False, indices=5 * 32 + 5).reshape(32, 32)
+    ref = bench_env.dijkstra(bench_env.grid_graph(passable), directed=False, indices=5 * 32 + 5).reshape(
+        32, 32
+    )
     field = np.asarray(planning.distance_field(jnp.asarray(passable), jnp.array([5, 5])))
     assert np.array_equal(np.isfinite(field), np.isfinite(ref))
     finite = np.isfinite(ref)
@@ -58,7 +60,9 @@ def test_numpy_explorer_explores_two_rooms():
     ex = bench_env.NumpyExplorer(CFG, occ, start, free, seed=0)
     # The frontier rule equals the library's on the explorer's own belief.
     unknown = ex.belief == grid.UNKNOWN
-    mask = bench_env.ndimage.binary_dilation(unknown, structure=bench_env.FOUR_NEIGHBOURS) & (ex.belief == grid.FREE)
+    mask = bench_env.ndimage.binary_dilation(unknown, structure=bench_env.FOUR_NEIGHBOURS) & (
+        ex.belief == grid.FREE
+    )
     np.testing.assert_array_equal(mask, np.asarray(frontiers.frontier_mask(jnp.asarray(ex.belief))))
 
     coverage, decisions = [ex.coverage], 0

@@ -102,8 +102,12 @@ def test_robot_keeps_its_own_cell_and_escapes_only_when_stuck():
     from jaxplore.config import EnvConfig, FrontierConfig, SensorConfig
     from jaxplore.env import ExplorationEnv
 
-    cfg = EnvConfig(size_m=4.0, resolution_m=0.1, sensor=SensorConfig.lidar_360(n_beams=16, range_max_m=2.0),
-                    frontier=FrontierConfig(k_max=4))
+    cfg = EnvConfig(
+        size_m=4.0,
+        resolution_m=0.1,
+        sensor=SensorConfig.lidar_360(n_beams=16, range_max_m=2.0),
+        frontier=FrontierConfig(k_max=4),
+    )
     env = ExplorationEnv(cfg)
     belief = np.full(cfg.shape, grid.FREE, np.int8)
     belief[:, 20] = grid.OCCUPIED

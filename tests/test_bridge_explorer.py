@@ -21,7 +21,7 @@ def reduce_reference(occ: np.ndarray, f: int) -> np.ndarray:
     for r in range(out.shape[0]):
         for c in range(out.shape[1]):
             block = np.full((f, f), grid.UNKNOWN)
-            part = occ[r * f:(r + 1) * f, c * f:(c + 1) * f]
+            part = occ[r * f : (r + 1) * f, c * f : (c + 1) * f]
             block[: part.shape[0], : part.shape[1]] = part
             if (block >= 50).any():
                 out[r, c] = grid.OCCUPIED
@@ -159,8 +159,9 @@ def test_unknown_technique():
         Explorer(technique="astar")
 
 
-@pytest.mark.parametrize("technique, weight",
-                         [("hybrid_25_75", 0.25), ("utility", 0.0), ("explore_lite", None)])
+@pytest.mark.parametrize(
+    "technique, weight", [("hybrid_25_75", 0.25), ("utility", 0.0), ("explore_lite", None)]
+)
 def test_decision_reports_the_registered_weight(technique, weight):
     # The weight a decision reports is the registry's (baselines.TECHNIQUES), and its costs are the
     # filter layer's at that weight, whose minimum the technique chose; a rule without one reports NaN.
@@ -181,7 +182,9 @@ def test_decision_reports_the_registered_weight(technique, weight):
 def test_replay_real_hokuyo_log(data_dir, tmp_path):
     from jaxplore.bridge.replay import replay
 
-    result = replay(data_dir / "lidar" / "mines-exp1.dat", tmp_path, decide_every=40, technique="cost", max_scans=160)
+    result = replay(
+        data_dir / "lidar" / "mines-exp1.dat", tmp_path, decide_every=40, technique="cost", max_scans=160
+    )
     assert result.scans == 160 and result.decisions == result.integrated // 40 >= 3
     for path in result.paths.values():
         assert path.exists() and path.stat().st_size > 0
@@ -204,13 +207,29 @@ def test_ros2_node_is_optional_and_converts_messages():
         with pytest.raises(ImportError, match="source a ROS 2 installation"):
             ros2_node.require_rclpy()
     header = NS(stamp=NS(sec=12, nanosec=500_000_000), frame_id="laser")
-    msg = NS(header=header, angle_min=-1.0, angle_max=1.0, angle_increment=0.5, time_increment=0.0, scan_time=0.1,
-             range_min=0.02, range_max=5.6, ranges=[1.0, float("inf"), 0.0, 2.0, 3.0], intensities=[])
+    msg = NS(
+        header=header,
+        angle_min=-1.0,
+        angle_max=1.0,
+        angle_increment=0.5,
+        time_increment=0.0,
+        scan_time=0.1,
+        range_min=0.02,
+        range_max=5.6,
+        ranges=[1.0, float("inf"), 0.0, 2.0, 3.0],
+        intensities=[],
+    )
     scan = ros2_node.scan_from_msg(msg).validate()
     assert scan.num_beams == 5 and scan.stamp == pytest.approx(12.5) and scan.frame_id == "laser"
     yaw = 0.7
-    odom = NS(pose=NS(pose=NS(position=NS(x=1.0, y=-2.0, z=0.0),
-                              orientation=NS(x=0.0, y=0.0, z=np.sin(yaw / 2), w=np.cos(yaw / 2)))))
+    odom = NS(
+        pose=NS(
+            pose=NS(
+                position=NS(x=1.0, y=-2.0, z=0.0),
+                orientation=NS(x=0.0, y=0.0, z=np.sin(yaw / 2), w=np.cos(yaw / 2)),
+            )
+        )
+    )
     pose = ros2_node.pose_from_odometry(odom)
     assert (pose.x, pose.y) == (1.0, -2.0) and pose.theta == pytest.approx(yaw)
 

@@ -10,7 +10,15 @@ import yaml
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from jaxplore.bridge import BridgeWarning, LaserScan, LogOddsConfig, LogOddsMap, Pose2D, read_log, save_map_server
+from jaxplore.bridge import (
+    BridgeWarning,
+    LaserScan,
+    LogOddsConfig,
+    LogOddsMap,
+    Pose2D,
+    read_log,
+    save_map_server,
+)
 from jaxplore.bridge.mapfile import save_png
 from jaxplore.grid import FREE, OCCUPIED, UNKNOWN
 
@@ -20,8 +28,13 @@ RES = 0.05
 def scan_of(ranges, angle_min=0.0, increment=0.1, range_min=0.02, range_max=5.6, stamp=0.0):
     ranges = np.atleast_1d(np.asarray(ranges, np.float32))
     return LaserScan(
-        angle_min=angle_min, angle_max=angle_min + (ranges.size - 1) * increment, angle_increment=increment,
-        range_min=range_min, range_max=range_max, ranges=ranges, stamp=stamp,
+        angle_min=angle_min,
+        angle_max=angle_min + (ranges.size - 1) * increment,
+        angle_increment=increment,
+        range_min=range_min,
+        range_max=range_max,
+        ranges=ranges,
+        stamp=stamp,
     )
 
 
@@ -82,8 +95,12 @@ def supercover(start, end, res, origin):
 
 @settings(max_examples=25, deadline=None)
 @given(
-    st.floats(-3, 3), st.floats(-3, 3), st.floats(-math.pi, math.pi),
-    st.floats(-math.pi, math.pi), st.floats(0.03, 5.5), st.booleans(),
+    st.floats(-3, 3),
+    st.floats(-3, 3),
+    st.floats(-math.pi, math.pi),
+    st.floats(-math.pi, math.pi),
+    st.floats(0.03, 5.5),
+    st.booleans(),
 )
 def test_beam_cells_against_dense_sampling(x, y, theta, angle, r, no_return):
     m = LogOddsMap(growth_margin_m=0.5)
@@ -269,8 +286,15 @@ def room_scans(width=6.0, height=4.0, n_beams=360):
             tx = np.where(c > 0, (width - x) / c, np.where(c < 0, -x / c, np.inf))
             ty = np.where(s > 0, (height - y) / s, np.where(s < 0, -y / s, np.inf))
         ranges = np.minimum(tx, ty)
-        scan = LaserScan(angle_min=-math.pi, angle_max=angles[-1], angle_increment=2 * math.pi / n_beams,
-                         range_min=0.02, range_max=10.0, ranges=ranges.astype(np.float32), stamp=float(i))
+        scan = LaserScan(
+            angle_min=-math.pi,
+            angle_max=angles[-1],
+            angle_increment=2 * math.pi / n_beams,
+            range_min=0.02,
+            range_max=10.0,
+            ranges=ranges.astype(np.float32),
+            stamp=float(i),
+        )
         out.append((scan, Pose2D(x, y, 0.0)))
     return out
 
@@ -352,12 +376,18 @@ BAD_INPUTS = {
     "far pose": (lambda: (good_scan(5.0), Pose2D(3e6, 0.0, 0.0), {}), "max_abs_coord_m"),
     "length": (lambda: (broken("length"), Pose2D(), {}), "25 ranges"),
     "zero increment": (lambda: (broken("zero increment"), Pose2D(), {}), "angle_increment must be > 0"),
-    "negative increment": (lambda: (broken("negative increment"), Pose2D(), {}), "angle_increment must be > 0"),
+    "negative increment": (
+        lambda: (broken("negative increment"), Pose2D(), {}),
+        "angle_increment must be > 0",
+    ),
     "empty": (lambda: (broken("empty"), Pose2D(), {}), "empty"),
     "nan range_max": (lambda: (broken("nan range_max"), Pose2D(), {}), "range_max"),
     "time backwards": (lambda: (good_scan(0.5), Pose2D(), {}), "before the last integrated"),
     "pose jump": (lambda: (good_scan(5.0), Pose2D(2000.0, 0.0, 0.0), {}), "jumped"),
-    "bad offset": (lambda: (good_scan(5.0), Pose2D(), {"laser_offset": Pose2D(np.nan, 0, 0)}), "laser offset"),
+    "bad offset": (
+        lambda: (good_scan(5.0), Pose2D(), {"laser_offset": Pose2D(np.nan, 0, 0)}),
+        "laser offset",
+    ),
     "bad stamp": (lambda: (good_scan(5.0), Pose2D(), {"stamp": float("nan")}), "timestamp"),
     "pose shape": (lambda: (good_scan(5.0), (1.0, 2.0), {}), "pose must be"),
 }
@@ -427,9 +457,24 @@ def test_config_errors():
         LogOddsConfig(on_bad_input="ignore")
 
 
-SPECIAL = np.array([0.0, -0.0, 0.01, 5.6, 5.61, 81.83, 1e9, 3.4e38, -1.0, np.inf, -np.inf, np.nan], np.float32)
-GEOMETRIES = ["good", "good", "good", "good", "length", "zero increment", "negative increment", "empty",
-              "nan range_max", "inf angle", "huge range_max", "more than a turn", "nan range_min"]
+SPECIAL = np.array(
+    [0.0, -0.0, 0.01, 5.6, 5.61, 81.83, 1e9, 3.4e38, -1.0, np.inf, -np.inf, np.nan], np.float32
+)
+GEOMETRIES = [
+    "good",
+    "good",
+    "good",
+    "good",
+    "length",
+    "zero increment",
+    "negative increment",
+    "empty",
+    "nan range_max",
+    "inf angle",
+    "huge range_max",
+    "more than a turn",
+    "nan range_min",
+]
 
 
 def random_scan(seed: int, geometry: str) -> LaserScan:
@@ -441,8 +486,15 @@ def random_scan(seed: int, geometry: str) -> LaserScan:
     ranges[special] = rng.choice(SPECIAL, special.sum())
     inc = float(rng.uniform(1e-3, 0.05))
     a0 = float(rng.uniform(-4, 4))
-    kw = dict(angle_min=a0, angle_max=a0 + (n - 1) * inc, angle_increment=inc, range_min=0.02,
-              range_max=float(rng.choice([5.6, 30.0, 0.05, 81.83])), ranges=ranges, stamp=0.0)
+    kw = dict(
+        angle_min=a0,
+        angle_max=a0 + (n - 1) * inc,
+        angle_increment=inc,
+        range_min=0.02,
+        range_max=float(rng.choice([5.6, 30.0, 0.05, 81.83])),
+        ranges=ranges,
+        stamp=0.0,
+    )
     if geometry == "length":
         kw["ranges"] = ranges[: max(0, n - 3)] if n > 4 else np.append(ranges, [1, 2, 3])
     elif geometry == "zero increment":
@@ -516,7 +568,9 @@ def endpoint_reference(records, shape, res, origin):
         ys.append(s.y + ranges * np.sin(s.theta + angles))
     x, y = np.concatenate(xs), np.concatenate(ys)
     h, w = shape
-    counts, _, _ = np.histogram2d(y, x, bins=[h, w], range=[[origin[1], origin[1] + h * res], [origin[0], origin[0] + w * res]])
+    counts, _, _ = np.histogram2d(
+        y, x, bins=[h, w], range=[[origin[1], origin[1] + h * res], [origin[0], origin[0] + w * res]]
+    )
     rows = np.floor((y - origin[1]) / res).astype(int)
     cols = np.floor((x - origin[0]) / res).astype(int)
     return counts, rows, cols
@@ -555,7 +609,9 @@ def test_corrected_log_maps_are_sharp(data_dir, tmp_path, name):
     # control: 5 cm / 0.6 degree pose noise visibly blurs the map, and the measures see it
     rng = np.random.default_rng(0)
     for r in records:
-        r.pose = Pose2D(r.pose.x + rng.normal(0, 0.05), r.pose.y + rng.normal(0, 0.05), r.pose.theta + rng.normal(0, 0.01))
+        r.pose = Pose2D(
+            r.pose.x + rng.normal(0, 0.05), r.pose.y + rng.normal(0, 0.05), r.pose.theta + rng.normal(0, 0.01)
+        )
     _, blurred = sharpness(records)
     assert blurred["explained"] < q["explained"] - 0.1, (q, blurred)
     assert blurred["recall"] < q["recall"] - 0.1, (q, blurred)

@@ -54,7 +54,10 @@ def test_real_log_conventions(data_dir):
     assert intel.scan.angle_min == pytest.approx(-math.pi / 2)
     assert intel.scan.angle_increment == pytest.approx(math.pi / 180)
     assert intel.scan.range_max == pytest.approx(81.83)  # the SICK's repeated no-return value
-    assert np.isinf(intel.scan.ranges).sum() > 0 and np.nanmax(intel.scan.ranges[np.isfinite(intel.scan.ranges)]) < 80
+    assert (
+        np.isinf(intel.scan.ranges).sum() > 0
+        and np.nanmax(intel.scan.ranges[np.isfinite(intel.scan.ranges)]) < 80
+    )
     aces = next(iter(read_log(lidar / "aces-corrected.log.gz")))
     assert aces.scan.range_max == pytest.approx(50.0)
     mines = next(iter(read_log(lidar / "mines-exp1.dat")))
@@ -128,8 +131,10 @@ def test_flaser_increment_convention():
 
 def test_robotlaser1_and_rawlaser1(tmp_path):
     # start -1.0 rad, fov 2.0, 0.5 rad resolution, max range 4.0; laser 0.3 m ahead of the robot
-    robot = "ROBOTLASER1 0 -1.0 2.0 0.5 4.0 0.01 0 5 1.0 4.0 2.0 nan 0.5 0 " \
-            "1.3 2.0 0.0 1.0 2.0 0.0 0 0 0 0 0 7.0 host 7.0\n"
+    robot = (
+        "ROBOTLASER1 0 -1.0 2.0 0.5 4.0 0.01 0 5 1.0 4.0 2.0 nan 0.5 0 "
+        "1.3 2.0 0.0 1.0 2.0 0.0 0 0 0 0 0 7.0 host 7.0\n"
+    )
     raw = "RAWLASER1 0 -1.0 2.0 0.5 4.0 0.01 0 5 1.0 4.5 2.0 3.0 0.5 0 8.0 host 8.0\n"
     odom = "ODOM 5.0 6.0 1.0 0 0 0 7.5 host 7.5\n"
     path = tmp_path / "c.log"
@@ -166,9 +171,7 @@ def test_carmen_garbled_lines_are_skipped_with_line_numbers(tmp_path):
 
 
 def test_truncated_gzip_keeps_what_was_read(tmp_path):
-    body = "".join(
-        f"FLASER 3 1.0 2.0 3.0 {i} 0 0 {i} 0 0 {i}.0 host {i}.0\n" for i in range(2000)
-    ).encode()
+    body = "".join(f"FLASER 3 1.0 2.0 3.0 {i} 0 0 {i} 0 0 {i}.0 host {i}.0\n" for i in range(2000)).encode()
     packed = gzip.compress(body)
     path = tmp_path / "cut.log.gz"
     path.write_bytes(packed[: len(packed) // 2])
@@ -241,7 +244,9 @@ def _typestore(ros1: bool):
 
     store = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.LATEST)
     if "tf2_msgs/msg/TFMessage" not in store.types:
-        store.register(get_types_from_msg("geometry_msgs/TransformStamped[] transforms", "tf2_msgs/msg/TFMessage"))
+        store.register(
+            get_types_from_msg("geometry_msgs/TransformStamped[] transforms", "tf2_msgs/msg/TFMessage")
+        )
     return store
 
 
@@ -255,9 +260,16 @@ def _header(store, t, frame, ros1):
 def _scan_msg(store, t, ros1, n=5):
     LaserScan = store.types["sensor_msgs/msg/LaserScan"]
     return LaserScan(
-        header=_header(store, t, "laser", ros1), angle_min=-1.0, angle_max=1.0, angle_increment=0.5,
-        time_increment=0.0, scan_time=0.1, range_min=0.1, range_max=4.0,
-        ranges=np.array([1.0, 2.0, np.inf, 0.0, 3.0], np.float32)[:n], intensities=np.zeros(0, np.float32),
+        header=_header(store, t, "laser", ros1),
+        angle_min=-1.0,
+        angle_max=1.0,
+        angle_increment=0.5,
+        time_increment=0.0,
+        scan_time=0.1,
+        range_min=0.1,
+        range_max=4.0,
+        ranges=np.array([1.0, 2.0, np.inf, 0.0, 3.0], np.float32)[:n],
+        intensities=np.zeros(0, np.float32),
     )
 
 
@@ -268,11 +280,16 @@ def _quat(store, yaw):
 
 def _odom_msg(store, t, x, yaw, ros1):
     T = store.types
-    pose = T["geometry_msgs/msg/Pose"](position=T["geometry_msgs/msg/Point"](x=x, y=0.0, z=0.0), orientation=_quat(store, yaw))
-    twist = T["geometry_msgs/msg/Twist"](linear=T["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0),
-                                         angular=T["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0))
+    pose = T["geometry_msgs/msg/Pose"](
+        position=T["geometry_msgs/msg/Point"](x=x, y=0.0, z=0.0), orientation=_quat(store, yaw)
+    )
+    twist = T["geometry_msgs/msg/Twist"](
+        linear=T["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0),
+        angular=T["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0),
+    )
     return T["nav_msgs/msg/Odometry"](
-        header=_header(store, t, "odom", ros1), child_frame_id="base_link",
+        header=_header(store, t, "odom", ros1),
+        child_frame_id="base_link",
         pose=T["geometry_msgs/msg/PoseWithCovariance"](pose=pose, covariance=np.zeros(36)),
         twist=T["geometry_msgs/msg/TwistWithCovariance"](twist=twist, covariance=np.zeros(36)),
     )
@@ -280,10 +297,12 @@ def _odom_msg(store, t, x, yaw, ros1):
 
 def _tf_msg(store, t, parent, child, x, yaw, ros1):
     T = store.types
-    transform = T["geometry_msgs/msg/Transform"](translation=T["geometry_msgs/msg/Vector3"](x=x, y=0.0, z=0.0),
-                                                rotation=_quat(store, yaw))
-    stamped = T["geometry_msgs/msg/TransformStamped"](header=_header(store, t, parent, ros1), child_frame_id=child,
-                                                      transform=transform)
+    transform = T["geometry_msgs/msg/Transform"](
+        translation=T["geometry_msgs/msg/Vector3"](x=x, y=0.0, z=0.0), rotation=_quat(store, yaw)
+    )
+    stamped = T["geometry_msgs/msg/TransformStamped"](
+        header=_header(store, t, parent, ros1), child_frame_id=child, transform=transform
+    )
     return T["tf2_msgs/msg/TFMessage"](transforms=[stamped])
 
 
@@ -310,7 +329,14 @@ def write_bag(path, events, ros1=True):
 
 def odom_bag_events(ros1):
     store = _typestore(ros1)
-    events = [("/tf_static", "tf2_msgs/msg/TFMessage", 0.5, _tf_msg(store, 0.5, "base_link", "laser", 0.1, 0.0, ros1))]
+    events = [
+        (
+            "/tf_static",
+            "tf2_msgs/msg/TFMessage",
+            0.5,
+            _tf_msg(store, 0.5, "base_link", "laser", 0.1, 0.0, ros1),
+        )
+    ]
     for i in range(6):  # robot moving at x = t, yaw = t / 10
         t = 0.95 + 0.1 * i
         events.append(("/odom", "nav_msgs/msg/Odometry", t, _odom_msg(store, t, t, t / 10, ros1)))
@@ -330,16 +356,30 @@ def test_ros1_bag_with_odometry_and_static_tf(tmp_path):
         assert r.pose.theta == pytest.approx(r.stamp / 10, abs=1e-6)
         assert r.laser_offset.x == pytest.approx(0.1)
         hit, no_return = r.scan.validate().classify()
-        assert hit.tolist() == [True, True, False, False, True] and no_return.tolist() == [False, False, True, False, False]
+        assert hit.tolist() == [True, True, False, False, True] and no_return.tolist() == [
+            False,
+            False,
+            True,
+            False,
+            False,
+        ]
 
 
 def test_ros2_bag_with_tf_poses(tmp_path):
     store = _typestore(False)
-    events = [("/tf_static", "tf2_msgs/msg/TFMessage", 0.1,
-               _tf_msg(store, 0.1, "base_link", "laser", 0.2, math.pi, False))]
+    events = [
+        (
+            "/tf_static",
+            "tf2_msgs/msg/TFMessage",
+            0.1,
+            _tf_msg(store, 0.1, "base_link", "laser", 0.2, math.pi, False),
+        )
+    ]
     for i in range(8):
         t = 0.9 + 0.1 * i
-        events.append(("/tf", "tf2_msgs/msg/TFMessage", t, _tf_msg(store, t, "odom", "base_link", 2 * t, 0.0, False)))
+        events.append(
+            ("/tf", "tf2_msgs/msg/TFMessage", t, _tf_msg(store, t, "odom", "base_link", 2 * t, 0.0, False))
+        )
     for t in (1.05, 1.25):
         events.append(("/scan", "sensor_msgs/msg/LaserScan", t, _scan_msg(store, t, False)))
     path = write_bag(tmp_path / "ros2bag", events, ros1=False)
@@ -354,7 +394,10 @@ def test_ros2_bag_with_tf_poses(tmp_path):
 
 def test_scans_only_bag_has_no_poses(tmp_path):
     store = _typestore(True)
-    events = [("/scan", "sensor_msgs/msg/LaserScan", 1 + 0.1 * i, _scan_msg(store, 1 + 0.1 * i, True)) for i in range(4)]
+    events = [
+        ("/scan", "sensor_msgs/msg/LaserScan", 1 + 0.1 * i, _scan_msg(store, 1 + 0.1 * i, True))
+        for i in range(4)
+    ]
     records = list(read_rosbag(write_bag(tmp_path / "scans.bag", events)))
     assert len(records) == 4 and all(r.pose is None for r in records)
 

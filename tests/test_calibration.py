@@ -34,8 +34,15 @@ def synthetic():
 
 def test_recovers_known_parameters(synthetic):
     occ, nominal, scans = synthetic
-    result = calibration.fit(occ, scans, nominal, RES, steps=150, learning_rate=5e-3,
-                             fields=("range_bias_m", "range_scale", "angle_offset_rad", "noise_std_m"))
+    result = calibration.fit(
+        occ,
+        scans,
+        nominal,
+        RES,
+        steps=150,
+        learning_rate=5e-3,
+        fields=("range_bias_m", "range_scale", "angle_offset_rad", "noise_std_m"),
+    )
     got = result.params.as_dict()
     assert got["range_bias_m"] == pytest.approx(TRUE["range_bias_m"], abs=0.01)  # a tenth of a cell
     assert got["range_scale"] == pytest.approx(TRUE["range_scale"], abs=0.004)
@@ -51,37 +58,56 @@ def test_recovers_known_parameters(synthetic):
 
 def test_real_log_held_back_residuals_improve(data_dir, tmp_path):
     data = calibration.prepare_log(
-        data_dir / "lidar" / "intel-corrected.log.gz", resolution_m=0.1, range_max_m=8.0, max_records=300,
-        held_every=10, fit_every=15, max_fit_scans=12, max_held_scans=20, decimation=3)
+        data_dir / "lidar" / "intel-corrected.log.gz",
+        resolution_m=0.1,
+        range_max_m=8.0,
+        max_records=300,
+        held_every=10,
+        fit_every=15,
+        max_fit_scans=12,
+        max_held_scans=20,
+        decimation=3,
+    )
     assert data.sensor.num_beams == 60 and len(data.fit) == 12 and len(data.held) == 20
     assert not set(data.fit.index) & set(data.held.index)
     result = calibration.fit(data, steps=60, learning_rate=5e-3)
     before = calibration.residual_summary(
-        calibration.residuals(data.prob, data.held, result.initial, data.sensor, data.resolution))
+        calibration.residuals(data.prob, data.held, result.initial, data.sensor, data.resolution)
+    )
     after = calibration.residual_summary(
-        calibration.residuals(data.prob, data.held, result.params, data.sensor, data.resolution))
+        calibration.residuals(data.prob, data.held, result.params, data.sensor, data.resolution)
+    )
     assert after["median_abs_m"] < 0.85 * before["median_abs_m"]
     p = result.params.as_dict()
     assert all(math.isfinite(v) for v in p.values())
     assert abs(p["range_scale"] - 1.0) < 0.03
     assert abs(p["angle_offset_rad"] - data.sensor.angle_offset_rad) < 0.02
     assert abs(p["range_bias_m"]) < 2 * data.resolution  # mostly the map's discretisation (docstring)
-    path = calibration.save_params(tmp_path / "intel.json", result.params, data.sensor, held_back=after,
-                                   initial=result.initial.as_dict())
+    path = calibration.save_params(
+        tmp_path / "intel.json", result.params, data.sensor, held_back=after, initial=result.initial.as_dict()
+    )
     loaded = calibration.load_sensor_config(path, base=data.sensor)
     assert loaded.range_scale == pytest.approx(p["range_scale"], rel=1e-6)
     assert loaded.n_beams == data.sensor.n_beams
     hokuyo = SensorConfig.hokuyo_urg04lx(decimation=4)
     moved = calibration.load_sensor_config(path, base=hokuyo, relative=True)  # only the corrections
-    assert moved.angle_offset_rad == pytest.approx(p["angle_offset_rad"] - data.sensor.angle_offset_rad, abs=1e-6)
+    assert moved.angle_offset_rad == pytest.approx(
+        p["angle_offset_rad"] - data.sensor.angle_offset_rad, abs=1e-6
+    )
     assert moved.range_scale == pytest.approx(p["range_scale"], rel=1e-6) and moved.n_beams == hokuyo.n_beams
 
 
 def test_sensor_from_carmen_scan_geometry():
     from jaxplore.bridge import LaserScan, Pose2D
 
-    scan = LaserScan(angle_min=-math.pi / 2, angle_max=math.pi / 2 - math.radians(1), angle_increment=math.radians(1),
-                     range_min=0.01, range_max=81.83, ranges=np.ones(180))
+    scan = LaserScan(
+        angle_min=-math.pi / 2,
+        angle_max=math.pi / 2 - math.radians(1),
+        angle_increment=math.radians(1),
+        range_min=0.01,
+        range_max=81.83,
+        ranges=np.ones(180),
+    )
     s = calibration.sensor_from_scan(scan, Pose2D(0.1, -0.02, 0.05), range_max_m=20.0)
     np.testing.assert_allclose(s.beam_angles(), scan.beam_angles() + 0.05, atol=1e-6)
     assert (s.range_max_m, s.mount_x_m, s.mount_y_m) == (20.0, 0.1, -0.02)
@@ -99,8 +125,16 @@ def test_probability_grid_thresholds():
 
 
 def test_json_round_trip_into_sensor_config(tmp_path):
-    params = SensorParams.from_config(SensorConfig(range_bias_m=0.012, range_scale=0.993, angle_offset_rad=-0.004,
-                                                   mount_x_m=0.145, mount_y_m=0.0, noise_std_m=0.02))
+    params = SensorParams.from_config(
+        SensorConfig(
+            range_bias_m=0.012,
+            range_scale=0.993,
+            angle_offset_rad=-0.004,
+            mount_x_m=0.145,
+            mount_y_m=0.0,
+            noise_std_m=0.02,
+        )
+    )
     path = calibration.save_params(tmp_path / "sub" / "cal.json", params, SensorConfig(), note="test")
     doc = json.loads(path.read_text())
     assert doc["format"] == calibration.FORMAT and doc["note"] == "test"

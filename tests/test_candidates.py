@@ -45,9 +45,9 @@ def test_labels_long_spiral():
     mask = np.zeros((n, n), bool)
     lo, hi = 0, n - 1
     while lo < hi:
-        mask[lo, lo:hi + 1] = mask[lo:hi + 1, hi] = mask[hi, lo:hi + 1] = True
-        mask[lo + 2:hi + 1, lo] = True
-        mask[lo + 2, lo:lo + 3] = True
+        mask[lo, lo : hi + 1] = mask[lo : hi + 1, hi] = mask[hi, lo : hi + 1] = True
+        mask[lo + 2 : hi + 1, lo] = True
+        mask[lo + 2, lo : lo + 3] = True
         lo, hi = lo + 2, hi - 2
     labels = np.asarray(_labels(mask))
     expected, count = ndimage.label(mask, structure=np.ones((3, 3), bool))
@@ -66,7 +66,9 @@ def test_coarse_mask_matches_numpy():
 @pytest.mark.parametrize("weighted", [False, True])
 def test_lloyd_matches_sklearn_from_the_same_start(weighted):
     rng = np.random.default_rng(4)
-    pts = np.concatenate([rng.normal(c, 3.0, (60, 2)) for c in [(10, 10), (40, 15), (25, 45), (60, 60)]]).astype(np.float32)
+    pts = np.concatenate(
+        [rng.normal(c, 3.0, (60, 2)) for c in [(10, 10), (40, 15), (25, 45), (60, 60)]]
+    ).astype(np.float32)
     w = rng.integers(1, 9, len(pts)).astype(np.float32) if weighted else np.ones(len(pts), np.float32)
     init = pts[rng.choice(len(pts), 4, replace=False)]
     padded = np.zeros((300, 2), np.float32)
@@ -77,10 +79,14 @@ def test_lloyd_matches_sklearn_from_the_same_start(weighted):
     centroids = np.zeros((8, 2), np.float32)
     centroids[:4] = init
     out = _kmeans(jnp.asarray(padded), jnp.asarray(weights), jnp.asarray(centroids), jnp.asarray(active))
-    ref = KMeans(n_clusters=4, init=init, n_init=1, max_iter=50, tol=0, algorithm="lloyd").fit(pts, sample_weight=w)
+    ref = KMeans(n_clusters=4, init=init, n_init=1, max_iter=50, tol=0, algorithm="lloyd").fit(
+        pts, sample_weight=w
+    )
     np.testing.assert_allclose(np.asarray(out.centroids)[:4], ref.cluster_centers_, atol=1e-3)
     assert float(out.inertia) == pytest.approx(ref.inertia_, rel=1e-4)
-    np.testing.assert_allclose(np.asarray(out.mass)[:4], np.bincount(ref.labels_, weights=w, minlength=4), rtol=1e-6)
+    np.testing.assert_allclose(
+        np.asarray(out.mass)[:4], np.bincount(ref.labels_, weights=w, minlength=4), rtol=1e-6
+    )
     assert float(np.asarray(out.mass)[4:].sum()) == 0
     assert (np.asarray(out.assign)[: len(pts)] < 4).all()
 
@@ -102,7 +108,9 @@ def test_kmeans_plus_plus_seeds_are_valid_points():
 
 RES = 0.1  # cells of 0.1 m: the default 0.4 m blocks are 4 cells, the 0.3 m noise threshold 3 cells
 _cluster = jax.jit(frontiers.cluster_frontier, static_argnums=(2, 3))
-SMALL = FrontierConfig(k_max=4, max_frontier_length_m=51.2)  # 128 points of 0.4 m; one compile for the hand-built cases
+SMALL = FrontierConfig(
+    k_max=4, max_frontier_length_m=51.2
+)  # 128 points of 0.4 m; one compile for the hand-built cases
 
 
 def block_points(mask: np.ndarray, block: int):
@@ -133,7 +141,9 @@ def test_inertia_within_ten_percent_of_sklearn(seed):
     assert float(clustering.result.inertia) <= 1.10 * ref.inertia_ + 1e-3
     c = np.asarray(clustering.result.centroids)
     a = np.asarray(clustering.result.assign)[valid]
-    assert float(clustering.result.inertia) == pytest.approx((w * ((pts - c[a]) ** 2).sum(-1)).sum(), rel=1e-4)
+    assert float(clustering.result.inertia) == pytest.approx(
+        (w * ((pts - c[a]) ** 2).sum(-1)).sum(), rel=1e-4
+    )
     # and on the frontier cells themselves, against scikit-learn run on the cells
     cells = np.argwhere(reach).astype(np.float64)
     cells = cells[np.isin((cells[:, 0] // 4) * 24 + cells[:, 1] // 4, np.asarray(clustering.blocks)[valid])]
@@ -197,7 +207,9 @@ def test_block_stats_match_numpy():
     uniq, centroids, counts = block_points(mask, 4)
     np.testing.assert_array_equal(count.reshape(-1)[uniq], counts)
     assert count.sum() == mask.sum()
-    np.testing.assert_allclose(np.stack([sr.reshape(-1)[uniq], sc.reshape(-1)[uniq]], -1) / counts[:, None], centroids)
+    np.testing.assert_allclose(
+        np.stack([sr.reshape(-1)[uniq], sc.reshape(-1)[uniq]], -1) / counts[:, None], centroids
+    )
 
 
 # ---------------------------------------------------------------------------------- disc counts

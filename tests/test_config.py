@@ -74,10 +74,19 @@ def test_upgrade_the_shipped_policy_config():
         assert old not in new["frontier"]
     assert "region_cells" not in new["observation"]
     # Everything else is untouched, in the same order.
-    assert list(new["frontier"]) == ["k_max", "kmeans_iters", "max_frontier_length_m", "gain_radius_m",
-                                     "min_cluster_length_m", "link_m", "kmeans_inits", "neighbourhood"]
-    assert {k: v for k, v in new.items() if k not in ("frontier", "observation")} == \
-        {k: v for k, v in env.items() if k not in ("frontier", "observation")}
+    assert list(new["frontier"]) == [
+        "k_max",
+        "kmeans_iters",
+        "max_frontier_length_m",
+        "gain_radius_m",
+        "min_cluster_length_m",
+        "link_m",
+        "kmeans_inits",
+        "neighbourhood",
+    ]
+    assert {k: v for k, v in new.items() if k not in ("frontier", "observation")} == {
+        k: v for k, v in env.items() if k not in ("frontier", "observation")
+    }
     assert len(notes) == 4
     assert any("frontier.link_cells = 4 cells" in n and "0.2" in n and "link_m = 0.8 m" in n for n in notes)
     assert any("observation.region_cells = 5" in n and "region_m = 1 m" in n for n in notes)
@@ -96,16 +105,26 @@ def test_upgrade_the_shipped_policy_config():
 
 
 def test_upgrade_a_hand_written_dict():
-    old = {"resolution_m": 0.05, "size_m": 20.0,
-           "frontier": {"link_cells": 8, "max_frontier_points": 100, "k_max": 16},
-           "observation": {"region_cells": 20, "size": 32}}
+    old = {
+        "resolution_m": 0.05,
+        "size_m": 20.0,
+        "frontier": {"link_cells": 8, "max_frontier_points": 100, "k_max": 16},
+        "observation": {"region_cells": 20, "size": 32},
+    }
     new, notes = upgrade_env_dict(old)
-    assert new == {"resolution_m": 0.05, "size_m": 20.0,
-                   "frontier": {"link_m": 0.4, "max_frontier_length_m": 40.0, "k_max": 16},
-                   "observation": {"region_m": 1.0, "size": 32}}
+    assert new == {
+        "resolution_m": 0.05,
+        "size_m": 20.0,
+        "frontier": {"link_m": 0.4, "max_frontier_length_m": 40.0, "k_max": 16},
+        "observation": {"region_m": 1.0, "size": 32},
+    }
     assert len(notes) == 3
     cfg = config_from_dict(EnvConfig, new, strict=True)
-    assert (cfg.frontier.block_cells(0.05), cfg.frontier.max_points, cfg.observation.cells_per_region(0.05)) == (8, 100, 20)
+    assert (
+        cfg.frontier.block_cells(0.05),
+        cfg.frontier.max_points,
+        cfg.observation.cells_per_region(0.05),
+    ) == (8, 100, 20)
     # No link_cells: the points keep their number with the current default block (0.4 m).
     new, notes = upgrade_env_dict({"resolution_m": 0.2, "frontier": {"max_frontier_points": 64}})
     assert new["frontier"] == {"max_frontier_length_m": 25.6} and len(notes) == 1

@@ -44,7 +44,9 @@ def train_config(**changes):
     from jaxplore.training.config import TrainConfig
 
     net = NetworkConfig(conv_features=(4,), skip_features=0, dense_features=8, lstm_features=8)
-    base = dict(n_envs=N_ENVS, updates=4, lr=1e-3, checkpoint_every=2, eval_every=0, n_eval_worlds=2, network=net)
+    base = dict(
+        n_envs=N_ENVS, updates=4, lr=1e-3, checkpoint_every=2, eval_every=0, n_eval_worlds=2, network=net
+    )
     return TrainConfig(**{**base, **changes})
 
 
@@ -80,10 +82,16 @@ def _worker(role: str, out: Path) -> None:
         from jax.experimental import multihost_utils
 
         rank = jax.process_index()
-        info = {"processes": jax.process_count(), "devices": jax.device_count(), "local": jax.local_device_count()}
+        info = {
+            "processes": jax.process_count(),
+            "devices": jax.device_count(),
+            "local": jax.local_device_count(),
+        }
         # Process 1 gets a folder of its own for the fresh run: it must write nothing there.
         # eval_every and minutes exercise process 0's test agent and the shared stop decision.
-        fresh = run(train_config(updates=2, eval_every=2, minutes=60.0), out / ("mp" if rank == 0 else "mp_p1"))
+        fresh = run(
+            train_config(updates=2, eval_every=2, minutes=60.0), out / ("mp" if rank == 0 else "mp_p1")
+        )
         dump(f"mp_fresh_p{rank}", fresh.params)
         multihost_utils.sync_global_devices("checkpoint written")  # process 0 has written it
         if rank == 0:
@@ -105,14 +113,19 @@ def _worker(role: str, out: Path) -> None:
         dump("sharded_4", sharded.params)
         dump("sharded_from_single", run(train_config(), out / "single_at2", resume=True).params)
         shutil.copytree(out / "mp_at2", out / "single_resumes_mp")
-        dump("single_from_mp", run(train_config(), out / "single_resumes_mp", parallel=None, resume=True).params)
+        dump(
+            "single_from_mp",
+            run(train_config(), out / "single_resumes_mp", parallel=None, resume=True).params,
+        )
         # Work per device (XLA's cost analysis of the compiled update): split, not replicated.
         from jaxplore.training import compiled
 
         cfg, dp = train_config(), DataParallel()
         ts, runner = compiled.init_a2c(env, cfg)(jax.random.PRNGKey(0))
         ts_d, runner_d = dp.init(env, cfg)(jax.random.PRNGKey(0))
-        flops = lambda c: float((c.cost_analysis() if isinstance(c.cost_analysis(), dict) else c.cost_analysis()[0])["flops"])  # noqa: E731
+        flops = lambda c: float(
+            (c.cost_analysis() if isinstance(c.cost_analysis(), dict) else c.cost_analysis()[0])["flops"]
+        )  # noqa: E731
         step = dp.grad_step(env, cfg).lower(ts_d.params, runner_d).compile()  # the run's compile, cached
         info["flops_single"] = flops(compiled.grad_step(env, cfg).lower(ts.params, runner).compile())
         info["flops_per_device"] = flops(step)
@@ -132,7 +145,9 @@ def _worker(role: str, out: Path) -> None:
 
 def _env(n_devices: int, **extra) -> dict:
     env = {k: v for k, v in os.environ.items() if not k.startswith("JAXPLORE_")}
-    flags = env.get("XLA_FLAGS", "").replace("--xla_force_host_platform_device_count", "--ignored_device_count")
+    flags = env.get("XLA_FLAGS", "").replace(
+        "--xla_force_host_platform_device_count", "--ignored_device_count"
+    )
     env.update(
         XLA_FLAGS=f"{flags} --xla_force_host_platform_device_count={n_devices}".strip(),
         JAX_PLATFORMS="cpu",
@@ -144,7 +159,9 @@ def _env(n_devices: int, **extra) -> dict:
 
 def _launch(role: str, out: Path, env: dict) -> subprocess.Popen:
     log = open(out / f"{role}-{env.get('JAXPLORE_PROCESS_ID', 'x')}.log", "w")
-    return subprocess.Popen([sys.executable, __file__, role, str(out)], cwd=REPO, env=env, stdout=log, stderr=subprocess.STDOUT)
+    return subprocess.Popen(
+        [sys.executable, __file__, role, str(out)], cwd=REPO, env=env, stdout=log, stderr=subprocess.STDOUT
+    )
 
 
 def _wait(procs: list[subprocess.Popen], out: Path) -> None:
@@ -177,8 +194,14 @@ def out(tmp_path_factory) -> Path:
     port = _free_port()
     procs = [
         _launch(
-            "processes", out,
-            _env(2, JAXPLORE_COORDINATOR=f"127.0.0.1:{port}", JAXPLORE_NUM_PROCESSES="2", JAXPLORE_PROCESS_ID=str(i)),
+            "processes",
+            out,
+            _env(
+                2,
+                JAXPLORE_COORDINATOR=f"127.0.0.1:{port}",
+                JAXPLORE_NUM_PROCESSES="2",
+                JAXPLORE_PROCESS_ID=str(i),
+            ),
         )  # fmt: skip
         for i in range(2)
     ]
@@ -238,7 +261,9 @@ def test_checkpoints_written_once_and_cross_between_set_ups(out):
     assert ck.raw["runner"] is not None  # the whole batch's environments, gathered from both processes
     rows = (out / "mp" / "train.csv").read_text().splitlines()
     assert [r.split(",")[0] for r in rows[1:]] == ["1", "2", "3", "4"]
-    assert len((out / "mp_at2" / "test_agent.csv").read_text().splitlines()) == 1 + 2  # process 0's test agent
+    assert (
+        len((out / "mp_at2" / "test_agent.csv").read_text().splitlines()) == 1 + 2
+    )  # process 0's test agent
     # A single-device process reads it (this one) ...
     _, params, env_cfg = load_policy(out / "mp")
     assert env_cfg == ENV_CONFIG
@@ -281,7 +306,10 @@ def test_single_device_backend_has_the_data_parallel_methods():
 
     for name in ("check", "init", "init_runner", "grad_step", "apply", "put_state", "put_runner", "to_host", "local",
                  "agree", "checkpoint_info"):  # fmt: skip
-        dp, one = inspect.signature(getattr(DataParallel, name)), inspect.signature(getattr(SingleDevice, name))
+        dp, one = (
+            inspect.signature(getattr(DataParallel, name)),
+            inspect.signature(getattr(SingleDevice, name)),
+        )
         assert list(dp.parameters) == list(one.parameters), name
     one = SingleDevice()
     assert (one.n_devices, one.process_count, one.is_main, one.checkpoint_info()) == (1, 1, True, {})

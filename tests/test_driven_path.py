@@ -18,7 +18,9 @@ from tiny_configs import SMALL
 
 # Small worlds with a short scan cap (6 scans of 0.5 m = 3 m a decision), so that long trips are cut
 # mid-path and the driven part differs from the planned one.
-CFG = SMALL.replace(i_max=40, max_scans_per_step=6, frontier=FrontierConfig(k_max=6, max_frontier_length_m=102.4))
+CFG = SMALL.replace(
+    i_max=40, max_scans_per_step=6, frontier=FrontierConfig(k_max=6, max_frontier_length_m=102.4)
+)
 T = 40
 SEEDS = evaluation.default_eval_seeds(4, start=1_000_300)
 TECHNIQUES = ("utility", "cost")
@@ -76,7 +78,9 @@ def test_driven_path_by_hand():
 
 
 def test_driven_route_joins_decisions_by_hand():
-    paths = np.array([[[0, 0], [1, 0], [1, 0]], [[1, 0], [1, 1], [2, 1]], [[2, 1], [2, 1], [2, 1]]], np.float32)
+    paths = np.array(
+        [[[0, 0], [1, 0], [1, 0]], [[1, 0], [1, 1], [2, 1]], [[2, 1], [2, 1], [2, 1]]], np.float32
+    )
     route = driven_route(paths, np.array([2, 3, 1]), 3)
     np.testing.assert_allclose(route, [[0, 0], [1, 0], [1, 1], [2, 1]])
     assert driven_route(paths, np.array([2, 3, 1]), 0).shape == (0, 2)
@@ -99,7 +103,9 @@ def test_each_decision_drives_from_its_start_to_its_stop(episodes):
             points = log.driven_path[i]
             np.testing.assert_allclose(points[0], starts[i], atol=1e-5)
             np.testing.assert_allclose(points[k - 1], log.pose[i, :2], atol=1e-5)
-            np.testing.assert_allclose(points[k:], np.broadcast_to(log.pose[i, :2], points[k:].shape), atol=1e-5)
+            np.testing.assert_allclose(
+                points[k:], np.broadcast_to(log.pose[i, :2], points[k:].shape), atol=1e-5
+            )
             steps = np.linalg.norm(np.diff(points[:k], axis=0), axis=1)
             assert steps.sum() == pytest.approx(float(log.distance[i]), rel=1e-4, abs=1e-4)
             # Neighbouring cells (the first step leaves the exact pose inside its cell).

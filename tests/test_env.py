@@ -42,7 +42,9 @@ def random_valid(state, rng) -> int:
     return int(rng.choice(valid)) if valid.size else 0
 
 
-def reachable_frontier_numpy(belief: np.ndarray, robot_rc, inflation_cells: float, visited: np.ndarray) -> bool:
+def reachable_frontier_numpy(
+    belief: np.ndarray, robot_rc, inflation_cells: float, visited: np.ndarray
+) -> bool:
     """Independent check: BFS over known-free cells outside inflated obstacles reaches a frontier.
 
     Frontier cells near a place the robot stopped at (``visited``) are unobservable by definition.
@@ -54,7 +56,11 @@ def reachable_frontier_numpy(belief: np.ndarray, robot_rc, inflation_cells: floa
     if not passable[robot_rc]:
         passable[robot_rc] = free[robot_rc]
     # The default 4-neighbourhood frontier rule (FrontierConfig.neighbourhood).
-    frontier = free & ndimage.binary_dilation(belief == grid.UNKNOWN, structure=ndimage.generate_binary_structure(2, 1)) & ~visited
+    frontier = (
+        free
+        & ndimage.binary_dilation(belief == grid.UNKNOWN, structure=ndimage.generate_binary_structure(2, 1))
+        & ~visited
+    )
     h, w = belief.shape
     seen = np.zeros_like(passable)
     if not passable[robot_rc]:
@@ -136,8 +142,9 @@ def test_step_bookkeeping_and_reward(episodes):
         assert np.all(rewards[:-1] == 0.0)
         expected = float(metrics.episode_reward(gains, distances, SMALL.horizon_m))
         np.testing.assert_allclose(rewards[-1], expected, rtol=1e-4, atol=1e-6)
-        np.testing.assert_allclose(float(infos[-1].objective),
-                                   float(metrics.objective(gains, distances, SMALL.horizon_m)), rtol=1e-4)
+        np.testing.assert_allclose(
+            float(infos[-1].objective), float(metrics.objective(gains, distances, SMALL.horizon_m)), rtol=1e-4
+        )
 
 
 def test_never_falsely_done(env, episodes):
@@ -146,17 +153,23 @@ def test_never_falsely_done(env, episodes):
         if int(last.step_count) >= SMALL.i_max or float(last.coverage) >= SMALL.coverage_done:
             continue
         rc = tuple(np.asarray(grid.world_to_cell(last.pose[:2], SMALL.resolution_m)))
-        assert not reachable_frontier_numpy(np.asarray(last.belief), rc, env.planning_inflation_cells, np.asarray(last.visited))
+        assert not reachable_frontier_numpy(
+            np.asarray(last.belief), rc, env.planning_inflation_cells, np.asarray(last.visited)
+        )
     # And while not done, a frontier is reachable.
     for states, _ in episodes:
         for state in states[:-1]:
             rc = tuple(np.asarray(grid.world_to_cell(state.pose[:2], SMALL.resolution_m)))
-            assert reachable_frontier_numpy(np.asarray(state.belief), rc, env.planning_inflation_cells, np.asarray(state.visited))
+            assert reachable_frontier_numpy(
+                np.asarray(state.belief), rc, env.planning_inflation_cells, np.asarray(state.visited)
+            )
 
 
 def test_drive_reaches_goal_and_distance_matches_field(env, reset_fn, step_fn):
     state = reset_fn(jax.random.PRNGKey(5))
-    slot = int(np.argmin(np.where(np.asarray(state.candidates.valid), np.asarray(state.candidates.distance), np.inf)))
+    slot = int(
+        np.argmin(np.where(np.asarray(state.candidates.valid), np.asarray(state.candidates.distance), np.inf))
+    )
     goal_rc = np.asarray(state.candidates.rc[slot])
     expected_m = float(state.candidates.distance[slot])
     new, info = step_fn(state, jnp.int32(slot))
@@ -249,8 +262,11 @@ def test_fixed_map_corridor_explored_fully():
     occupied = np.ones((h, h), bool)
     occupied[18:23, 2:38] = False  # a 1.25 m wide, 9 m long corridor
     start = jnp.array([0.8, 5.1, 0.0], jnp.float32)
-    world = World(occupied=jnp.asarray(occupied), start=start,
-                  explorable=explorable_mask(jnp.asarray(occupied), start, cfg.resolution_m, cfg.robot_radius_m))
+    world = World(
+        occupied=jnp.asarray(occupied),
+        start=start,
+        explorable=explorable_mask(jnp.asarray(occupied), start, cfg.resolution_m, cfg.robot_radius_m),
+    )
     env = ExplorationEnv(cfg, world_fn=lambda key: world)
     reset, step = jax.jit(env.reset), jax.jit(env.step)
     state = reset(jax.random.PRNGKey(0))
@@ -268,19 +284,34 @@ def test_fixed_map_corridor_explored_fully():
 def test_robot_stops_before_an_obstacle_it_had_not_seen():
     """A path planned along an unknown cell that is truly a box: the robot stops before its body
     would touch the box, on the last path cell clear of it, and the box is then known."""
-    cfg = EnvConfig(size_m=6.0, resolution_m=0.1, i_max=5, max_scans_per_step=16,
-                    sensor=SensorConfig.lidar_360(n_beams=64, range_max_m=3.0), frontier=FrontierConfig(k_max=4))
+    cfg = EnvConfig(
+        size_m=6.0,
+        resolution_m=0.1,
+        i_max=5,
+        max_scans_per_step=16,
+        sensor=SensorConfig.lidar_360(n_beams=64, range_max_m=3.0),
+        frontier=FrontierConfig(k_max=4),
+    )
     h = cfg.grid_cells
     occupied = np.zeros((h, h), bool)
     occupied[[0, -1], :] = occupied[:, [0, -1]] = True
     occupied[31, 40] = True  # the box, beside the path
     start = jnp.array([1.05, 3.05, 0.0], jnp.float32)  # cell (30, 10)
-    world = World(occupied=jnp.asarray(occupied), start=start,
-                  explorable=explorable_mask(jnp.asarray(occupied), start, cfg.resolution_m, cfg.robot_radius_m))
+    world = World(
+        occupied=jnp.asarray(occupied),
+        start=start,
+        explorable=explorable_mask(jnp.asarray(occupied), start, cfg.resolution_m, cfg.robot_radius_m),
+    )
     env = ExplorationEnv(cfg, world_fn=lambda key: world)
     state = env.reset(jax.random.PRNGKey(0))
-    state = state.replace(belief=state.belief.at[31, 40].set(grid.UNKNOWN))  # not seen when the path was planned
-    path = jnp.zeros((env.max_path_cells, 2), jnp.int32).at[:41].set(jnp.stack([jnp.full(41, 30), jnp.arange(10, 51)], -1))
+    state = state.replace(
+        belief=state.belief.at[31, 40].set(grid.UNKNOWN)
+    )  # not seen when the path was planned
+    path = (
+        jnp.zeros((env.max_path_cells, 2), jnp.int32)
+        .at[:41]
+        .set(jnp.stack([jnp.full(41, 30), jnp.arange(10, 51)], -1))
+    )
     drive = jax.jit(env._drive)
     belief, pose, _, distance = drive(state, path, jnp.int32(41), jnp.bool_(True), jax.random.PRNGKey(1))
     # Radius 1.8 cells: from (30, 38) the box's square is hypot(0.5, 1.5) = 1.58 cells away (the body
@@ -304,14 +335,22 @@ def test_robot_body_never_overlaps_a_true_obstacle(resolution):
     """In cluttered worlds with random choices: at every stop, and at every point of every path it
     drove, the body's exact clearance to every truly occupied cell exceeds the robot radius (each
     cell counted as its square), and it stops on a valid centre of its belief."""
-    cfg = SMALL.replace(resolution_m=resolution, size_m=8.0, i_max=12,
-                        world=WorldConfig(room_min_m=2.5, max_splits=3, clutter_density=0.08))
+    cfg = SMALL.replace(
+        resolution_m=resolution,
+        size_m=8.0,
+        i_max=12,
+        world=WorldConfig(room_min_m=2.5, max_splits=3, clutter_density=0.08),
+    )
     env = ExplorationEnv(cfg)
     reset, step = jax.jit(env.reset), jax.jit(env.step)
     radius = cfg.robot_radius_m / resolution
     rng = np.random.default_rng(0)
     stops = 0
-    path_of = jax.jit(lambda s, i: planning.extract_path(s.field, env._passable(s.belief, s.pose), s.candidates.rc[i], env.max_path_cells))
+    path_of = jax.jit(
+        lambda s, i: planning.extract_path(
+            s.field, env._passable(s.belief, s.pose), s.candidates.rc[i], env.max_path_cells
+        )
+    )
     for seed in range(2):
         states, infos = rollout(reset, step, jax.random.PRNGKey(seed), rng, max_steps=cfg.i_max)
         occupied = np.asarray(states[0].world.occupied)
@@ -335,13 +374,23 @@ def test_robot_body_never_overlaps_a_true_obstacle(resolution):
 
 @pytest.mark.parametrize(
     "start, fill, message",
-    [((5.0, 5.0, 0.0), True, "no free space"), ((0.1, 0.1, 0.0), False, "inside an obstacle"),
-     ((50.0, 5.0, 0.0), False, "outside"), ((float("nan"), 5.0, 0.0), False, "finite")],
+    [
+        ((5.0, 5.0, 0.0), True, "no free space"),
+        ((0.1, 0.1, 0.0), False, "inside an obstacle"),
+        ((50.0, 5.0, 0.0), False, "outside"),
+        ((float("nan"), 5.0, 0.0), False, "finite"),
+    ],
 )
 def test_bad_worlds_are_rejected(env, start, fill, message):
     h = SMALL.grid_cells
-    occupied = np.ones((h, h), bool) if fill else np.pad(np.zeros((h - 2, h - 2), bool), 1, constant_values=True)
-    world = World(occupied=jnp.asarray(occupied), start=jnp.asarray(start, jnp.float32), explorable=jnp.asarray(~occupied))
+    occupied = (
+        np.ones((h, h), bool) if fill else np.pad(np.zeros((h - 2, h - 2), bool), 1, constant_values=True)
+    )
+    world = World(
+        occupied=jnp.asarray(occupied),
+        start=jnp.asarray(start, jnp.float32),
+        explorable=jnp.asarray(~occupied),
+    )
     with pytest.raises(ValueError, match=message):
         env.reset(jax.random.PRNGKey(0), world)
 

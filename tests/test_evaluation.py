@@ -16,8 +16,17 @@ from tiny_configs import TINY
 def study():
     choosers = evaluation.resolve_techniques(["cost", "hybrid_75_25"], TINY.resolution_m)
     seeds = evaluation.default_eval_seeds(3)
-    return evaluation.compare(TINY, choosers, "hybrid_75_25", seeds=seeds, max_decisions=20, n_victims=4,
-                              batch_size=3, n_resamples=100, keep_examples=3)
+    return evaluation.compare(
+        TINY,
+        choosers,
+        "hybrid_75_25",
+        seeds=seeds,
+        max_decisions=20,
+        n_victims=4,
+        batch_size=3,
+        n_resamples=100,
+        keep_examples=3,
+    )
 
 
 def test_seed_ranges_are_checked():
@@ -56,10 +65,13 @@ def test_objectives_use_the_reference_distance(study):
             assert ep.objective == pytest.approx(expected, rel=1e-5)
             total = sum(ep.gains)
             assert ep.normalised_objective == pytest.approx(expected / (ref.travelled_m * total), rel=1e-5)
-            assert ep.area_normalised_objective == pytest.approx(expected / (ref.travelled_m * ep.explorable_cells), rel=1e-5)
+            assert ep.area_normalised_objective == pytest.approx(
+                expected / (ref.travelled_m * ep.explorable_cells), rel=1e-5
+            )
         # The reference's own Fig. 6 value is its episode reward at its own distance.
         assert ref.normalised_objective == pytest.approx(
-            float(metrics.episode_reward(ref.gains, ref.distances, ref.travelled_m)), rel=1e-5)
+            float(metrics.episode_reward(ref.gains, ref.distances, ref.travelled_m)), rel=1e-5
+        )
 
 
 def test_episode_records_are_consistent(study):
@@ -106,7 +118,12 @@ def test_cli_rejects_bad_technique(capsys):
 def test_cli_rejects_training_seeds(capsys):
     from jaxplore.cli import main
 
-    assert main(["compare", "--techniques", "cost", "--reference", "cost", "--seed-start", "10", "--worlds", "2"]) == 2
+    assert (
+        main(
+            ["compare", "--techniques", "cost", "--reference", "cost", "--seed-start", "10", "--worlds", "2"]
+        )
+        == 2
+    )
     assert "overlap the training seeds" in capsys.readouterr().err
 
 
@@ -123,9 +140,30 @@ def test_cli_run_main_job_small(tmp_path, capsys):
     from jaxplore.cli import main
 
     # The sensor preset and a --set override reach the simulated laser and are recorded.
-    code = main(["run", "--size", "8", "--resolution", "0.25", "--decimation", "8", "--techniques", "cost", "random",
-                 "--max-decisions", "4", "--seed", "1000001", "--sensor", "lidar360",
-                 "--set", "env.sensor.range_max_m=3.5", "--out", str(tmp_path)])
+    code = main(
+        [
+            "run",
+            "--size",
+            "8",
+            "--resolution",
+            "0.25",
+            "--decimation",
+            "8",
+            "--techniques",
+            "cost",
+            "random",
+            "--max-decisions",
+            "4",
+            "--seed",
+            "1000001",
+            "--sensor",
+            "lidar360",
+            "--set",
+            "env.sensor.range_max_m=3.5",
+            "--out",
+            str(tmp_path),
+        ]
+    )
     assert code == 0
     for name in ("exploration.png", "coverage_vs_distance.png", "results.json"):
         assert (tmp_path / name).stat().st_size > 0
@@ -141,9 +179,30 @@ def test_cli_scale_small(tmp_path, capsys):
     # Two tiny sizes, two worlds each: the table next to the paper's numbers, the JSON and Fig. 5.
     from jaxplore.cli import main
 
-    code = main(["scale", "--sizes", "8", "10", "--worlds", "2", "--resolution", "0.25", "--decimation", "8",
-                 "--technique", "cost", "--max-decisions", "4", "--batch", "2", "--set", "env.robot_radius_m=0.2",
-                 "--out", str(tmp_path)])
+    code = main(
+        [
+            "scale",
+            "--sizes",
+            "8",
+            "10",
+            "--worlds",
+            "2",
+            "--resolution",
+            "0.25",
+            "--decimation",
+            "8",
+            "--technique",
+            "cost",
+            "--max-decisions",
+            "4",
+            "--batch",
+            "2",
+            "--set",
+            "env.robot_radius_m=0.2",
+            "--out",
+            str(tmp_path),
+        ]
+    )
     assert code == 0
     scale = json.loads((tmp_path / "scale.json").read_text())
     assert scale["sensor_preset"] == "hokuyo" and scale["overrides"] == ["env.robot_radius_m=0.2"]
@@ -197,6 +256,20 @@ def test_study_env_config_applies_the_preset_then_the_overrides():
 def test_cli_rejects_a_bad_override(capsys):
     from jaxplore.cli import main
 
-    assert main(["compare", "--techniques", "cost", "--reference", "cost", "--worlds", "1",
-                 "--set", "env.no_such_field=1"]) == 2
+    assert (
+        main(
+            [
+                "compare",
+                "--techniques",
+                "cost",
+                "--reference",
+                "cost",
+                "--worlds",
+                "1",
+                "--set",
+                "env.no_such_field=1",
+            ]
+        )
+        == 2
+    )
     assert "no_such_field" in capsys.readouterr().err

@@ -93,8 +93,12 @@ from jaxplore.worlds import World  # noqa: E402
 from reference_observability import observable_frontier  # noqa: E402
 
 SMALL_CELLS = 32
-SMALL_CFG = EnvConfig(size_m=SMALL_CELLS * RES, resolution_m=RES, sensor=SensorConfig.lidar_360(n_beams=720, range_max_m=8.0),
-                      coverage_done=1.0)
+SMALL_CFG = EnvConfig(
+    size_m=SMALL_CELLS * RES,
+    resolution_m=RES,
+    sensor=SensorConfig.lidar_360(n_beams=720, range_max_m=8.0),
+    coverage_done=1.0,
+)
 
 
 @pytest.fixture(scope="module")
@@ -106,8 +110,17 @@ def observe_small():
         # Every cell explorable: coverage stays below 1 while a cell is unknown, so only the
         # frontier rule can end the episode here.
         world = World(occupied=occupied, start=pose, explorable=jnp.ones_like(occupied))
-        return env._observe_belief(world, belief, pose, visited, jax.random.PRNGKey(0), step_count=jnp.int32(1),
-                                   travelled=jnp.float32(0.0), total_gain=jnp.float32(0.0), weighted_gain=jnp.float32(0.0))
+        return env._observe_belief(
+            world,
+            belief,
+            pose,
+            visited,
+            jax.random.PRNGKey(0),
+            step_count=jnp.int32(1),
+            travelled=jnp.float32(0.0),
+            total_gain=jnp.float32(0.0),
+            weighted_gain=jnp.float32(0.0),
+        )
 
     return jax.jit(observe)
 
@@ -130,7 +143,9 @@ def decide(observe, occ, belief, robot_rc, visited=None):
     """(env state, reference answer) for a robot at the centre of ``robot_rc``."""
     visited = np.zeros(occ.shape, bool) if visited is None else visited
     state = observe(jnp.asarray(occ), jnp.asarray(belief), centre_pose(*robot_rc), jnp.asarray(visited))
-    ref = observable_frontier(belief, occ, robot_rc, SMALL_CFG.robot_radius_m / RES, SMALL_CFG.sensor.range_max_m / RES)
+    ref = observable_frontier(
+        belief, occ, robot_rc, SMALL_CFG.robot_radius_m / RES, SMALL_CFG.sensor.range_max_m / RES
+    )
     return state, ref
 
 
@@ -177,12 +192,16 @@ def test_the_reference_sees_into_a_narrow_dead_end():
     """The robot does not fit into the dead end (no valid centre in it or beside its mouth closer
     than (2, 8)), but from (2, 8) it looks straight along it."""
     occ, belief = narrow_dead_end()
-    ref = observable_frontier(belief, occ, (16, 16), SMALL_CFG.robot_radius_m / RES, SMALL_CFG.sensor.range_max_m / RES)
+    ref = observable_frontier(
+        belief, occ, (16, 16), SMALL_CFG.robot_radius_m / RES, SMALL_CFG.sensor.range_max_m / RES
+    )
     assert ref.observable and ref.reachable[2, 8] and not ref.reachable[1:3, 9:15].any()
     assert not ref.reachable[:3, 9].any()
 
 
-@pytest.mark.xfail(strict=True, reason="known limit: a dead end narrower than the robot, seen only along its axis")
+@pytest.mark.xfail(
+    strict=True, reason="known limit: a dead end narrower than the robot, seen only along its axis"
+)
 def test_a_dead_end_narrower_than_the_robot_is_looked_into(observe_small):
     """Its frontier cells (1, 13) and (2, 13) lie 5 cells from the nearest valid robot centre,
     beyond the body of one, so the environment does not count them (a visibility test from the
@@ -216,7 +235,14 @@ def rooms_map() -> np.ndarray:
         occ[:, col] = True
         for s in starts:
             occ[s : s + 5, col] = False
-    for r0, r1, c0, c1 in ((10, 13, 35, 36), (26, 29, 22, 23), (26, 28, 73, 74), (41, 43, 38, 41), (60, 63, 59, 61), (73, 75, 34, 36)):
+    for r0, r1, c0, c1 in (
+        (10, 13, 35, 36),
+        (26, 29, 22, 23),
+        (26, 28, 73, 74),
+        (41, 43, 38, 41),
+        (60, 63, 59, 61),
+        (73, 75, 34, 36),
+    ):
         occ[r0:r1, c0:c1] = True
     occ[CLOSET[0] - 1 : CLOSET[1] + 1, CLOSET[2] - 1 : CLOSET[3] + 1] = True
     occ[CLOSET[0] : CLOSET[1], CLOSET[2] : CLOSET[3]] = False  # sealed: no beam ever gets in
@@ -229,8 +255,11 @@ def rooms_map() -> np.ndarray:
 START_CASES = [((21, 64), 1), ((26, 7), 0), ((41, 4), 0), ((52, 38), 2), ((7, 48), 2)]
 
 ROOMS_CFG = EnvConfig(
-    size_m=ROOMS_CELLS * RES, resolution_m=RES, sensor=SensorConfig.lidar_360(n_beams=720, range_max_m=8.0),
-    coverage_done=1.0, i_max=60,
+    size_m=ROOMS_CELLS * RES,
+    resolution_m=RES,
+    sensor=SensorConfig.lidar_360(n_beams=720, range_max_m=8.0),
+    coverage_done=1.0,
+    i_max=60,
 )
 
 
@@ -253,8 +282,14 @@ def run_cost(reset, step, world, key, max_decisions: int):
 def reference_sees_a_frontier(state, occ, cfg):
     """``reference_observability.observable_frontier`` on a state (robot cell from its pose)."""
     rc = np.floor(np.asarray(state.pose)[1::-1] / cfg.resolution_m).astype(int)
-    return observable_frontier(np.asarray(state.belief), occ, rc, cfg.robot_radius_m / cfg.resolution_m,
-                               cfg.sensor.range_max_m / cfg.resolution_m, cfg.frontier.neighbourhood)
+    return observable_frontier(
+        np.asarray(state.belief),
+        occ,
+        rc,
+        cfg.robot_radius_m / cfg.resolution_m,
+        cfg.sensor.range_max_m / cfg.resolution_m,
+        cfg.frontier.neighbourhood,
+    )
 
 
 def rooms_world(start_rc) -> World:
@@ -278,7 +313,9 @@ def test_an_episode_ends_only_when_no_frontier_is_observable(rooms_env, start_rc
     state = run_cost(reset, step, world, jax.random.PRNGKey(seed), ROOMS_CFG.i_max)
     assert bool(state.done) and not bool(state.frontier_left)  # "no frontier", not the decision cap
     ref = reference_sees_a_frontier(state, occ, ROOMS_CFG)
-    assert not ref.observable, f"ended 'no frontier' at coverage {float(state.coverage):.3f}; the reference sees {ref.witness}"
+    assert not ref.observable, (
+        f"ended 'no frontier' at coverage {float(state.coverage):.3f}; the reference sees {ref.witness}"
+    )
     assert not np.any((np.asarray(state.belief) == OCCUPIED) & ~occ)
     # The rooms are open: every free cell outside the closet is seen.
     closet = (CLOSET[1] - CLOSET[0]) * (CLOSET[3] - CLOSET[2])
@@ -297,8 +334,13 @@ def test_the_reported_dungeon_episode(data_dir, coverage_done):
     coverage target, and run on to the end the reference finds nothing observable left."""
     from jaxplore.worlds import maps
 
-    cfg = EnvConfig(size_m=64.0, resolution_m=RES, sensor=SensorConfig.lidar_360(n_beams=720, range_max_m=8.0),
-                    coverage_done=coverage_done, i_max=300)
+    cfg = EnvConfig(
+        size_m=64.0,
+        resolution_m=RES,
+        sensor=SensorConfig.lidar_360(n_beams=720, range_max_m=8.0),
+        coverage_done=coverage_done,
+        i_max=300,
+    )
     env = ExplorationEnv(cfg)
     world, _ = maps.load_map_for(data_dir / "maps" / "dungeon" / "img_13.png", cfg)
     occ = np.asarray(world.occupied)

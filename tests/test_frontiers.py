@@ -171,7 +171,9 @@ def test_candidates_are_reachable_frontier_cells_with_true_d_and_g(seed):
     reach = np.asarray(frontier) & np.isfinite(field)
     assert valid.sum() >= 1
     assert valid[: valid.sum()].all()  # valid slots first
-    for (r, col), ok, d, g, size in zip(rc, valid, np.asarray(c.distance), np.asarray(c.gain), np.asarray(c.size)):
+    for (r, col), ok, d, g, size in zip(
+        rc, valid, np.asarray(c.distance), np.asarray(c.gain), np.asarray(c.size)
+    ):
         if not ok:
             assert (r, col) == (0, 0) and np.isinf(d) and g == 0 and size == 0
             continue
@@ -183,7 +185,9 @@ def test_candidates_are_reachable_frontier_cells_with_true_d_and_g(seed):
         assert size >= 1
     # no subsampling here: the sizes add up to the reachable frontier cells of non-noise boundaries
     assert np.asarray(c.size).sum() <= reach.sum()
-    assert np.asarray(c.size).sum() >= reach.sum() - 2 * CFG.k_max * 3  # noise: boundaries under 0.3 m = 3 cells
+    assert (
+        np.asarray(c.size).sum() >= reach.sum() - 2 * CFG.k_max * 3
+    )  # noise: boundaries under 0.3 m = 3 cells
 
 
 def test_unreachable_boundary_is_not_a_candidate():

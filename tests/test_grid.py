@@ -91,7 +91,9 @@ def test_coordinates_follow_occupancy_grid_convention():
     # x -> column, y -> row, origin at the corner of cell (0, 0).
     rc = grid.world_to_cell(jnp.array([[0.25, 1.05], [0.0, 0.0]]), 0.1)
     np.testing.assert_array_equal(np.asarray(rc), [[10, 2], [0, 0]])
-    np.testing.assert_allclose(np.asarray(grid.cell_to_world(jnp.array([10, 2]), 0.1)), [0.25, 1.05], atol=1e-6)
+    np.testing.assert_allclose(
+        np.asarray(grid.cell_to_world(jnp.array([10, 2]), 0.1)), [0.25, 1.05], atol=1e-6
+    )
 
 
 def test_shift_moves_content():
@@ -119,7 +121,9 @@ def test_disc_and_footprint_around_equal_the_dilated_cell(radius):
     for rc in [(6, 5), (0, 0), (12, 10), (-2, 4), (3, 14), (-20, -20)]:
         one = jnp.asarray((rows == rc[0]) & (cols == rc[1]))
         cell = jnp.asarray(rc, jnp.int32)
-        np.testing.assert_array_equal(np.asarray(grid.disc_around(cell, radius, shape)), np.asarray(grid.dilate(one, radius)))
+        np.testing.assert_array_equal(
+            np.asarray(grid.disc_around(cell, radius, shape)), np.asarray(grid.dilate(one, radius))
+        )
         got = np.asarray(grid.footprint_around(cell, radius, shape))
         np.testing.assert_array_equal(got, np.asarray(grid.dilate_footprint(one, radius)))
         # Independent reference for a cell inside the grid: scipy's dilation of the one-cell mask.

@@ -89,8 +89,17 @@ def run_adapter(env, seed, actions, options=None):
     while True:
         action = actions(obs) if callable(actions) else actions[i]
         obs, reward, terminated, truncated, info = env.step(action)
-        records.append(dict(obs=obs, info=info, reward=reward, terminated=terminated, truncated=truncated,
-                            action=action, pose=np.asarray(env.state.pose)))
+        records.append(
+            dict(
+                obs=obs,
+                info=info,
+                reward=reward,
+                terminated=terminated,
+                truncated=truncated,
+                action=action,
+                pose=np.asarray(env.state.pose),
+            )
+        )
         i += 1
         if terminated or truncated:
             return records
@@ -105,9 +114,14 @@ def test_check_env_passes(core, action_mode):
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # the checker warns about anything doubtful: none here
         check_env(env)
-    assert isinstance(env.action_space, gymnasium.spaces.Box if action_mode == "weight" else gymnasium.spaces.Discrete)
+    assert isinstance(
+        env.action_space, gymnasium.spaces.Box if action_mode == "weight" else gymnasium.spaces.Discrete
+    )
     obs, _ = env.reset(seed=SEED)
-    assert obs["picture"].shape == (3, 64, 64) and obs["candidates"].shape == (K, len(jgym.CANDIDATE_FEATURES))
+    assert obs["picture"].shape == (3, 64, 64) and obs["candidates"].shape == (
+        K,
+        len(jgym.CANDIDATE_FEATURES),
+    )
     assert obs["valid"].shape == (K,) and obs in env.observation_space
 
 
@@ -133,7 +147,11 @@ def test_random_episode_equals_the_pure_environment(core, direct, action_mode):
     assert records[0]["info"]["coverage"] == pytest.approx(float(state.coverage), abs=0)
     chosen_differs = 0
     for rec in records[1:]:
-        slot = select(state.candidates, jnp.float32(rec["action"][0])) if action_mode == "weight" else rec["action"]
+        slot = (
+            select(state.candidates, jnp.float32(rec["action"][0]))
+            if action_mode == "weight"
+            else rec["action"]
+        )
         state, info = step(state, slot)
         assert rec["reward"] == float(info.reward)
         assert rec["info"]["coverage"] == float(info.coverage) and rec["info"]["gain"] == float(info.gain)
@@ -148,7 +166,9 @@ def test_random_episode_equals_the_pure_environment(core, direct, action_mode):
     # Eq. (6) at the end, from the episode's gains and distances (metrics, an independent path).
     gains = [r["info"]["gain"] for r in records[1:]]
     distances = [r["info"]["distance"] for r in records[1:]]
-    assert records[-1]["reward"] == pytest.approx(float(metrics.normalised_objective(gains, distances, SMALL.horizon_m)), rel=1e-5)
+    assert records[-1]["reward"] == pytest.approx(
+        float(metrics.normalised_objective(gains, distances, SMALL.horizon_m)), rel=1e-5
+    )
     assert all(r["reward"] == 0.0 for r in records[1:-1])
 
 
@@ -172,8 +192,12 @@ def test_candidate_features_are_what_the_filter_layer_weighs(core):
     np.testing.assert_allclose(col["distance_m"][valid], d[valid], rtol=1e-6)
     np.testing.assert_allclose(col["gain_cells"][valid], g[valid], rtol=1e-6)
     rc = np.asarray(cand.rc, np.float64)
-    np.testing.assert_allclose(col["dx_m"][valid], (rc[valid, 1] + 0.5) * SMALL.resolution_m - pose[0], atol=1e-5)
-    np.testing.assert_allclose(col["dy_m"][valid], (rc[valid, 0] + 0.5) * SMALL.resolution_m - pose[1], atol=1e-5)
+    np.testing.assert_allclose(
+        col["dx_m"][valid], (rc[valid, 1] + 0.5) * SMALL.resolution_m - pose[0], atol=1e-5
+    )
+    np.testing.assert_allclose(
+        col["dy_m"][valid], (rc[valid, 0] + 0.5) * SMALL.resolution_m - pose[1], atol=1e-5
+    )
     np.testing.assert_array_equal(col["size_cells"][valid], np.asarray(cand.size)[valid])
     assert np.all(feats[~valid] == 0.0)
     for w in (0.0, 0.3, 0.7, 1.0):
@@ -191,11 +215,14 @@ def test_dense_reward_sums_to_the_area_normalised_objective(core):
     distances = np.array([r["info"]["distance"] for r in records[1:]], np.float64)
     explorable = int(np.sum(np.asarray(env.state.world.explorable)))
     before = np.concatenate([[0.0], np.cumsum(distances)[:-1]])
-    np.testing.assert_allclose(rewards, gains * (SMALL.horizon_m - before) / (SMALL.horizon_m * explorable), rtol=1e-5)
+    np.testing.assert_allclose(
+        rewards, gains * (SMALL.horizon_m - before) / (SMALL.horizon_m * explorable), rtol=1e-5
+    )
     total = float(metrics.area_normalised_objective(gains, distances, SMALL.horizon_m, explorable))
     assert rewards.sum() == pytest.approx(total, rel=1e-5)
     assert records[-1]["info"]["reward_episode"] == pytest.approx(
-        float(metrics.normalised_objective(gains, distances, SMALL.horizon_m)), rel=1e-5)
+        float(metrics.normalised_objective(gains, distances, SMALL.horizon_m)), rel=1e-5
+    )
 
 
 def test_seed_gives_the_world_and_episode_of_jaxplore_compare(core):
@@ -203,17 +230,32 @@ def test_seed_gives_the_world_and_episode_of_jaxplore_compare(core):
     ``evaluation.compare`` (the function behind ``jaxplore compare``): gains, distances, coverage
     and poses."""
     techniques = evaluation.resolve_techniques(["hybrid_50_50"], SMALL.resolution_m)
-    study = evaluation.compare(SMALL, techniques, "hybrid_50_50", seeds=[SEED + 4], max_decisions=SMALL.i_max,
-                               n_victims=1, batch_size=1, n_resamples=10, keep_examples=1, workers=1)
+    study = evaluation.compare(
+        SMALL,
+        techniques,
+        "hybrid_50_50",
+        seeds=[SEED + 4],
+        max_decisions=SMALL.i_max,
+        n_victims=1,
+        batch_size=1,
+        n_resamples=10,
+        keep_examples=1,
+        workers=1,
+    )
     episode = study.results["hybrid_50_50"][0]
     env = jgym.ExplorationGymEnv(core)
     records = run_adapter(env, SEED + 4, lambda obs: np.array([0.5], np.float32))
     assert len(records) - 1 == episode.n_steps
     np.testing.assert_allclose([r["info"]["gain"] for r in records[1:]], episode.gains, rtol=1e-6)
     np.testing.assert_allclose([r["info"]["distance"] for r in records[1:]], episode.distances, rtol=1e-6)
-    np.testing.assert_allclose([records[0]["info"]["coverage"]] + [r["info"]["coverage"] for r in records[1:]],
-                               episode.coverage, rtol=1e-6)
-    np.testing.assert_allclose(np.stack([r["pose"] for r in records[1:]]), episode.example["poses"][1:], atol=1e-5)
+    np.testing.assert_allclose(
+        [records[0]["info"]["coverage"]] + [r["info"]["coverage"] for r in records[1:]],
+        episode.coverage,
+        rtol=1e-6,
+    )
+    np.testing.assert_allclose(
+        np.stack([r["pose"] for r in records[1:]]), episode.example["poses"][1:], atol=1e-5
+    )
     np.testing.assert_allclose(np.asarray(env.state.world.start), episode.example["poses"][0], atol=0)
 
 
@@ -227,7 +269,9 @@ def test_a_finished_exploration_is_terminated_not_truncated(core, direct):
     env = jgym.ExplorationGymEnv(core, action_mode="candidate")
 
     def nearest(obs):
-        distance = np.where(obs["valid"] == 1, obs["candidates"][:, jgym.CANDIDATE_FEATURES.index("distance_m")], np.inf)
+        distance = np.where(
+            obs["valid"] == 1, obs["candidates"][:, jgym.CANDIDATE_FEATURES.index("distance_m")], np.inf
+        )
         return int(np.argmin(distance))
 
     records = run_adapter(env, SEED, nearest, options={"world": world})
@@ -245,7 +289,9 @@ def test_a_finished_exploration_is_terminated_not_truncated(core, direct):
     np.testing.assert_array_equal(records[0]["obs"]["picture"], np.asarray(core.observe(pure)))
     # A step after the end changes nothing and repeats the flags, with reward 0.
     obs, reward, terminated, truncated, info = env.step(0)
-    assert (reward, terminated, truncated) == (0.0, True, False) and info["step_count"] == last["info"]["step_count"]
+    assert (reward, terminated, truncated) == (0.0, True, False) and info["step_count"] == last["info"][
+        "step_count"
+    ]
 
 
 def test_the_decision_cap_alone_truncates(core):
@@ -274,8 +320,12 @@ def test_end_flags_on_hand_made_states(core, direct):
         ((True, True, 0.995, 4), (True, False)),
     ]
     for (done, left, coverage, steps), expected in cases:
-        s = state.replace(done=jnp.bool_(done), frontier_left=jnp.bool_(left), coverage=jnp.float32(coverage),
-                          step_count=jnp.int32(steps))
+        s = state.replace(
+            done=jnp.bool_(done),
+            frontier_left=jnp.bool_(left),
+            coverage=jnp.float32(coverage),
+            step_count=jnp.int32(steps),
+        )
         flags = tuple(bool(f) for f in jgym.end_flags(SMALL, s))
         assert flags == expected, (done, left, coverage, steps)
 
@@ -309,7 +359,9 @@ def test_vector_env_equals_single_envs(core):
                 o, r, te, tr, info = env.step(actions[i])
                 assert infos["chosen"][i] == info["chosen"] and infos["_chosen"][i]
             for key in o:
-                np.testing.assert_allclose(obs[key][i], o[key], atol=1e-6, err_msg=f"{key} of env {i} at step {t}")
+                np.testing.assert_allclose(
+                    obs[key][i], o[key], atol=1e-6, err_msg=f"{key} of env {i} at step {t}"
+                )
             assert rewards[i] == pytest.approx(r, abs=1e-7) and (terminated[i], truncated[i]) == (te, tr)
             np.testing.assert_allclose(np.asarray(venv.states.pose[i]), np.asarray(env.state.pose), atol=1e-5)
         pending = terminated | truncated
@@ -385,7 +437,14 @@ def test_bad_arguments_give_clear_errors(core):
         env.reset(seed=SEED, options={"map": None})
     with pytest.raises(ValueError, match="shape"):
         small = rooms_world()
-        env.reset(seed=SEED, options={"world": World(occupied=small.occupied[:40], start=small.start, explorable=small.explorable[:40])})
+        env.reset(
+            seed=SEED,
+            options={
+                "world": World(
+                    occupied=small.occupied[:40], start=small.start, explorable=small.explorable[:40]
+                )
+            },
+        )
     with pytest.raises(ValueError, match="inside an obstacle"):
         env.reset(seed=SEED, options={"world": rooms_world().replace(start=jnp.array([0.1, 0.1, 0.0]))})
     env.reset(seed=SEED)
@@ -418,7 +477,9 @@ def test_an_invalid_slot_follows_the_documented_rule(core):
     while obs["valid"].all():
         obs, *_ = env.step(0)
     invalid = int(np.flatnonzero(obs["valid"] == 0)[0])
-    distance = np.where(obs["valid"] == 1, obs["candidates"][:, jgym.CANDIDATE_FEATURES.index("distance_m")], np.inf)
+    distance = np.where(
+        obs["valid"] == 1, obs["candidates"][:, jgym.CANDIDATE_FEATURES.index("distance_m")], np.inf
+    )
     _, _, _, _, info = env.step(invalid)
     assert info["chosen"] == int(np.argmin(distance))
 
@@ -451,8 +512,14 @@ def test_gymnasium_is_optional():
         "import jaxplore, jaxplore.env, jaxplore.evaluation, jaxplore.cli, jaxplore.training\n"
         "try:\n    import jaxplore.gym\nexcept ImportError as e:\n    print('ERROR:', e)\n"
     )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=REPO, timeout=300,
-                         env={**__import__("os").environ, "PYTHONPATH": str(REPO)})
+    out = subprocess.run(
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        cwd=REPO,
+        timeout=300,
+        env={**__import__("os").environ, "PYTHONPATH": str(REPO)},
+    )
     assert out.returncode == 0, out.stderr
     assert 'pip install -e ".[gym]"' in out.stdout
 

@@ -45,7 +45,9 @@ def _reference_score(gains, distances, window):
 
 
 def test_window_score_by_hand():
-    score = lambda g, d, w: float(headroom.window_score(jnp.asarray(g, jnp.float32), jnp.asarray(d, jnp.float32), w))
+    score = lambda g, d, w: float(
+        headroom.window_score(jnp.asarray(g, jnp.float32), jnp.asarray(d, jnp.float32), w)
+    )
     # Steps start at 0, 4 and 7 m of a 10 m window: 10 * 10 + 5 * 6 + 7 * 3.
     assert score([10, 5, 7], [4, 3, 10], 10.0) == pytest.approx(151.0)
     # The look-ahead ended after 5 m (padding): G stays flat to the window's end, 10 * 10 + 5 * 8.
@@ -75,7 +77,9 @@ def tiny():
     worlds = env.make_worlds(jax.vmap(lambda k: jax.random.split(k, 4)[0])(keys))
     names = [f"seed_{s}" for s in seeds]
     oc = headroom.OracleConfig(window_m=WINDOW, cap=CAP, chunk=4, workers=2)
-    oracles, logs, run = headroom.run_oracles(env, ("base", "candidate"), keys, worlds, names, oc, max_decisions=T, n_victims=3)
+    oracles, logs, run = headroom.run_oracles(
+        env, ("base", "candidate"), keys, worlds, names, oc, max_decisions=T, n_victims=3
+    )
     return dict(env=env, keys=keys, worlds=worlds, names=names, oracles=oracles, logs=logs, run=run)
 
 
@@ -83,8 +87,18 @@ def test_base_replay_is_the_base_rule_episode(tiny):
     """With the base rule's choice as the only option, the oracle loop replays run_episode's episode."""
     env = tiny["env"]
     runner = evaluation.make_episode_runner(env, [from_baseline(baselines.hybrid(0.5))], T, 3)
-    reference = evaluation.run_technique(env, runner, 0, "hybrid_50_50", tiny["keys"], tiny["names"], tiny["worlds"],
-                                         max_decisions=T, n_victims=3, batch_size=2)
+    reference = evaluation.run_technique(
+        env,
+        runner,
+        0,
+        "hybrid_50_50",
+        tiny["keys"],
+        tiny["names"],
+        tiny["worlds"],
+        max_decisions=T,
+        n_victims=3,
+        batch_size=2,
+    )
     for got, want in zip(tiny["oracles"]["base_replay"], reference):
         assert got.world == want.world and got.n_steps == want.n_steps > 0
         np.testing.assert_allclose(got.gains, want.gains, rtol=1e-6)
@@ -124,7 +138,10 @@ def test_scores_match_a_host_loop_of_env_step(tiny):
     for i in range(len(tiny["names"])):
         if logs["n_options"][i, 0] < 2:
             continue
-        for slot, recorded in ((logs["base"][i, 0], logs["base_score"][i, 0]), (logs["chosen"][i, 0], logs["score"][i, 0])):
+        for slot, recorded in (
+            (logs["base"][i, 0], logs["base_score"][i, 0]),
+            (logs["chosen"][i, 0], logs["score"][i, 0]),
+        ):
             s, info = step(jax.tree.map(lambda x: x[i], states), jnp.int32(slot))
             gains, dists = [float(info.gain)], [float(info.distance)]
             while len(gains) <= CAP and not bool(s.done) and sum(dists) < WINDOW:
@@ -153,10 +170,14 @@ def test_quick_run_writes_its_files(quick):
     expected = set(headroom.REFERENCES) | {"best_single_w", "oracle_fixed_w", "w_oracle", "candidate_oracle"}
     expected |= {headroom.w_name(w) for w in headroom.W_GRID}
     assert expected <= set(rows[0])
-    assert {r["technique"] for r in payload["table"]} == expected - {headroom.w_name(w) for w in headroom.W_GRID}
+    assert {r["technique"] for r in payload["table"]} == expected - {
+        headroom.w_name(w) for w in headroom.W_GRID
+    }
     # Everything is scored with D_h = the learned policy's distance in that world.
     for i, row in enumerate(rows):
-        assert float(row["horizon_m"]) == pytest.approx(payload["episodes"]["learned"][i]["travelled_m"], rel=1e-4)
+        assert float(row["horizon_m"]) == pytest.approx(
+            payload["episodes"]["learned"][i]["travelled_m"], rel=1e-4
+        )
     # hybrid_50_50 is the w = 0.5 filter layer: the same episodes.
     assert payload["per_world"]["hybrid_50_50"] == payload["per_world"]["w=0.5"]
     assert payload["wall"]["total_s"] > 0
@@ -167,8 +188,12 @@ def test_quick_oracles_never_below_the_base_rule(quick):
     payload, _ = quick
     for oracle in ("w_oracle", "candidate_oracle"):
         for world, d in payload["decisions"][oracle].items():
-            assert len(d["n_options"]) == next(e["n_steps"] for e in payload["episodes"][oracle] if e["world"] == world)
-            for n, score, base_score, chosen, base in zip(d["n_options"], d["score"], d["base_score"], d["chosen"], d["base"]):
+            assert len(d["n_options"]) == next(
+                e["n_steps"] for e in payload["episodes"][oracle] if e["world"] == world
+            )
+            for n, score, base_score, chosen, base in zip(
+                d["n_options"], d["score"], d["base_score"], d["chosen"], d["base"]
+            ):
                 if n > 1:
                     assert score >= base_score
                 else:

@@ -29,8 +29,11 @@ W_GRID = tuple(round(0.1 * i, 1) for i in range(11))
 # Three candidates, worked by hand. Maxima d = 10 m, g = 100 cells, so (d_n, g_n) = A (1, 1),
 # B (0.2, 0.2), C (0.6, 0.85); costs w d_n + (1 - w)(1 - g_n): A = w, B = 0.8 - 0.6 w,
 # C = 0.15 + 0.45 w. A is cheapest up to w = 0.15 / 0.55 = 3/11, C up to 0.65 / 1.05 = 13/21, then B.
-HAND = dict(valid=np.array([[True, True, True, False]]), distance=np.array([[10.0, 2.0, 6.0, np.inf]], np.float32),
-            gain=np.array([[100.0, 20.0, 85.0, 0.0]], np.float32))
+HAND = dict(
+    valid=np.array([[True, True, True, False]]),
+    distance=np.array([[10.0, 2.0, 6.0, np.inf]], np.float32),
+    gain=np.array([[100.0, 20.0, 85.0, 0.0]], np.float32),
+)
 HAND_INTERVALS = {0: (0.0, 3 / 11), 2: (3 / 11, 13 / 21), 1: (13 / 21, 1.0)}
 HAND_GRID = {0: (0.0, 0.1, 0.2), 2: (0.3, 0.4, 0.5, 0.6), 1: (0.7, 0.8, 0.9, 1.0)}
 
@@ -54,9 +57,13 @@ def test_invalid_slot_wins_nowhere_and_targets_widen():
     assert lo[0] > hi[0]
     # A grid w that selects a slot outside its float64 interval (a float32 tie) widens the target;
     # a degenerate interval gets the minimum width around its middle.
-    L, H = imitate.label_interval(np.array([[False] * 5 + [True] + [False] * 5]), np.array([0.52]), np.array([0.6]), ws=W_GRID)
+    L, H = imitate.label_interval(
+        np.array([[False] * 5 + [True] + [False] * 5]), np.array([0.52]), np.array([0.6]), ws=W_GRID
+    )
     assert (L[0], H[0]) == pytest.approx((0.5, 0.6))
-    L, H = imitate.label_interval(np.zeros((1, 11), bool), np.array([0.3]), np.array([0.3]), ws=W_GRID, min_width=0.02)
+    L, H = imitate.label_interval(
+        np.zeros((1, 11), bool), np.array([0.3]), np.array([0.3]), ws=W_GRID, min_width=0.02
+    )
     assert (L[0], H[0]) == pytest.approx((0.29, 0.31))
 
 
@@ -81,7 +88,9 @@ def test_interval_mass_matches_scipy():
 def test_bc_loss_decreases_on_tiny_synthetic_data():
     import optax
 
-    cfg = NetworkConfig(conv_features=(4, 4), first_kernel=3, skip_features=2, dense_features=8, lstm_features=8)
+    cfg = NetworkConfig(
+        conv_features=(4, 4), first_kernel=3, skip_features=2, dense_features=8, lstm_features=8
+    )
     net = ActorCritic(cfg)
     params = init_params(jax.random.PRNGKey(0), cfg, (3, 16, 16))
     rng = np.random.default_rng(0)
@@ -112,7 +121,9 @@ def labelled(tmp_path_factory):
     env = ExplorationEnv(TINY.replace(i_max=5))
     oc = hr.OracleConfig(window_m=3.0, cap=1, chunk=2, workers=2)
     out = tmp_path_factory.mktemp("labels")
-    first = imitate.label_worlds(env, [3, 4], out, oc, max_decisions=5, batch=2, n_victims=2, log=lambda m: None)
+    first = imitate.label_worlds(
+        env, [3, 4], out, oc, max_decisions=5, batch=2, n_victims=2, log=lambda m: None
+    )
     return dict(env=env, oc=oc, out=out, first=first)
 
 
@@ -135,10 +146,20 @@ def test_labels_agree_with_the_filter_layer_and_observe(labelled):
 
 
 def test_label_generation_resumes(labelled):
-    again = imitate.label_worlds(labelled["env"], [3, 4, 5], labelled["out"], labelled["oc"], max_decisions=5, batch=2,
-                                 n_victims=2, log=lambda m: None)
+    again = imitate.label_worlds(
+        labelled["env"],
+        [3, 4, 5],
+        labelled["out"],
+        labelled["oc"],
+        max_decisions=5,
+        batch=2,
+        n_victims=2,
+        log=lambda m: None,
+    )
     assert again["skipped"] == [3, 4] and again["labelled"] == [5]
-    assert sorted(p.name for p in labelled["out"].glob("seed_*.npz")) == [f"seed_000000{s}.npz" for s in (3, 4, 5)]
+    assert sorted(p.name for p in labelled["out"].glob("seed_*.npz")) == [
+        f"seed_000000{s}.npz" for s in (3, 4, 5)
+    ]
     data = imitate.load_dataset(sorted(labelled["out"].glob("seed_*.npz")))
     assert data.seeds.tolist() == [3, 4, 5] and data.obs.dtype == np.uint8
     assert np.all(data.lo[data.step] <= data.hi[data.step])
@@ -147,18 +168,29 @@ def test_label_generation_resumes(labelled):
 def test_evaluate_bc_agreement_by_hand():
     # Two episodes of two decisions over the hand-worked candidates; the oracle chose C (slot 2)
     # three times and A (slot 0) once. C wins for w in [3/11, 13/21], A below 3/11.
-    cfg = NetworkConfig(conv_features=(4, 4), first_kernel=3, skip_features=2, dense_features=8, lstm_features=8)
+    cfg = NetworkConfig(
+        conv_features=(4, 4), first_kernel=3, skip_features=2, dense_features=8, lstm_features=8
+    )
     net = ActorCritic(cfg)
     params = init_params(jax.random.PRNGKey(1), cfg, (3, 16, 16))
     tile = lambda a: np.broadcast_to(a, (2, 2) + a.shape[1:]).copy()
     chosen = np.array([[2, 2], [2, 0]], np.int32)
-    lo, hi = imitate.selecting_interval(tile(HAND["valid"]).reshape(4, 4), tile(HAND["distance"]).reshape(4, 4),
-                                        tile(HAND["gain"]).reshape(4, 4), chosen.reshape(-1))
-    data = imitate.Dataset(obs=np.ones((2, 2, 3, 16, 16), np.uint8), step=np.ones((2, 2), bool),
-                           informative=np.ones((2, 2), bool), lo=lo.reshape(2, 2).astype(np.float32),
-                           hi=hi.reshape(2, 2).astype(np.float32), chosen=chosen,
-                           cands=imitate.Cands(tile(HAND["valid"]), tile(HAND["distance"]), tile(HAND["gain"])),
-                           seeds=np.array([0, 1]))
+    lo, hi = imitate.selecting_interval(
+        tile(HAND["valid"]).reshape(4, 4),
+        tile(HAND["distance"]).reshape(4, 4),
+        tile(HAND["gain"]).reshape(4, 4),
+        chosen.reshape(-1),
+    )
+    data = imitate.Dataset(
+        obs=np.ones((2, 2, 3, 16, 16), np.uint8),
+        step=np.ones((2, 2), bool),
+        informative=np.ones((2, 2), bool),
+        lo=lo.reshape(2, 2).astype(np.float32),
+        hi=hi.reshape(2, 2).astype(np.float32),
+        chosen=chosen,
+        cands=imitate.Cands(tile(HAND["valid"]), tile(HAND["distance"]), tile(HAND["gain"])),
+        seeds=np.array([0, 1]),
+    )
     r = imitate.evaluate_bc(net, params, data, batch=1, fixed_ws=(0.2, 0.578, 0.7))
     assert r["decisions"] == 4
     assert r["agree_fixed"] == {"0.200": 0.25, "0.578": 0.75, "0.700": 0.0}

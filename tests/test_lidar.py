@@ -42,14 +42,21 @@ def random_box_map(rng, n=64, boxes=12, discs=6):
 def random_free_pose(rng, occ, res=RES):
     free = np.argwhere(~occ)
     r, c = free[rng.integers(len(free))]
-    return np.array([(c + rng.random()) * res, (r + rng.random()) * res, rng.uniform(-math.pi, math.pi)], np.float32)
+    return np.array(
+        [(c + rng.random()) * res, (r + rng.random()) * res, rng.uniform(-math.pi, math.pi)], np.float32
+    )
 
 
 def origin_and_angles(pose, sensor, res=RES):
     """Sensor origin in cells (float64, with the simulator's 2 mm nudge off cell boundaries) and beam angles."""
     pose = np.asarray(pose, np.float64)
     c, s = math.cos(pose[2]), math.sin(pose[2])
-    o = np.array([pose[0] + c * sensor.mount_x_m - s * sensor.mount_y_m, pose[1] + s * sensor.mount_x_m + c * sensor.mount_y_m])
+    o = np.array(
+        [
+            pose[0] + c * sensor.mount_x_m - s * sensor.mount_y_m,
+            pose[1] + s * sensor.mount_x_m + c * sensor.mount_y_m,
+        ]
+    )
     o = o / res
     base = np.floor(o)
     o = base + np.clip(o - base, lidar.ORIGIN_NUDGE, 1 - lidar.ORIGIN_NUDGE)
@@ -202,7 +209,12 @@ def test_full_circle_option():
     r = np.asarray(lidar.scan(occ, pose, sensor, RES))
     angles = sensor.beam_angles()
     assert angles[-1] - angles[0] == pytest.approx(math.radians(359), abs=1e-5)  # no repeated beam
-    for angle, dist in ((0.0, 5.9 - 2.55), (math.pi / 2, 5.9 - 3.05), (-math.pi / 2, 3.05 - 0.1), (-math.pi, 2.55 - 0.1)):
+    for angle, dist in (
+        (0.0, 5.9 - 2.55),
+        (math.pi / 2, 5.9 - 3.05),
+        (-math.pi / 2, 3.05 - 0.1),
+        (-math.pi, 2.55 - 0.1),
+    ):
         assert r[beam_index(sensor, angle)] == pytest.approx(dist, abs=1e-4)
     assert np.all(np.isfinite(r))
 
@@ -214,14 +226,18 @@ def test_mount_offset_moves_the_sensor_origin():
     ahead = beam_index(sensor, 0.0)
     r = np.asarray(lidar.scan(occ, np.array([1.05, 3.05, 0.0], np.float32), sensor, RES))
     assert r[ahead] == pytest.approx(4.0 - 1.25, abs=1e-4)
-    np.testing.assert_allclose(np.asarray(lidar.sensor_origin(jnp.array([1.0, 2.0, math.pi / 2]), sensor)), [0.9, 2.2], atol=1e-6)
+    np.testing.assert_allclose(
+        np.asarray(lidar.sensor_origin(jnp.array([1.0, 2.0, math.pi / 2]), sensor)), [0.9, 2.2], atol=1e-6
+    )
 
 
 def test_ranges_are_differentiable_in_the_pose():
     """Exact ranges move with the pose: straight at a wall, d range / d x = -1 / cos(bearing)."""
     occ = np.zeros((60, 60), bool)
     occ[:, 40] = True
-    grad = jax.jacobian(lambda p: lidar.true_ranges(jnp.asarray(occ), p, HOKUYO, RES))(jnp.array([1.05, 3.05, 0.0]))
+    grad = jax.jacobian(lambda p: lidar.true_ranges(jnp.asarray(occ), p, HOKUYO, RES))(
+        jnp.array([1.05, 3.05, 0.0])
+    )
     for angle in (0.0, 0.3, -0.5):
         i = beam_index(HOKUYO, angle)
         assert float(grad[i, 0]) == pytest.approx(-1.0 / math.cos(HOKUYO.beam_angles()[i]), rel=1e-4)
@@ -268,8 +284,14 @@ def test_noise_and_dropout_statistics():
     assert residual.std() == pytest.approx(0.05, rel=0.05)
     # Same key, same scan; other key, other scan; no key or no noise: deterministic and exact.
     key = jax.random.key(7)
-    np.testing.assert_array_equal(lidar.scan(occ, pose, noisy, RES, key), lidar.scan(occ, pose, noisy, RES, key))
-    assert not np.array_equal(lidar.scan(occ, pose, noisy, RES, key), lidar.scan(occ, pose, noisy, RES, jax.random.key(8)), equal_nan=True)
+    np.testing.assert_array_equal(
+        lidar.scan(occ, pose, noisy, RES, key), lidar.scan(occ, pose, noisy, RES, key)
+    )
+    assert not np.array_equal(
+        lidar.scan(occ, pose, noisy, RES, key),
+        lidar.scan(occ, pose, noisy, RES, jax.random.key(8)),
+        equal_nan=True,
+    )
     np.testing.assert_array_equal(lidar.scan(occ, pose, noisy, RES), ideal)
     np.testing.assert_array_equal(lidar.scan(occ, pose, HOKUYO, RES, key), ideal)
 
@@ -300,7 +322,11 @@ def test_one_compile_per_shape():
     rng = np.random.default_rng(3)
     for _ in range(3):
         occ = random_box_map(rng, 40, boxes=4, discs=2)
-        f(jnp.asarray(occ), jnp.asarray(random_free_pose(rng, occ)), jax.random.key(int(rng.integers(1 << 30)))).block_until_ready()
+        f(
+            jnp.asarray(occ),
+            jnp.asarray(random_free_pose(rng, occ)),
+            jax.random.key(int(rng.integers(1 << 30))),
+        ).block_until_ready()
 
 
 # ---------------------------------------------------------------- bad input

@@ -38,7 +38,9 @@ def random_map(rng, n=N, density=0.03, boxes=10):
 def random_free_pose(rng, occ, res=RES):
     free = np.argwhere(~occ)
     r, c = free[rng.integers(len(free))]
-    return np.array([(c + rng.random()) * res, (r + rng.random()) * res, rng.uniform(-math.pi, math.pi)], np.float32)
+    return np.array(
+        [(c + rng.random()) * res, (r + rng.random()) * res, rng.uniform(-math.pi, math.pi)], np.float32
+    )
 
 
 def walk(pose, sensor, res=RES):
@@ -49,7 +51,15 @@ def walk(pose, sensor, res=RES):
     """
     pose = np.asarray(pose, np.float64)
     c, s = math.cos(pose[2]), math.sin(pose[2])
-    o = np.array([pose[0] + c * sensor.mount_x_m - s * sensor.mount_y_m, pose[1] + s * sensor.mount_x_m + c * sensor.mount_y_m]) / res
+    o = (
+        np.array(
+            [
+                pose[0] + c * sensor.mount_x_m - s * sensor.mount_y_m,
+                pose[1] + s * sensor.mount_x_m + c * sensor.mount_y_m,
+            ]
+        )
+        / res
+    )
     base = np.floor(o)
     o = base + np.clip(o - base, lidar.ORIGIN_NUDGE, 1 - lidar.ORIGIN_NUDGE)
     reach = sensor.range_max_m / res
@@ -139,7 +149,9 @@ def test_scan_ranges_mark_the_reference_cells():
             pose = np.array([0.15, 0.25, 0.7], np.float32)
         sensor = SHORT if i % 2 else RING
         ranges = np.asarray(_scan(jnp.asarray(occ), jnp.asarray(pose), sensor, RES))
-        belief, gain = _integrate(unknown_belief(occ.shape), jnp.asarray(pose), jnp.asarray(ranges), sensor, RES)
+        belief, gain = _integrate(
+            unknown_belief(occ.shape), jnp.asarray(pose), jnp.asarray(ranges), sensor, RES
+        )
         belief = np.asarray(belief)
         assert_same_marks(belief, pose, ranges, sensor)
         assert int(gain) == np.sum(belief != UNKNOWN)
@@ -183,7 +195,9 @@ def test_a_truly_occupied_cell_is_never_marked_free(seed, density, lattice):
     occ = random_map(rng, density=density)
     col, row, eighth = lattice
     occ[row - 1 : row + 1, col - 1 : col + 1] = False
-    poses = [np.array([col * RES, row * RES, eighth * math.pi / 4], np.float32)] + [random_free_pose(rng, occ) for _ in range(3)]
+    poses = [np.array([col * RES, row * RES, eighth * math.pi / 4], np.float32)] + [
+        random_free_pose(rng, occ) for _ in range(3)
+    ]
     for sensor in (SHORT, RING):
         belief = unknown_belief(occ.shape)
         fused = unknown_belief(occ.shape)
@@ -202,7 +216,9 @@ def test_gain_is_the_change_in_known_cells(seed):
     belief = unknown_belief((N, N))
     for _ in range(4):
         pose = np.array([rng.uniform(0, 9.6), rng.uniform(0, 9.6), rng.uniform(-3, 3)], np.float32)
-        ranges = np.where(rng.random(SHORT.num_beams) < 0.2, np.nan, rng.uniform(0.0, 3.5, SHORT.num_beams)).astype(np.float32)
+        ranges = np.where(
+            rng.random(SHORT.num_beams) < 0.2, np.nan, rng.uniform(0.0, 3.5, SHORT.num_beams)
+        ).astype(np.float32)
         before = int(mapping.count_known(belief))
         new, gain = _integrate(belief, jnp.asarray(pose), jnp.asarray(ranges), SHORT, RES)
         assert int(gain) == int(mapping.count_known(new)) - before
@@ -278,10 +294,17 @@ def test_vmap_equals_a_loop():
     occs, poses, beliefs = _batch(rng, 9)  # not a multiple of the chunk size
     keys = jax.random.split(jax.random.key(0), 9)
     noisy = SensorConfig.hokuyo_urg04lx(decimation=4, range_max_m=3.0, noise_std_m=0.03, dropout_prob=0.1)
-    ranges = np.stack([np.asarray(_scan(jnp.asarray(o), jnp.asarray(p), noisy, RES, k)) for o, p, k in zip(occs, poses, keys)])
+    ranges = np.stack(
+        [
+            np.asarray(_scan(jnp.asarray(o), jnp.asarray(p), noisy, RES, k))
+            for o, p, k in zip(occs, poses, keys)
+        ]
+    )
     out, gains = _vmapped_integrate(beliefs, poses, ranges)
     for i in range(9):
-        one, gain = _integrate(jnp.asarray(beliefs[i]), jnp.asarray(poses[i]), jnp.asarray(ranges[i]), SHORT, RES)
+        one, gain = _integrate(
+            jnp.asarray(beliefs[i]), jnp.asarray(poses[i]), jnp.asarray(ranges[i]), SHORT, RES
+        )
         np.testing.assert_array_equal(out[i], one)
         assert int(gains[i]) == int(gain)
     # The fused path with per-world grids and keys gives the same ranges (to float32 rounding: it
@@ -324,7 +347,9 @@ def test_works_inside_shard_map():
     sharded = jax.jit(jax.shard_map(step, mesh=mesh, in_specs=(spec,) * 3, out_specs=(spec, spec)))
     out, gains = sharded(occs, beliefs, poses)
     for i in range(3):
-        one, gain, _ = _fused(jnp.asarray(occs[i]), jnp.asarray(beliefs[i]), jnp.asarray(poses[i]), SHORT, RES)
+        one, gain, _ = _fused(
+            jnp.asarray(occs[i]), jnp.asarray(beliefs[i]), jnp.asarray(poses[i]), SHORT, RES
+        )
         np.testing.assert_array_equal(out[i], one)
         assert int(gains[i]) == int(gain)
 

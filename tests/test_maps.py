@@ -75,7 +75,9 @@ def _colour_variants(tmp_path: Path) -> dict[str, Path]:
     g = IMAGE
     out = {}
     Image.fromarray(g, "L").save(out.setdefault("L", tmp_path / "l.png"))
-    Image.fromarray(np.stack([g, np.full_like(g, 255)], -1), "LA").save(out.setdefault("LA", tmp_path / "la.png"))
+    Image.fromarray(np.stack([g, np.full_like(g, 255)], -1), "LA").save(
+        out.setdefault("LA", tmp_path / "la.png")
+    )
     Image.fromarray(np.stack([g] * 3, -1), "RGB").save(out.setdefault("RGB", tmp_path / "rgb.png"))
     rgba = np.concatenate([np.stack([g] * 3, -1), np.full(g.shape + (1,), 255, np.uint8)], -1)
     Image.fromarray(rgba, "RGBA").save(out.setdefault("RGBA", tmp_path / "rgba.png"))
@@ -163,7 +165,9 @@ def test_dungeon_detection_is_by_palette_not_file_name(tmp_path):
 
 def test_presets_are_documented_values():
     assert IPA.free_min == 250 and IPA.resolution_m == 0.05
-    assert set(DUNGEON.free_values) == {195, 203} and DUNGEON.start_value == 203 and DUNGEON.resolution_m == 0.1
+    assert (
+        set(DUNGEON.free_values) == {195, 203} and DUNGEON.start_value == 203 and DUNGEON.resolution_m == 0.1
+    )
 
 
 # ---------------------------------------------------------------- map_server YAML
@@ -174,8 +178,15 @@ MS_IMAGE = np.array([[0, 254, 205], [254, 254, 100]], np.uint8)  # occupied, fre
 
 def test_yaml_trinary(tmp_path):
     write_pgm(tmp_path / "map.pgm", MS_IMAGE)
-    y = write_yaml(tmp_path / "map.yaml", "map.pgm", resolution=0.05, origin="[-1.5, 2.0, 0.0]", negate=0,
-                   occupied_thresh=0.65, free_thresh=0.196)
+    y = write_yaml(
+        tmp_path / "map.yaml",
+        "map.pgm",
+        resolution=0.05,
+        origin="[-1.5, 2.0, 0.0]",
+        negate=0,
+        occupied_thresh=0.65,
+        free_thresh=0.196,
+    )
     data = read_map(y)
     # Flipped: grid row 0 = image row 1.
     np.testing.assert_array_equal(data.occupied, [[False, False, True], [True, False, True]])
@@ -248,7 +259,9 @@ def brute_resample(occ: np.ndarray, f: float, t: float) -> np.ndarray:
 @settings(max_examples=15, deadline=None)
 @given(
     seed=st.integers(0, 2**31 - 1),
-    ratio=st.sampled_from([(0.05, 0.1), (0.1, 0.25), (0.05, 0.15), (0.1, 0.3), (0.1, 0.05), (0.25, 0.1), (0.05, 0.05)]),
+    ratio=st.sampled_from(
+        [(0.05, 0.1), (0.1, 0.25), (0.05, 0.15), (0.1, 0.3), (0.1, 0.05), (0.25, 0.1), (0.05, 0.05)]
+    ),
     h=st.integers(1, 13),
     w=st.integers(1, 13),
 )
@@ -362,8 +375,12 @@ def test_bad_inputs_raise_clear_errors(tmp_path):
     cases.append((write_gray(tmp_path / "walls.png", np.zeros((20, 20), np.uint8)), {}, "no free space"))
     slit = np.zeros((20, 20), np.uint8)
     slit[5:15, 10] = 255  # one pixel wide: free, but no room for the robot
-    cases.append((write_gray(tmp_path / "slit.png", slit), {"resolution_m": 0.05}, "no free space where a robot"))
-    cases.append((good, {"start": (0.025, 0.025, 0.0), "resolution_m": 0.05, "target_resolution_m": 0.05}, "not free"))
+    cases.append(
+        (write_gray(tmp_path / "slit.png", slit), {"resolution_m": 0.05}, "no free space where a robot")
+    )
+    cases.append(
+        (good, {"start": (0.025, 0.025, 0.0), "resolution_m": 0.05, "target_resolution_m": 0.05}, "not free")
+    )
     write_pgm(tmp_path / "ok.pgm", np.full((4, 4), 254, np.uint8))
     yamls = {
         "noimage.yaml": "resolution: 0.05\n",

@@ -92,7 +92,9 @@ def test_masked_equals_truncated(ep, pad, seed):
 
 def test_normalisations():
     g, d, h = [10.0, 5.0], [2.0, 3.0], 10.0
-    assert float(metrics.normalised_objective(g, d, h)) == pytest.approx(float(metrics.episode_reward(g, d, h)))
+    assert float(metrics.normalised_objective(g, d, h)) == pytest.approx(
+        float(metrics.episode_reward(g, d, h))
+    )
     assert float(metrics.normalised_objective(g, d, h, total_gain=30.0)) == pytest.approx(140.0 / 300.0)
     assert float(metrics.area_normalised_objective(g, d, h, 1000.0)) == pytest.approx(140.0 / 10000.0)
 

@@ -24,9 +24,20 @@ ALL = sorted(p.name for p in NOTEBOOKS.glob("*.ipynb"))
 # of figures it must display.
 EXPECTED = {
     "01_quickstart.ipynb": ([], 4),
-    "02_training.ipynb": (["02_training/train.csv", "02_training/policy.msgpack", "02_training/summary.json"], 1),
-    "03_comparison.ipynb": (["03_comparison/results.json", "03_comparison/table.md", "03_comparison/objective_bars.png",
-                             "03_comparison/coverage_vs_distance.png", "03_comparison/exploration.png"], 3),
+    "02_training.ipynb": (
+        ["02_training/train.csv", "02_training/policy.msgpack", "02_training/summary.json"],
+        1,
+    ),
+    "03_comparison.ipynb": (
+        [
+            "03_comparison/results.json",
+            "03_comparison/table.md",
+            "03_comparison/objective_bars.png",
+            "03_comparison/coverage_vs_distance.png",
+            "03_comparison/exploration.png",
+        ],
+        3,
+    ),
     "04_real_data.ipynb": (["04_real_data/intel_map.yaml", "04_real_data/intel_map.pgm"], 2),
 }
 NEEDS_DATA = {"04_real_data.ipynb"}
@@ -39,7 +50,9 @@ def _read(name: str):
 
 def test_the_four_notebooks_exist():
     assert set(EXPECTED) <= set(ALL), f"missing notebooks: {sorted(set(EXPECTED) - set(ALL))}"
-    assert set(ALL) <= set(EXPECTED), f"notebooks without an execution test: {sorted(set(ALL) - set(EXPECTED))}"
+    assert set(ALL) <= set(EXPECTED), (
+        f"notebooks without an execution test: {sorted(set(ALL) - set(EXPECTED))}"
+    )
 
 
 @pytest.mark.parametrize("name", ALL)
@@ -67,7 +80,10 @@ def _execute(name: str, out_dir: Path, extra_env: dict[str, str]) -> tuple[objec
     os.environ.update(env)  # the kernel inherits this process's environment
     try:
         client = nbclient.NotebookClient(
-            nb, timeout=CELL_TIMEOUT_S, kernel_name="python3", resources={"metadata": {"path": str(NOTEBOOKS)}}
+            nb,
+            timeout=CELL_TIMEOUT_S,
+            kernel_name="python3",
+            resources={"metadata": {"path": str(NOTEBOOKS)}},
         )
         t0 = time.perf_counter()
         client.execute()
@@ -87,7 +103,9 @@ def _check_ran(name: str, nb, out_dir: Path) -> None:
     for i, cell in enumerate(c for c in nb.cells if c.cell_type == "code"):
         assert cell.execution_count is not None, f"{name}: code cell {i} did not run"
         for out in cell.outputs:
-            assert out.output_type != "error", f"{name}: code cell {i} raised {out.get('ename')}: {out.get('evalue')}"
+            assert out.output_type != "error", (
+                f"{name}: code cell {i} raised {out.get('ename')}: {out.get('evalue')}"
+            )
             figures += "image/png" in out.get("data", {})
     assert figures >= min_figures, f"{name}: displayed {figures} figures, expected at least {min_figures}"
     for rel in files:

@@ -30,7 +30,11 @@ def vote_loops(belief, cfg, r=10):
             n_occ = int(np.sum(block == OCCUPIED))
             n_free = int(np.sum(block == FREE))
             n_unk = r * r - n_occ - n_free  # cells beyond the grid edge count as unknown
-            scores = [(cfg.w_occupied * n_occ, OCCUPIED), (cfg.w_open * n_free, FREE), (cfg.w_unknown * n_unk, UNKNOWN)]
+            scores = [
+                (cfg.w_occupied * n_occ, OCCUPIED),
+                (cfg.w_open * n_free, FREE),
+                (cfg.w_unknown * n_unk, UNKNOWN),
+            ]
             best = max(s for s, _ in scores)
             out[i, j] = next(code for s, code in scores if s >= best - 1e-9)  # first = priority
     return out
@@ -40,7 +44,9 @@ def resize_loops(img, size):
     out = np.zeros((size, size), img.dtype)
     for p in range(size):
         for q in range(size):
-            out[p, q] = img[int(np.floor((p + 0.5) * img.shape[0] / size)), int(np.floor((q + 0.5) * img.shape[1] / size))]
+            out[p, q] = img[
+                int(np.floor((p + 0.5) * img.shape[0] / size)), int(np.floor((q + 0.5) * img.shape[1] / size))
+            ]
     return out
 
 
@@ -153,10 +159,15 @@ def test_vote_other_configs(vote):
     belief = random_belief(rng, (45, 50), region=4)
     for cfg, r in (
         (ObservationConfig(region_m=0.4, size=16), 4),  # 4 cells of 0.1 m
-        (ObservationConfig(w_open=1 / 3, w_occupied=0.5, w_unknown=1 / 7), 10),  # no small exact fraction: float path
+        (
+            ObservationConfig(w_open=1 / 3, w_occupied=0.5, w_unknown=1 / 7),
+            10,
+        ),  # no small exact fraction: float path
         (ObservationConfig(w_open=1.0, w_occupied=1.0, w_unknown=1.0), 10),  # plain majority
     ):
-        np.testing.assert_array_equal(np.asarray(vote(jnp.asarray(belief), cfg=cfg, resolution=RES)), vote_loops(belief, cfg, r))
+        np.testing.assert_array_equal(
+            np.asarray(vote(jnp.asarray(belief), cfg=cfg, resolution=RES)), vote_loops(belief, cfg, r)
+        )
     # The same 0.4 m regions on cells of 0.2 m are 2 x 2 cells.
     np.testing.assert_array_equal(
         np.asarray(vote(jnp.asarray(belief), cfg=ObservationConfig(region_m=0.4), resolution=0.2)),
@@ -191,7 +202,9 @@ def test_observe_matches_loops(observe, shape):
     rng = np.random.default_rng(shape[0] + 7 * shape[1])
     belief = random_belief(rng, shape)
     k = 24
-    cands = np.stack([rng.integers(-3, shape[0] + 3, k), rng.integers(-3, shape[1] + 3, k)], 1).astype(np.int32)
+    cands = np.stack([rng.integers(-3, shape[0] + 3, k), rng.integers(-3, shape[1] + 3, k)], 1).astype(
+        np.int32
+    )
     valid = rng.uniform(size=k) < 0.7
     robot = np.array([rng.integers(0, shape[0]), rng.integers(0, shape[1])], np.int32)
     got = np.asarray(observe(jnp.asarray(belief), robot, cands, valid, cfg=CFG, resolution=RES))
@@ -206,7 +219,9 @@ def test_observe_hand_built(observe):
     belief[390:400, 0:10] = UNKNOWN  # region (39, 0): highest y, lowest x
     cands = np.array([[0, 0], [399, 399], [200, 100], [201, 101], [5, 5]], np.int32)
     valid = np.array([True, True, True, True, False])
-    obs = np.asarray(observe(jnp.asarray(belief), np.array([100, 300], np.int32), cands, valid, cfg=CFG, resolution=RES))
+    obs = np.asarray(
+        observe(jnp.asarray(belief), np.array([100, 300], np.int32), cands, valid, cfg=CFG, resolution=RES)
+    )
     # Pixel p shows region floor((p + .5) * 40 / 64): region 0 -> p = 0, 1 (1.5625 at p = 2 -> 1);
     # region 39 -> p = 62, 63 (61.5 * .625 = 38.4 -> 38 at p = 61).
     want = np.zeros((64, 64), np.float32)
@@ -227,14 +242,31 @@ def test_candidate_in_a_skipped_region_is_still_drawn(observe):
     assert 2 not in O.nearest_indices(80, 64)
     belief = np.full((800, 800), FREE, np.int8)
     cand = np.array([[25, 25]], np.int32)
-    obs = np.asarray(observe(jnp.asarray(belief), np.array([400, 400], np.int32), cand, np.array([True]), cfg=CFG, resolution=RES))
+    obs = np.asarray(
+        observe(
+            jnp.asarray(belief),
+            np.array([400, 400], np.int32),
+            cand,
+            np.array([True]),
+            cfg=CFG,
+            resolution=RES,
+        )
+    )
     assert obs[1, 2, 2] == 1.0 and obs[1].sum() == 1.0
 
 
 def test_robot_outside_is_clipped(observe):
     belief = np.full((200, 200), FREE, np.int8)
-    obs = np.asarray(observe(jnp.asarray(belief), np.array([-5, 999], np.int32), np.zeros((1, 2), np.int32), np.array([False]),
-                             cfg=CFG, resolution=RES))
+    obs = np.asarray(
+        observe(
+            jnp.asarray(belief),
+            np.array([-5, 999], np.int32),
+            np.zeros((1, 2), np.int32),
+            np.array([False]),
+            cfg=CFG,
+            resolution=RES,
+        )
+    )
     assert list(zip(*np.nonzero(obs[2]))) == [(0, 63)] and obs[1].sum() == 0.0
 
 
@@ -242,7 +274,11 @@ def test_custom_encoding():
     cfg = ObservationConfig(value_free=-1.0, value_unknown=0.0, value_occupied=1.0, size=8)
     belief = np.full((80, 80), UNKNOWN, np.int8)
     belief[:40] = FREE
-    obs = np.asarray(O.observe(jnp.asarray(belief), np.array([0, 0]), np.zeros((0, 2), np.int32), np.zeros(0, bool), cfg, RES))
+    obs = np.asarray(
+        O.observe(
+            jnp.asarray(belief), np.array([0, 0]), np.zeros((0, 2), np.int32), np.zeros(0, bool), cfg, RES
+        )
+    )
     np.testing.assert_array_equal(obs[0, :4], -1.0)
     np.testing.assert_array_equal(obs[0, 4:], 0.0)
 
@@ -263,7 +299,9 @@ def test_jit_vmap_and_one_trace_per_shape():
         valid = rng.uniform(size=(b, k)) < 0.5
         out = np.asarray(batched(beliefs, robots, cands, valid, CFG, RES))
         for i in range(b):
-            one = np.asarray(traced(beliefs[i], robots[i], cands[i], valid[i], cfg=CFG, resolution=RES))  # same shape: no retrace
+            one = np.asarray(
+                traced(beliefs[i], robots[i], cands[i], valid[i], cfg=CFG, resolution=RES)
+            )  # same shape: no retrace
             np.testing.assert_array_equal(out[i], one)
             np.testing.assert_array_equal(one, observe_loops(beliefs[i], robots[i], cands[i], valid[i], CFG))
 
@@ -272,10 +310,26 @@ def test_bad_input():
     with pytest.raises(ValueError, match="2-D"):
         O.downscale_belief(jnp.zeros(10, jnp.int8), CFG, RES)
     with pytest.raises(ValueError, match="candidate_rc"):
-        O.observe(jnp.zeros((20, 20), jnp.int8), jnp.zeros(2, jnp.int32), jnp.zeros((3, 3), jnp.int32), jnp.zeros(3, bool), CFG, RES)
+        O.observe(
+            jnp.zeros((20, 20), jnp.int8),
+            jnp.zeros(2, jnp.int32),
+            jnp.zeros((3, 3), jnp.int32),
+            jnp.zeros(3, bool),
+            CFG,
+            RES,
+        )
     with pytest.raises(ValueError, match="candidate_valid"):
-        O.observe(jnp.zeros((20, 20), jnp.int8), jnp.zeros(2, jnp.int32), jnp.zeros((3, 2), jnp.int32), jnp.zeros(4, bool), CFG, RES)
+        O.observe(
+            jnp.zeros((20, 20), jnp.int8),
+            jnp.zeros(2, jnp.int32),
+            jnp.zeros((3, 2), jnp.int32),
+            jnp.zeros(4, bool),
+            CFG,
+            RES,
+        )
     with pytest.raises(ValueError, match=">= 0"):
         O.region_vote(jnp.zeros((20, 20), jnp.int8), ObservationConfig(w_open=-0.1), RES)
     with pytest.raises(ValueError, match="all 0"):
-        O.region_vote(jnp.zeros((20, 20), jnp.int8), ObservationConfig(w_open=0.0, w_occupied=0.0, w_unknown=0.0), RES)
+        O.region_vote(
+            jnp.zeros((20, 20), jnp.int8), ObservationConfig(w_open=0.0, w_occupied=0.0, w_unknown=0.0), RES
+        )

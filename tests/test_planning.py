@@ -230,7 +230,9 @@ _passable = jax.jit(planning.passable, static_argnums=1)
 @pytest.mark.parametrize("radius", [0.0, 1.0, 1.8, 3.2])
 def test_passable_matches_scipy(radius):
     rng = np.random.default_rng(3)
-    belief = rng.choice(np.array([grid.UNKNOWN, grid.FREE, grid.OCCUPIED], np.int8), size=(40, 40), p=[0.3, 0.65, 0.05])
+    belief = rng.choice(
+        np.array([grid.UNKNOWN, grid.FREE, grid.OCCUPIED], np.int8), size=(40, 40), p=[0.3, 0.65, 0.05]
+    )
     body = footprint_structure(radius)  # the cells, as squares, that the robot's disc touches
     expected = (belief == grid.FREE) & ~ndimage.binary_dilation(belief == grid.OCCUPIED, structure=body)
     np.testing.assert_array_equal(np.asarray(_passable(jnp.asarray(belief), radius)), expected)
@@ -256,7 +258,9 @@ def check_path(path, n, p, start, goal, field):
         assert np.abs(d).max() == 1 and p[tuple(b)]
         if d[0] and d[1]:
             assert p[a[0] + d[0], a[1]] and p[a[0], a[1] + d[1]], "corner cut"
-    assert float(planning.path_length(jnp.asarray(path), n)) == pytest.approx(float(field[tuple(goal)]), rel=1e-5)
+    assert float(planning.path_length(jnp.asarray(path), n)) == pytest.approx(
+        float(field[tuple(goal)]), rel=1e-5
+    )
 
 
 @pytest.mark.parametrize("seed", range(4))
@@ -266,7 +270,11 @@ def test_path_to_every_kind_of_goal(field_fn, path_fn, seed):
     start = random_start(rng, p)
     field = np.asarray(field_fn(p, start))
     reachable = np.argwhere(np.isfinite(field))
-    for goal in [reachable[np.argmax(field[np.isfinite(field)])], reachable[rng.integers(len(reachable))], start]:
+    for goal in [
+        reachable[np.argmax(field[np.isfinite(field)])],
+        reachable[rng.integers(len(reachable))],
+        start,
+    ]:
         path, n = path_fn(field, p, goal.astype(np.int32), 1200)
         check_path(path, n, p, start, goal, field)
 

@@ -34,7 +34,9 @@ def test_beta_matches_scipy():
     dist = policy.Beta(alpha=jnp.asarray(CASES[:, 0]), beta=jnp.asarray(CASES[:, 1]))
     w = np.array([0.01, 0.2, 0.5, 0.77, 0.99], np.float32)[:, None]
     a, b = CASES[:, 0], CASES[:, 1]
-    np.testing.assert_allclose(dist.log_prob(jnp.asarray(w)), scipy.stats.beta.logpdf(w, a, b), rtol=1e-4, atol=1e-4)
+    np.testing.assert_allclose(
+        dist.log_prob(jnp.asarray(w)), scipy.stats.beta.logpdf(w, a, b), rtol=1e-4, atol=1e-4
+    )
     np.testing.assert_allclose(dist.entropy(), scipy.stats.beta(a, b).entropy(), rtol=1e-4, atol=1e-5)
     np.testing.assert_allclose(dist.mean(), a / (a + b), rtol=1e-6)
     np.testing.assert_allclose(dist.mode(), (a - 1) / (a + b - 2), rtol=1e-5)
@@ -53,7 +55,12 @@ def test_log_prob_finite_at_the_ends():
 def test_shapes_and_ranges(net_and_params):
     net, params, apply = net_and_params
     t, b = 3, 5
-    carry, dist, value = apply({"params": params}, policy.initial_carry(SMALL, b), _obs(jax.random.PRNGKey(2), t, b), jnp.zeros((t, b), bool))
+    carry, dist, value = apply(
+        {"params": params},
+        policy.initial_carry(SMALL, b),
+        _obs(jax.random.PRNGKey(2), t, b),
+        jnp.zeros((t, b), bool),
+    )
     assert dist.alpha.shape == dist.beta.shape == value.shape == (t, b)
     assert carry[0].shape == carry[1].shape == (b, SMALL.lstm_features)
     assert np.all(dist.alpha > 1) and np.all(dist.beta > 1)
@@ -87,7 +94,9 @@ def test_lstm_carry_is_zeroed_where_an_episode_starts(net_and_params):
     reset = jnp.zeros((t, b), bool).at[k, 1].set(True)
     _, _, v = apply({"params": params}, carry0, obs, reset)
     # Environment 1 from step k on must equal a fresh run on obs[k:] from the zero carry.
-    _, _, v_fresh = apply({"params": params}, policy.initial_carry(SMALL, b), obs[k:], jnp.zeros((t - k, b), bool))
+    _, _, v_fresh = apply(
+        {"params": params}, policy.initial_carry(SMALL, b), obs[k:], jnp.zeros((t - k, b), bool)
+    )
     np.testing.assert_allclose(v[k:, 1], v_fresh[:, 1], rtol=1e-5, atol=1e-6)
     # Without a reset the old history still matters (so the test above can fail).
     assert np.max(np.abs(v[k:, 0] - v_fresh[:, 0])) > 1e-4

@@ -37,7 +37,9 @@ from jaxplore.training.config import TrainConfig, config_from_dict, config_to_di
 REPO = Path(__file__).resolve().parents[1]
 NET = NetworkConfig(conv_features=(4, 4, 4, 4), skip_features=4, dense_features=16, lstm_features=16)
 TRAIN = TrainConfig(n_envs=4, lr=3e-4, updates=10, network=NET)
-ENV = EnvConfig(size_m=12.0, resolution_m=0.2, sensor=SensorConfig(decimation=4), frontier=FrontierConfig(neighbourhood=8))
+ENV = EnvConfig(
+    size_m=12.0, resolution_m=0.2, sensor=SensorConfig(decimation=4), frontier=FrontierConfig(neighbourhood=8)
+)
 
 
 @pytest.fixture(scope="module")
@@ -47,7 +49,9 @@ def params():
 
 @pytest.fixture
 def policy_file(tmp_path, params):
-    return save_policy(tmp_path / "p.msgpack", params, TRAIN, config_to_dict(ENV), update=7, provenance={"run": "runs/x"})
+    return save_policy(
+        tmp_path / "p.msgpack", params, TRAIN, config_to_dict(ENV), update=7, provenance={"run": "runs/x"}
+    )
 
 
 def _edit(path: Path, out: Path, section: str, edit) -> Path:
@@ -63,6 +67,7 @@ def _edit(path: Path, out: Path, section: str, edit) -> Path:
 
 def _old_file(policy_file: Path) -> Path:
     """Two fields missing (one env, one network) and two unknown (env, train)."""
+
     def env(d):
         del d["frontier"]["neighbourhood"]
         d["sensor"]["beam_width_deg"] = 0.5
@@ -96,7 +101,13 @@ def test_policy_round_trip_keeps_params_configs_and_metadata(policy_file, params
     assert _leaves_equal(loaded, params)
     assert env_cfg == ENV and apply_fn.network == NET and lp.file.train_cfg == TRAIN
     ck = lp.file
-    assert (ck.update, ck.kind, ck.format, ck.notes, ck.migrations) == (7, "policy", checkpoint.FORMAT, [], [])
+    assert (ck.update, ck.kind, ck.format, ck.notes, ck.migrations) == (
+        7,
+        "policy",
+        checkpoint.FORMAT,
+        [],
+        [],
+    )
     assert ck.versions == {"jaxplore": importlib.metadata.version("jaxplore"), "jax": jax.__version__,
                            "flax": importlib.metadata.version("flax")}  # fmt: skip
     assert ck.provenance == {"run": "runs/x"}
@@ -174,7 +185,9 @@ def test_migrate_fills_drops_and_reports_exactly_those_fields(policy_file):
     assert lp.env_cfg.replace(frontier=ENV.frontier) == ENV  # nothing else changed
     # A known true value is supplied explicitly; the rest is as before.
     with pytest.warns(PolicyMigrationWarning):
-        fixed = load_policy(old, migrate=True, overrides={"env.frontier.neighbourhood": 8, "train.network.lstm_features": 16})
+        fixed = load_policy(
+            old, migrate=True, overrides={"env.frontier.neighbourhood": 8, "train.network.lstm_features": 16}
+        )
     assert fixed.env_cfg == ENV and fixed.apply_fn.network == NET
     assert [n for n in fixed.notes if "explicitly" in n] == [
         "env.frontier.neighbourhood: missing, set to 8 (given explicitly)",
@@ -214,12 +227,16 @@ def test_migrate_runs_upgrade_env_dict_first(policy_file, monkeypatch):
         del d["frontier"]["neighbourhood"]
 
     old = _edit(policy_file, policy_file.with_name("cells.msgpack"), "env_config", make_old)
-    with pytest.raises(ValueError, match=r"missing field\(s\) env.frontier.k_max, env.frontier.neighbourhood"):
+    with pytest.raises(
+        ValueError, match=r"missing field\(s\) env.frontier.k_max, env.frontier.neighbourhood"
+    ):
         load_policy(old)
     assert seen == []  # strict loading never upgrades
     with pytest.warns(PolicyMigrationWarning):
         lp = load_policy(old, migrate=True)
-    assert "neighbourhood" not in seen[0]["frontier"] and seen[0]["frontier"]["old_slots"] == ENV.frontier.k_max
+    assert (
+        "neighbourhood" not in seen[0]["frontier"] and seen[0]["frontier"]["old_slots"] == ENV.frontier.k_max
+    )
     assert lp.notes[0] == "env (upgrade_env_dict): frontier.old_slots = 12 -> frontier.k_max = 12"
     assert _paths(lp.notes[1:]) == {"env.frontier.neighbourhood"}
     assert lp.env_cfg.frontier.k_max == ENV.frontier.k_max
@@ -243,9 +260,22 @@ def test_cli_refuses_an_old_policy_unless_told_to_migrate(policy_file, capsys):
     from jaxplore import cli
 
     old = _old_file(policy_file)
-    args = ["compare", "--techniques", "learned", "cost", "--reference", "cost", "--worlds", "1", "--policy", str(old)]
+    args = [
+        "compare",
+        "--techniques",
+        "learned",
+        "cost",
+        "--reference",
+        "cost",
+        "--worlds",
+        "1",
+        "--policy",
+        str(old),
+    ]
     assert cli.main(args) == 2  # refused while loading, before any episode runs
-    assert "missing field(s) env.frontier.neighbourhood, train.network.lstm_features" in capsys.readouterr().err
+    assert (
+        "missing field(s) env.frontier.neighbourhood, train.network.lstm_features" in capsys.readouterr().err
+    )
     cfg = cli.env_config(12.0, 0.2, 4)
     with pytest.raises(ValueError, match="env.sensor.beam_width_deg"):
         cli._techniques(["learned"], cfg, str(old))
@@ -269,7 +299,10 @@ def test_migrate_policy_command_records_its_notes(policy_file, capsys):
     assert ck.env_config == json.loads(json.dumps(config_to_dict(ENV)))
     [record] = ck.migrations
     assert record["from"] == str(old) and record["from_versions"] == package_versions()
-    assert record["command"] == f"python -m train migrate-policy {old} --out {new} --set env.frontier.neighbourhood=8"
+    assert (
+        record["command"]
+        == f"python -m train migrate-policy {old} --out {new} --set env.frontier.neighbourhood=8"
+    )
     assert _paths(record["notes"]) == MISSING | UNKNOWN
     assert "env.frontier.neighbourhood: missing, set to 8 (given explicitly)" in record["notes"]
     assert ck.provenance["run"] == "runs/x" and ck.provenance["source_update"] == 7 and ck.update == 7
@@ -337,11 +370,16 @@ def test_shipped_policy_loads_strictly_and_shipped_yaml_is_its_config():
     shipped = yaml.safe_load((REPO / "train" / "configs" / "shipped.yaml").read_text())
     env = config_from_dict(EnvConfig, shipped["env"], strict=True)
     assert env == lp.env_cfg
-    assert config_from_dict(TrainConfig, shipped["train"], strict=True) == lp.file.train_cfg.replace(minutes=None, updates=lp.file.update)
+    assert config_from_dict(TrainConfig, shipped["train"], strict=True) == lp.file.train_cfg.replace(
+        minutes=None, updates=lp.file.update
+    )
     run = REPO / "jaxplore" / "policies" / "default_run"
     summary = json.loads((run / "summary.json").read_text())
     assert summary["update"] == lp.file.update == shipped["train"]["updates"]
-    assert yaml.safe_load((run / "config.yaml").read_text())["env"] == yaml.safe_load(learned.default_policy_path().with_suffix(".yaml").read_text())["env"]
+    assert (
+        yaml.safe_load((run / "config.yaml").read_text())["env"]
+        == yaml.safe_load(learned.default_policy_path().with_suffix(".yaml").read_text())["env"]
+    )
 
 
 def _house() -> np.ndarray:
@@ -411,7 +449,9 @@ def test_shipped_policy_explores_in_compare_scale_and_the_explorer(tmp_path):
     _jaxplore(["scale", "--sizes", "12", "--worlds", "2", "--technique", "learned", "--seed-start", "1000000",
                "--out", str(tmp_path / "s"), *small], cache)  # fmt: skip
     [row] = json.loads((tmp_path / "s" / "scale.json").read_text())["rows"]
-    assert row["final_coverage"] == pytest.approx(np.mean([ep["final_coverage"] for ep in episodes["learned"]]), abs=1e-6)
+    assert row["final_coverage"] == pytest.approx(
+        np.mean([ep["final_coverage"] for ep in episodes["learned"]]), abs=1e-6
+    )
 
     # The Explorer in a four-room house with a numpy sensor: every goal is known free floor, and
     # a few decisions see most of the house.

@@ -38,7 +38,9 @@ class Block:
 
     @property
     def id(self) -> str:
-        first = next((s for s in self.script.splitlines() if s.strip() and not s.lstrip().startswith("#")), "")
+        first = next(
+            (s for s in self.script.splitlines() if s.strip() and not s.lstrip().startswith("#")), ""
+        )
         return f"L{self.line}:{first[:40]}"
 
 
@@ -62,7 +64,9 @@ def fast_blocks(text: str) -> list[Block]:
             j += 1
         fence = _FENCE.match(lines[j]) if j < len(lines) else None
         if fence is None or fence.group(2) not in ("bash", "sh", "shell"):
-            raise ValueError(f"README line {i + 1}: '<!-- test: fast -->' must be followed by a ```bash block")
+            raise ValueError(
+                f"README line {i + 1}: '<!-- test: fast -->' must be followed by a ```bash block"
+            )
         close = fence.group(1)
         body: list[str] = []
         k = j + 1
@@ -82,26 +86,28 @@ def fast_blocks(text: str) -> list[Block]:
 
 
 def test_parser_finds_only_marked_bash_blocks():
-    text = "\n".join([
-        "# Title",
-        "```bash",
-        "echo unmarked",
-        "```",
-        "<!-- test: fast -->",
-        "",
-        "```bash",
-        "echo one",
-        "$ echo two",
-        "```",
-        "text",
-        "<!--test:fast timeout=42-->",
-        "```sh",
-        "echo three",
-        "```",
-        "```python",
-        "print('not shell')",
-        "```",
-    ])
+    text = "\n".join(
+        [
+            "# Title",
+            "```bash",
+            "echo unmarked",
+            "```",
+            "<!-- test: fast -->",
+            "",
+            "```bash",
+            "echo one",
+            "$ echo two",
+            "```",
+            "text",
+            "<!--test:fast timeout=42-->",
+            "```sh",
+            "echo three",
+            "```",
+            "```python",
+            "print('not shell')",
+            "```",
+        ]
+    )
     blocks = fast_blocks(text)
     assert [b.script for b in blocks] == ["echo one\necho two", "echo three"]
     assert [b.timeout_s for b in blocks] == [DEFAULT_TIMEOUT_S, 42]
@@ -138,7 +144,13 @@ def _readme_params():
     except ValueError:
         blocks = []  # reported by test_readme_markers_are_well_formed
     if not blocks:
-        return [pytest.param(None, id="none", marks=pytest.mark.skip(reason="README.md has no '<!-- test: fast -->' bash blocks yet"))]
+        return [
+            pytest.param(
+                None,
+                id="none",
+                marks=pytest.mark.skip(reason="README.md has no '<!-- test: fast -->' bash blocks yet"),
+            )
+        ]
     return [pytest.param(b, id=b.id) for b in blocks]
 
 
@@ -150,8 +162,13 @@ def _run(script: str, timeout_s: int) -> tuple[int | None, str, str]:
     """``(exit code or None on timeout, stdout, stderr)``; on timeout the whole process group is killed."""
     env = {**os.environ, "MPLBACKEND": "Agg"}
     proc = subprocess.Popen(
-        ["bash", "-eo", "pipefail", "-c", script], cwd=REPO, env=env, text=True,
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True,
+        ["bash", "-eo", "pipefail", "-c", script],
+        cwd=REPO,
+        env=env,
+        text=True,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        start_new_session=True,
     )
     try:
         out, err = proc.communicate(timeout=timeout_s)
@@ -175,5 +192,9 @@ def test_runner_reports_failures_and_timeouts():
 def test_readme_command_runs(block: Block):
     code, out, err = _run(block.script, block.timeout_s)
     what = f"README block at line {block.line}"
-    assert code is not None, f"{what} ran past {block.timeout_s} s:\n{block.script}\n--- stdout ---\n{_tail(out)}\n--- stderr ---\n{_tail(err)}"
-    assert code == 0, f"{what} exited {code}:\n{block.script}\n--- stdout ---\n{_tail(out)}\n--- stderr ---\n{_tail(err)}"
+    assert code is not None, (
+        f"{what} ran past {block.timeout_s} s:\n{block.script}\n--- stdout ---\n{_tail(out)}\n--- stderr ---\n{_tail(err)}"
+    )
+    assert code == 0, (
+        f"{what} exited {code}:\n{block.script}\n--- stdout ---\n{_tail(out)}\n--- stderr ---\n{_tail(err)}"
+    )

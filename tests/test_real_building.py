@@ -64,13 +64,40 @@ def test_compare_runs_in_the_real_building(replayed, tmp_path, capsys):
     from jaxplore.cli import main
 
     out = tmp_path / "study"
-    code = main(["compare", "--maps", str(replayed.paths["yaml"]), "--techniques", "cost", "utility",
-                 "--reference", "cost", "--resolution", "0.25", "--decimation", "8", "--map-size-m", "30",
-                 "--max-decisions", "4", "--victims", "2", "--batch", "1", "--bootstrap", "100", "--out", str(out)])
+    code = main(
+        [
+            "compare",
+            "--maps",
+            str(replayed.paths["yaml"]),
+            "--techniques",
+            "cost",
+            "utility",
+            "--reference",
+            "cost",
+            "--resolution",
+            "0.25",
+            "--decimation",
+            "8",
+            "--map-size-m",
+            "30",
+            "--max-decisions",
+            "4",
+            "--victims",
+            "2",
+            "--batch",
+            "1",
+            "--bootstrap",
+            "100",
+            "--out",
+            str(out),
+        ]
+    )
     assert code == 0, capsys.readouterr().err
     study = json.loads((out / "results.json").read_text())
     episodes = [ep for name in ("cost", "utility") for ep in study["episodes"][name]]
-    assert len(episodes) == 2 and {ep["world"] for ep in episodes} == {f"{replayed.paths['yaml'].parent.name}/map"}
+    assert len(episodes) == 2 and {ep["world"] for ep in episodes} == {
+        f"{replayed.paths['yaml'].parent.name}/map"
+    }
     for ep in episodes:
         # The robot drove in the real building and mapped more of it than its first scan showed.
         assert 1 <= ep["n_steps"] <= 4 and ep["travelled_m"] > 0

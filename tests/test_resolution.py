@@ -135,7 +135,12 @@ def test_same_candidates_at_0_1_and_0_2_m(both_resolutions):
 
 def test_derived_cell_counts_follow_the_resolution():
     cfg = FrontierConfig()
-    assert (cfg.block_cells(0.1), cfg.block_cells(0.2), cfg.block_cells(0.05), cfg.block_cells(1.0)) == (4, 2, 8, 1)
+    assert (cfg.block_cells(0.1), cfg.block_cells(0.2), cfg.block_cells(0.05), cfg.block_cells(1.0)) == (
+        4,
+        2,
+        8,
+        1,
+    )
     assert cfg.block_cells(0.15) == 3  # 2.67 cells rounds to 3
     assert cfg.min_boundary_cells(0.1) == pytest.approx(3.0, rel=1e-5)
     assert cfg.min_boundary_cells(0.2) == pytest.approx(1.5, rel=1e-5)
@@ -160,7 +165,9 @@ def test_block_world_gives_the_identical_picture():
     # A belief whose classes are constant on 1 m squares: every region is one class at either
     # resolution, so the two pictures are equal exactly.
     rng = np.random.default_rng(3)
-    codes = rng.choice(np.array([grid.FREE, grid.OCCUPIED, grid.UNKNOWN], np.int8), size=(16, 16), p=[0.6, 0.2, 0.2])
+    codes = rng.choice(
+        np.array([grid.FREE, grid.OCCUPIED, grid.UNKNOWN], np.int8), size=(16, 16), p=[0.6, 0.2, 0.2]
+    )
     fine = np.kron(codes, np.ones((10, 10), np.int8)).astype(np.int8)
     coarse = coarsen(fine)
     np.testing.assert_array_equal(coarse, np.kron(codes, np.ones((5, 5), np.int8)))
@@ -168,10 +175,14 @@ def test_block_world_gives_the_identical_picture():
     cands_fine = np.array([[12, 31], [87, 140], [151, 3], [60, 60]], np.int32)
     valid = np.array([True, True, True, False])
     a = np.asarray(_observe(jnp.asarray(fine), np.array([40, 121], np.int32), cands_fine, valid, cfg, 0.1))
-    b = np.asarray(_observe(jnp.asarray(coarse), np.array([20, 60], np.int32), cands_fine // 2, valid, cfg, 0.2))
+    b = np.asarray(
+        _observe(jnp.asarray(coarse), np.array([20, 60], np.int32), cands_fine // 2, valid, cfg, 0.2)
+    )
     np.testing.assert_array_equal(a[0], b[0])
-    np.testing.assert_array_equal(a[0].reshape(16, 4, 16, 4)[:, 0, :, 0], np.vectorize(
-        {grid.FREE: 0.0, grid.UNKNOWN: 0.5, grid.OCCUPIED: 1.0}.get)(codes))  # 16 regions onto 64 pixels: 4 each
+    np.testing.assert_array_equal(
+        a[0].reshape(16, 4, 16, 4)[:, 0, :, 0],
+        np.vectorize({grid.FREE: 0.0, grid.UNKNOWN: 0.5, grid.OCCUPIED: 1.0}.get)(codes),
+    )  # 16 regions onto 64 pixels: 4 each
     # A cell's pixel holds its centre; the 0.2 m cell's centre is up to 0.05 m off the 0.1 m one's.
     for ch in (1, 2):
         pa, pb = np.argwhere(a[ch]), np.argwhere(b[ch])
@@ -191,8 +202,12 @@ def test_rooms_give_the_same_picture_up_to_vote_rounding():
     np.testing.assert_array_equal(va[uniform], vb[uniform])
     agree = np.mean(va == vb)
     assert agree >= 0.9, agree
-    a = np.asarray(_observe(jnp.asarray(belief), robot, np.zeros((1, 2), np.int32), np.zeros(1, bool), cfg, 0.1))
-    b = np.asarray(_observe(jnp.asarray(coarse), robot // 2, np.zeros((1, 2), np.int32), np.zeros(1, bool), cfg, 0.2))
+    a = np.asarray(
+        _observe(jnp.asarray(belief), robot, np.zeros((1, 2), np.int32), np.zeros(1, bool), cfg, 0.1)
+    )
+    b = np.asarray(
+        _observe(jnp.asarray(coarse), robot // 2, np.zeros((1, 2), np.int32), np.zeros(1, bool), cfg, 0.2)
+    )
     assert np.mean(a[0] == b[0]) >= 0.9
     assert np.abs(np.argwhere(a[2]) - np.argwhere(b[2])).max() <= 1
 
@@ -202,7 +217,14 @@ def test_region_not_a_multiple_of_the_resolution_raises():
     with pytest.raises(ValueError, match="region_m .* whole multiple .* 0.3"):
         O.region_vote(belief, ObservationConfig(), 0.3)
     with pytest.raises(ValueError, match="region_m"):
-        O.observe(belief, jnp.zeros(2, jnp.int32), jnp.zeros((1, 2), jnp.int32), jnp.zeros(1, bool), ObservationConfig(), 0.15)
+        O.observe(
+            belief,
+            jnp.zeros(2, jnp.int32),
+            jnp.zeros((1, 2), jnp.int32),
+            jnp.zeros(1, bool),
+            ObservationConfig(),
+            0.15,
+        )
     with pytest.raises(ValueError, match="region_m"):
         ObservationConfig(region_m=0.1).cells_per_region(0.3)  # less than one cell
     with pytest.raises(ValueError, match="resolution"):

@@ -97,8 +97,9 @@ def test_objective_and_gradient_match_numpy(seed, tau):
     assert float(surrogate_grad(c, w, tau)) == pytest.approx(g_ref, rel=1e-3, abs=1e-4)
     # and a central finite difference of the objective itself
     h = 1e-3
-    fd = (float(surrogate(c, jnp.float32(w + h), tau))
-          - float(surrogate(c, jnp.float32(w - h), tau))) / (2 * h)
+    fd = (float(surrogate(c, jnp.float32(w + h), tau)) - float(surrogate(c, jnp.float32(w - h), tau))) / (
+        2 * h
+    )
     assert float(surrogate_grad(c, w, tau)) == pytest.approx(fd, rel=2e-2, abs=2e-3)
 
 

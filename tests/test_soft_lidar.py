@@ -51,15 +51,22 @@ def random_poses(rng, occ, count, clearance_cells):
     free = np.argwhere(ndi.distance_transform_edt(~occ) >= clearance_cells)
     cells = free[rng.choice(len(free), count)]
     return np.stack(
-        [(cells[:, 1] + rng.uniform(0, 1, count)) * RES, (cells[:, 0] + rng.uniform(0, 1, count)) * RES,
-         rng.uniform(-np.pi, np.pi, count)], axis=1).astype(np.float32)
+        [
+            (cells[:, 1] + rng.uniform(0, 1, count)) * RES,
+            (cells[:, 0] + rng.uniform(0, 1, count)) * RES,
+            rng.uniform(-np.pi, np.pi, count),
+        ],
+        axis=1,
+    ).astype(np.float32)
 
 
 def agreement(sensor: SensorConfig, maps, rng, poses_per_map=30, clearance_cells=2.0) -> float:
     """Fraction of beams where soft and hard agree: a hit within one cell, or both no return."""
     params = SensorParams.from_config(sensor)
     hard = jax.jit(jax.vmap(lambda o, p: lidar.scan_unchecked(o, p, sensor, RES), (None, 0)))
-    soft = jax.jit(jax.vmap(lambda o, p: soft_lidar.soft_scan_unchecked(o, p, params, sensor, RES), (None, 0)))
+    soft = jax.jit(
+        jax.vmap(lambda o, p: soft_lidar.soft_scan_unchecked(o, p, params, sensor, RES), (None, 0))
+    )
     ok = []
     for occ in maps:
         poses = jnp.asarray(random_poses(rng, occ, poses_per_map, clearance_cells))
@@ -83,8 +90,16 @@ def test_agrees_with_hard_scan_with_calibration_parameters():
     """Bias, scale, angular offset and mounting mean the same as in ``lidar.scan``."""
     rng = np.random.default_rng(1)
     maps = [random_map(rng, 96) for _ in range(3)]
-    sensor = SensorConfig(n_beams=121, fov_deg=360.0, range_max_m=4.0, range_bias_m=0.04, range_scale=1.02,
-                          angle_offset_rad=0.3, mount_x_m=0.07, mount_y_m=-0.05)
+    sensor = SensorConfig(
+        n_beams=121,
+        fov_deg=360.0,
+        range_max_m=4.0,
+        range_bias_m=0.04,
+        range_scale=1.02,
+        angle_offset_rad=0.3,
+        mount_x_m=0.07,
+        mount_y_m=-0.05,
+    )
     assert agreement(sensor, maps, rng, clearance_cells=3.0) >= 0.995
 
 
@@ -120,8 +135,16 @@ def test_expected_range_matches_numpy_ray_march(seed):
     rng = np.random.default_rng(seed)
     prob = rng.uniform(0, 1, (24, 24)) ** 4  # mostly clear, some dense cells
     prob[rng.uniform(size=prob.shape) < 0.05] = 1.0
-    sensor = SensorConfig(n_beams=13, fov_deg=300.0, range_max_m=1.5, range_bias_m=0.02, range_scale=0.97,
-                          angle_offset_rad=0.1, mount_x_m=0.05, mount_y_m=0.02)
+    sensor = SensorConfig(
+        n_beams=13,
+        fov_deg=300.0,
+        range_max_m=1.5,
+        range_bias_m=0.02,
+        range_scale=0.97,
+        angle_offset_rad=0.1,
+        mount_x_m=0.05,
+        mount_y_m=0.02,
+    )
     pose = np.array([rng.uniform(0.8, 1.6), rng.uniform(0.8, 1.6), rng.uniform(-np.pi, np.pi)])
     with enable_x64():
         got = np.asarray(soft_lidar.soft_scan(jnp.asarray(prob), jnp.asarray(pose), sensor, RES).expected_m)
@@ -142,7 +165,9 @@ def test_streamed_and_vectorised_forms_agree():
     vectorised = soft_lidar._scan_from_distribution(dist, params, sensor, RES)
     np.testing.assert_allclose(np.asarray(streamed.expected_m), np.asarray(vectorised.expected_m), atol=2e-5)
     np.testing.assert_allclose(np.asarray(streamed.hit_prob), np.asarray(vectorised.hit_prob), atol=1e-6)
-    np.testing.assert_allclose(np.asarray(jnp.sum(dist.weight, -1)), np.asarray(vectorised.hit_prob), atol=1e-5)
+    np.testing.assert_allclose(
+        np.asarray(jnp.sum(dist.weight, -1)), np.asarray(vectorised.hit_prob), atol=1e-5
+    )
 
 
 def test_head_on_wall_derivatives():
@@ -173,8 +198,17 @@ def _random_scene(rng):
     return prob, pose
 
 
-GRAD_SENSOR = SensorConfig(n_beams=17, fov_deg=270.0, range_max_m=1.8, range_bias_m=0.01, range_scale=1.01,
-                           angle_offset_rad=0.02, mount_x_m=0.03, mount_y_m=-0.02, noise_std_m=0.03)
+GRAD_SENSOR = SensorConfig(
+    n_beams=17,
+    fov_deg=270.0,
+    range_max_m=1.8,
+    range_bias_m=0.01,
+    range_scale=1.01,
+    angle_offset_rad=0.02,
+    mount_x_m=0.03,
+    mount_y_m=-0.02,
+    noise_std_m=0.03,
+)
 
 
 @jax.jit
@@ -199,8 +233,15 @@ def test_gradients_match_finite_differences(seed):
         f = lambda a: _soft_outputs(a, measured)  # noqa: E731
         check_grads(f, (args,), order=1, modes=("rev",), eps=1e-6, atol=1e-5, rtol=1e-5)
         # Forward mode too, for the pose and parameters (the map has too many inputs for it).
-        check_grads(lambda p, s: f((p, args[1], s)), (args[0], params), order=1, modes=("fwd",), eps=1e-6,
-                    atol=1e-5, rtol=1e-5)
+        check_grads(
+            lambda p, s: f((p, args[1], s)),
+            (args[0], params),
+            order=1,
+            modes=("fwd",),
+            eps=1e-6,
+            atol=1e-5,
+            rtol=1e-5,
+        )
         # The pose gradient is not zero (which a nearest-cell lookup at fixed samples would give).
         jac = jax.jacrev(lambda p: f((p, args[1], params))[:n])(args[0])
         assert float(jnp.abs(jac).sum()) > 1.0
@@ -233,7 +274,9 @@ def _flat_value_and_grad(pose, prob, params):
 def test_gradients_finite_where_hard_scan_is_flat(case):
     prob, pose = FLAT_CASES[case]
     params = SensorParams.from_config(FLAT_SENSOR)
-    value, grads = _flat_value_and_grad(jnp.asarray(pose, jnp.float32), jnp.asarray(prob, jnp.float32), params)
+    value, grads = _flat_value_and_grad(
+        jnp.asarray(pose, jnp.float32), jnp.asarray(prob, jnp.float32), params
+    )
     assert np.isfinite(float(value))
     for leaf in jax.tree.leaves(grads):
         assert np.all(np.isfinite(np.asarray(leaf))), case
@@ -260,8 +303,11 @@ def test_likelihood_is_a_normalised_density():
     params = SensorParams.from_config(sensor)
     prob = jnp.asarray(prob)
     z = jnp.linspace(sensor.range_min_m, sensor.range_max_m, 4001)
-    dens = jax.vmap(lambda r: jnp.exp(soft_lidar.beam_log_likelihood_unchecked(
-        jnp.full((5,), r), prob, pose, params, sensor, RES)))(z)
+    dens = jax.vmap(
+        lambda r: jnp.exp(
+            soft_lidar.beam_log_likelihood_unchecked(jnp.full((5,), r), prob, pose, params, sensor, RES)
+        )
+    )(z)
     trapezoid = getattr(np, "trapezoid", None) or np.trapz  # numpy < 2 has only trapz
     mass = trapezoid(np.asarray(dens), np.asarray(z), axis=0)
     hit_prob = np.asarray(soft_lidar.soft_scan_unchecked(prob, pose, params, sensor, RES).hit_prob)
@@ -307,8 +353,14 @@ def test_bad_inputs_raise(prob, pose, match):
 
 
 def test_params_round_trip_through_config():
-    sensor = SensorConfig(range_bias_m=0.01, range_scale=1.02, angle_offset_rad=-0.03, mount_x_m=0.1, mount_y_m=0.2,
-                          noise_std_m=0.01)
+    sensor = SensorConfig(
+        range_bias_m=0.01,
+        range_scale=1.02,
+        angle_offset_rad=-0.03,
+        mount_x_m=0.1,
+        mount_y_m=0.2,
+        noise_std_m=0.01,
+    )
     back = SensorParams.from_config(sensor).to_config(SensorConfig())
     for name in soft_lidar.PARAM_FIELDS:
         assert getattr(back, name) == pytest.approx(getattr(sensor, name), rel=1e-6)

@@ -41,8 +41,9 @@ def test_matches_hard_mapper_on_a_01_world():
             assert float(gain) == pytest.approx(int(hard_gain), rel=0.03)
 
 
-SENSOR = SensorConfig(n_beams=15, fov_deg=300.0, range_max_m=1.5, range_bias_m=0.01, angle_offset_rad=0.05,
-                      mount_x_m=0.04)
+SENSOR = SensorConfig(
+    n_beams=15, fov_deg=300.0, range_max_m=1.5, range_bias_m=0.01, angle_offset_rad=0.05, mount_x_m=0.04
+)
 CFG = SoftMapConfig()
 
 
@@ -50,7 +51,9 @@ CFG = SoftMapConfig()
 def _gain_and_map(args, belief):
     pose, world, params = args
     new, gain = expected_update_unchecked(belief, world, pose, params, SENSOR, RES, CFG)
-    return jnp.concatenate([gain[None], jnp.sum(new.log_odds * world)[None], jnp.sum(new.known * world)[None]])
+    return jnp.concatenate(
+        [gain[None], jnp.sum(new.log_odds * world)[None], jnp.sum(new.known * world)[None]]
+    )
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
@@ -91,8 +94,12 @@ def _flat_grad(pose, world, params, known):
 @pytest.mark.parametrize("case", sorted(FLAT_WORLDS))
 def test_gain_gradient_finite_where_hard_gain_is_flat(case):
     world, pose, known = FLAT_WORLDS[case]
-    value, grads = _flat_grad(jnp.asarray(pose, jnp.float32), jnp.asarray(world, jnp.float32),
-                              SensorParams.from_config(SENSOR), jnp.float32(known))
+    value, grads = _flat_grad(
+        jnp.asarray(pose, jnp.float32),
+        jnp.asarray(world, jnp.float32),
+        SensorParams.from_config(SENSOR),
+        jnp.float32(known),
+    )
     assert np.isfinite(float(value))
     if known == 1.0:
         assert float(value) == 0.0
@@ -128,7 +135,9 @@ def test_one_compile_per_shape():
     @jax.jit
     @chex.assert_max_traces(n=1)
     def gain(world, pose):
-        return expected_update_unchecked(unknown_soft_belief(world.shape), world, pose, params, SENSOR, RES, CFG)[1]
+        return expected_update_unchecked(
+            unknown_soft_belief(world.shape), world, pose, params, SENSOR, RES, CFG
+        )[1]
 
     world = jnp.zeros((24, 24))
     for x in (0.7, 1.1, 1.3):
@@ -137,6 +146,8 @@ def test_one_compile_per_shape():
 
 def test_bad_inputs_raise():
     with pytest.raises(ValueError, match="must match"):
-        soft_mapping.expected_update(unknown_soft_belief((5, 6)), np.zeros((5, 5)), [0.2, 0.2, 0.0], SENSOR, RES)
+        soft_mapping.expected_update(
+            unknown_soft_belief((5, 6)), np.zeros((5, 5)), [0.2, 0.2, 0.0], SENSOR, RES
+        )
     with pytest.raises(ValueError, match="chord_scale"):
         SoftMapConfig(chord_scale=0.0)

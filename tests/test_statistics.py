@@ -199,7 +199,14 @@ def test_bootstrap_deterministic_and_close_to_scipy():
     a = S.bootstrap_ci(x, 20_000, 0.95, seed=3)
     assert a == S.bootstrap_ci(x, 20_000, 0.95, seed=3)
     assert a[0] < x.mean() < a[1]
-    ref = sps.bootstrap((x,), np.mean, n_resamples=20_000, method="percentile", confidence_level=0.95, rng=np.random.default_rng(9))
+    ref = sps.bootstrap(
+        (x,),
+        np.mean,
+        n_resamples=20_000,
+        method="percentile",
+        confidence_level=0.95,
+        rng=np.random.default_rng(9),
+    )
     width = ref.confidence_interval.high - ref.confidence_interval.low
     assert a[0] == pytest.approx(ref.confidence_interval.low, abs=0.05 * width)
     assert a[1] == pytest.approx(ref.confidence_interval.high, abs=0.05 * width)

@@ -22,8 +22,8 @@ def read_scalars(run_dir) -> dict[str, dict[int, float]]:
         data = path.read_bytes()
         i = 0
         while i < len(data):
-            (length,) = struct.unpack("<Q", data[i:i + 8])
-            event = event_pb2.Event.FromString(data[i + 12:i + 12 + length])
+            (length,) = struct.unpack("<Q", data[i : i + 8])
+            event = event_pb2.Event.FromString(data[i + 12 : i + 12 + length])
             i += 12 + length + 4
             if event.HasField("session_log") and event.session_log.status == event_pb2.SessionLog.START:
                 for steps in out.values():  # purge_step writes a START at the purge step
@@ -35,16 +35,33 @@ def read_scalars(run_dir) -> dict[str, dict[int, float]]:
 
 
 def _train_row(update: int) -> dict:
-    return {"update": update, "wall_s": 1.5 * update, "loss": 0.25 / update, "mean_w": 0.5 + 0.01 * update,
-            "ep_reward": float("nan") if update == 2 else 0.7 + 0.001 * update}
+    return {
+        "update": update,
+        "wall_s": 1.5 * update,
+        "loss": 0.25 / update,
+        "mean_w": 0.5 + 0.01 * update,
+        "ep_reward": float("nan") if update == 2 else 0.7 + 0.001 * update,
+    }
 
 
 def test_event_files_hold_the_csv_scalars_and_the_test_agent_means(tmp_path):
     log = RunLogger(tmp_path)
     for u in (1, 2, 3):
         log.log_train(_train_row(u))
-    log.log_test([{"update": 3, "wall_s": 4.0, "world": w, "reward": r, "distance": d, "coverage": 0.9, "decisions": n}
-                  for w, r, d, n in ((0, 0.6, 100.0, 20), (1, 0.8, 300.0, 40))])
+    log.log_test(
+        [
+            {
+                "update": 3,
+                "wall_s": 4.0,
+                "world": w,
+                "reward": r,
+                "distance": d,
+                "coverage": 0.9,
+                "decisions": n,
+            }
+            for w, r, d, n in ((0, 0.6, 100.0, 20), (1, 0.8, 300.0, 40))
+        ]
+    )
     log.close()
     tb = read_scalars(tmp_path)
     with open(tmp_path / "train.csv", newline="") as f:

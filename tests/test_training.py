@@ -37,11 +37,15 @@ from jaxplore.training.run import load_run_config, run_training
 ENV = ToyEnv(ToyConfig())
 FACTORY = "tests.toy_env:make"
 NET = NetworkConfig(conv_features=(4, 4, 4, 4), skip_features=4, dense_features=32, lstm_features=32)
-CFG = TrainConfig(n_envs=16, lr=3e-3, updates=120, checkpoint_every=60, eval_every=60, n_eval_worlds=4, network=NET)
+CFG = TrainConfig(
+    n_envs=16, lr=3e-3, updates=120, checkpoint_every=60, eval_every=60, n_eval_worlds=4, network=NET
+)
 
 
 def _run(cfg, path, resume=False):
-    return run_training(ENV, cfg, path, env_config={}, env_factory=FACTORY, resume=resume, progress=False, plot=False)
+    return run_training(
+        ENV, cfg, path, env_config={}, env_factory=FACTORY, resume=resume, progress=False, plot=False
+    )
 
 
 def _rows(path):
@@ -87,7 +91,9 @@ def test_actor_critic_loss_by_hand():
     entropy = jnp.array([[0.1, 0.2], [0.3, 0.4]])
     values = jnp.array([[0.5, 1.0], [0.0, 2.0]])
     returns = jnp.array([[1.0, 0.0], [1.0, 2.0]])
-    total, parts = losses.actor_critic_loss(log_prob, entropy, values, returns, value_coef=0.5, entropy_coef=0.1)
+    total, parts = losses.actor_critic_loss(
+        log_prob, entropy, values, returns, value_coef=0.5, entropy_coef=0.1
+    )
     adv = np.array([[0.5, -1.0], [1.0, 0.0]])
     pol = -np.mean(np.array([[-1.0, 0.5], [0.2, -0.3]]) * adv)  # = -(-0.5 - 0.5 + 0.2 + 0) / 4 = 0.2
     val = 0.5 * np.mean(adv**2)  # = 0.5 * 2.25 / 4 = 0.28125
@@ -120,7 +126,9 @@ def test_rollout_resets_and_masks(reset_at):
     rollout = jax.jit(make_rollout(env, net, 7, reset_at))
     runner, traj, _, _ = rollout(params, runner)
     np.testing.assert_array_equal(traj.ended[:, 0], [0, 0, 0, 0, 1, 0, 0])
-    np.testing.assert_array_equal(traj.reset[:, 0], [1, 0, 0, 0, 0, 1, 0] if reset_at == "step" else [1, 0, 0, 0, 0, 0, 0])
+    np.testing.assert_array_equal(
+        traj.reset[:, 0], [1, 0, 0, 0, 0, 1, 0] if reset_at == "step" else [1, 0, 0, 0, 0, 0, 0]
+    )
     if reset_at == "rollout":
         # Frozen after the end: invalid, nothing gained or driven, no bootstrap through them.
         np.testing.assert_array_equal(traj.valid[:, 0], [1, 1, 1, 1, 1, 0, 0])
@@ -158,8 +166,11 @@ def test_dense_reward_sums_to_the_area_normalised_objective():
             eq6 = metrics.episode_reward(traj.gain[:, b], traj.distance[:, b], env.cfg.horizon_m, mask=valid)
             np.testing.assert_allclose(float(traj.episode_reward[:, b][ended][0]), float(eq6), rtol=1e-4)
     # By hand: 10 cells revealed after 30 of a 50 m horizon, in a world of 200 explorable cells.
-    np.testing.assert_allclose(dense_reward(jnp.float32(10.0), jnp.float32(5.0), jnp.float32(35.0), 50.0, jnp.int32(200)),
-                               10.0 * 20.0 / (50.0 * 200.0), rtol=1e-6)
+    np.testing.assert_allclose(
+        dense_reward(jnp.float32(10.0), jnp.float32(5.0), jnp.float32(35.0), 50.0, jnp.int32(200)),
+        10.0 * 20.0 / (50.0 * 200.0),
+        rtol=1e-6,
+    )
     with pytest.raises(ValueError, match="reward"):
         make_rollout(env, policy.ActorCritic(NET), 4, "rollout", "sparse")
     with pytest.raises(ValueError, match="reward"):
@@ -262,7 +273,9 @@ def test_nan_stops_and_keeps_the_last_good_checkpoint(learned, tmp_path):
     ts, template = compiled.init_a2c(ENV, CFG)(jax.random.PRNGKey(0))
     runner = ck.restore_runner(template)
     # An environment that starts producing NaN distances (so NaN rewards and observations).
-    poisoned = runner.replace(env_state=runner.env_state.replace(d=jnp.full_like(runner.env_state.d, jnp.nan)))
+    poisoned = runner.replace(
+        env_state=runner.env_state.replace(d=jnp.full_like(runner.env_state.d, jnp.nan))
+    )
     save_checkpoint(
         tmp_path, params=ck.params, opt_state=ck.restore_opt_state(ts.opt_state), update=ck.update, key=runner.key,
         train_cfg=CFG, env_config={}, env_factory=FACTORY, runner=poisoned,
@@ -294,7 +307,10 @@ def test_a3c_two_threads_both_apply_updates(learned, tmp_path):
     assert resumed.update == 24 and sum(resumed.summary["thread_updates"]) == 8
     assert load_checkpoint(tmp_path).update == 24
     # The shared parameters moved: the threads' updates were applied to them.
-    moved = [float(np.max(np.abs(a - b))) for a, b in zip(jax.tree.leaves(resumed.params), jax.tree.leaves(result.params))]
+    moved = [
+        float(np.max(np.abs(a - b)))
+        for a, b in zip(jax.tree.leaves(resumed.params), jax.tree.leaves(result.params))
+    ]
     assert max(moved) > 0
 
 
@@ -349,13 +365,21 @@ def test_config_dicts_round_trip():
 def test_shipped_configs_load(name):
     from pathlib import Path
 
-    factory, env_config, cfg = load_run_config(Path(__file__).parents[1] / "train" / "configs" / f"{name}.yaml")
+    factory, env_config, cfg = load_run_config(
+        Path(__file__).parents[1] / "train" / "configs" / f"{name}.yaml"
+    )
     if name == "paper":
         assert cfg.mode == "a3c" and cfg.n_threads == 10 and cfg.lr == 1e-4 and cfg.gamma == 0.99
         env = config_from_dict(EnvConfig, env_config)
         assert env.size_m == 40.0 and env.i_max == 30
     if name == "group40":
-        assert (cfg.advantage, cfg.group_size, cfg.n_envs, cfg.reset_at, cfg.n_steps) == ("group", 4, 16, "rollout", None)
+        assert (cfg.advantage, cfg.group_size, cfg.n_envs, cfg.reset_at, cfg.n_steps) == (
+            "group",
+            4,
+            16,
+            "rollout",
+            None,
+        )
     assert (factory == FACTORY) == (name == "toy")
 
 

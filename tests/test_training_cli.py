@@ -26,7 +26,18 @@ def test_help_is_complete(capsys):
         main(["--help"])
     assert exit_info.value.code == 0
     out = capsys.readouterr().out
-    for text in ("--config", "--mode", "--n-envs", "--updates", "--minutes", "--out", "--resume", "--seed", "examples:", "exit status"):
+    for text in (
+        "--config",
+        "--mode",
+        "--n-envs",
+        "--updates",
+        "--minutes",
+        "--out",
+        "--resume",
+        "--seed",
+        "examples:",
+        "exit status",
+    ):
         assert text in out
 
 

@@ -225,7 +225,10 @@ def test_world_config_validates():
 
 def test_clutter_density_knob():
     # More density, more clutter items; and the painted clutter covers about the density asked for.
-    slots = [generator._clutter_slots(CFG.replace(world=WorldConfig(clutter_density=d)))[:2] for d in (0.0, 0.05, 0.2)]
+    slots = [
+        generator._clutter_slots(CFG.replace(world=WorldConfig(clutter_density=d)))[:2]
+        for d in (0.0, 0.05, 0.2)
+    ]
     assert slots[0] == (0.0, 0.0) and all(a < b for a, b in zip(slots[1], slots[2]))
     cfg = CFG.replace(world=WorldConfig(clutter_density=0.2, clutter_variation=0.0))
     lay = generator._Layout.of(cfg)
@@ -233,7 +236,9 @@ def test_clutter_density_knob():
 
     def paint_one(key):
         u = jax.random.uniform(key, (1 + 5 * n_boxes + 9 * n_rubble,))
-        return generator._clutter(u[0], u[1 : 1 + 5 * n_boxes].reshape(-1, 5), u[1 + 5 * n_boxes :].reshape(-1, 9), lay, cfg)
+        return generator._clutter(
+            u[0], u[1 : 1 + 5 * n_boxes].reshape(-1, 5), u[1 + 5 * n_boxes :].reshape(-1, 9), lay, cfg
+        )
 
     paint = jax.jit(jax.vmap(paint_one))
     covered = np.asarray(paint(jax.random.split(jax.random.PRNGKey(1), 4))).mean(axis=(1, 2))
@@ -275,7 +280,9 @@ def test_explorable_mask_hand_cases(mask_fn):
     # The unreachable right room's free cells do not count; the dividing wall bounds the left room.
     assert narrow[5, 20] and not narrow[5, 25]
     # A start in an obstacle gives nothing.
-    assert not np.asarray(mask_fn(jnp.asarray(occ), jnp.array([2.05, 2.05, 0.0]), resolution=0.1, robot_radius_m=0.18)).any()
+    assert not np.asarray(
+        mask_fn(jnp.asarray(occ), jnp.array([2.05, 2.05, 0.0]), resolution=0.1, robot_radius_m=0.18)
+    ).any()
 
 
 # ---------------------------------------------------------------- coverage

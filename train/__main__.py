@@ -86,7 +86,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--config", type=Path, help="YAML file with 'env' (EnvConfig fields) and 'train' (TrainConfig fields) "
                    "sections; e.g. train/configs/paper.yaml or tiny.yaml (default: all defaults)")  # fmt: skip
-    p.add_argument("--mode", choices=["a2c", "a3c"], help="a2c: synchronous batched, one jitted update; a3c: asynchronous threads")
+    p.add_argument(
+        "--mode",
+        choices=["a2c", "a3c"],
+        help="a2c: synchronous batched, one jitted update; a3c: asynchronous threads",
+    )
     p.add_argument("--n-envs", type=int, help="environments per learner (A2C: the batch; A3C: per thread)")
     p.add_argument("--n-steps", type=int, help="decisions per rollout (default: the episode length i_max)")
     p.add_argument("--updates", type=int, help="total gradient updates (A3C: summed over threads)")
@@ -105,11 +109,17 @@ def build_parser() -> argparse.ArgumentParser:
                    "(its configuration is used; only --updates, --minutes, --threads and the cadences may change)")  # fmt: skip
     p.add_argument("--env-factory", metavar="MODULE:FUNC", help="build the environment with FUNC(env_dict) instead of "
                    "jaxplore.env.ExplorationEnv(EnvConfig(**env)) (e.g. tests.toy_env:make)")  # fmt: skip
-    g = p.add_argument_group("several machines (jax.distributed; A2C, the batch split across every process's devices)")
+    g = p.add_argument_group(
+        "several machines (jax.distributed; A2C, the batch split across every process's devices)"
+    )
     g.add_argument("--coordinator", metavar="HOST:PORT", help="process 0's address, the same on every process "
                    "(or JAXPLORE_COORDINATOR); starts a multi-process run")  # fmt: skip
-    g.add_argument("--num-processes", type=int, metavar="N", help="processes in the run (or JAXPLORE_NUM_PROCESSES)")
-    g.add_argument("--process-id", type=int, metavar="I", help="this process's rank, 0..N-1 (or JAXPLORE_PROCESS_ID)")
+    g.add_argument(
+        "--num-processes", type=int, metavar="N", help="processes in the run (or JAXPLORE_NUM_PROCESSES)"
+    )
+    g.add_argument(
+        "--process-id", type=int, metavar="I", help="this process's rank, 0..N-1 (or JAXPLORE_PROCESS_ID)"
+    )
     g.add_argument("--distributed", action="store_true", help="join a multi-process run; without --coordinator "
                    "(or JAXPLORE_COORDINATOR), JAX detects the cluster (SLURM, Open MPI, Cloud TPU)")  # fmt: skip
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -132,8 +142,12 @@ def _policy_parsers() -> dict[str, argparse.ArgumentParser]:
         "read strictly: an old file is refused (see migrate-policy).",
     )
     p.add_argument("source", type=Path, help="run folder, checkpoint.msgpack or policy file")
-    p.add_argument("--out", type=Path, required=True, help="policy file to write, e.g. jaxplore/policies/default.msgpack")
-    p.add_argument("--run", help="what to record as the run it came from (default: the run recorded in the source)")
+    p.add_argument(
+        "--out", type=Path, required=True, help="policy file to write, e.g. jaxplore/policies/default.msgpack"
+    )
+    p.add_argument(
+        "--run", help="what to record as the run it came from (default: the run recorded in the source)"
+    )
     p = out["migrate-policy"] = argparse.ArgumentParser(
         prog="python -m train migrate-policy",
         description="Re-write an old policy file whose configuration lacks fields or has unknown ones through the "
@@ -146,7 +160,9 @@ def _policy_parsers() -> dict[str, argparse.ArgumentParser]:
     p.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE",
                    help="the true value of a field the old file lacks, e.g. env.frontier.neighbourhood=8 (repeatable; "
                    "VALUE is read as YAML); a field the file records cannot be changed")  # fmt: skip
-    p.add_argument("--run", help="what to record as the run it came from (default: the run recorded in the file)")
+    p.add_argument(
+        "--run", help="what to record as the run it came from (default: the run recorded in the file)"
+    )
     p = out["policy-sidecar"] = argparse.ArgumentParser(
         prog="python -m train policy-sidecar",
         description="(Re)generate the YAML sidecar (NAME.yaml) of a policy file from the file's own metadata.",
@@ -180,7 +196,9 @@ def policy_main(command: str, argv: list[str]) -> int:
         if command == "export-policy":
             paths = policy_files.export_policy(args.source, args.out, command=line, run=args.run)
         else:
-            *paths, notes = policy_files.migrate_policy(args.old, args.out, _parse_sets(args.set), command=line, run=args.run)
+            *paths, notes = policy_files.migrate_policy(
+                args.old, args.out, _parse_sets(args.set), command=line, run=args.run
+            )
             print(f"migrated {args.old}: {len(notes)} change(s)" + "".join(f"\n  {n}" for n in notes))
     except (ValueError, FileNotFoundError) as e:
         print(f"error: {e}", file=sys.stderr)
@@ -215,14 +233,18 @@ def main(argv: list[str] | None = None) -> int:
     from jaxplore.training.learner import NonFiniteError
     from jaxplore.training.run import load_run_config, make_env, normalise_env_config, run_training
 
-    flags = {field: getattr(args, name) for name, field in _FLAG_FIELDS.items() if getattr(args, name) is not None}
+    flags = {
+        field: getattr(args, name) for name, field in _FLAG_FIELDS.items() if getattr(args, name) is not None
+    }
     try:
         if args.resume:
             if args.out is None:
                 parser.error("--resume needs --out (the run folder to continue)")
             ck = load_checkpoint(args.out)
             if args.config is not None:
-                say(f"note: --resume uses the configuration stored in {ck.path}; --config {args.config} is ignored")
+                say(
+                    f"note: --resume uses the configuration stored in {ck.path}; --config {args.config} is ignored"
+                )
             env_factory, env_config = ck.env_factory, ck.env_config
             train_dict = config_to_dict(ck.train_cfg)
             env_dict = dict(env_config)
@@ -237,7 +259,11 @@ def main(argv: list[str] | None = None) -> int:
             if args.config is not None:
                 env_factory, env_config, cfg = load_run_config(args.config)
             else:
-                env_factory, env_config, cfg = DEFAULT_ENV_FACTORY, normalise_env_config(DEFAULT_ENV_FACTORY, {}), TrainConfig()
+                env_factory, env_config, cfg = (
+                    DEFAULT_ENV_FACTORY,
+                    normalise_env_config(DEFAULT_ENV_FACTORY, {}),
+                    TrainConfig(),
+                )
             if args.env_factory:
                 env_factory = args.env_factory
                 env_config = {} if args.config is None else env_config
@@ -256,7 +282,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 2
 
-    mode = f"A3C with {cfg.threads} threads x {cfg.n_envs} envs" if cfg.mode == "a3c" else f"A2C with {cfg.n_envs} envs"
+    mode = (
+        f"A3C with {cfg.threads} threads x {cfg.n_envs} envs"
+        if cfg.mode == "a3c"
+        else f"A2C with {cfg.n_envs} envs"
+    )
     if cfg.mode == "a2c" and (jax.device_count() > 1 or n_proc > 1):
         mode += f", data-parallel over {jax.device_count()} devices in {n_proc} process(es)"
     say(f"training {mode}, {cfg.updates} updates -> {out}")
@@ -275,9 +305,10 @@ def main(argv: list[str] | None = None) -> int:
     if rank != 0:
         print(f"process {rank} of {n_proc}: {result.update} updates done (process 0 wrote the files)")
         return 130 if result.stopped_by == "interrupted" else 0
-    how = {"minutes": "wall-time budget spent", "interrupted": "interrupted (checkpoint saved; --resume continues)"}.get(
-        result.stopped_by, "done"
-    )
+    how = {
+        "minutes": "wall-time budget spent",
+        "interrupted": "interrupted (checkpoint saved; --resume continues)",
+    }.get(result.stopped_by, "done")
     print(f"{how}: {result.update} updates, {s['wall_s_session']:.1f} s this session "
           f"(compile {s['compile_s'] or 0:.1f} s), {s['decisions_per_s']:.1f} decisions/s, {s['updates_per_s']:.2f} updates/s")  # fmt: skip
     if s.get("thread_updates"):

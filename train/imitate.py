@@ -76,7 +76,11 @@ def load_headroom():
 def encode_obs(obs: np.ndarray) -> np.ndarray:
     """float[..., 3, S, S] observations -> uint8 codes ``obs * 2``; ``ValueError`` unless exact."""
     codes = np.rint(np.asarray(obs, np.float32) * OBS_LEVELS)
-    if not np.array_equal(codes / OBS_LEVELS, obs) or codes.min(initial=0) < 0 or codes.max(initial=0) > OBS_LEVELS:
+    if (
+        not np.array_equal(codes / OBS_LEVELS, obs)
+        or codes.min(initial=0) < 0
+        or codes.max(initial=0) > OBS_LEVELS
+    ):
         raise ValueError("observation values are not in {0, 0.5, 1}: they cannot be stored exactly as uint8")
     return codes.astype(np.uint8)
 
@@ -154,12 +158,18 @@ class Recorder:
         self.valid = np.zeros((n_rows, max_decisions, k), bool)
         self.distance = np.zeros((n_rows, max_decisions, k), np.float32)
         self.gain = np.zeros((n_rows, max_decisions, k), np.float32)
-        self._fn = jax.jit(jax.vmap(lambda s: (env.observe(s), s.candidates.valid, s.candidates.distance, s.candidates.gain)))
+        self._fn = jax.jit(
+            jax.vmap(lambda s: (env.observe(s), s.candidates.valid, s.candidates.distance, s.candidates.gain))
+        )
 
     def __call__(self, t: int, states, active: np.ndarray) -> None:
         obs, valid, distance, gain = jax.device_get(self._fn(states))
         self.obs[active, t] = encode_obs(obs[active])
-        self.valid[active, t], self.distance[active, t], self.gain[active, t] = valid[active], distance[active], gain[active]
+        self.valid[active, t], self.distance[active, t], self.gain[active, t] = (
+            valid[active],
+            distance[active],
+            gain[active],
+        )
 
 
 def world_path(out: Path, seed: int) -> Path:
@@ -179,12 +189,23 @@ def check_train_seeds(seeds: Sequence[int]) -> list[int]:
     seeds = [int(s) for s in seeds]
     bad = [s for s in seeds if not TRAIN_SEEDS[0] <= s < TRAIN_SEEDS[1]]
     if bad:
-        raise ValueError(f"label seeds {bad[:5]} are outside the training range {TRAIN_SEEDS}: never label evaluation worlds")
+        raise ValueError(
+            f"label seeds {bad[:5]} are outside the training range {TRAIN_SEEDS}: never label evaluation worlds"
+        )
     return seeds
 
 
-def label_worlds(env: ExplorationEnv, seeds: Sequence[int], out, oc, *, max_decisions: int, batch: int = 2,
-                 n_victims: int = 10, log=print) -> dict:
+def label_worlds(
+    env: ExplorationEnv,
+    seeds: Sequence[int],
+    out,
+    oc,
+    *,
+    max_decisions: int,
+    batch: int = 2,
+    n_victims: int = 10,
+    log=print,
+) -> dict:
     """Run the w-oracle in the worlds of ``seeds`` (``batch`` together) and write one npz per world.
 
     Worlds whose file exists are skipped (resume). Returns ``{"labelled": [...], "skipped": [...],
@@ -197,26 +218,51 @@ def label_worlds(env: ExplorationEnv, seeds: Sequence[int], out, oc, *, max_deci
     skipped = [s for s in seeds if s not in todo]
     t0 = time.perf_counter()
     for lo in range(0, len(todo), batch):
-        group, t_batch = todo[lo:lo + batch], time.perf_counter()
+        group, t_batch = todo[lo : lo + batch], time.perf_counter()
         keys = jnp.stack([jax.random.PRNGKey(s) for s in group])
         # The worlds exactly as evaluation.run_technique (and headroom) draw them for these keys.
         worlds = env.make_worlds(jax.vmap(lambda k: jax.random.split(k, 4)[0])(keys))
         rec = Recorder(env, len(group), max_decisions)
-        results, logs, _ = hr.run_oracles(env, ("w",), keys, worlds, [f"seed_{s}" for s in group], oc,
-                                          max_decisions=max_decisions, n_victims=n_victims, on_decision=rec)
+        results, logs, _ = hr.run_oracles(
+            env,
+            ("w",),
+            keys,
+            worlds,
+            [f"seed_{s}" for s in group],
+            oc,
+            max_decisions=max_decisions,
+            n_victims=n_victims,
+            on_decision=rec,
+        )
         d, eps = logs["w_oracle"], results["w_oracle"]
         wall = time.perf_counter() - t_batch
         for r, seed in enumerate(group):
             n = int(d["n_steps"][r])
-            _save_world(world_path(out, seed), dict(
-                seed=seed, n_steps=n, obs=rec.obs[r, :n], valid=rec.valid[r, :n], distance=rec.distance[r, :n],
-                gain=rec.gain[r, :n], chosen=d["chosen"][r, :n], base=d["base"][r, :n],
-                selected_by=d["selected_by"][r, :n], n_options=d["n_options"][r, :n], score=d["score"][r, :n],
-                base_score=d["base_score"][r, :n], step_gain=np.asarray(eps[r].gains, np.float32),
-                step_distance=np.asarray(eps[r].distances, np.float32), final_coverage=eps[r].final_coverage,
-                wall_s=wall / len(group)))
-        log(f"labelled {group}: {wall:.0f} s ({wall / len(group):.0f} s a world), "
-            f"{int(d['n_steps'].sum())} decisions, load {os.getloadavg()[0]:.1f}")
+            _save_world(
+                world_path(out, seed),
+                dict(
+                    seed=seed,
+                    n_steps=n,
+                    obs=rec.obs[r, :n],
+                    valid=rec.valid[r, :n],
+                    distance=rec.distance[r, :n],
+                    gain=rec.gain[r, :n],
+                    chosen=d["chosen"][r, :n],
+                    base=d["base"][r, :n],
+                    selected_by=d["selected_by"][r, :n],
+                    n_options=d["n_options"][r, :n],
+                    score=d["score"][r, :n],
+                    base_score=d["base_score"][r, :n],
+                    step_gain=np.asarray(eps[r].gains, np.float32),
+                    step_distance=np.asarray(eps[r].distances, np.float32),
+                    final_coverage=eps[r].final_coverage,
+                    wall_s=wall / len(group),
+                ),
+            )
+        log(
+            f"labelled {group}: {wall:.0f} s ({wall / len(group):.0f} s a world), "
+            f"{int(d['n_steps'].sum())} decisions, load {os.getloadavg()[0]:.1f}"
+        )
     wall = time.perf_counter() - t0
     return {"labelled": todo, "skipped": skipped, "wall_s": wall, "per_world_s": wall / max(len(todo), 1)}
 
@@ -238,8 +284,16 @@ class Dataset:
     seeds: np.ndarray
 
     def take(self, idx) -> "Dataset":
-        return Dataset(self.obs[idx], self.step[idx], self.informative[idx], self.lo[idx], self.hi[idx],
-                       self.chosen[idx], Cands(*(c[idx] for c in self.cands)), self.seeds[idx])
+        return Dataset(
+            self.obs[idx],
+            self.step[idx],
+            self.informative[idx],
+            self.lo[idx],
+            self.hi[idx],
+            self.chosen[idx],
+            Cands(*(c[idx] for c in self.cands)),
+            self.seeds[idx],
+        )
 
 
 def load_dataset(paths: Sequence[Path]) -> Dataset:
@@ -252,15 +306,32 @@ def load_dataset(paths: Sequence[Path]) -> Dataset:
     obs = np.zeros((n, t) + files[0]["obs"].shape[1:], np.uint8)
     step, informative = np.zeros((n, t), bool), np.zeros((n, t), bool)
     lo, hi, chosen = np.zeros((n, t), np.float32), np.ones((n, t), np.float32), np.zeros((n, t), np.int32)
-    valid, distance, gain = np.zeros((n, t, k), bool), np.zeros((n, t, k), np.float32), np.zeros((n, t, k), np.float32)
+    valid, distance, gain = (
+        np.zeros((n, t, k), bool),
+        np.zeros((n, t, k), np.float32),
+        np.zeros((n, t, k), np.float32),
+    )
     for i, f in enumerate(files):
         m = int(f["n_steps"])
         obs[i, :m], step[i, :m], informative[i, :m] = f["obs"], True, f["n_options"] > 1
         exact = selecting_interval(f["valid"], f["distance"], f["gain"], f["chosen"])
         lo[i, :m], hi[i, :m] = label_interval(f["selected_by"], *exact)
-        chosen[i, :m], valid[i, :m], distance[i, :m], gain[i, :m] = f["chosen"], f["valid"], f["distance"], f["gain"]
-    return Dataset(obs, step, informative, lo, hi, chosen, Cands(valid, distance, gain),
-                   np.array([int(f["seed"]) for f in files]))
+        chosen[i, :m], valid[i, :m], distance[i, :m], gain[i, :m] = (
+            f["chosen"],
+            f["valid"],
+            f["distance"],
+            f["gain"],
+        )
+    return Dataset(
+        obs,
+        step,
+        informative,
+        lo,
+        hi,
+        chosen,
+        Cands(valid, distance, gain),
+        np.array([int(f["seed"]) for f in files]),
+    )
 
 
 def split_worlds(n: int, val_fraction: float, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
@@ -270,7 +341,6 @@ def split_worlds(n: int, val_fraction: float, seed: int = 0) -> tuple[np.ndarray
     order = np.random.default_rng(seed).permutation(n)
     n_val = min(max(1, round(n * val_fraction)), n - 1)
     return np.sort(order[n_val:]), np.sort(order[:n_val])
-
 
 
 # ------------------------------------------------------------------------------- cloning
@@ -321,14 +391,18 @@ def make_bc_step(net: ActorCritic, optimiser):
 def selects(cands: Cands, w: jax.Array) -> jax.Array:
     """int32[...]: the slot the filter layer picks at weight w (float32[...]) for stored candidates [..., K]."""
     flat = jax.tree.map(lambda a: a.reshape((-1, a.shape[-1])), cands)
-    return jax.vmap(select)(flat, jnp.broadcast_to(w, cands.valid.shape[:-1]).reshape(-1)).reshape(cands.valid.shape[:-1])
+    return jax.vmap(select)(flat, jnp.broadcast_to(w, cands.valid.shape[:-1]).reshape(-1)).reshape(
+        cands.valid.shape[:-1]
+    )
 
 
 def _weight(data: Dataset) -> np.ndarray:
     return (data.step & data.informative).astype(np.float32)
 
 
-def evaluate_bc(net: ActorCritic, params, data: Dataset, batch: int = 8, fixed_ws=(FIXED_W, 0.5, 0.6, 0.7)) -> dict:
+def evaluate_bc(
+    net: ActorCritic, params, data: Dataset, batch: int = 8, fixed_ws=(FIXED_W, 0.5, 0.6, 0.7)
+) -> dict:
     """Loss and agreement on ``data``'s informative decisions: ``loss`` (mean NLL), ``agree`` (the
     mean w selects the oracle's candidate), ``agree_fixed`` per w of ``fixed_ws``, the best fixed w
     in 0.3..0.9 (``best_fixed_w``, ``agree_best_fixed``: in-sample), ``mean_w``/``std_w``."""
@@ -349,12 +423,31 @@ def evaluate_bc(net: ActorCritic, params, data: Dataset, batch: int = 8, fixed_w
     # The best fixed w in hindsight on these same decisions (0.01 steps): what adaptation must beat.
     fine = {round(w, 2): agree_at(w) for w in np.arange(0.3, 0.91, 0.01)}
     best_w = max(fine, key=fine.get)
-    return {"decisions": int(m.sum()), "loss": float(nll[m].mean()), "agree": float(hit[m].mean()), "agree_fixed": fixed,
-            "best_fixed_w": best_w, "agree_best_fixed": fine[best_w], "mean_w": float(ws[m].mean()), "std_w": float(ws[m].std())}
+    return {
+        "decisions": int(m.sum()),
+        "loss": float(nll[m].mean()),
+        "agree": float(hit[m].mean()),
+        "agree_fixed": fixed,
+        "best_fixed_w": best_w,
+        "agree_best_fixed": fine[best_w],
+        "mean_w": float(ws[m].mean()),
+        "std_w": float(ws[m].std()),
+    }
 
 
-def clone(net: ActorCritic, params, train: Dataset, val: Dataset, *, lr: float = 1e-4, batch: int = 8,
-          minutes: float = 10.0, max_epochs: int = 100, seed: int = 0, log=print):
+def clone(
+    net: ActorCritic,
+    params,
+    train: Dataset,
+    val: Dataset,
+    *,
+    lr: float = 1e-4,
+    batch: int = 8,
+    minutes: float = 10.0,
+    max_epochs: int = 100,
+    seed: int = 0,
+    log=print,
+):
     """Behaviour cloning from ``params``: Adam (gradient norm clipped at 0.5) on ``bc_loss`` over
     shuffled batches of whole episodes, validated after every epoch; returns ``(best params by
     validation loss, history)``."""
@@ -370,11 +463,21 @@ def clone(net: ActorCritic, params, train: Dataset, val: Dataset, *, lr: float =
         losses = []
         for idx in np.array_split(rng.permutation(len(train.seeds)), max(1, len(train.seeds) // batch)):
             part = train.take(np.sort(idx))
-            params, opt_state, loss = step(params, opt_state, jnp.asarray(part.obs), jnp.asarray(part.lo),
-                                           jnp.asarray(part.hi), jnp.asarray(weight[np.sort(idx)]))
+            params, opt_state, loss = step(
+                params,
+                opt_state,
+                jnp.asarray(part.obs),
+                jnp.asarray(part.lo),
+                jnp.asarray(part.hi),
+                jnp.asarray(weight[np.sort(idx)]),
+            )
             losses.append(float(loss))
-        row = {"epoch": epoch, "train_loss": float(np.mean(losses)), "val": evaluate_bc(net, params, val),
-               "wall_s": time.perf_counter() - t0}
+        row = {
+            "epoch": epoch,
+            "train_loss": float(np.mean(losses)),
+            "val": evaluate_bc(net, params, val),
+            "wall_s": time.perf_counter() - t0,
+        }
         history.append(row)
         log(f"epoch {epoch}: train {row['train_loss']:.4f} val {row['val']} ({row['wall_s']:.0f} s)")
         if row["val"]["loss"] < best_loss:
@@ -406,20 +509,35 @@ def cmd_labels(args) -> int:
     if max_decisions > cfg.i_max:
         raise ValueError(f"--max-decisions {max_decisions} exceeds the shipped config's i_max {cfg.i_max}")
     enable_compile_cache(Path(args.out) / ".xla_cache")
-    oc = hr.OracleConfig(base_w=args.base_w, window_m=args.window_m, cap=args.lookahead_cap, chunk=args.chunk,
-                         workers=args.workers)
+    oc = hr.OracleConfig(
+        base_w=args.base_w,
+        window_m=args.window_m,
+        cap=args.lookahead_cap,
+        chunk=args.chunk,
+        workers=args.workers,
+    )
     seeds = check_train_seeds(range(args.seed_start, args.seed_start + args.worlds))
     env = ExplorationEnv(cfg)
-    print(f"labels: {len(seeds)} training worlds from seed {args.seed_start}, {cfg.size_m:.0f} m at {cfg.resolution_m} m, "
-          f"<= {max_decisions} decisions, window {oc.window_m:g} m, cap {oc.cap}, base w {oc.base_w}", flush=True)
+    print(
+        f"labels: {len(seeds)} training worlds from seed {args.seed_start}, {cfg.size_m:.0f} m at {cfg.resolution_m} m, "
+        f"<= {max_decisions} decisions, window {oc.window_m:g} m, cap {oc.cap}, base w {oc.base_w}",
+        flush=True,
+    )
     deadline = time.time() + 60 * args.minutes if args.minutes else None
     done = {"labelled": [], "skipped": []}
     for lo in range(0, len(seeds), args.batch):
         if deadline is not None and time.time() > deadline:
             print(f"time budget of {args.minutes} min reached", flush=True)
             break
-        part = label_worlds(env, seeds[lo:lo + args.batch], args.out, oc, max_decisions=max_decisions, batch=args.batch,
-                            log=lambda m: print(m, flush=True))
+        part = label_worlds(
+            env,
+            seeds[lo : lo + args.batch],
+            args.out,
+            oc,
+            max_decisions=max_decisions,
+            batch=args.batch,
+            log=lambda m: print(m, flush=True),
+        )
         done["labelled"] += part["labelled"]
         done["skipped"] += part["skipped"]
     print(f"labelled {len(done['labelled'])} worlds, skipped {len(done['skipped'])} already done", flush=True)
@@ -440,20 +558,52 @@ def cmd_clone(args) -> int:
     data = load_dataset(paths)
     train_idx, val_idx = split_worlds(len(paths), args.val_fraction, args.split_seed)
     train, val = data.take(train_idx), data.take(val_idx)
-    print(f"clone: {len(train_idx)} training worlds ({int(_weight(train).sum())} informative decisions), "
-          f"{len(val_idx)} validation worlds ({int(_weight(val).sum())})", flush=True)
+    print(
+        f"clone: {len(train_idx)} training worlds ({int(_weight(train).sum())} informative decisions), "
+        f"{len(val_idx)} validation worlds ({int(_weight(val).sum())})",
+        flush=True,
+    )
     net = ActorCritic(shipped.apply_fn.network)
     params = jax.tree.map(jnp.asarray, shipped.params)
-    best, history = clone(net, params, train, val, lr=args.lr, batch=args.batch, minutes=args.minutes,
-                          max_epochs=args.epochs, seed=args.split_seed, log=lambda m: print(m, flush=True))
+    best, history = clone(
+        net,
+        params,
+        train,
+        val,
+        lr=args.lr,
+        batch=args.batch,
+        minutes=args.minutes,
+        max_epochs=args.epochs,
+        seed=args.split_seed,
+        log=lambda m: print(m, flush=True),
+    )
     out = Path(args.out)
-    provenance = {"command": " ".join(["python train/imitate.py"] + sys.argv[2:]), "cloned_from": str(learned.default_policy_path()),
-                  "labels": str(args.labels), "worlds": [int(s) for s in data.seeds]}
-    save_policy(out / "policy.msgpack", best, shipped.file.train_cfg, shipped.file.env_config, shipped.file.env_factory,
-                update=shipped.file.update, provenance=provenance)
+    provenance = {
+        "command": " ".join(["python train/imitate.py"] + sys.argv[2:]),
+        "cloned_from": str(learned.default_policy_path()),
+        "labels": str(args.labels),
+        "worlds": [int(s) for s in data.seeds],
+    }
+    save_policy(
+        out / "policy.msgpack",
+        best,
+        shipped.file.train_cfg,
+        shipped.file.env_config,
+        shipped.file.env_factory,
+        update=shipped.file.update,
+        provenance=provenance,
+    )
     final = evaluate_bc(net, best, val)
-    _write_json(out / "clone.json", {"config": vars(args) | {"fn": None}, "train_seeds": data.seeds[train_idx].tolist(),
-                                     "val_seeds": data.seeds[val_idx].tolist(), "history": history, "best_val": final})
+    _write_json(
+        out / "clone.json",
+        {
+            "config": vars(args) | {"fn": None},
+            "train_seeds": data.seeds[train_idx].tolist(),
+            "val_seeds": data.seeds[val_idx].tolist(),
+            "history": history,
+            "best_val": final,
+        },
+    )
     print(f"best validation: {final}\nwrote {out / 'policy.msgpack'} and {out / 'clone.json'}", flush=True)
     return 0
 
@@ -466,12 +616,24 @@ def cmd_evaluate(args) -> int:
     cfg = env_config(40.0, 0.2, 4)
     seeds = evaluation.check_eval_seeds(evaluation.default_eval_seeds(args.worlds, args.seed_start))
     env = ExplorationEnv(cfg)
-    techniques = {"learned": learned.load_chooser(learned.default_policy_path(), env=env),
-                  "imitation": learned.load_chooser(args.policy, env=env),
-                  "hybrid_50_50": from_baseline(baselines.hybrid(0.5)), "w=0.6": from_baseline(baselines.hybrid(0.6))}
+    techniques = {
+        "learned": learned.load_chooser(learned.default_policy_path(), env=env),
+        "imitation": learned.load_chooser(args.policy, env=env),
+        "hybrid_50_50": from_baseline(baselines.hybrid(0.5)),
+        "w=0.6": from_baseline(baselines.hybrid(0.6)),
+    }
     t0 = time.perf_counter()
-    study = evaluation.compare(cfg, techniques, "learned", seeds=seeds, max_decisions=args.max_decisions,
-                               batch_size=args.batch, n_resamples=args.bootstrap, keep_examples=0, workers=2)
+    study = evaluation.compare(
+        cfg,
+        techniques,
+        "learned",
+        seeds=seeds,
+        max_decisions=args.max_decisions,
+        batch_size=args.batch,
+        n_resamples=args.bootstrap,
+        keep_examples=0,
+        workers=2,
+    )
     wall = time.perf_counter() - t0
     names = list(techniques)
     table = statistics.comparison_table(study.scores(), names, "imitation", n_resamples=args.bootstrap)
@@ -481,20 +643,35 @@ def cmd_evaluate(args) -> int:
     for r in table:
         p = "" if r["p"] is None else statistics.format_p(r["p"])
         diff = "" if r["mean_difference"] is None else f"{r['mean_difference']:+.4f}"
-        print(f"{r['technique']:<14} {r['mean']:7.4f} [{r['ci_low']:6.3f}, {r['ci_high']:6.3f}] {diff:>15} {p:>12}")
+        print(
+            f"{r['technique']:<14} {r['mean']:7.4f} [{r['ci_low']:6.3f}, {r['ci_high']:6.3f}] {diff:>15} {p:>12}"
+        )
     per_world = {n: study.scores()[:, i].tolist() for i, n in enumerate(names)}
-    _write_json(Path(args.out) / "evaluate.json", {"seeds": seeds, "table": table, "per_world": per_world, "wall_s": wall,
-                                                   "load_average": list(os.getloadavg()), "policy": str(args.policy)})
+    _write_json(
+        Path(args.out) / "evaluate.json",
+        {
+            "seeds": seeds,
+            "table": table,
+            "per_world": per_world,
+            "wall_s": wall,
+            "load_average": list(os.getloadavg()),
+            "policy": str(args.policy),
+        },
+    )
     return 0
 
 
 def parse_args(argv=None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     sub = p.add_subparsers(dest="command", required=True)
     lab = sub.add_parser("labels", help="w-oracle labels in training worlds")
     lab.add_argument("--worlds", type=int, default=100)
     lab.add_argument("--seed-start", type=int, default=0, help="first training seed (default 0)")
-    lab.add_argument("--max-decisions", type=int, default=None, help="default: the shipped config's i_max (160)")
+    lab.add_argument(
+        "--max-decisions", type=int, default=None, help="default: the shipped config's i_max (160)"
+    )
     lab.add_argument("--window-m", type=float, default=30.0)
     lab.add_argument("--lookahead-cap", type=int, default=6)
     lab.add_argument("--base-w", type=float, default=0.5)
@@ -512,9 +689,13 @@ def parse_args(argv=None) -> argparse.Namespace:
     cl.add_argument("--lr", type=float, default=1e-4)
     cl.add_argument("--batch", type=int, default=8, help="episodes per update (default 8)")
     cl.add_argument("--epochs", type=int, default=100)
-    cl.add_argument("--minutes", type=float, default=10.0, help="stop after the epoch that passes this (default 10)")
+    cl.add_argument(
+        "--minutes", type=float, default=10.0, help="stop after the epoch that passes this (default 10)"
+    )
     cl.set_defaults(fn=cmd_clone)
-    ev = sub.add_parser("evaluate", help="the cloned policy against learned, H50 and w = 0.6 on comparison worlds")
+    ev = sub.add_parser(
+        "evaluate", help="the cloned policy against learned, H50 and w = 0.6 on comparison worlds"
+    )
     ev.add_argument("--policy", required=True)
     ev.add_argument("--worlds", type=int, default=8)
     ev.add_argument("--seed-start", type=int, default=evaluation.EVAL_SEED_START)

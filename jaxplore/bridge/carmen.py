@@ -258,7 +258,6 @@ def _laser_block(tokens, what):
     return start, resolution, max_range, ranges, 10 + n + m
 
 
-
 def _robotlaser(tokens, range_min_m, source) -> ScanRecord:
     start, resolution, max_range, ranges, j = _laser_block(tokens, "ROBOTLASER1")
     _need(tokens, j + 12, f"ROBOTLASER1 with {len(ranges)} readings")

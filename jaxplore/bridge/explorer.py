@@ -83,11 +83,15 @@ class ExplorerConfig:
 
     def __post_init__(self):
         if self.planning_resolution_m <= 0:
-            raise ValueError(f"ExplorerConfig.planning_resolution_m must be > 0, got {self.planning_resolution_m}")
+            raise ValueError(
+                f"ExplorerConfig.planning_resolution_m must be > 0, got {self.planning_resolution_m}"
+            )
         if self.bucket_cells < 16:
             raise ValueError(f"ExplorerConfig.bucket_cells must be >= 16, got {self.bucket_cells}")
         if not (math.isfinite(self.min_progress_m2) and self.min_progress_m2 >= 0):
-            raise ValueError(f"ExplorerConfig.min_progress_m2 must be a finite area >= 0 m^2, got {self.min_progress_m2}")
+            raise ValueError(
+                f"ExplorerConfig.min_progress_m2 must be a finite area >= 0 m^2, got {self.min_progress_m2}"
+            )
         if self.technique == "learned":
             # The policy's 1 m observation regions need a whole number of planning cells.
             ObservationConfig().cells_per_region(self.planning_resolution_m)
@@ -136,7 +140,9 @@ def reduce_to_planning_grid(occupancy: np.ndarray, factor: int) -> np.ndarray:
     occupancy = np.asarray(occupancy)
     if factor == 1:
         known_free = (occupancy >= 0) & (occupancy < 50)
-        return np.where(occupancy >= 50, grid.OCCUPIED, np.where(known_free, grid.FREE, grid.UNKNOWN)).astype(np.int8)
+        return np.where(occupancy >= 50, grid.OCCUPIED, np.where(known_free, grid.FREE, grid.UNKNOWN)).astype(
+            np.int8
+        )
     if occupancy.dtype != np.int8:
         # Same classes in int8: below 0 (or NaN) unknown, above 100 occupied.
         wide = np.floor(np.nan_to_num(occupancy.astype(np.float64), nan=-1.0))
@@ -248,11 +254,17 @@ class Explorer:
         xy_local = (np.asarray(state.candidates.rc)[:, ::-1] + 0.5) * res
         xy = xy_local + np.array([ox, oy])
         if not bool(state.frontier_left):
-            return self._decision(None, True, "done: no reachable frontier left", -1, state, xy, valid, np.nan, t0, side)
+            return self._decision(
+                None, True, "done: no reachable frontier left", -1, state, xy, valid, np.nan, t0, side
+            )
 
         allowed = valid & ~self._near(xy, self._blacklist, cfg.blacklist_radius_m)
         if valid.any() and not allowed.any():
-            warnings.warn("every candidate is near a blacklisted goal; clearing the blacklist", BridgeWarning, stacklevel=2)
+            warnings.warn(
+                "every candidate is near a blacklisted goal; clearing the blacklist",
+                BridgeWarning,
+                stacklevel=2,
+            )
             self._blacklist.clear()
             allowed = valid
         if not allowed.any():
@@ -262,7 +274,18 @@ class Explorer:
             frontier = np.asarray(frontiers.frontier_mask(jnp.asarray(square), rule)) & np.isfinite(field)
             r, c = np.unravel_index(np.argmin(np.where(frontier, field, np.inf)), field.shape)
             goal = Pose2D((c + 0.5) * res + ox, (r + 0.5) * res + oy, pose.theta)
-            return self._decision(goal, False, "nearest frontier cell (no candidate cluster)", -1, state, xy, valid, np.nan, t0, side)
+            return self._decision(
+                goal,
+                False,
+                "nearest frontier cell (no candidate cluster)",
+                -1,
+                state,
+                xy,
+                valid,
+                np.nan,
+                t0,
+                side,
+            )
 
         state = state.replace(candidates=state.candidates.replace(valid=jnp.asarray(allowed)))
         t_choose = time.perf_counter()
@@ -323,16 +346,28 @@ class Explorer:
         from jaxplore.env import filter_costs
 
         distance = np.asarray(state.candidates.distance)
-        cost = np.asarray(filter_costs(state.candidates, jnp.float32(w))) if np.isfinite(w) else np.full(len(xy), np.nan)
+        cost = (
+            np.asarray(filter_costs(state.candidates, jnp.float32(w)))
+            if np.isfinite(w)
+            else np.full(len(xy), np.nan)
+        )
         keep = np.asarray(valid)
         total = time.perf_counter() - t0
         stages = dict(self._stages)
         stages.setdefault("choose", 0.0)
         stages["other"] = max(0.0, total - sum(stages.values()))
         return Decision(
-            goal=goal, done=done, reason=reason, chosen=int(np.flatnonzero(keep).tolist().index(slot)) if slot >= 0 and keep[slot] else -1,
-            candidates_xy=xy[keep], distance_m=distance[keep], gain=np.asarray(state.candidates.gain)[keep],
-            cost=cost[keep], w=float(w), decision_time_s=total, planning_shape=(side, side),
+            goal=goal,
+            done=done,
+            reason=reason,
+            chosen=int(np.flatnonzero(keep).tolist().index(slot)) if slot >= 0 and keep[slot] else -1,
+            candidates_xy=xy[keep],
+            distance_m=distance[keep],
+            gain=np.asarray(state.candidates.gain)[keep],
+            cost=cost[keep],
+            w=float(w),
+            decision_time_s=total,
+            planning_shape=(side, side),
             stage_s=stages,
         )
 
@@ -364,8 +399,17 @@ def _core(env_cfg: EnvConfig):
 
             world = World(occupied=dummy, start=pose, explorable=dummy)
             # No stop history on a real robot: repeats are handled by the explorer's fallback.
-            return env._observe_belief(world, belief, pose, dummy, key, step_count=step_count, travelled=jnp.float32(0.0),
-                                       total_gain=jnp.float32(0.0), weighted_gain=jnp.float32(0.0))
+            return env._observe_belief(
+                world,
+                belief,
+                pose,
+                dummy,
+                key,
+                step_count=step_count,
+                travelled=jnp.float32(0.0),
+                total_gain=jnp.float32(0.0),
+                weighted_gain=jnp.float32(0.0),
+            )
 
         _CORES[env_cfg] = core
     return _CORES[env_cfg]

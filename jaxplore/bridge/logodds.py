@@ -98,32 +98,54 @@ class LogOddsConfig:
                 raise ValueError(f"LogOddsConfig: {message}")
 
         finite = lambda v: isinstance(v, (int, float)) and math.isfinite(v)  # noqa: E731
-        check(finite(self.resolution_m) and self.resolution_m > 0, f"resolution_m must be > 0, got {self.resolution_m}")
+        check(
+            finite(self.resolution_m) and self.resolution_m > 0,
+            f"resolution_m must be > 0, got {self.resolution_m}",
+        )
         check(finite(self.l_hit) and self.l_hit > 0, f"l_hit must be > 0, got {self.l_hit}")
         check(finite(self.l_miss) and self.l_miss < 0, f"l_miss must be < 0, got {self.l_miss}")
-        check(finite(self.l_min) and finite(self.l_max) and self.l_min < 0 < self.l_max,
-              f"need l_min < 0 < l_max, got {self.l_min}, {self.l_max}")
-        check(0 < self.free_thresh < 0.5 < self.occupied_thresh < 1,
-              f"need 0 < free_thresh < 0.5 < occupied_thresh < 1, got {self.free_thresh}, {self.occupied_thresh}")
+        check(
+            finite(self.l_min) and finite(self.l_max) and self.l_min < 0 < self.l_max,
+            f"need l_min < 0 < l_max, got {self.l_min}, {self.l_max}",
+        )
+        check(
+            0 < self.free_thresh < 0.5 < self.occupied_thresh < 1,
+            f"need 0 < free_thresh < 0.5 < occupied_thresh < 1, got {self.free_thresh}, {self.occupied_thresh}",
+        )
         check(logit(self.occupied_thresh) <= self.l_max, "occupied_thresh is above what l_max can reach")
         check(logit(self.free_thresh) >= self.l_min, "free_thresh is below what l_min can reach")
         check(self.grow or self.size_m is not None, "a fixed window (grow=False) needs size_m")
         if self.size_m is not None:
-            check(len(self.size_m) == 2 and all(finite(s) and s > 0 for s in self.size_m),
-                  f"size_m must be two positive numbers, got {self.size_m}")
+            check(
+                len(self.size_m) == 2 and all(finite(s) and s > 0 for s in self.size_m),
+                f"size_m must be two positive numbers, got {self.size_m}",
+            )
         if self.origin_xy is not None:
-            check(len(self.origin_xy) == 2 and all(finite(v) for v in self.origin_xy),
-                  f"origin_xy must be two finite numbers, got {self.origin_xy}")
+            check(
+                len(self.origin_xy) == 2 and all(finite(v) for v in self.origin_xy),
+                f"origin_xy must be two finite numbers, got {self.origin_xy}",
+            )
         check(finite(self.growth_margin_m) and self.growth_margin_m >= 0, "growth_margin_m must be >= 0")
         check(self.max_cells >= 1, "max_cells must be >= 1")
-        check(finite(self.max_range_m) and self.max_range_m > 0, f"max_range_m must be > 0, got {self.max_range_m}")
-        check(self.no_return_clear_m is None or (finite(self.no_return_clear_m) and self.no_return_clear_m >= 0),
-              "no_return_clear_m must be None or >= 0")
-        check(self.max_jump_m is None or (finite(self.max_jump_m) and self.max_jump_m > 0),
-              "max_jump_m must be None or > 0")
+        check(
+            finite(self.max_range_m) and self.max_range_m > 0,
+            f"max_range_m must be > 0, got {self.max_range_m}",
+        )
+        check(
+            self.no_return_clear_m is None
+            or (finite(self.no_return_clear_m) and self.no_return_clear_m >= 0),
+            "no_return_clear_m must be None or >= 0",
+        )
+        check(
+            self.max_jump_m is None or (finite(self.max_jump_m) and self.max_jump_m > 0),
+            "max_jump_m must be None or > 0",
+        )
         check(self.jump_accept_after >= 1, "jump_accept_after must be >= 1")
         check(finite(self.max_abs_coord_m) and self.max_abs_coord_m > 0, "max_abs_coord_m must be > 0")
-        check(self.on_bad_input in ("warn", "raise"), f"on_bad_input must be 'warn' or 'raise', got {self.on_bad_input!r}")
+        check(
+            self.on_bad_input in ("warn", "raise"),
+            f"on_bad_input must be 'warn' or 'raise', got {self.on_bad_input!r}",
+        )
 
 
 class LogOddsMap:
@@ -165,26 +187,42 @@ class LogOddsMap:
 
     @property
     def origin(self) -> tuple[float, float]:
-        return (self._anchor[0] + self._col0 * self.resolution, self._anchor[1] + self._row0 * self.resolution)
+        return (
+            self._anchor[0] + self._col0 * self.resolution,
+            self._anchor[1] + self._row0 * self.resolution,
+        )
 
     def world_to_cell(self, xy) -> np.ndarray:
         """int64[..., 2] ``(row, col)`` of metric ``(..., 2)`` positions ``(x, y)`` (may be out of bounds)."""
         xy = np.asarray(xy, np.float64)
         ox, oy = self.origin
-        return np.stack([np.floor((xy[..., 1] - oy) / self.resolution),
-                         np.floor((xy[..., 0] - ox) / self.resolution)], axis=-1).astype(np.int64)
+        return np.stack(
+            [np.floor((xy[..., 1] - oy) / self.resolution), np.floor((xy[..., 0] - ox) / self.resolution)],
+            axis=-1,
+        ).astype(np.int64)
 
     def _allocate(self, rows: tuple[int, int], cols: tuple[int, int]) -> bool:
         """Make the grid cover lattice rows/cols ``[lo, hi]`` (inclusive); False if too large."""
         h, w = self.log_odds.shape
-        if h and w and rows[0] >= self._row0 and rows[1] < self._row0 + h and cols[0] >= self._col0 and cols[1] < self._col0 + w:
+        if (
+            h
+            and w
+            and rows[0] >= self._row0
+            and rows[1] < self._row0 + h
+            and cols[0] >= self._col0
+            and cols[1] < self._col0 + w
+        ):
             return True
         margin = int(math.ceil(self.config.growth_margin_m / self.resolution))
         if h and w:
             r_lo = min(rows[0] - margin, self._row0) if rows[0] < self._row0 else self._row0
-            r_hi = max(rows[1] + margin, self._row0 + h - 1) if rows[1] >= self._row0 + h else self._row0 + h - 1
+            r_hi = (
+                max(rows[1] + margin, self._row0 + h - 1) if rows[1] >= self._row0 + h else self._row0 + h - 1
+            )
             c_lo = min(cols[0] - margin, self._col0) if cols[0] < self._col0 else self._col0
-            c_hi = max(cols[1] + margin, self._col0 + w - 1) if cols[1] >= self._col0 + w else self._col0 + w - 1
+            c_hi = (
+                max(cols[1] + margin, self._col0 + w - 1) if cols[1] >= self._col0 + w else self._col0 + w - 1
+            )
         else:
             r_lo, r_hi, c_lo, c_hi = rows[0] - margin, rows[1] + margin, cols[0] - margin, cols[1] + margin
         new_h, new_w = r_hi - r_lo + 1, c_hi - c_lo + 1
@@ -192,7 +230,9 @@ class LogOddsMap:
             return False
         grown = np.zeros((new_h, new_w), np.float32)
         if h and w:
-            grown[self._row0 - r_lo : self._row0 - r_lo + h, self._col0 - c_lo : self._col0 - c_lo + w] = self.log_odds
+            grown[self._row0 - r_lo : self._row0 - r_lo + h, self._col0 - c_lo : self._col0 - c_lo + w] = (
+                self.log_odds
+            )
         self.log_odds, self._row0, self._col0 = grown, r_lo, c_lo
         return True
 
@@ -208,7 +248,9 @@ class LogOddsMap:
             c0 = int(math.floor((sensor.x - self._anchor[0]) / self.resolution)) - w // 2
             r0 = int(math.floor((sensor.y - self._anchor[1]) / self.resolution)) - h // 2
         if h * w > cfg.max_cells:
-            raise ValueError(f"LogOddsConfig.size_m {cfg.size_m} needs {h * w} cells, more than max_cells {cfg.max_cells}")
+            raise ValueError(
+                f"LogOddsConfig.size_m {cfg.size_m} needs {h * w} cells, more than max_cells {cfg.max_cells}"
+            )
         self.log_odds = np.zeros((h, w), np.float32)
         self._row0, self._col0 = r0, c0
 
@@ -239,7 +281,10 @@ class LogOddsMap:
         if self._jump_count >= self.config.jump_accept_after:
             warnings.warn(
                 f"LogOddsMap: accepting a pose jump of {jump:.3g} m after {self._jump_count} consistent poses "
-                "(relocalised)", BridgeWarning, stacklevel=3)
+                "(relocalised)",
+                BridgeWarning,
+                stacklevel=3,
+            )
             self._jump_candidate, self._jump_count = None, 0
             return None
         return f"pose jumped {jump:.3g} m from the last accepted pose (max_jump_m = {limit})"
@@ -286,7 +331,9 @@ class LogOddsMap:
             return self._reject("bad pose", f"laser offset is not a plausible mounting: {laser_offset}")
         limit = self.config.max_abs_coord_m
         if abs(pose.x - self._anchor[0]) > limit or abs(pose.y - self._anchor[1]) > limit:
-            return self._reject("bad pose", f"pose {pose} is more than max_abs_coord_m = {limit:g} m from the origin")
+            return self._reject(
+                "bad pose", f"pose {pose} is more than max_abs_coord_m = {limit:g} m from the origin"
+            )
         stamp = scan.stamp if stamp is None else stamp
         try:
             stamp = float(stamp)
@@ -296,7 +343,9 @@ class LogOddsMap:
             return self._reject("bad stamp", f"timestamp is {stamp}")
         if self.last_stamp is not None and stamp < self.last_stamp:
             return self._reject(
-                "time backwards", f"timestamp {stamp:.6f} s is before the last integrated {self.last_stamp:.6f} s")
+                "time backwards",
+                f"timestamp {stamp:.6f} s is before the last integrated {self.last_stamp:.6f} s",
+            )
         why = self._check_jump(pose)
         if why is not None:
             return self._reject("pose jump", why)
@@ -342,8 +391,10 @@ class LogOddsMap:
                 h = row_hi - row_lo + 1
                 w = col_hi - col_lo + 1
                 return self._reject(
-                    "map too large", f"growing the map to cover this scan would exceed max_cells = {cfg.max_cells} "
-                    f"(scan window {h} x {w} cells, map {self.shape[0]} x {self.shape[1]})")
+                    "map too large",
+                    f"growing the map to cover this scan would exceed max_cells = {cfg.max_cells} "
+                    f"(scan window {h} x {w} cells, map {self.shape[0]} x {self.shape[1]})",
+                )
         h, w = self.log_odds.shape
         # Clip the scan's window to the grid (a fixed window may see only part of it).
         win_r0, win_c0 = max(row_lo, self._row0), max(col_lo, self._col0)
@@ -381,8 +432,9 @@ class LogOddsMap:
         occupied = np.zeros((wh, ww), bool)
         occupied[hit_rows, hit_cols] = True
         free &= ~occupied
-        window = self.log_odds[win_r0 - self._row0 : win_r1 - self._row0 + 1,
-                               win_c0 - self._col0 : win_c1 - self._col0 + 1]
+        window = self.log_odds[
+            win_r0 - self._row0 : win_r1 - self._row0 + 1, win_c0 - self._col0 : win_c1 - self._col0 + 1
+        ]
         window[free] = np.maximum(window[free] + np.float32(cfg.l_miss), np.float32(cfg.l_min))
         window[occupied] = np.minimum(window[occupied] + np.float32(cfg.l_hit), np.float32(cfg.l_max))
         return True
@@ -427,7 +479,8 @@ class LogOddsMap:
         a_r1, a_c1 = min(r0 + rows, self._row0 + h), min(c0 + cols, self._col0 + w)
         if a_r0 < a_r1 and a_c0 < a_c1:
             out[a_r0 - r0 : a_r1 - r0, a_c0 - c0 : a_c1 - c0] = self.classify(
-                self.log_odds[a_r0 - self._row0 : a_r1 - self._row0, a_c0 - self._col0 : a_c1 - self._col0])
+                self.log_odds[a_r0 - self._row0 : a_r1 - self._row0, a_c0 - self._col0 : a_c1 - self._col0]
+            )
         return out, (self._anchor[0] + c0 * self.resolution, self._anchor[1] + r0 * self.resolution)
 
     def save_map_server(self, path_yaml) -> tuple:

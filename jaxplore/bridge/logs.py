@@ -49,7 +49,11 @@ def detect_format(path) -> str:
                     continue
                 if tokens[0] in LASER_TAGS or tokens[0] in ("ODOM", "PARAM", "SYNC", "TRUEPOS", "NEFF"):
                     return "carmen"
-                if len(tokens) > 100 and all(t.lstrip("-").isdigit() for t in tokens[:4]) and _numbers(tokens):
+                if (
+                    len(tokens) > 100
+                    and all(t.lstrip("-").isdigit() for t in tokens[:4])
+                    and _numbers(tokens)
+                ):
                     return "mines"
     except (OSError, EOFError, UnicodeError) as err:
         raise ValueError(f"{path}: unreadable as a log ({err})") from err

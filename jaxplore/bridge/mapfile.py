@@ -50,7 +50,9 @@ def _check_grid(grid) -> np.ndarray:
         raise ValueError(f"occupancy grid must be a non-empty 2-D array, got shape {grid.shape}")
     bad = ~np.isin(grid, (UNKNOWN, FREE, OCCUPIED))
     if bad.any():
-        raise ValueError(f"occupancy grid may only hold -1, 0 and 100; found {np.unique(grid[bad])[:5].tolist()}")
+        raise ValueError(
+            f"occupancy grid may only hold -1, 0 and 100; found {np.unique(grid[bad])[:5].tolist()}"
+        )
     return grid
 
 

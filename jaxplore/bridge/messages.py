@@ -139,8 +139,16 @@ class LaserScan:
             raise ValueError(f"LaserScan.ranges must be 1-D, got shape {self.ranges.shape}")
         if n == 0:
             raise ValueError("LaserScan is empty: no ranges")
-        for name in ("angle_min", "angle_max", "angle_increment", "range_min", "range_max",
-                     "time_increment", "scan_time", "stamp"):
+        for name in (
+            "angle_min",
+            "angle_max",
+            "angle_increment",
+            "range_min",
+            "range_max",
+            "time_increment",
+            "scan_time",
+            "stamp",
+        ):
             value = getattr(self, name)
             try:
                 finite = math.isfinite(value)
@@ -149,7 +157,11 @@ class LaserScan:
             if not finite:
                 raise ValueError(f"LaserScan.{name} must be finite, got {value}")
         if self.angle_increment <= 0.0:
-            hint = " (a clockwise scan: reverse ranges and swap angle_min/angle_max)" if self.angle_increment < 0 else ""
+            hint = (
+                " (a clockwise scan: reverse ranges and swap angle_min/angle_max)"
+                if self.angle_increment < 0
+                else ""
+            )
             raise ValueError(f"LaserScan.angle_increment must be > 0, got {self.angle_increment}{hint}")
         if self.angle_max < self.angle_min:
             raise ValueError(f"LaserScan.angle_max {self.angle_max} is below angle_min {self.angle_min}")
@@ -163,7 +175,9 @@ class LaserScan:
                 f"{self.angle_max:.6g} at increment {self.angle_increment:.6g} gives {expected} beams"
             )
         if (n - 1) * self.angle_increment > 2.0 * math.pi + self.angle_increment:
-            raise ValueError(f"LaserScan spans {(n - 1) * self.angle_increment:.4g} rad, more than a full turn")
+            raise ValueError(
+                f"LaserScan spans {(n - 1) * self.angle_increment:.4g} rad, more than a full turn"
+            )
         if self.range_min < 0.0:
             raise ValueError(f"LaserScan.range_min must be >= 0, got {self.range_min}")
         if self.range_max <= self.range_min:

@@ -76,7 +76,9 @@ def read_mines(path, rig: MinesRig = MinesRig()) -> Iterator[ScanRecord]:
         if not tokens:
             continue
         if len(tokens) not in (last, last + 1):
-            warn_line(path, line_number, f"expected {last + 1} tokens, got {len(tokens)} (truncated or garbled)")
+            warn_line(
+                path, line_number, f"expected {last + 1} tokens, got {len(tokens)} (truncated or garbled)"
+            )
             continue
         try:
             stamp = int(tokens[0]) * 1e-6
@@ -96,7 +98,8 @@ def read_mines(path, rig: MinesRig = MinesRig()) -> Iterator[ScanRecord]:
         step_left, step_right = d_left - prev_d[0], d_right - prev_d[1]
         if max(abs(step_left), abs(step_right)) > rig.max_step_m:
             warn_line(
-                path, line_number,
+                path,
+                line_number,
                 f"wheel travel of {max(abs(step_left), abs(step_right)):.3g} m since the previous line "
                 f"exceeds {rig.max_step_m} m (garbled encoder ticks)",
             )

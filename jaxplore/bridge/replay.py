@@ -121,8 +121,15 @@ def _plot_overlay(path, grid, res, origin, trajectory, goals) -> None:
     codes = np.where(grid < 0, 0, np.where(grid >= 50, 2, 1))
     fig = Figure(figsize=(7, 7 * h / max(w, 1) + 0.5))
     ax = fig.subplots()
-    ax.imshow(codes, origin="lower", extent=extent, cmap=ListedColormap(["#4a4a4a", "#e8e8e8", "#000000"]),
-              vmin=0, vmax=2, interpolation="nearest")
+    ax.imshow(
+        codes,
+        origin="lower",
+        extent=extent,
+        cmap=ListedColormap(["#4a4a4a", "#e8e8e8", "#000000"]),
+        vmin=0,
+        vmax=2,
+        interpolation="nearest",
+    )
     if len(trajectory):
         ax.plot(trajectory[:, 0], trajectory[:, 1], "-", color="tab:blue", lw=1.0, label="trajectory")
     if goals:
@@ -133,4 +140,3 @@ def _plot_overlay(path, grid, res, origin, trajectory, goals) -> None:
     ax.legend(loc="upper right", fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-

@@ -43,10 +43,17 @@ def scan_from_msg(msg) -> LaserScan:
     """A ``LaserScan`` from a ``sensor_msgs/msg/LaserScan`` (same field names)."""
     stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
     return LaserScan(
-        angle_min=msg.angle_min, angle_max=msg.angle_max, angle_increment=msg.angle_increment,
-        time_increment=msg.time_increment, scan_time=msg.scan_time, range_min=msg.range_min,
-        range_max=msg.range_max, ranges=list(msg.ranges), intensities=list(msg.intensities),
-        stamp=stamp, frame_id=msg.header.frame_id,
+        angle_min=msg.angle_min,
+        angle_max=msg.angle_max,
+        angle_increment=msg.angle_increment,
+        time_increment=msg.time_increment,
+        scan_time=msg.scan_time,
+        range_min=msg.range_min,
+        range_max=msg.range_max,
+        ranges=list(msg.ranges),
+        intensities=list(msg.intensities),
+        stamp=stamp,
+        frame_id=msg.header.frame_id,
     )
 
 
@@ -74,8 +81,11 @@ def build_node():
             resolution = self.declare_parameter("map_resolution_m", 0.05).value
             period = self.declare_parameter("decide_period_s", 2.0).value
             self.frame_id = self.declare_parameter("frame_id", "odom").value
-            self.laser = Pose2D(self.declare_parameter("laser_x_m", 0.0).value, 0.0,
-                                self.declare_parameter("laser_yaw_rad", 0.0).value)
+            self.laser = Pose2D(
+                self.declare_parameter("laser_x_m", 0.0).value,
+                0.0,
+                self.declare_parameter("laser_yaw_rad", 0.0).value,
+            )
             self.mapper = LogOddsMap(resolution_m=resolution)
             self.explorer = Explorer(ExplorerConfig(technique=technique, policy_path=policy))
             self.pose = None
@@ -121,8 +131,10 @@ def build_node():
             msg.pose.orientation.z = math.sin(decision.goal.theta / 2.0)
             msg.pose.orientation.w = math.cos(decision.goal.theta / 2.0)
             self.goal_pub.publish(msg)
-            self.get_logger().info(f"goal ({decision.goal.x:.2f}, {decision.goal.y:.2f}) by {decision.reason} "
-                                   f"in {1000 * decision.decision_time_s:.0f} ms")
+            self.get_logger().info(
+                f"goal ({decision.goal.x:.2f}, {decision.goal.y:.2f}) by {decision.reason} "
+                f"in {1000 * decision.decision_time_s:.0f} ms"
+            )
 
     return rclpy, ExplorerNode
 

@@ -77,8 +77,11 @@ def _rosbags_messages(path: Path) -> Iterator[tuple[str, str, int, object]]:
             try:
                 message = reader.deserialize(raw, connection.msgtype)
             except Exception as err:  # one corrupt message must not end the log
-                warnings.warn(f"{path.name}: message {index} on {connection.topic} undecodable ({err}); skipped",
-                              BridgeWarning, stacklevel=3)
+                warnings.warn(
+                    f"{path.name}: message {index} on {connection.topic} undecodable ({err}); skipped",
+                    BridgeWarning,
+                    stacklevel=3,
+                )
                 continue
             yield connection.topic, connection.msgtype, time_ns, message
 
@@ -186,12 +189,17 @@ def _sequential_ros1_messages(path: Path) -> Iterator[tuple[str, str, int, objec
                         try:
                             message = typestore.deserialize_ros1(chunk[s : s + n], msgtype)
                         except Exception as err:
-                            warnings.warn(f"{path.name}: message {index} on {topic} undecodable ({err}); skipped",
-                                          BridgeWarning, stacklevel=3)
+                            warnings.warn(
+                                f"{path.name}: message {index} on {topic} undecodable ({err}); skipped",
+                                BridgeWarning,
+                                stacklevel=3,
+                            )
                             continue
                         yield topic, msgtype, sec * 10**9 + nsec, message
     except (_BagFormatError, struct.error, KeyError, OSError, ValueError) as err:
-        warnings.warn(f"{path.name}: stopped reading at a damaged record ({err})", BridgeWarning, stacklevel=3)
+        warnings.warn(
+            f"{path.name}: stopped reading at a damaged record ({err})", BridgeWarning, stacklevel=3
+        )
 
 
 def _ros1_messages(path: Path) -> Iterator[tuple[str, str, int, object]]:
@@ -340,8 +348,12 @@ def read_rosbag(
         if offset is None:
             if pose is not None and base_frame and scan.frame_id != base_frame and not warned_offset:
                 warned_offset = True
-                warnings.warn(f"{name}: no transform from {base_frame!r} to {scan.frame_id!r}; "
-                              "assuming the laser sits at the robot base", BridgeWarning, stacklevel=3)
+                warnings.warn(
+                    f"{name}: no transform from {base_frame!r} to {scan.frame_id!r}; "
+                    "assuming the laser sits at the robot base",
+                    BridgeWarning,
+                    stacklevel=3,
+                )
             offset = Pose2D()
         return ScanRecord(scan, pose, offset, scan.stamp, None, source)
 
@@ -358,7 +370,9 @@ def read_rosbag(
             if base_frame is None:
                 base_frame = _frame(message.child_frame_id) or "base_link"
             p = message.pose.pose
-            track.add(_stamp(message.header), Pose2D(float(p.position.x), float(p.position.y), _yaw(p.orientation)))
+            track.add(
+                _stamp(message.header), Pose2D(float(p.position.x), float(p.position.y), _yaw(p.orientation))
+            )
         elif msgtype == TFMESSAGE:
             for t in message.transforms:
                 parent, child = _frame(t.header.frame_id), _frame(t.child_frame_id)

@@ -67,7 +67,9 @@ class A3C:
             t = threading.Thread(target=self._learner, args=(i,), name=f"a3c-learner-{i}", daemon=True)
             self._threads.append(t)
         if self._evaluate is not None:
-            self._threads.append(threading.Thread(target=self._test_agent, name="a3c-test-agent", daemon=True))
+            self._threads.append(
+                threading.Thread(target=self._test_agent, name="a3c-test-agent", daemon=True)
+            )
         for t in self._threads:
             t.start()
 
@@ -110,7 +112,9 @@ class A3C:
                 m = jax.device_get(m)
                 self._warm.set()
                 if not bool(m["finite"]):
-                    raise NonFiniteError(f"non-finite loss or gradient in A3C thread {i} (loss={float(m['loss'])})")
+                    raise NonFiniteError(
+                        f"non-finite loss or gradient in A3C thread {i} (loss={float(m['loss'])})"
+                    )
                 with self._changed:
                     if self.update >= self.target or self._stop.is_set():
                         break
@@ -139,7 +143,11 @@ class A3C:
                 next_eval = (self.update // every + 1) * every
             while True:
                 with self._changed:
-                    while not (self.update >= next_eval or self._stop.is_set() or self._learners_done == self.n_threads):
+                    while not (
+                        self.update >= next_eval
+                        or self._stop.is_set()
+                        or self._learners_done == self.n_threads
+                    ):
                         self._changed.wait(0.5)
                     if self.update < next_eval:
                         return

@@ -154,7 +154,9 @@ def _whole_env_config(env_config: dict, env_factory: str) -> dict:
     return json.loads(json.dumps(config_to_dict(config_from_dict(schema, env_config))))
 
 
-def _meta(train_cfg: TrainConfig, env_config: dict, env_factory: str, *, kind: str, provenance=None, migrations=None) -> dict:
+def _meta(
+    train_cfg: TrainConfig, env_config: dict, env_factory: str, *, kind: str, provenance=None, migrations=None
+) -> dict:
     return {
         "format": FORMAT,
         "kind": kind,
@@ -204,7 +206,9 @@ def save_checkpoint(
     if path.exists():
         os.replace(path, run_dir / PREVIOUS)
     os.replace(tmp, path)
-    save_policy(run_dir / POLICY, params, train_cfg, env_config, env_factory, update=update, provenance=provenance)
+    save_policy(
+        run_dir / POLICY, params, train_cfg, env_config, env_factory, update=update, provenance=provenance
+    )
     return path
 
 
@@ -225,7 +229,11 @@ def save_policy(
     environment was built with); ``provenance`` (``run``, ``command``, ...) and ``migrations``
     (the records of ``python -m train migrate-policy``) are stored as given.
     """
-    blob = {**_meta(train_cfg, env_config, env_factory, kind="policy", provenance=provenance, migrations=migrations)}
+    blob = {
+        **_meta(
+            train_cfg, env_config, env_factory, kind="policy", provenance=provenance, migrations=migrations
+        )
+    }
     blob["update"] = int(update)
     blob["params"] = jax.tree.map(np.asarray, serialization.to_state_dict(params))
     path = Path(path)
@@ -279,7 +287,9 @@ def _parse(path: Path) -> dict:
     raw = serialization.msgpack_restore(Path(path).read_bytes())
     fmt = raw.get("format") if isinstance(raw, dict) else None
     if fmt not in READABLE_FORMATS:
-        raise ValueError(f"{path} is not a jaxplore checkpoint or policy file (format {fmt!r}; this jaxplore reads {', '.join(READABLE_FORMATS)})")
+        raise ValueError(
+            f"{path} is not a jaxplore checkpoint or policy file (format {fmt!r}; this jaxplore reads {', '.join(READABLE_FORMATS)})"
+        )
     for key in ("env_config", "train_config", "params"):
         if key not in raw:
             raise ValueError(f"{path}: no {key!r} in the file")
@@ -375,7 +385,9 @@ def _strict_message(path: Path, kind: str, versions: dict, missing: list, unknow
     )
 
 
-def _configs(raw: dict, path: Path, migrate: bool, overrides: dict | None) -> tuple[TrainConfig, dict, list[str]]:
+def _configs(
+    raw: dict, path: Path, migrate: bool, overrides: dict | None
+) -> tuple[TrainConfig, dict, list[str]]:
     """``(train_cfg, env_config, notes)`` of a parsed file, strictly or through the migration."""
     factory = raw.get("env_factory", DEFAULT_ENV_FACTORY)
     sections = {"env": json.loads(raw["env_config"]), "train": json.loads(raw["train_config"])}
@@ -412,7 +424,11 @@ def _configs(raw: dict, path: Path, migrate: bool, overrides: dict | None) -> tu
 def _checkpoint(raw: dict, path: Path, migrate: bool = False, overrides: dict | None = None) -> Checkpoint:
     train_cfg, env_config, notes = _configs(raw, path, migrate, overrides)
     if notes:
-        warnings.warn(f"{path} migrated ({len(notes)} change(s)): " + "; ".join(notes), PolicyMigrationWarning, stacklevel=3)
+        warnings.warn(
+            f"{path} migrated ({len(notes)} change(s)): " + "; ".join(notes),
+            PolicyMigrationWarning,
+            stacklevel=3,
+        )
     return Checkpoint(
         path=Path(path),
         update=int(raw.get("update", 0)),
@@ -463,7 +479,9 @@ def load_checkpoint(path, migrate: bool = False, overrides: dict | None = None) 
     if not candidates:
         raise FileNotFoundError(f"no checkpoint in {path}")
     if best is None:
-        raise FileNotFoundError(f"no readable checkpoint in {path}" + (f" ({'; '.join(errors)})" if errors else ""))
+        raise FileNotFoundError(
+            f"no readable checkpoint in {path}" + (f" ({'; '.join(errors)})" if errors else "")
+        )
     if errors:
         warnings.warn(f"skipped unreadable checkpoint file(s) in {path}: {'; '.join(errors)}", stacklevel=2)
     return _checkpoint(best[2], best[1], migrate, overrides)
@@ -546,4 +564,6 @@ def load_policy(path, migrate: bool = False, overrides: dict | None = None) -> L
     ``.notes`` list exactly what was changed, and a ``PolicyMigrationWarning`` names them.
     """
     ck = read_policy(path, migrate, overrides)
-    return LoadedPolicy(PolicyApply(ck.train_cfg.network), ck.params, env_config_object(ck.env_config, ck.env_factory), ck)
+    return LoadedPolicy(
+        PolicyApply(ck.train_cfg.network), ck.params, env_config_object(ck.env_config, ck.env_factory), ck
+    )

@@ -140,15 +140,26 @@ class TrainConfig:
                 raise ValueError(f"TrainConfig: {msg}")
 
         check(self.mode in ("a2c", "a3c"), f"mode must be 'a2c' or 'a3c', got {self.mode!r}")
-        check(self.optimizer in ("adam", "rmsprop"), f"optimizer must be 'adam' or 'rmsprop', got {self.optimizer!r}")
-        check(self.reset_at in ("rollout", "step"), f"reset_at must be 'rollout' or 'step', got {self.reset_at!r}")
-        check(self.reward in ("episode", "dense"), f"reward must be 'episode' or 'dense', got {self.reward!r}")
+        check(
+            self.optimizer in ("adam", "rmsprop"),
+            f"optimizer must be 'adam' or 'rmsprop', got {self.optimizer!r}",
+        )
+        check(
+            self.reset_at in ("rollout", "step"),
+            f"reset_at must be 'rollout' or 'step', got {self.reset_at!r}",
+        )
+        check(
+            self.reward in ("episode", "dense"), f"reward must be 'episode' or 'dense', got {self.reward!r}"
+        )
         check(self.n_envs >= 1, f"n_envs must be >= 1, got {self.n_envs}")
         check(
             self.advantage in ADVANTAGES,
             f"advantage must be one of {', '.join(map(repr, ADVANTAGES))}, got {self.advantage!r}",
         )
-        check(isinstance(self.group_size, int) and self.group_size >= 1, f"group_size must be an int >= 1, got {self.group_size!r}")
+        check(
+            isinstance(self.group_size, int) and self.group_size >= 1,
+            f"group_size must be an int >= 1, got {self.group_size!r}",
+        )
         batch = "n_envs, each A3C thread's batch," if self.mode == "a3c" else "n_envs"
         check(
             self.n_envs % self.group_size == 0,
@@ -156,9 +167,15 @@ class TrainConfig:
             f"n_envs / group_size groups",
         )
         check(0.0 <= self.gae_lambda <= 1.0, f"gae_lambda must be in [0, 1], got {self.gae_lambda}")
-        check(isinstance(self.group_normalise, bool), f"group_normalise must be true or false, got {self.group_normalise!r}")
+        check(
+            isinstance(self.group_normalise, bool),
+            f"group_normalise must be true or false, got {self.group_normalise!r}",
+        )
         if self.advantage == "group":
-            check(self.group_size >= 2, f"advantage='group' needs group_size >= 2 (a leave-one-out baseline), got {self.group_size}")
+            check(
+                self.group_size >= 2,
+                f"advantage='group' needs group_size >= 2 (a leave-one-out baseline), got {self.group_size}",
+            )
             check(
                 self.reset_at == "rollout",
                 f"advantage='group' needs reset_at='rollout' (with 'step' the members of a group reset at "
@@ -171,9 +188,14 @@ class TrainConfig:
         check(self.lr > 0, f"lr must be > 0, got {self.lr}")
         check(self.max_grad_norm > 0, f"max_grad_norm must be > 0, got {self.max_grad_norm}")
         check(self.value_coef >= 0 and self.entropy_coef >= 0, "value_coef and entropy_coef must be >= 0")
-        check(self.n_threads is None or self.n_threads >= 1, f"n_threads must be >= 1 or None, got {self.n_threads}")
+        check(
+            self.n_threads is None or self.n_threads >= 1,
+            f"n_threads must be >= 1 or None, got {self.n_threads}",
+        )
         check(0 <= self.seed, f"seed must be >= 0, got {self.seed}")
-        check(self.log_every >= 1 and self.checkpoint_every >= 1, "log_every and checkpoint_every must be >= 1")
+        check(
+            self.log_every >= 1 and self.checkpoint_every >= 1, "log_every and checkpoint_every must be >= 1"
+        )
         check(self.eval_every >= 0, f"eval_every must be >= 0, got {self.eval_every}")
         check(
             1 <= self.n_eval_worlds <= TEST_AGENT_SEEDS[1] - TEST_AGENT_SEEDS[0],
@@ -267,7 +289,9 @@ def config_dict_mismatch(cls, data: dict, prefix: str) -> tuple[list[str], list[
     return sorted(missing), sorted(unknown)
 
 
-def complete_config_dict(cls, data: dict, prefix: str, defaults: dict | None = None) -> tuple[dict, list[str]]:
+def complete_config_dict(
+    cls, data: dict, prefix: str, defaults: dict | None = None
+) -> tuple[dict, list[str]]:
     """``data`` with every field of ``cls`` it lacks set to today's default and every key ``cls``
     has no field for dropped; and one note per change (``"env.frontier.neighbourhood: missing,
     filled with today's default 4"``), in the order of ``config_dict_mismatch``'s paths.
@@ -297,5 +321,7 @@ def complete_config_dict(cls, data: dict, prefix: str, defaults: dict | None = N
         out[f.name] = copy.deepcopy(value)
     for key in data:
         if key not in out:
-            notes.append(f"{prefix}.{key}: unknown to this jaxplore, dropped (was {json.dumps(data[key], default=repr)})")
+            notes.append(
+                f"{prefix}.{key}: unknown to this jaxplore, dropped (was {json.dumps(data[key], default=repr)})"
+            )
     return out, sorted(notes, key=lambda n: n.split(":", 1)[0])

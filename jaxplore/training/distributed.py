@@ -82,7 +82,9 @@ except ImportError:  # older jax
 # The environment's loops start from constants and carry per-device values, which shard_map's type
 # check of replication would reject; the blocks are independent, so the check is switched off
 # (``check_vma`` in new jax, ``check_rep`` before).
-_NO_CHECK = {"check_vma": False} if "check_vma" in inspect.signature(_shard_map).parameters else {"check_rep": False}
+_NO_CHECK = (
+    {"check_vma": False} if "check_vma" in inspect.signature(_shard_map).parameters else {"check_rep": False}
+)
 
 AXIS = "data"
 """The mesh axis the environment batch is split along."""
@@ -133,8 +135,13 @@ def cluster_spec(coordinator=None, num_processes=None, process_id=None, environ=
     """
     environ = os.environ if environ is None else environ
     coordinator = coordinator or environ.get(ENV_COORDINATOR) or None
-    n = _int_or_none(num_processes if num_processes is not None else environ.get(ENV_NUM_PROCESSES), "the number of processes")
-    pid = _int_or_none(process_id if process_id is not None else environ.get(ENV_PROCESS_ID), "the process id")
+    n = _int_or_none(
+        num_processes if num_processes is not None else environ.get(ENV_NUM_PROCESSES),
+        "the number of processes",
+    )
+    pid = _int_or_none(
+        process_id if process_id is not None else environ.get(ENV_PROCESS_ID), "the process id"
+    )
     if coordinator is None:
         if n is not None or pid is not None:
             raise ValueError(
@@ -146,7 +153,14 @@ def cluster_spec(coordinator=None, num_processes=None, process_id=None, environ=
     if not sep or not host or not port.isdigit():
         raise ValueError(f"the coordinator address must look like HOST:PORT, got {coordinator!r}")
     if n is None or pid is None:
-        missing = [name for name, v in (("--num-processes / " + ENV_NUM_PROCESSES, n), ("--process-id / " + ENV_PROCESS_ID, pid)) if v is None]
+        missing = [
+            name
+            for name, v in (
+                ("--num-processes / " + ENV_NUM_PROCESSES, n),
+                ("--process-id / " + ENV_PROCESS_ID, pid),
+            )
+            if v is None
+        ]
         raise ValueError(f"a coordinator address needs {' and '.join(missing)}")
     if n < 1:
         raise ValueError(f"the number of processes must be >= 1, got {n}")
@@ -230,7 +244,9 @@ class PerEnvNet:
 
     def apply(self, variables, carry, obs, reset):
         def one(c, o, r):  # c: (float32[F], float32[F]); o: float32[T, 3, 64, 64]; r: bool[T]
-            c, dist, value = self.net.apply(variables, jax.tree.map(lambda x: x[None], c), o[:, None], r[:, None])
+            c, dist, value = self.net.apply(
+                variables, jax.tree.map(lambda x: x[None], c), o[:, None], r[:, None]
+            )
             return jax.tree.map(lambda x: x[0], c), jax.tree.map(lambda x: x[:, 0], dist), value[:, 0]
 
         carry, dist, value = jax.vmap(one, in_axes=(0, 1, 1), out_axes=(0, 1, 1))(carry, obs, reset)
@@ -259,7 +275,9 @@ def per_device(fn, mesh: Mesh):
             out = jax.vmap(fn)(*args)
         else:
             spec = (PartitionSpec(AXIS),) * len(args)
-            out = _shard_map(jax.vmap(fn), mesh=mesh, in_specs=spec, out_specs=PartitionSpec(AXIS), **_NO_CHECK)(*args)
+            out = _shard_map(
+                jax.vmap(fn), mesh=mesh, in_specs=spec, out_specs=PartitionSpec(AXIS), **_NO_CHECK
+            )(*args)
         return out, jax.tree.map(lambda _: True, out)
 
     return per_env
@@ -536,15 +554,23 @@ def _init(env, cfg, devices):
     dp = DataParallel(devices)
     ts_sh, runner_sh = _shardings(dp, env, cfg)
     local_env = PerDeviceEnv(env, dp.mesh)
-    return jax.jit(lambda key: a2c.init(local_env, cfg, key), in_shardings=dp.replicated, out_shardings=(ts_sh, runner_sh))
+    return jax.jit(
+        lambda key: a2c.init(local_env, cfg, key),
+        in_shardings=dp.replicated,
+        out_shardings=(ts_sh, runner_sh),
+    )
 
 
 @compiled._cached
 def _grad_step(env, cfg, devices):
     dp = DataParallel(devices)
     ts_sh, runner_sh = _shardings(dp, env, cfg)
-    step = learner.make_grad_step(PerDeviceEnv(env, dp.mesh), PerEnvNet(policy.ActorCritic(cfg.network), dp), cfg)
-    return jax.jit(step, in_shardings=(ts_sh.params, runner_sh), out_shardings=(ts_sh.params, runner_sh, dp.replicated))
+    step = learner.make_grad_step(
+        PerDeviceEnv(env, dp.mesh), PerEnvNet(policy.ActorCritic(cfg.network), dp), cfg
+    )
+    return jax.jit(
+        step, in_shardings=(ts_sh.params, runner_sh), out_shardings=(ts_sh.params, runner_sh, dp.replicated)
+    )
 
 
 @compiled._cached

@@ -40,7 +40,9 @@ def resolve_n_steps(env, cfg: TrainConfig) -> int:
 
 def all_finite(tree) -> jax.Array:
     """bool[]: every float leaf of ``tree`` is finite."""
-    leaves = [jnp.all(jnp.isfinite(x)) for x in jax.tree.leaves(tree) if jnp.issubdtype(x.dtype, jnp.floating)]
+    leaves = [
+        jnp.all(jnp.isfinite(x)) for x in jax.tree.leaves(tree) if jnp.issubdtype(x.dtype, jnp.floating)
+    ]
     return jnp.all(jnp.stack(leaves)) if leaves else jnp.bool_(True)
 
 
@@ -150,7 +152,16 @@ def make_evaluate(env, net: policy.ActorCritic, max_steps: int | None = None):
         n = keys.shape[0]
         state = jax.vmap(env.reset)(keys)
         zeros = jnp.zeros((n,), jnp.float32)
-        init = (state, policy.initial_carry(net.cfg, n), jnp.ones((n,), bool), jnp.zeros((n,), bool), zeros, zeros, zeros, zeros)
+        init = (
+            state,
+            policy.initial_carry(net.cfg, n),
+            jnp.ones((n,), bool),
+            jnp.zeros((n,), bool),
+            zeros,
+            zeros,
+            zeros,
+            zeros,
+        )
 
         def body(c, _):
             state, carry, reset, finished, reward, distance, coverage, decisions = c
@@ -163,7 +174,16 @@ def make_evaluate(env, net: policy.ActorCritic, max_steps: int | None = None):
             coverage = jnp.where(live, info.coverage, coverage)
             decisions = decisions + live.astype(jnp.float32)
             finished = finished | info.done
-            return (state, carry, jnp.zeros_like(reset), finished, reward, distance, coverage, decisions), None
+            return (
+                state,
+                carry,
+                jnp.zeros_like(reset),
+                finished,
+                reward,
+                distance,
+                coverage,
+                decisions,
+            ), None
 
         out, _ = jax.lax.scan(body, init, None, length=n_steps)
         return EvalResult(reward=out[4], distance=out[5], coverage=out[6], decisions=out[7])

@@ -43,7 +43,11 @@ def _truncate_csv(path: Path, fields: list[str], max_update: int) -> None:
     if not path.is_file():
         return
     with open(path, newline="") as f:
-        rows = [r for r in csv.DictReader(f) if _as_int(r.get("update")) is not None and _as_int(r["update"]) <= max_update]
+        rows = [
+            r
+            for r in csv.DictReader(f)
+            if _as_int(r.get("update")) is not None and _as_int(r["update"]) <= max_update
+        ]
     with open(path, "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=fields, extrasaction="ignore")
         w.writeheader()
@@ -90,8 +94,11 @@ class RunLogger:
                 purge = None if resume_update is None else resume_update + 1
                 # A file of its own per writer: two writers started in the same second would share
                 # tensorboardX's default name (time and host), and the second would truncate the first.
-                self.tb = SummaryWriter(str(self.run_dir / TENSORBOARD_DIR), purge_step=purge,
-                                        filename_suffix=f".{time.time_ns()}")
+                self.tb = SummaryWriter(
+                    str(self.run_dir / TENSORBOARD_DIR),
+                    purge_step=purge,
+                    filename_suffix=f".{time.time_ns()}",
+                )
 
     @staticmethod
     def _open(path: Path, fields):

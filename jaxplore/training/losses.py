@@ -109,7 +109,11 @@ def group_advantages(
     total, count = jnp.sum(r, -1, keepdims=True), jnp.sum(v, -1, keepdims=True)
     others = count - v
     baseline = (total - r) / jnp.maximum(others, 1.0)
-    fb = jnp.zeros(shape, returns.dtype) if fallback is None else jax.lax.stop_gradient(fallback).reshape(shape)
+    fb = (
+        jnp.zeros(shape, returns.dtype)
+        if fallback is None
+        else jax.lax.stop_gradient(fallback).reshape(shape)
+    )
     adv = r - jnp.where(others > 0, baseline, fb)
     if normalise:
         mean = total / jnp.maximum(count, 1.0)

@@ -39,7 +39,9 @@ def _header(name: str, meta: dict) -> list[str]:
         f"# from run: {run}" + (f" (update {meta.get('update')})" if meta.get("update") is not None else ""),
     ]
     for m in meta.get("migrations") or []:
-        lines.append(f"# migrated from {m.get('from')} ({len(m.get('notes') or [])} change(s), listed under migrations)")
+        lines.append(
+            f"# migrated from {m.get('from')} ({len(m.get('notes') or [])} change(s), listed under migrations)"
+        )
     return lines
 
 
@@ -95,7 +97,9 @@ def export_policy(source, out, *, command: str | None = None, run: str | None = 
     return _write(ck, out, _provenance(ck, source, command, run), ck.migrations)
 
 
-def migrate_policy(old, out, overrides: dict | None = None, *, command: str | None = None, run: str | None = None):
+def migrate_policy(
+    old, out, overrides: dict | None = None, *, command: str | None = None, run: str | None = None
+):
     """Re-write ``old`` through ``load_policy(..., migrate=True)`` (``overrides``: fields whose
     true value is known, ``{"env.frontier.neighbourhood": 8}``) as a strict file ``out`` (may be
     ``old`` itself) with its sidecar. The file's ``migrations`` gain one record: ``from``, the old

@@ -41,7 +41,9 @@ class Trajectory:
     log_prob: jax.Array  # float32[T, B]: log pi(w | s) under the behaviour parameters
     value: jax.Array  # float32[T, B]: V(s) under the behaviour parameters
     reward: jax.Array  # float32[T, B]: the training reward (``make_rollout``'s ``reward``)
-    episode_reward: jax.Array  # float32[T, B]: eq. 6 at an episode's last step, else 0 (logged whatever the training reward)
+    episode_reward: (
+        jax.Array
+    )  # float32[T, B]: eq. 6 at an episode's last step, else 0 (logged whatever the training reward)
     done: jax.Array  # bool[T, B]: no bootstrapping past this step (episode ended, or invalid)
     ended: jax.Array  # bool[T, B]: this valid decision ended its episode
     distance: jax.Array  # float32[T, B]: d_i, metres
@@ -64,7 +66,9 @@ def draw_group_world_keys(key: jax.Array, n: int, group_size: int = 1) -> jax.Ar
     if group_size == 1:
         return draw_world_keys(key, n)
     if group_size < 1 or n % group_size:
-        raise ValueError(f"group_size ({group_size}) must be >= 1 and divide the number of environments ({n})")
+        raise ValueError(
+            f"group_size ({group_size}) must be >= 1 and divide the number of environments ({n})"
+        )
     return jnp.repeat(draw_world_keys(key, n // group_size), group_size, axis=0)
 
 
@@ -76,7 +80,9 @@ def group_any(mask: jax.Array, group_size: int) -> jax.Array:
     return jnp.repeat(jnp.any(mask.reshape(-1, group_size), axis=1), group_size)
 
 
-def init_runner(env, net_cfg: policy.NetworkConfig, key: jax.Array, n_envs: int, group_size: int = 1) -> Runner:
+def init_runner(
+    env, net_cfg: policy.NetworkConfig, key: jax.Array, n_envs: int, group_size: int = 1
+) -> Runner:
     """``n_envs`` fresh episodes on learner-range worlds, zero LSTM state; the members of each
     group of ``group_size`` consecutive environments share a world (``draw_group_world_keys``)."""
     key, sub = jax.random.split(key)
@@ -107,7 +113,12 @@ def dense_reward(gain, distance, travelled_after, horizon_m, explorable_cells):
 
 
 def make_rollout(
-    env, net: policy.ActorCritic, n_steps: int, reset_at: str = "rollout", reward: str = "episode", group_size: int = 1
+    env,
+    net: policy.ActorCritic,
+    n_steps: int,
+    reset_at: str = "rollout",
+    reward: str = "episode",
+    group_size: int = 1,
 ):
     """``rollout(params, runner) -> (runner, traj, carry0, last_value)``, pure and jit-able.
 
@@ -150,7 +161,9 @@ def make_rollout(
             key, k_act, k_reset = jax.random.split(r.key, 3)
             n = r.reset.shape[0]
             live = ~finished
-            carry, w, index, log_prob, value, obs = policy.act(net, env, params, r.carry, r.env_state, r.reset, k_act)
+            carry, w, index, log_prob, value, obs = policy.act(
+                net, env, params, r.carry, r.env_state, r.reset, k_act
+            )
             if per_step:
                 keys = draw_group_world_keys(k_reset, n, group_size)
                 env_state, info = jax.vmap(env.step_autoreset)(r.env_state, index, keys)
@@ -163,8 +176,12 @@ def make_rollout(
             ep_distance = r.ep_distance + distance
             paper_reward = jnp.where(live, info.reward, 0.0).astype(jnp.float32)
             if reward == "dense":
-                explorable = jnp.sum(r.env_state.world.explorable, axis=(-2, -1))  # the world of this decision
-                paid = jnp.where(live, dense_reward(info.gain, info.distance, info.travelled_m, horizon_m, explorable), 0.0)
+                explorable = jnp.sum(
+                    r.env_state.world.explorable, axis=(-2, -1)
+                )  # the world of this decision
+                paid = jnp.where(
+                    live, dense_reward(info.gain, info.distance, info.travelled_m, horizon_m, explorable), 0.0
+                )
             else:
                 paid = paper_reward
             step = Trajectory(
@@ -201,8 +218,12 @@ def make_rollout(
             key, k_reset = jax.random.split(runner.key)
             restart = group_any(finished, group_size)
             fresh = jax.vmap(env.reset)(draw_group_world_keys(k_reset, finished.shape[0], group_size))
-            env_state = jax.tree.map(lambda f, s: jnp.where(_bcast(restart, s), f, s), fresh, runner.env_state)
-            ep_distance = runner.ep_distance if group_size == 1 else jnp.where(restart, 0.0, runner.ep_distance)
+            env_state = jax.tree.map(
+                lambda f, s: jnp.where(_bcast(restart, s), f, s), fresh, runner.env_state
+            )
+            ep_distance = (
+                runner.ep_distance if group_size == 1 else jnp.where(restart, 0.0, runner.ep_distance)
+            )
             runner = runner.replace(env_state=env_state, reset=restart, ep_distance=ep_distance, key=key)
         return runner, traj, carry0, last_value
 

@@ -60,7 +60,9 @@ from jaxplore.training.learner import NonFiniteError, resolve_n_steps
 from jaxplore.training.logger import RunLogger, plot_curves
 from jaxplore.training.rollout import Runner
 
-RESUME_OVERRIDABLE = frozenset({"updates", "minutes", "log_every", "checkpoint_every", "eval_every", "n_threads"})
+RESUME_OVERRIDABLE = frozenset(
+    {"updates", "minutes", "log_every", "checkpoint_every", "eval_every", "n_threads"}
+)
 """TrainConfig fields a resumed run may change; the others must equal the checkpoint's."""
 
 _METRIC_KEYS = (
@@ -108,7 +110,9 @@ def load_run_config(path) -> tuple[str, dict, TrainConfig]:
         raise ValueError(f"{path}: expected a mapping with 'env' and 'train' sections")
     unknown = set(data) - {"env", "train", "env_factory"}
     if unknown:
-        raise ValueError(f"{path}: unknown top-level keys {sorted(unknown)} (expected env, train, env_factory)")
+        raise ValueError(
+            f"{path}: unknown top-level keys {sorted(unknown)} (expected env, train, env_factory)"
+        )
     factory = data.get("env_factory") or DEFAULT_ENV_FACTORY
     try:
         train_cfg = config_from_dict(TrainConfig, data.get("train"))
@@ -159,7 +163,9 @@ def _restore_params(template, saved):
     params = serialization.from_state_dict(template, saved)
     for (path, t), s in zip(jax.tree_util.tree_leaves_with_path(template), jax.tree.leaves(params)):
         if t.shape != s.shape:
-            raise ValueError(f"checkpoint parameter {jax.tree_util.keystr(path)} has shape {s.shape}, the network expects {t.shape}")
+            raise ValueError(
+                f"checkpoint parameter {jax.tree_util.keystr(path)} has shape {s.shape}, the network expects {t.shape}"
+            )
     return jax.tree.map(jnp.asarray, params)
 
 

@@ -68,7 +68,9 @@ def start_cell(start: jax.Array, resolution: float, shape: tuple[int, int]) -> j
 
 
 @partial(jax.jit, static_argnames=("resolution", "robot_radius_m"))
-def explorable_mask(occupied: jax.Array, start: jax.Array, resolution: float, robot_radius_m: float) -> jax.Array:
+def explorable_mask(
+    occupied: jax.Array, start: jax.Array, resolution: float, robot_radius_m: float
+) -> jax.Array:
     """bool[H, W]: the explorable area of ``occupied`` seen from ``start`` (module docstring).
 
     Args:

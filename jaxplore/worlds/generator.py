@@ -105,7 +105,10 @@ def _rect(axis, along0, along1, span0, span1):
 def _intersects(rect, others, active):
     """bool: whether the int[4] rectangle overlaps any active rectangle of int[K, 4]."""
     overlap = (
-        (rect[0] < others[:, 1]) & (others[:, 0] < rect[1]) & (rect[2] < others[:, 3]) & (others[:, 2] < rect[3])
+        (rect[0] < others[:, 1])
+        & (others[:, 0] < rect[1])
+        & (rect[2] < others[:, 3])
+        & (others[:, 2] < rect[3])
     )
     return jnp.any(overlap & active)
 
@@ -189,7 +192,9 @@ def _partition(u_all, lay: _Layout, cfg: EnvConfig):
 
         # Children: A before the wall, B after it, C the corridor (never split again).
         leaves = leaves.at[j].set(jnp.where(ok, _rect(axis, lo, s, o0, o1), leaves[j]))
-        new_leaves = jnp.stack([_rect(axis, s + t + extra, hi, o0, o1), _rect(axis, s + t, s + t + cw, o0, o1)])
+        new_leaves = jnp.stack(
+            [_rect(axis, s + t + extra, hi, o0, o1), _rect(axis, s + t, s + t + cw, o0, o1)]
+        )
         leaves = jax.lax.dynamic_update_slice(leaves, new_leaves, (1 + 2 * i, 0))
         live = jax.lax.dynamic_update_slice(live, jnp.stack([ok, ok & corridor]), (1 + 2 * i,))
         splittable = jax.lax.dynamic_update_slice(splittable, jnp.array([True, False]), (1 + 2 * i,))
@@ -209,10 +214,18 @@ def _partition(u_all, lay: _Layout, cfg: EnvConfig):
         new_walls = rect(axis, a0, a0 + t, jnp.stack([o0, o0]), jnp.stack([o1, o1]))
         new_doors = rect(axis, aa0, aa1, dd, dd + lay.door)
         lane0 = s + t + (cw - lay.lane) // 2
-        new_keep = jnp.concatenate([
-            rect(axis, aa0 - lay.door_clear, aa1 + lay.door_clear, dd - lay.door_clear, dd + lay.door + lay.door_clear),
-            _rect(axis, lane0, lane0 + lay.lane, o0, o1)[None],
-        ])
+        new_keep = jnp.concatenate(
+            [
+                rect(
+                    axis,
+                    aa0 - lay.door_clear,
+                    aa1 + lay.door_clear,
+                    dd - lay.door_clear,
+                    dd + lay.door + lay.door_clear,
+                ),
+                _rect(axis, lane0, lane0 + lay.lane, o0, o1)[None],
+            ]
+        )
         new_door_on = jnp.stack([on, on & second], axis=1).reshape(-1)
         new_breaches = rect(axis, a0, a0 + t, bd, bd + bw)
         new_breach_on = on & (u_wall[:, 5] < wc.breach_prob)
@@ -337,8 +350,12 @@ def _occupancy(key: jax.Array, cfg: EnvConfig) -> tuple[jax.Array, jax.Array]:
     outer = jnp.array([[0, t, 0, n], [n - t, n, 0, n], [0, n, 0, t], [0, n, n - t, n]], jnp.int32)
     outer_mask = raster.union_of_rects(outer, jnp.ones(4, bool), shape)
     walls, wall_on, cuts, cut_on, keep, keep_on = _partition(u["part"], lay, cfg)
-    structure = outer_mask | (raster.union_of_rects(walls, wall_on, shape) & ~raster.union_of_rects(cuts, cut_on, shape))
-    clutter = _clutter(u["factor"], u["boxes"], u["rubble"], lay, cfg) & ~raster.union_of_rects(keep, keep_on, shape)
+    structure = outer_mask | (
+        raster.union_of_rects(walls, wall_on, shape) & ~raster.union_of_rects(cuts, cut_on, shape)
+    )
+    clutter = _clutter(u["factor"], u["boxes"], u["rubble"], lay, cfg) & ~raster.union_of_rects(
+        keep, keep_on, shape
+    )
     return structure | clutter, u["start"]
 
 
@@ -353,7 +370,9 @@ def _with_start(u_start: jax.Array, occupied: jax.Array, cfg: EnvConfig) -> Worl
         cfg.world.start_tries,
     )
     radius = _explorable.radius_cells(cfg.robot_radius_m, cfg.resolution_m)
-    return World(occupied=occupied, start=start, explorable=_explorable.explorable_from_reach(reach, occupied, radius))
+    return World(
+        occupied=occupied, start=start, explorable=_explorable.explorable_from_reach(reach, occupied, radius)
+    )
 
 
 def _build(key: jax.Array, cfg: EnvConfig) -> World:
@@ -382,7 +401,11 @@ def _check_config(cfg: EnvConfig) -> None:
             f"WorldConfig.room_min_m ({cfg.world.room_min_m} m) must hold a doorway of door_width_m "
             f"({cfg.world.door_width_m} m) plus 0.3 m either side"
         )
-    min_cells = 2 * lay.wall + int(np.ceil(2 * (cfg.robot_radius_m + cfg.world.start_clearance_m) / cfg.resolution_m)) + 1
+    min_cells = (
+        2 * lay.wall
+        + int(np.ceil(2 * (cfg.robot_radius_m + cfg.world.start_clearance_m) / cfg.resolution_m))
+        + 1
+    )
     if lay.n < min_cells:
         raise ValueError(
             f"a {cfg.size_m} m world at {cfg.resolution_m} m ({lay.n} cells) is too small to hold walls and a robot"

@@ -187,7 +187,11 @@ def detect_encoding(gray: np.ndarray) -> MapEncoding:
     """The image encoding ``"auto"`` picks for uint8 ``gray`` (module docstring)."""
     values = np.unique(gray)
     for enc in ENCODINGS.values():
-        if enc.palette is not None and np.isin(values, enc.palette).all() and np.isin(enc.free_values[:1], values).all():
+        if (
+            enc.palette is not None
+            and np.isin(values, enc.palette).all()
+            and np.isin(enc.free_values[:1], values).all()
+        ):
             return enc
     return IPA
 
@@ -249,7 +253,9 @@ def _read_yaml(path: Path, free_thresh: float | None) -> MapData:
     return MapData(~free[::-1].copy(), resolution, origin, None, "map_server", image_path)
 
 
-def read_map(path, resolution_m: float | None = None, *, encoding="auto", free_thresh: float | None = None) -> MapData:
+def read_map(
+    path, resolution_m: float | None = None, *, encoding="auto", free_thresh: float | None = None
+) -> MapData:
     """Read a PNG / PGM / ``map_server`` YAML map at its own resolution (module docstring).
 
     Args:
@@ -281,7 +287,10 @@ def read_map(path, resolution_m: float | None = None, *, encoding="auto", free_t
         elif encoding in ENCODINGS:
             enc = ENCODINGS[encoding]
         else:
-            _fail(path, f"unknown encoding {encoding!r}; use 'auto', one of {sorted(ENCODINGS)} or a MapEncoding")
+            _fail(
+                path,
+                f"unknown encoding {encoding!r}; use 'auto', one of {sorted(ENCODINGS)} or a MapEncoding",
+            )
     elif isinstance(encoding, MapEncoding):
         enc = encoding
     else:
@@ -295,7 +304,9 @@ def read_map(path, resolution_m: float | None = None, *, encoding="auto", free_t
     return MapData(~free.copy(), resolution, (0.0, 0.0, 0.0), start, enc.name, path)
 
 
-def _coarse_ranges(n_in: int, from_res: float, to_res: float, n_out: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _coarse_ranges(
+    n_in: int, from_res: float, to_res: float, n_out: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per output cell: first and one-past-last input cell it overlaps, and whether it leaves the map."""
     eps = 1e-6
     j = np.arange(n_out, dtype=np.float64)
@@ -409,7 +420,9 @@ def _place_start(path, occupied, resolution, radius_m, clearance_m, start, marke
         if rc is None:
             _fail(path, f"start {tuple(start[:2])} m lies outside the {occupied.shape} grid")
         if not centres[rc[0], rc[1]]:
-            _fail(path, f"start {tuple(start[:2])} m is not free with the robot radius {radius_m} m around it")
+            _fail(
+                path, f"start {tuple(start[:2])} m is not free with the robot radius {radius_m} m around it"
+            )
         return start.astype(np.float32), labels == labels[rc[0], rc[1]]
     if marker_xy is not None:
         rc = cell_of(marker_xy)
@@ -490,7 +503,11 @@ def load_map(
         path, occupied, target, float(robot_radius_m), float(start_clearance_m), start, data.start_xy, key
     )
     explorable = explorable_numpy(occupied, reach, float(robot_radius_m) / target)
-    return World(occupied=jnp.asarray(occupied), start=jnp.asarray(pose, jnp.float32), explorable=jnp.asarray(explorable))
+    return World(
+        occupied=jnp.asarray(occupied),
+        start=jnp.asarray(pose, jnp.float32),
+        explorable=jnp.asarray(explorable),
+    )
 
 
 MAP_SUFFIXES = (".png", ".pgm", ".yaml", ".yml")
@@ -533,7 +550,9 @@ def find_maps(paths) -> list[Path]:
             raise ValueError(f"{entry}: no such map file or folder")
     unique = sorted(dict.fromkeys(found))
     if not unique:
-        raise ValueError(f"no map files ({', '.join(MAP_SUFFIXES)}) in {', '.join(str(p) for p in paths) or 'nothing'}")
+        raise ValueError(
+            f"no map files ({', '.join(MAP_SUFFIXES)}) in {', '.join(str(p) for p in paths) or 'nothing'}"
+        )
     return unique
 
 
@@ -548,8 +567,12 @@ def load_map_for(path, cfg, key: jax.Array | None = None, **kwargs) -> tuple[Wor
         ValueError (naming the file) when the map is larger than ``cfg.size_m``, or as ``load_map``.
     """
     path = Path(path)
-    data = read_map(path, kwargs.pop("resolution_m", None), encoding=kwargs.get("encoding", "auto"),
-                    free_thresh=kwargs.get("free_thresh"))
+    data = read_map(
+        path,
+        kwargs.pop("resolution_m", None),
+        encoding=kwargs.get("encoding", "auto"),
+        free_thresh=kwargs.get("free_thresh"),
+    )
     h, w = data.occupied.shape
     need = max(h, w) * data.resolution_m
     n = int(math.ceil(max(h, w) * data.resolution_m / cfg.resolution_m - 1e-6))

@@ -39,7 +39,9 @@ def window_offsets(half: int) -> np.ndarray:
     return np.stack([dr.ravel(), dc.ravel()], axis=-1).astype(np.int32)
 
 
-def stamp(inside_fn, centres: jax.Array, params: jax.Array, active: jax.Array, half: int, shape: tuple[int, int]) -> jax.Array:
+def stamp(
+    inside_fn, centres: jax.Array, params: jax.Array, active: jax.Array, half: int, shape: tuple[int, int]
+) -> jax.Array:
     """bool[H, W]: the union of small shapes, each evaluated on a window around its centre.
 
     Args:

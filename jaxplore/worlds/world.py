@@ -22,7 +22,9 @@ class World:
 
     occupied: jax.Array  # bool[H, W]: ground truth, True = occupied
     start: jax.Array  # float32[3]: start pose (x m, y m, yaw rad), free with clearance
-    explorable: jax.Array  # bool[H, W]: free cells the robot disc can sweep from the start + bounding occupied cells
+    explorable: (
+        jax.Array
+    )  # bool[H, W]: free cells the robot disc can sweep from the start + bounding occupied cells
 
     @property
     def shape(self) -> tuple[int, int]:
