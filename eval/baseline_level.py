@@ -96,8 +96,8 @@ def main(argv=None) -> int:
         "baselines": {},
     }
     print(
-        f"test agent: {n_worlds} worlds, {env.cfg.i_max} decisions, D_h = {env.cfg.horizon_m:.0f} m; "
-        f"policy reward {curve[0][2]:.3f} (update {curve[0][0]}) -> {curve[-1][2]:.3f} (update {curve[-1][0]})"
+        f"test agent: {n_worlds} worlds, {env.cfg.i_max} decisions, D_h = {env.cfg.horizon_m:.0f} m; policy "
+        f"reward {curve[0][2]:.3f} (update {curve[0][0]}) -> {curve[-1][2]:.3f} (update {curve[-1][0]})"
     )
     print(f"{'baseline':<14} {'reward':>7}  {'first update >=':>15}  {'wall time':>9}")
     for name, rewards in levels.items():

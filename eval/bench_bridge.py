@@ -197,8 +197,9 @@ def main(argv=None):
         r = run(records, args.repeats)
         results[name] = r
         print(
-            f"{name:<16} {r['scans']:>5} {r['beams']:>5.0f} {r['median_ms']:>9.3f} {r['p90_ms']:>7.3f} "
-            f"{r['max_ms']:>7.3f} {r['reference_median_ms']:>8.2f} {r['speedup']:>6.1f}x {str(r['maps_equal']):>8}"
+            f"{name:<16} {r['scans']:>5} {r['beams']:>5.0f} {r['median_ms']:>9.3f} "
+            f"{r['p90_ms']:>7.3f} {r['max_ms']:>7.3f} {r['reference_median_ms']:>8.2f} "
+            f"{r['speedup']:>6.1f}x {str(r['maps_equal']):>8}"
         )
     target = 5.0
     worst = max(r["median_ms"] for k, r in results.items() if k.startswith("hokuyo") or k == "mines")

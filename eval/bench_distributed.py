@@ -136,8 +136,22 @@ def _env(n_devices: int) -> dict:
 
 
 def _run(tag: str, n_devices: int, args, tmp: Path, extra=(), processes: int = 1) -> dict:
-    base = [sys.executable, __file__, "--worker", "--tag", tag, "--worker-out", str(tmp), "--config", str(args.config),
-            "--n-envs", str(args.n_envs), "--updates", str(args.updates), *extra]  # fmt: skip
+    base = [
+        sys.executable,
+        __file__,
+        "--worker",
+        "--tag",
+        tag,
+        "--worker-out",
+        str(tmp),
+        "--config",
+        str(args.config),
+        "--n-envs",
+        str(args.n_envs),
+        "--updates",
+        str(args.updates),
+        *extra,
+    ]
     if processes > 1:
         with socket.socket() as s:
             s.bind(("127.0.0.1", 0))
@@ -208,7 +222,8 @@ def main() -> None:
         setups.append(("2 processes x 2 devices", 2, [], 2))
     t_start = time.perf_counter()
     print(
-        f"A2C, {args.config.name}, {args.n_envs} environments in total, {args.updates} timed updates per set-up"
+        f"A2C, {args.config.name}, {args.n_envs} environments "
+        f"in total, {args.updates} timed updates per set-up"
     )
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
@@ -223,14 +238,18 @@ def main() -> None:
             )
 
     base = rows[0]
-    header = f"{'set-up':26s} {'envs/dev':>8s} {'decisions/s':>11s} {'updates/s':>9s} {'vs 1 dev':>8s} {'CPU s/upd':>9s} {'compile s':>9s} {'GFLOP/dev':>9s} {'max |dparam|':>12s}"
+    header = (
+        f"{'set-up':26s} {'envs/dev':>8s} {'decisions/s':>11s} {'updates/s':>9s} {'vs 1 dev':>8s} "
+        f"{'CPU s/upd':>9s} {'compile s':>9s} {'GFLOP/dev':>9s} {'max |dparam|':>12s}"
+    )
     print(header)
     print("-" * len(header))
     for r in rows:
         r["speed_vs_1_device"] = r["updates_per_s"] / base["updates_per_s"]
-        print(f"{r['setup']:26s} {r['envs_per_device']:8d} {r['decisions_per_s']:11.1f} {r['updates_per_s']:9.2f} "
-              f"{r['speed_vs_1_device']:8.2f} {r['cpu_s_per_update']:9.2f} {r['compile_s']:9.1f} "
-              f"{r['flops_per_device'] / 1e9:9.3f} {r['max_abs_param_diff_vs_1_device']:12.2e}")  # fmt: skip
+        print(f"{r['setup']:26s} {r['envs_per_device']:8d} {r['decisions_per_s']:11.1f} "
+              f"{r['updates_per_s']:9.2f} {r['speed_vs_1_device']:8.2f} {r['cpu_s_per_update']:9.2f} "
+              f"{r['compile_s']:9.1f} {r['flops_per_device'] / 1e9:9.3f} "
+              f"{r['max_abs_param_diff_vs_1_device']:12.2e}")  # fmt: skip
     import jax
 
     result = {

@@ -106,8 +106,8 @@ from threadpoolctl import threadpool_limits  # noqa: E402
 
 from jaxplore import baselines, frontiers, grid, planning, worlds  # noqa: E402
 from jaxplore import candidates as cand  # noqa: E402
-from jaxplore.planning_reference import grid_graph  # noqa: E402
 from jaxplore.config import EnvConfig, FrontierConfig, SensorConfig  # noqa: E402
+from jaxplore.planning_reference import grid_graph  # noqa: E402
 
 FOUR_NEIGHBOURS = ndimage.generate_binary_structure(
     2, 1
@@ -679,7 +679,8 @@ def bench_setting(cfg: EnvConfig, batches, args, *, numpy_worlds: int, profile_b
     n_max = max(batches)
     keys = jax.random.split(jax.random.key(args.seed), n_max)
     print(
-        f"[{cfg.size_m:g} m at {cfg.resolution_m:g} m, {cfg.grid_cells}^2 cells] generating {n_max} worlds ...",
+        f"[{cfg.size_m:g} m at {cfg.resolution_m:g} m, "
+        f"{cfg.grid_cells}^2 cells] generating {n_max} worlds ...",
         flush=True,
     )
     t0 = time.perf_counter()
@@ -691,7 +692,8 @@ def bench_setting(cfg: EnvConfig, batches, args, *, numpy_worlds: int, profile_b
     states_all = jax.block_until_ready(reset_c(keys, world))
     reset_s = time.perf_counter() - t0
     print(
-        f"  worlds {gen_s:.1f} s (compile included), reset compile {reset_compile:.1f} s, reset {reset_s / n_max * 1e3:.1f} ms/env",
+        f"  worlds {gen_s:.1f} s (compile included), reset compile {reset_compile:.1f} s, reset "
+        f"{reset_s / n_max * 1e3:.1f} ms/env",
         flush=True,
     )
 
@@ -711,9 +713,10 @@ def bench_setting(cfg: EnvConfig, batches, args, *, numpy_worlds: int, profile_b
         row = {"batch": b, "compile_s": compile_s, **traj}
         rows.append(row)
         print(
-            f"  B={b:4d}  {row['decisions_per_s']:8.2f} decisions/s wall, {row['decisions_per_cpu_s']:8.2f} per CPU s "
-            f"({row['active_decisions']}/{row['decisions_slots']} active, {row['mean_scans']:.1f} scans/decision, "
-            f"{row['scans_executed']} scans run for {row['scans_needed']} needed; compile {compile_s:.1f} s)",
+            f"  B={b:4d}  {row['decisions_per_s']:8.2f} decisions/s wall, {row['decisions_per_cpu_s']:8.2f} "
+            f"per CPU s ({row['active_decisions']}/{row['decisions_slots']} active, {row['mean_scans']:.1f} "
+            f"scans/decision, {row['scans_executed']} scans run for {row['scans_needed']} needed; compile "
+            f"{compile_s:.1f} s)",
             flush=True,
         )
     best = max(rows, key=lambda r: r["decisions_per_s"])
@@ -742,8 +745,9 @@ def bench_setting(cfg: EnvConfig, batches, args, *, numpy_worlds: int, profile_b
         with threadpool_limits(limits=1):
             np_result = run_numpy(cfg, world, numpy_worlds, args.steps, args.seed)
         print(
-            f"  numpy: {np_result['decisions_per_s']:.2f} decisions/s wall, {np_result['decisions_per_cpu_s']:.2f} per CPU s "
-            f"(median {np_result['median_ms']:.0f} ms, {np_result['mean_scans']:.1f} scans/decision)",
+            f"  numpy: {np_result['decisions_per_s']:.2f} decisions/s wall, "
+            f"{np_result['decisions_per_cpu_s']:.2f} per CPU s (median {np_result['median_ms']:.0f} ms, "
+            f"{np_result['mean_scans']:.1f} scans/decision)",
             flush=True,
         )
     return {
@@ -814,8 +818,9 @@ def print_report(result: dict) -> None:
     cfg = main["config"]
     print()
     print(
-        f"Decisions per second, {cfg['size_m']:g} x {cfg['size_m']:g} m at {cfg['resolution_m']:g} m "
-        f"({cfg['grid'][0]} x {cfg['grid'][1]}), {cfg['beams']} beams, a scan every {cfg['scan_spacing_m']:g} m; "
+        f"Decisions per second, {cfg['size_m']:g} x {cfg['size_m']:g} m at "
+        f"{cfg['resolution_m']:g} m ({cfg['grid'][0]} x {cfg['grid'][1]}), "
+        f"{cfg['beams']} beams, a scan every {cfg['scan_spacing_m']:g} m; "
         f"{main.get('devices', 1)} device(s), chunks of {main.get('chunk')} per device"
     )
     print(
@@ -833,8 +838,9 @@ def print_report(result: dict) -> None:
     npr = main["numpy"]
     if npr:
         print(
-            f"{'numpy':10s} {1:5d} {npr['decisions_per_s']:9.2f} {npr['decisions_per_cpu_s']:10.2f} "
-            f"{1e3 / max(npr['decisions_per_s'], 1e-9):8.1f} {0.0:9.1f} {npr['decisions']:>9d} {npr['mean_scans']:9.1f}"
+            f"{'numpy':10s} {1:5d} {npr['decisions_per_s']:9.2f} "
+            f"{npr['decisions_per_cpu_s']:10.2f} {1e3 / max(npr['decisions_per_s'], 1e-9):8.1f} "
+            f"{0.0:9.1f} {npr['decisions']:>9d} {npr['mean_scans']:9.1f}"
         )
     for k, v in result["ratios"].items():
         print(f"  {k}: {v:.2f}x")
@@ -842,9 +848,9 @@ def print_report(result: dict) -> None:
         f"  best batch {main['best_batch']}; targets (issue 3): 500 decisions/s at the best batch, 20x numpy"
     )
     print(
-        "  (active: decisions of episodes not yet ended / batch slots stepped; scan pad: scans the vmapped drive"
-        " loop ran / scans needed; ended: episodes that stopped with no reachable frontier before i_max and"
-        " below coverage_done; coverage: mean at the end of the trajectory)"
+        "  (active: decisions of episodes not yet ended / batch slots stepped; scan pad: scans the vmapped "
+        "drive loop ran / scans needed; ended: episodes that stopped with no reachable frontier before i_max "
+        "and below coverage_done; coverage: mean at the end of the trajectory)"
     )
 
     for prof in main["profiles"]:
@@ -856,8 +862,9 @@ def print_report(result: dict) -> None:
             share = v["cpu_ms"] / step_cpu * 100 if step_cpu else 0.0
             print(f"  {name:17s} {v['wall_ms']:9.2f} {v['cpu_ms']:9.2f}  {share:5.1f} %")
         print(
-            f"  (field: {prof['field_cycles_mean']:.1f} sweep cycles; {prof['frontier_cells_mean']:.0f} reachable frontier cells, "
-            f"{prof['valid_candidates_mean']:.1f} candidates; cand_cluster includes cand_sample and cand_boundaries)"
+            f"  (field: {prof['field_cycles_mean']:.1f} sweep cycles; {prof['frontier_cells_mean']:.0f} "
+            f"reachable frontier cells, {prof['valid_candidates_mean']:.1f} candidates; cand_cluster "
+            f"includes cand_sample and cand_boundaries)"
         )
     if npr:
         total = sum(npr["parts_ms"].values())
@@ -868,20 +875,24 @@ def print_report(result: dict) -> None:
     if result.get("sizes"):
         print("\nCost of a decision vs world size (ms per decision, wall / CPU)")
         print(
-            f"{'size m':>6s} {'cells':>8s} {'B=1 wall':>9s} {'B=1 CPU':>8s} {'best B':>6s} {'wall':>8s} {'CPU':>8s} "
-            f"{'numpy wall':>10s} {'numpy CPU':>9s} {'CPU ratio':>9s}"
+            f"{'size m':>6s} {'cells':>8s} {'B=1 wall':>9s} {'B=1 CPU':>8s} {'best B':>6s} {'wall':>8s} "
+            f"{'CPU':>8s} {'numpy wall':>10s} {'numpy CPU':>9s} {'CPU ratio':>9s}"
         )
         for s in result["sizes"]:
 
             def ms(rate):
                 return 1e3 / rate if rate else float("nan")
 
+            size_np = s["numpy"]
+            cpu_ratio = (
+                s["best"]["decisions_per_cpu_s"] / size_np["decisions_per_cpu_s"] if size_np else float("nan")
+            )
             print(
-                f"{s['size_m']:6g} {s['cells']:8d} {ms(s['batch1']['decisions_per_s']):9.1f} {ms(s['batch1']['decisions_per_cpu_s']):8.1f} "
-                f"{s['best']['batch']:6d} {ms(s['best']['decisions_per_s']):8.1f} {ms(s['best']['decisions_per_cpu_s']):8.1f} "
-                f"{ms(s['numpy']['decisions_per_s']) if s['numpy'] else float('nan'):10.1f} "
-                f"{ms(s['numpy']['decisions_per_cpu_s']) if s['numpy'] else float('nan'):9.1f} "
-                f"{(s['best']['decisions_per_cpu_s'] / s['numpy']['decisions_per_cpu_s']) if s['numpy'] else float('nan'):8.1f}x"
+                f"{s['size_m']:6g} {s['cells']:8d} {ms(s['batch1']['decisions_per_s']):9.1f} "
+                f"{ms(s['batch1']['decisions_per_cpu_s']):8.1f} {s['best']['batch']:6d} "
+                f"{ms(s['best']['decisions_per_s']):8.1f} {ms(s['best']['decisions_per_cpu_s']):8.1f} "
+                f"{ms(size_np['decisions_per_s']) if size_np else float('nan'):10.1f} "
+                f"{ms(size_np['decisions_per_cpu_s']) if size_np else float('nan'):9.1f} {cpu_ratio:8.1f}x"
             )
     print(
         f"\nload average before {result['load_before']}, after {result['load_after']} "

@@ -147,8 +147,8 @@ def generated_map(seed: int = 1_000_001, coverage: float = 0.5, max_decisions: i
     occupancy, _, origin = mapper.to_occupancy_grid()
     pose = Pose2D(*map(float, np.asarray(state.pose)))
     info = dict(
-        source=f"generated world seed {seed}, simulator (0.1 m, nearest frontier) to {100 * coverage:.0f} % coverage, "
-        "682-beam scans every 0.5 m into LogOddsMap",
+        source=f"generated world seed {seed}, simulator (0.1 m, nearest frontier) to {100 * coverage:.0f} % "
+        f"coverage, 682-beam scans every 0.5 m into LogOddsMap",
         decisions=decisions,
         scans=scans,
         travelled_m=travelled,
@@ -176,7 +176,8 @@ def intel_map(path: Path, fraction: float = 0.5):
     corner = np.clip(centre - SIDE_M / 2, robot - SIDE_M + 1.0, robot - 1.0)
     occupancy, corner = mapper.window(tuple(corner), (cells, cells))
     info = dict(
-        source=f"Intel lab log, first {100 * fraction:.0f} % ({len(records)} scans), 40 m window over the map's middle",
+        source=f"Intel lab log, first {100 * fraction:.0f} % "
+        f"({len(records)} scans), 40 m window over the map's middle",
         scans=len(records),
         full_map_shape=list(full.shape),
     )
@@ -273,8 +274,8 @@ def main(argv=None):
 
     rows = []
     header = (
-        f"{'map':<10} {'plan m':>6} {'grid':>9} {'technique':<9} {'median ms':>9} {'p90 ms':>7} {'cpu ms':>7} "
-        f"{'map':>5} {'core':>6} {'choose':>6} {'other':>5} {'compile s':>9} {'cands':>5}"
+        f"{'map':<10} {'plan m':>6} {'grid':>9} {'technique':<9} {'median ms':>9} {'p90 ms':>7} "
+        f"{'cpu ms':>7} {'map':>5} {'core':>6} {'choose':>6} {'other':>5} {'compile s':>9} {'cands':>5}"
     )
     print()
     print(header)
@@ -288,17 +289,18 @@ def main(argv=None):
                 st = r["stage_median_ms"]
                 shape = "x".join(map(str, r["planning_shape"]))
                 print(
-                    f"{name:<10} {res:>6.2f} {shape:>9} {technique:<9} {r['median_ms']:>9.1f} {r['p90_ms']:>7.1f} "
-                    f"{r['cpu_median_ms']:>7.1f} {st['map']:>5.1f} {st['core']:>6.1f} {st['choose']:>6.1f} "
-                    f"{st['other']:>5.1f} {r['first_call_s']:>9.1f} {r['candidates']:>5}"
+                    f"{name:<10} {res:>6.2f} {shape:>9} {technique:<9} {r['median_ms']:>9.1f} "
+                    f"{r['p90_ms']:>7.1f} {r['cpu_median_ms']:>7.1f} {st['map']:>5.1f} {st['core']:>6.1f} "
+                    f"{st['choose']:>6.1f} {st['other']:>5.1f} {r['first_call_s']:>9.1f} {r['candidates']:>5}"
                 )
     target = 100.0
     default_res = ExplorerConfig().planning_resolution_m
     at_default = [r for r in rows if math.isclose(r["planning_resolution_m"], default_res)]
     worst = max((r["median_ms"] for r in at_default), default=float("nan"))
     print(
-        f"\ntarget: one decision on a 40 x 40 m, 0.05 m map <= {target:.0f} ms median on one thread; "
-        f"worst at the default planning grid ({default_res} m): {worst:.1f} ms -> {'PASS' if worst <= target else 'FAIL'}"
+        f"\ntarget: one decision on a 40 x 40 m, 0.05 m map <= {target:.0f} ms median on one thread; worst "
+        f"at the default planning grid ({default_res} m): "
+        f"{worst:.1f} ms -> {'PASS' if worst <= target else 'FAIL'}"
     )
     load_end = os.getloadavg()
     print(f"load average {load_start[0]:.1f} at start, {load_end[0]:.1f} at end ({os.cpu_count()} CPUs)")

@@ -61,8 +61,8 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 
 from jaxplore import frontiers, grid, planning, worlds  # noqa: E402
-from jaxplore.planning_reference import dijkstra_field  # noqa: E402
 from jaxplore.config import EnvConfig  # noqa: E402
+from jaxplore.planning_reference import dijkstra_field  # noqa: E402
 
 SQRT2 = math.sqrt(2.0)
 
@@ -236,7 +236,8 @@ def main(argv=None) -> int:
                 row["max_rel_err"] = err
             rows.append(row)
             print(
-                f"  {name:15s} B={b:3d}  {wall / b * 1e3:8.2f} ms/field wall, {cpu / b * 1e3:8.2f} CPU (compile {compile_s:.1f} s, err {err:.1e})",
+                f"  {name:15s} B={b:3d}  {wall / b * 1e3:8.2f} ms/field wall, {cpu / b * 1e3:8.2f} CPU "
+                f"(compile {compile_s:.1f} s, err {err:.1e})",
                 flush=True,
             )
 
@@ -281,7 +282,8 @@ def main(argv=None) -> int:
                 }
             )
             print(
-                f"  {name:17s} B={b:3d}  {wall / b * 1e3:8.2f} ms/belief wall, {cpu / b * 1e3:8.2f} CPU (compile {compile_s:.1f} s, {n_valid:.1f} candidates)",
+                f"  {name:17s} B={b:3d}  {wall / b * 1e3:8.2f} ms/belief wall, {cpu / b * 1e3:8.2f} CPU "
+                f"(compile {compile_s:.1f} s, {n_valid:.1f} candidates)",
                 flush=True,
             )
 
@@ -318,7 +320,8 @@ def main(argv=None) -> int:
 
     print()
     print(
-        f"{'variant':17s} {'batch':>5s} {'wall ms':>9s} {'CPU ms':>8s} {'compile s':>9s} {'max rel err':>11s} {'CPU vs scipy':>12s}"
+        f"{'variant':17s} {'batch':>5s} {'wall ms':>9s} {'CPU ms':>8s} {'compile s':>9s} "
+        f"{'max rel err':>11s} {'CPU vs scipy':>12s}"
     )
     for r in rows:
         err = (
@@ -327,20 +330,23 @@ def main(argv=None) -> int:
             else f"+{100 * r['mean_rel_excess']:4.1f}% r{r['reach']:.2f}"
         )
         print(
-            f"{r['variant']:17s} {r['batch']:5d} {r['ms_per_field']:9.2f} {r['cpu_ms_per_field']:8.2f} {r['compile_s']:9.1f} "
-            f"{err:>11s} {scipy_cpu_ms / r['cpu_ms_per_field']:11.1f}x"
+            f"{r['variant']:17s} {r['batch']:5d} {r['ms_per_field']:9.2f} {r['cpu_ms_per_field']:8.2f} "
+            f"{r['compile_s']:9.1f} {err:>11s} {scipy_cpu_ms / r['cpu_ms_per_field']:11.1f}x"
         )
     for r in cand_rows:
         print(
-            f"{r['variant']:17s} {r['batch']:5d} {r['ms_per_field']:9.2f} {r['cpu_ms_per_field']:8.2f} {r['compile_s']:9.1f}"
+            f"{r['variant']:17s} {r['batch']:5d} {r['ms_per_field']:9.2f} "
+            f"{r['cpu_ms_per_field']:8.2f} {r['compile_s']:9.1f}"
         )
     print(
-        "(ms per field or per belief; CPU = this process's CPU time; coarse: mean excess over exact, r = reach)"
+        "(ms per field or per belief; CPU = this process's "
+        "CPU time; coarse: mean excess over exact, r = reach)"
     )
     print(f"\n{'world':>6s} {'cells':>6s} {'sweeps CPU ms':>13s} {'scipy CPU ms':>12s} {'cycles':>8s}")
     for r in size_rows:
         print(
-            f"{r['size_m']:5.0f}m {r['cells']:5d}^2 {r['cpu_ms_per_field']:13.2f} {r['scipy_cpu_ms']:12.2f} {str(r['cycles']):>8s}"
+            f"{r['size_m']:5.0f}m {r['cells']:5d}^2 {r['cpu_ms_per_field']:13.2f} "
+            f"{r['scipy_cpu_ms']:12.2f} {str(r['cycles']):>8s}"
         )
 
     result = {

@@ -42,10 +42,8 @@ sys.path.insert(0, str(REPO))
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 
-from jaxplore import EnvConfig, SensorConfig  # noqa: E402
-from jaxplore import lidar, mapping  # noqa: E402
+from jaxplore import EnvConfig, SensorConfig, lidar, mapping  # noqa: E402
 from jaxplore.grid import FREE, OCCUPIED, UNKNOWN  # noqa: E402
-
 
 # ----------------------------------------------------------------------------- worlds and poses
 
@@ -258,7 +256,8 @@ def main(argv=None):
     worlds, source = make_worlds(cfg, min(max(batches), 16), args.seed)
     print(f"world {cfg.size_m:g} m at {res} m ({cfg.grid_cells}^2 cells), {sensor.num_beams} beams, {source}")
     print(
-        f"{os.cpu_count()} CPUs, jax {jax.__version__} on {jax.devices()[0].platform}, load average {load_before[0]:.1f}"
+        f"{os.cpu_count()} CPUs, jax {jax.__version__} on "
+        f"{jax.devices()[0].platform}, load average {load_before[0]:.1f}"
     )
 
     rows = {"fused": [], "composed": []}
@@ -267,7 +266,8 @@ def main(argv=None):
             r = bench_jax(worlds, rng, b, args.scans, args.repeats, sensor, res, path == "fused")
             rows[path].append(r)
             print(
-                f"  {path:8s} B={b:4d}: {r['scans_per_s']:9.0f} scans/s   {r['cpu_us_per_scan']:6.1f} us CPU/scan   compile {r['compile_s']:.2f} s"
+                f"  {path:8s} B={b:4d}: {r['scans_per_s']:9.0f} scans/s   {r['cpu_us_per_scan']:6.1f} us "
+                f"CPU/scan   compile {r['compile_s']:.2f} s"
             )
     ref = bench_numpy(worlds, rng, args.numpy_scans, max(1, args.repeats // 2), sensor, res)
     load_after = os.getloadavg()
@@ -278,16 +278,21 @@ def main(argv=None):
     for path, rs in rows.items():
         for r in rs:
             print(
-                f"{path:10s}{r['batch']:7d}{r['scans_per_s']:12.0f}{r['scans_per_s'] / ref['scans_per_s']:9.1f}{r['cpu_us_per_scan']:13.1f}{r['compile_s']:11.2f}"
+                f"{path:10s}{r['batch']:7d}{r['scans_per_s']:12.0f}"
+                f"{r['scans_per_s'] / ref['scans_per_s']:9.1f}"
+                f"{r['cpu_us_per_scan']:13.1f}{r['compile_s']:11.2f}"
             )
     print(f"{'numpy':10s}{1:7d}{ref['scans_per_s']:12.0f}{1.0:9.1f}{ref['cpu_us_per_scan']:13.1f}{'':11s}")
     lean = min(rows["fused"] + rows["composed"], key=lambda r: r["cpu_us_per_scan"])
     print(
-        f"CPU time per scan: numpy / JAX = {ref['cpu_us_per_scan'] / lean['cpu_us_per_scan']:.1f}x (less sensitive to other jobs than wall time)"
+        f"CPU time per scan: numpy / JAX = {ref['cpu_us_per_scan'] / lean['cpu_us_per_scan']:.1f}x (less "
+        f"sensitive to other jobs than wall time)"
     )
     print(
-        f"best: {best['scans_per_s']:.0f} scans/s (target 20000), {best['scans_per_s'] / ref['scans_per_s']:.1f}x numpy (target 20x); "
-        f"numpy and JAX beliefs agree on {100 * ref['belief_agreement']:.3f}% of cells; load average {load_before[0]:.1f} -> {load_after[0]:.1f}"
+        f"best: {best['scans_per_s']:.0f} scans/s (target 20000), "
+        f"{best['scans_per_s'] / ref['scans_per_s']:.1f}x numpy (target 20x); numpy and JAX beliefs agree on "
+        f"{100 * ref['belief_agreement']:.3f}% of cells; load average "
+        f"{load_before[0]:.1f} -> {load_after[0]:.1f}"
     )
 
     out = {

@@ -23,7 +23,8 @@ XLA runs on one thread pinned to one core unless ``--threads all`` (the machine 
 on has 2 cores shared with other jobs; one pinned thread makes the ratio reproducible there).
 Prints a table and writes JSON (default ``results/bench_soft.json``).
 
-    python eval/bench_soft.py [--batches 1,16,64,256] [--repeats 15] [--threads 1|all] [--out results/bench_soft.json]
+    python eval/bench_soft.py [--batches 1,16,64,256] [--repeats 15] [--threads 1|all]
+        [--out results/bench_soft.json]
 """
 
 from __future__ import annotations

@@ -141,7 +141,8 @@ def main(argv=None) -> int:
         sim = simulator_rate(args.config, args.n_envs, args.simulator_steps)
 
     print(
-        f"\n{'mode':<26} {'decisions/s':>12} {'updates/s':>10} {'decisions/update':>17} {'compile s':>10} {'wall s':>8}"
+        f"\n{'mode':<26} {'decisions/s':>12} {'updates/s':>10} "
+        f"{'decisions/update':>17} {'compile s':>10} {'wall s':>8}"
     )
     for r in rows:
         print(
@@ -150,16 +151,22 @@ def main(argv=None) -> int:
         )
     if sim is not None:
         print(
-            f"{sim['mode']:<26} {sim['decisions_per_s']:>12.1f} {'':>10} {'':>17} {sim['compile_s']:>10.1f} {sim['wall_s']:>8.1f}"
-            f"   ({sim['decisions_per_cpu_s']:.1f} per CPU s)"
+            f"{sim['mode']:<26} {sim['decisions_per_s']:>12.1f} {'':>10} {'':>17} {sim['compile_s']:>10.1f} "
+            f"{sim['wall_s']:>8.1f}   ({sim['decisions_per_cpu_s']:.1f} per CPU s)"
         )
         for r in rows:
             print(
-                f"  {r['mode']}: {r['decisions_per_s'] / sim['decisions_per_s']:.2f} of the bare simulator's rate"
+                f"  {r['mode']}: {r['decisions_per_s'] / sim['decisions_per_s']:.2f} "
+                f"of the bare simulator's rate"
             )
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    meta = {"config": str(args.config), "machine": platform.processor() or platform.machine(), "cpus": os.cpu_count(),
-            "load_average": os.getloadavg(), "python": platform.python_version()}  # fmt: skip
+    meta = {
+        "config": str(args.config),
+        "machine": platform.processor() or platform.machine(),
+        "cpus": os.cpu_count(),
+        "load_average": os.getloadavg(),
+        "python": platform.python_version(),
+    }
     args.out.write_text(json.dumps({"meta": meta, "rows": rows, "simulator": sim}, indent=2))
     print(f"\nwrote {args.out}")
     return 0

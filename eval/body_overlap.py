@@ -79,12 +79,13 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     rows = [measure(res, args) for res in args.resolutions]
     print(
-        f"{'resolution':>10} {'stops':>6} {'overlapping':>12} {'smallest clearance (m)':>23} {'radius (m)':>10}"
+        f"{'resolution':>10} {'stops':>6} {'overlapping':>12} "
+        f"{'smallest clearance (m)':>23} {'radius (m)':>10}"
     )
     for r in rows:
         print(
-            f"{r['resolution_m']:>10.2f} {r['stops']:>6d} {r['overlapping_stops']:>12d} {r['smallest_clearance_m']:>23.3f} "
-            f"{r['robot_radius_m']:>10.2f}"
+            f"{r['resolution_m']:>10.2f} {r['stops']:>6d} {r['overlapping_stops']:>12d} "
+            f"{r['smallest_clearance_m']:>23.3f} {r['robot_radius_m']:>10.2f}"
         )
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "body_overlap.json").write_text(json.dumps(rows, indent=2))

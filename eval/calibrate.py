@@ -37,15 +37,15 @@ from jaxplore.soft_lidar import SensorParams  # noqa: E402
 
 def residual_table(rows: dict[str, dict[str, float]]) -> str:
     lines = [
-        "| scans | params | median abs error (m) | mean error, inliers (m) | RMS, inliers (m) | share > 0.5 m "
-        "| returns |",
+        "| scans | params | median abs error (m) | mean error, "
+        "inliers (m) | RMS, inliers (m) | share > 0.5 m | returns |",
         "|---|---|---:|---:|---:|---:|---:|",
     ]
     for key, s in rows.items():
         scans, params = key.split("/")
         lines.append(
-            f"| {scans} | {params} | {s['median_abs_m']:.4f} | {s['mean_m']:+.4f} | {s['rms_inlier_m']:.4f} | "
-            f"{100 * s['outlier_share']:.1f} % | {s['returns']} |"
+            f"| {scans} | {params} | {s['median_abs_m']:.4f} | {s['mean_m']:+.4f} | {s['rms_inlier_m']:.4f} "
+            f"| {100 * s['outlier_share']:.1f} % | {s['returns']} |"
         )
     return "\n".join(lines)
 

@@ -261,7 +261,8 @@ class OracleConfig:
             raise ValueError(f"window_m must be > 0, got {self.window_m}")
         if self.cap < 0 or self.chunk < 1 or self.workers < 1:
             raise ValueError(
-                f"need lookahead cap >= 0, chunk >= 1, workers >= 1; got {self.cap}, {self.chunk}, {self.workers}"
+                f"need lookahead cap >= 0, chunk >= 1, workers >= 1; "
+                f"got {self.cap}, {self.chunk}, {self.workers}"
             )
 
 
@@ -422,9 +423,9 @@ def run_oracles(
                 decisions["selected_by"][r, t] = by_w[r] == chosen[r]
             n_steps[active] += 1
             if log_every and t % log_every == 0:
+                elapsed = time.perf_counter() - t0
                 print(
-                    f"  oracle decision {t}: {active.size} episodes running, {time.perf_counter() - t0:.0f} s",
-                    file=sys.stderr,
+                    f"  oracle decision {t}: {active.size} episodes running, {elapsed:.0f} s", file=sys.stderr
                 )
     wall = time.perf_counter() - t0
     final = jax.device_get(states)
@@ -500,11 +501,13 @@ def assemble(
 
 
 def headroom_columns(results: dict[str, list[EpisodeResult]], key: str) -> tuple[dict[str, np.ndarray], dict]:
-    """Per-world scores of every reported technique (``key``: an ``EpisodeResult`` field), and the fixed-w summary.
+    """Per-world scores of every reported technique (``key``:
+    an ``EpisodeResult`` field), and the fixed-w summary.
 
     Returns ``(columns, fixed)``: ``columns`` name -> float[n_worlds] (references, the best single w,
     the per-world best fixed w, the oracles; plus every grid w); ``fixed`` has ``best_single_w``,
-    ``best_w_per_world`` and the best hybrid's name (the better mean of ``hybrid_75_25`` and the best single w).
+    ``best_w_per_world`` and the best hybrid's name (the
+    better mean of ``hybrid_75_25`` and the best single w).
     """
     values = lambda name: np.array([getattr(ep, key) for ep in results[name]], np.float64)
     grid_scores = np.stack([values(w_name(w)) for w in W_GRID], axis=1)  # [n_worlds, n_w]
@@ -625,26 +628,30 @@ def grid_summary(columns: dict[str, np.ndarray], n_resamples: int) -> list[dict]
 
 
 def format_report(table: list[dict], area: list[dict], grid_rows: list[dict], fixed: dict, diag: dict) -> str:
-    """The printed tables: Fig. 6 value, gain over the best hybrid, area-normalised objective, fixed w, oracles."""
+    """The printed tables: Fig. 6 value, gain over the best
+    hybrid, area-normalised objective, fixed w, oracles."""
     area_mean = {r["technique"]: r["mean"] for r in area}
     lines = [
         f"Fig. 6 value (D_h = learned's distance); gain over the best hybrid = {fixed['best_hybrid']}"
         f" (best single w = {fixed['best_single_w']:.1f})",
-        f"{'technique':<18} {'mean':>7} {'95% CI':>17} {'gain':>8} {'gain 95% CI':>19} {'p (Wilcoxon)':>12} {'area-norm':>9}",
+        f"{'technique':<18} {'mean':>7} {'95% CI':>17} {'gain':>8} "
+        f"{'gain 95% CI':>19} {'p (Wilcoxon)':>12} {'area-norm':>9}",
     ]
     for r in table:
         p = "" if r["p"] is None else statistics.format_p(r["p"])
         lines.append(
-            f"{r['technique']:<18} {r['mean']:7.3f} [{r['ci_low']:6.3f}, {r['ci_high']:6.3f}] {r['gain']:+8.3f} "
-            f"[{r['gain_ci_low']:+7.3f}, {r['gain_ci_high']:+7.3f}] {p:>12} {area_mean[r['technique']]:9.3f}"
+            f"{r['technique']:<18} {r['mean']:7.3f} [{r['ci_low']:6.3f}, {r['ci_high']:6.3f}] "
+            f"{r['gain']:+8.3f} [{r['gain_ci_low']:+7.3f}, {r['gain_ci_high']:+7.3f}] {p:>12} "
+            f"{area_mean[r['technique']]:9.3f}"
         )
     lines.append("fixed w:  " + "  ".join(f"{r['w']:.1f}: {r['mean']:.3f}" for r in grid_rows))
     lines.append("best w per world: " + " ".join(f"{w:.1f}" for w in fixed["best_w_per_world"]))
     for name, d in diag.items():
         lines.append(
             f"{name}: {d['decisions']} decisions, {d['looked_ahead']} looked ahead "
-            f"({d['mean_options']:.1f} options each, {d['mean_base_steps']:.1f} base decisions a look-ahead, "
-            f"{100 * d['capped_fraction']:.0f} % capped), {d['deviated_from_base']} deviated from the base rule"
+            f"({d['mean_options']:.1f} options each, {d['mean_base_steps']:.1f} "
+            f"base decisions a look-ahead, {100 * d['capped_fraction']:.0f} % "
+            f"capped), {d['deviated_from_base']} deviated from the base rule"
         )
     return "\n".join(lines)
 
@@ -730,7 +737,8 @@ def main(argv=None) -> int:
         print(f"error: {err}", file=sys.stderr)
         return 2
     print(
-        f"headroom: {args.worlds} worlds of {cfg.size_m:.0f} m at {cfg.resolution_m} m, <= {args.max_decisions} decisions; "
+        f"headroom: {args.worlds} worlds of {cfg.size_m:.0f} m at "
+        f"{cfg.resolution_m} m, <= {args.max_decisions} decisions; "
         f"window {oc.window_m:g} m, cap {oc.cap}, base w {oc.base_w}",
         file=sys.stderr,
     )

@@ -67,8 +67,9 @@ def main(argv=None) -> int:
     args.out.write_text(json.dumps(summary, indent=1))
     print(
         f"{summary['decisions']} decisions in {len(seeds)} worlds ({summary['wall_s']:.0f} s): w mean "
-        f"{summary['mean']:.3f}, std {summary['std_all']:.3f} (within an episode {summary['mean_std_within_episode']:.3f}, "
-        f"of episode means {summary['std_of_episode_means']:.3f}); 5/25/50/75/95 % quantiles "
+        f"{summary['mean']:.3f}, std {summary['std_all']:.3f} (within an episode "
+        f"{summary['mean_std_within_episode']:.3f}, of episode means "
+        f"{summary['std_of_episode_means']:.3f}); 5/25/50/75/95 % quantiles "
         + " / ".join(f"{q:.2f}" for q in summary["quantiles_5_25_50_75_95"])
     )
     print(f"wrote {args.out}")

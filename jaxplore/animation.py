@@ -192,7 +192,8 @@ def replay_study(
         # The replay must be the study's episode (same stops), or the movie would show another one.
         if not np.allclose(replayed.poses[1:, :2], ep.example["poses"][1:, :2], atol=1e-3):
             raise ValueError(
-                f"the replay of {name} in {study.worlds[world_index]} stopped elsewhere than the study's episode"
+                f"the replay of {name} in {study.worlds[world_index]} "
+                f"stopped elsewhere than the study's episode"
             )
         frames.append(replayed)
     return frames
@@ -311,7 +312,8 @@ class MovieFigure:
 
 
 def movie_writer(path, fps: int = FPS):
-    """A matplotlib movie writer for ``path``: GIF (``PillowWriter``) or MP4 (``FFMpegWriter``, needs ffmpeg on PATH)."""
+    """A matplotlib movie writer for ``path``: GIF (``PillowWriter``)
+    or MP4 (``FFMpegWriter``, needs ffmpeg on PATH)."""
     from matplotlib import animation
 
     suffix = Path(path).suffix.lower()

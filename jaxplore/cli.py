@@ -206,14 +206,15 @@ def cmd_run(args) -> int:
     report.atomic_write_text(out / "results.json", json.dumps(study.to_dict(), indent=1))
     rows = report.summary_rows(study)
     print(
-        f"world seed {seed}, {cfg.size_m:.0f} x {cfg.size_m:.0f} m at {cfg.resolution_m} m; D_h = {reference}'s distance"
+        f"world seed {seed}, {cfg.size_m:.0f} x {cfg.size_m:.0f} m "
+        f"at {cfg.resolution_m} m; D_h = {reference}'s distance"
     )
     print(f"{'technique':<14} {'objective':>9} {'coverage':>9} {'distance':>9} {'decisions':>9}")
     for row, name in zip(rows, study.techniques):
         ep = study.results[name][0]
         print(
-            f"{name:<14} {ep.normalised_objective:9.3f} {100 * row['final_coverage']:8.1f}% {row['travelled_m']:8.1f}m "
-            f"{row['decisions']:9.0f}"
+            f"{name:<14} {ep.normalised_objective:9.3f} {100 * row['final_coverage']:8.1f}% "
+            f"{row['travelled_m']:8.1f}m {row['decisions']:9.0f}"
         )
     print(f"wrote {figure}, {out / 'coverage_vs_distance.png'}, {out / 'results.json'}")
     if args.animate is not None:
@@ -269,14 +270,15 @@ def cmd_scale(args) -> int:
         )
     out = Path(args.out)
     lines = [
-        f"| world | worlds | coverage ({technique}) | paper (A3C) | distance (m) | decisions | wall s / decision |",
+        f"| world | worlds | coverage ({technique}) | paper "
+        f"(A3C) | distance (m) | decisions | wall s / decision |",
         "|---|---:|---:|---:|---:|---:|---:|",
     ]
     for r in rows:
         paper = "-" if r["paper_coverage"] is None else f"{100 * r['paper_coverage']:.1f} %"
         lines.append(
-            f"| {r['size_m']:.0f} x {r['size_m']:.0f} m | {r['worlds']} | {100 * r['final_coverage']:.1f} % | {paper} "
-            f"| {r['travelled_m']:.1f} | {r['decisions']:.1f} | {r['wall_s_per_decision']:.4f} |"
+            f"| {r['size_m']:.0f} x {r['size_m']:.0f} m | {r['worlds']} | {100 * r['final_coverage']:.1f} % "
+            f"| {paper} | {r['travelled_m']:.1f} | {r['decisions']:.1f} | {r['wall_s_per_decision']:.4f} |"
         )
     table = "\n".join(lines) + "\n"
     report.atomic_write_text(
@@ -286,7 +288,8 @@ def cmd_scale(args) -> int:
     report.plot_size_examples(examples, out / "examples.png", technique)
     print(table)
     print(
-        f"wrote {out / 'scale.json'}, {out / 'scale.md'} and {out / 'examples.png'} (one world of each size, paper Fig. 5)"
+        f"wrote {out / 'scale.json'}, {out / 'scale.md'} and "
+        f"{out / 'examples.png'} (one world of each size, paper Fig. 5)"
     )
     return 0
 
@@ -372,8 +375,12 @@ def _add_common(p, *, size=True):
         default=None,
         help="policy checkpoint for the 'learned' technique (default: the shipped one)",
     )
-    p.add_argument("--migrate-policy", action="store_true", help="load an old policy file whose config lacks fields (or has "
-                   "unknown ones) with today's defaults, warning what was filled; default: refuse it, naming the fields")  # fmt: skip
+    p.add_argument(
+        "--migrate-policy",
+        action="store_true",
+        help="load an old policy file whose config lacks fields (or has unknown ones) with today's defaults, "
+        "warning what was filled; default: refuse it, naming the fields",
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -10,8 +10,8 @@ Each layer of the pipeline owns one config class here; ``EnvConfig`` nests them 
 
 from __future__ import annotations
 
-import dataclasses
 import copy
+import dataclasses
 import math
 import numbers
 from dataclasses import dataclass, field
@@ -308,9 +308,9 @@ class FrontierConfig:
             _check_length(f"FrontierConfig.{name}", getattr(self, name))
         _check(
             self.max_points >= self.k_max,
-            f"FrontierConfig.max_frontier_length_m = {self.max_frontier_length_m} m gives {self.max_points} k-means "
-            f"points of link_m = {self.link_m} m, fewer than k_max = {self.k_max} "
-            f"(needs at least {self.k_max * self.link_m:g} m)",
+            f"FrontierConfig.max_frontier_length_m = {self.max_frontier_length_m} m gives {self.max_points} "
+            f"k-means points of link_m = {self.link_m} m, fewer than k_max = {self.k_max} (needs at least "
+            f"{self.k_max * self.link_m:g} m)",
         )
         _check(
             self.gain_radius_m is None or self.gain_radius_m > 0,
@@ -409,7 +409,8 @@ class ObservationConfig:
         cells = int(round(ratio))
         _check(
             cells >= 1 and abs(ratio - cells) <= 1e-6 * ratio,
-            f"ObservationConfig.region_m = {self.region_m} m must be a whole multiple of the belief resolution {resolution} m",
+            f"ObservationConfig.region_m = {self.region_m} m must be a "
+            f"whole multiple of the belief resolution {resolution} m",
         )
         return cells
 
@@ -505,7 +506,8 @@ def _metres(value: float) -> float:
 
 
 def _renamed(section: dict, old: str, new: str, value) -> dict:
-    """``section`` with key ``old`` replaced by ``new: value`` in the same place (a YAML dump keeps its order)."""
+    """``section`` with key ``old`` replaced by ``new: value``
+    in the same place (a YAML dump keeps its order)."""
     return {(new if k == old else k): (value if k == old else v) for k, v in section.items()}
 
 
@@ -565,7 +567,8 @@ def upgrade_env_dict(env: dict) -> tuple[dict, list[str]]:
     if section_with("frontier", "max_frontier_points"):
         _check(
             "max_frontier_length_m" not in out["frontier"],
-            "upgrade_env_dict: frontier has both the old max_frontier_points and the new max_frontier_length_m",
+            "upgrade_env_dict: frontier has both the old "
+            "max_frontier_points and the new max_frontier_length_m",
         )
         points = count("frontier", "max_frontier_points")
         link_m = out["frontier"].get("link_m", FrontierConfig.link_m)

@@ -322,8 +322,9 @@ class ExplorationEnv:
     def _check_shape(self, shape, what: str) -> None:
         if tuple(shape[-2:]) != self.cfg.shape:
             raise ValueError(
-                f"{what} grid has shape {tuple(shape[-2:])} but this environment's config needs {self.cfg.shape} "
-                f"({self.cfg.size_m} m at {self.cfg.resolution_m} m): a state or world from another config?"
+                f"{what} grid has shape {tuple(shape[-2:])} but this environment's "
+                f"config needs {self.cfg.shape} ({self.cfg.size_m} m at "
+                f"{self.cfg.resolution_m} m): a state or world from another config?"
             )
 
     def _sense(self, occupied, belief, pose, key):
@@ -496,7 +497,8 @@ class ExplorationEnv:
         return jax.vmap(self.step)(states, candidate_indices)
 
     def check_action(self, state: EnvState, candidate_index) -> None:
-        """Raise ``ValueError`` (outside jit) if ``candidate_index`` is not a valid candidate slot of ``state``."""
+        """Raise ``ValueError`` (outside jit) if ``candidate_index``
+        is not a valid candidate slot of ``state``."""
         index = int(candidate_index)
         valid = np.asarray(state.candidates.valid)
         if valid.ndim != 1:
@@ -507,7 +509,8 @@ class ExplorationEnv:
             )
         if not valid[index]:
             raise ValueError(
-                f"candidate index {index} is not a valid candidate (valid slots: {np.flatnonzero(valid).tolist()})"
+                f"candidate index {index} is not a valid candidate (valid slots: "
+                f"{np.flatnonzero(valid).tolist()})"
             )
 
 

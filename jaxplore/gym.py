@@ -60,8 +60,8 @@ try:
     from gymnasium.vector.utils import batch_space
 except ImportError as error:  # the core package never needs gymnasium; only this module does
     raise ImportError(
-        'jaxplore.gym needs the optional dependency gymnasium (>= 1.0): install it with pip install -e ".[gym]" '
-        '(or pip install "gymnasium>=1.0")'
+        "jaxplore.gym needs the optional dependency gymnasium (>= 1.0): "
+        'install it with pip install -e ".[gym]" (or pip install "gymnasium>=1.0")'
     ) from error
 
 import jax
@@ -284,7 +284,8 @@ def _core(env) -> ExplorationEnv:
     if isinstance(env, ExplorationEnv):
         return env
     raise ValueError(
-        f"env must be an EnvConfig or an ExplorationEnv (or None for the default config), got {type(env).__name__}"
+        f"env must be an EnvConfig or an ExplorationEnv (or "
+        f"None for the default config), got {type(env).__name__}"
     )
 
 
@@ -530,7 +531,8 @@ class ExplorationGymEnv(gymnasium.Env):
         return obs, reward, bool(terminated), bool(truncated), info
 
     def render(self):
-        """uint8[H * s, W * s, 3] of the current belief, robot and candidates (``render_mode="rgb_array"``)."""
+        """uint8[H * s, W * s, 3] of the current belief,
+        robot and candidates (``render_mode="rgb_array"``)."""
         if self.render_mode is None:
             gymnasium.logger.warn(
                 'render() called without a render_mode; create the env with render_mode="rgb_array"'
@@ -606,7 +608,8 @@ class ExplorationVectorEnv(gymnasium.vector.VectorEnv):
             return jax.tree.map(lambda x: jnp.repeat(x[None], self.num_envs, axis=0), one)
         if np.shape(world.occupied)[0] != self.num_envs:
             raise ValueError(
-                f'options["world"] holds {np.shape(world.occupied)[0]} worlds for {self.num_envs} environments'
+                f'options["world"] holds {np.shape(world.occupied)[0]} worlds '
+                f"for {self.num_envs} environments"
             )
         checked = [_as_world(jax.tree.map(lambda x: x[i], world), self.core) for i in range(self.num_envs)]
         return jax.tree.map(lambda *xs: jnp.stack(xs), *checked)
@@ -668,7 +671,8 @@ class ExplorationVectorEnv(gymnasium.vector.VectorEnv):
         )
 
     def render(self):
-        """A tuple of ``num_envs`` RGB images (``render_mode="rgb_array"``), as Gymnasium's vector envs give."""
+        """A tuple of ``num_envs`` RGB images
+        (``render_mode="rgb_array"``), as Gymnasium's vector envs give."""
         if self.render_mode is None:
             gymnasium.logger.warn(
                 'render() called without a render_mode; create the env with render_mode="rgb_array"'
@@ -700,7 +704,8 @@ class ExplorationVectorEnv(gymnasium.vector.VectorEnv):
 
 
 ENV_ID = "jaxplore/Exploration-v0"
-"""The registered id: ``gymnasium.make(ENV_ID, env=cfg, ...)``, ``gymnasium.make_vec(ENV_ID, n, env=cfg, ...)``."""
+"""The registered id: ``gymnasium.make(ENV_ID, env=cfg, ...)``,
+``gymnasium.make_vec(ENV_ID, n, env=cfg, ...)``."""
 if ENV_ID not in gymnasium.registry:
     gymnasium.register(
         id=ENV_ID,

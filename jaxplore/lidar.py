@@ -1,17 +1,16 @@
 """The simulated planar laser: exact grid ray casting, jit- and vmap-able.
 
-A beam is a half-line from the sensor origin. Instead of marching in small steps, the beam is
-described by the grid lines it crosses: the ``k``-th vertical line it crosses lies at a distance
-that is linear in ``k``, and so does the ``k``-th horizontal one, and every crossing enters exactly
-one new cell. So the cells a beam passes through, with the distance at which it enters each, come
-in closed form with no loop and no sort (Amanatides & Woo's traversal, unrolled into one static
-array of ``crossings_per_beam`` slots per beam: first its vertical-line crossings, then its
-horizontal ones). The range is the smallest entry distance among occupied cells (a ``min``), which
-is exact: the reading lies on the boundary of the first occupied cell the beam meets, even where
-the beam only clips that cell's corner (a ray march with steps of a twentieth of a cell misses
-such clips: it is off by more than a cell on about 0.1 % of beams on box-and-disc maps and 0.8 %
-on salt-and-pepper clutter; tested against it and against a float64 grid walk). ``SensorConfig.step_fraction`` is therefore
-not used here (it is the step of sampled approximations and references).
+A beam is a half-line from the sensor origin. Instead of marching in small steps, the beam is described by the
+grid lines it crosses: the ``k``-th vertical line it crosses lies at a distance that is linear in ``k``, and
+so does the ``k``-th horizontal one, and every crossing enters exactly one new cell. So the cells a beam
+passes through, with the distance at which it enters each, come in closed form with no loop and no sort
+(Amanatides & Woo's traversal, unrolled into one static array of ``crossings_per_beam`` slots per beam: first
+its vertical-line crossings, then its horizontal ones). The range is the smallest entry distance among
+occupied cells (a ``min``), which is exact: the reading lies on the boundary of the first occupied cell the
+beam meets, even where the beam only clips that cell's corner (a ray march with steps of a twentieth of a cell
+misses such clips: it is off by more than a cell on about 0.1 % of beams on box-and-disc maps and 0.8 % on
+salt-and-pepper clutter; tested against it and against a float64 grid walk). ``SensorConfig.step_fraction`` is
+therefore not used here (it is the step of sampled approximations and references).
 
 Conventions and choices (docs/design.md#conventions, REP 117):
 

@@ -12,10 +12,10 @@ start of its drive, integrated up to the horizon ``D_h``. When the robot travels
 (``sum_i d_i > D_h``) the last term is negative; the formula is kept exactly as written, so such an
 episode is penalised for the distance beyond the horizon rather than truncated at it.
 
-This module is the one source of both formulas. Besides the per-step forms (``objective``,
-``episode_reward``) it has the running-sum forms the environment accumulates decision by decision
-(``objective_from_sums``, ``reward_from_sums`` / ``reward_from_objective``: ``jaxplore.env`` uses them) and the per-decision
-term of (2) that the dense training reward pays (``dense_term``: ``training.rollout.dense_reward``).
+This module is the one source of both formulas. Besides the per-step forms (``objective``, ``episode_reward``)
+it has the running-sum forms the environment accumulates decision by decision (``objective_from_sums``,
+``reward_from_sums`` / ``reward_from_objective``: ``jaxplore.env`` uses them) and the per-decision term of (2)
+that the dense training reward pays (``dense_term``: ``training.rollout.dense_reward``).
 
 Every function here is pure ``jax.numpy``: jit- and vmap-able, and it also accepts numpy arrays and
 Python scalars. Fixed-length (padded) episodes pass ``mask`` (True = a real step); a masked-out

@@ -254,7 +254,8 @@ def planning_factor(cell_m: float | None, resolution: float) -> int:
     factor = int(round(float(cell_m) / float(resolution)))
     if factor < 1 or abs(factor * float(resolution) - float(cell_m)) > 1e-6 * max(float(cell_m), 1.0):
         raise ValueError(
-            f"PlanningConfig.cell_m = {cell_m} m must be a whole multiple of the belief resolution {resolution} m"
+            f"PlanningConfig.cell_m = {cell_m} m must be a whole "
+            f"multiple of the belief resolution {resolution} m"
         )
     return factor
 
@@ -392,7 +393,8 @@ def extract_path(
         raise ValueError(f"extract_path: max_len must be >= 1, got {max_len}")
     if np.ndim(field) != 2 or np.shape(field) != np.shape(passable):
         raise ValueError(
-            f"extract_path: field {np.shape(field)} and passable {np.shape(passable)} must be the same 2-D shape"
+            f"extract_path: field {np.shape(field)} and passable "
+            f"{np.shape(passable)} must be the same 2-D shape"
         )
     max_len = int(max_len)
     field, passable = jnp.asarray(field, jnp.float32), jnp.asarray(passable, bool)

@@ -77,14 +77,16 @@ def summary_rows(study) -> list[dict]:
 
 def summary_markdown(rows: list[dict], n_worlds: int) -> str:
     lines = [
-        "| technique | final coverage | distance (m) | decisions | to 90 % (m) | to 95 % (m) | to 99 % (m) | half victims (m) | all victims (m) |",
+        "| technique | final coverage | distance (m) | decisions | to 90 % (m) | to 95 % (m) | to 99 % (m) | "
+        "half victims (m) | all victims (m) |",
         "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for r in rows:
         reach = lambda lvl: f"{r[f'to_{lvl}_m']:.1f} ({r[f'reached_{lvl}']}/{n_worlds})"  # noqa: E731
         lines.append(
-            f"| {r['technique']} | {100 * r['final_coverage']:.1f} % | {r['travelled_m']:.1f} | {r['decisions']:.1f} "
-            f"| {reach('90')} | {reach('95')} | {reach('99')} | {r['victims_half_m']:.1f} | {r['victims_all_m']:.1f} |"
+            f"| {r['technique']} | {100 * r['final_coverage']:.1f} % | {r['travelled_m']:.1f} | "
+            f"{r['decisions']:.1f} | {reach('90')} | {reach('95')} | {reach('99')} | "
+            f"{r['victims_half_m']:.1f} | {r['victims_all_m']:.1f} |"
         )
     lines.append("")
     lines.append(
@@ -98,7 +100,8 @@ def study_markdown(study) -> str:
     n = len(study.worlds)
     parts = [
         f"# Comparison: {len(study.techniques)} techniques, {n} worlds, reference `{study.reference}`\n",
-        "## Normalised objective (paper Fig. 6: objective / (D_h x the technique's total gain), D_h = reference distance)\n",
+        "## Normalised objective (paper Fig. 6: objective / (D_h x the "
+        "technique's total gain), D_h = reference distance)\n",
         statistics.comparison_markdown(study.table, study.friedman),
         "\n## Area-normalised objective (objective / (D_h x explorable cells))\n",
         statistics.comparison_markdown(study.area_table),
@@ -312,7 +315,10 @@ def plot_size_examples(examples, path: Path, technique: str) -> None:
     the episode's example kept."""
     fig, axes = _panel_grid(len(examples), cols_max=4)
     for ax, (cfg, ep) in zip(axes, examples):
-        title = f"{cfg.size_m:.0f} x {cfg.size_m:.0f} m, {technique}: {100 * ep.final_coverage:.1f} %, {ep.travelled_m:.0f} m"
+        title = (
+            f"{cfg.size_m:.0f} x {cfg.size_m:.0f} m, {technique}: "
+            f"{100 * ep.final_coverage:.1f} %, {ep.travelled_m:.0f} m"
+        )
         _draw_episode(ax, ep, cfg.size_m, cfg.resolution_m, title)
     fig.tight_layout()
     fig.savefig(path, dpi=110)

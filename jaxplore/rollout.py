@@ -80,7 +80,8 @@ def driven_route(driven_path, n_driven, n_steps: int) -> np.ndarray:
     driven_path, n_driven = np.asarray(driven_path), np.asarray(n_driven)
     if driven_path.ndim != 3 or driven_path.shape[-1] != 2 or n_driven.shape != driven_path.shape[:1]:
         raise ValueError(
-            f"driven_path must be float[T, L, 2] with n_driven int[T], got {driven_path.shape} and {n_driven.shape}"
+            f"driven_path must be float[T, L, 2] with n_driven "
+            f"int[T], got {driven_path.shape} and {n_driven.shape}"
         )
     if not 0 <= n_steps <= driven_path.shape[0]:
         raise ValueError(f"n_steps {n_steps} is outside [0, {driven_path.shape[0]}] (the log's decisions)")

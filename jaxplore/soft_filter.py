@@ -87,7 +87,8 @@ def surrogate_grad(candidates: Candidates, w: jax.Array, tau: jax.Array) -> jax.
 
 
 def hard_objective(candidates: Candidates, w: jax.Array) -> jax.Array:
-    """float32[]: ``g_norm - d_norm`` of the hard filter's choice (``env.select``); 0 with no valid candidate."""
+    """float32[]: ``g_norm - d_norm`` of the hard filter's
+    choice (``env.select``); 0 with no valid candidate."""
     d_norm, g_norm = normalised_terms(candidates)
     k = jnp.argmin(filter_costs(candidates, w))
     return jnp.where(jnp.any(candidates.valid), (g_norm - d_norm)[k], 0.0)

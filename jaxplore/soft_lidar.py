@@ -239,7 +239,8 @@ def beam_geometry(
 
 
 def cells_at(geom: BeamGeometry, i) -> Traversal:
-    """The ``i``-th cell of every beam (``i``: int32 slot numbers, any shape broadcasting with [n_beams, 1])."""
+    """The ``i``-th cell of every beam (``i``: int32 slot
+    numbers, any shape broadcasting with [n_beams, 1])."""
     fi = jnp.asarray(i).astype(geom.first_x.dtype)
     k = jnp.clip(jnp.floor((fi - geom.offset) * geom.inv_slope), 0.0, fi)  # vertical crossings so far
     m = fi - k

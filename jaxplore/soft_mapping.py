@@ -228,5 +228,6 @@ def expected_gain(
     params: SensorParams | None = None,
     cfg: SoftMapConfig = SoftMapConfig(),
 ) -> jax.Array:
-    """float[]: the expected number of cells a scan from ``pose`` would make known (see ``expected_update``)."""
+    """float[]: the expected number of cells a scan from
+    ``pose`` would make known (see ``expected_update``)."""
     return expected_update(belief, world_prob, pose, sensor, resolution, params, cfg)[1]

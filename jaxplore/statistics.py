@@ -357,7 +357,8 @@ def comparison_markdown(
         n = rows[0]["n"] if rows else 0
         lines.append("")
         lines.append(
-            f"Friedman test over {len(rows)} techniques and {n} worlds: chi2({dof}) = {chi2:.2f}, p {_p_phrase(p)}."
+            f"Friedman test over {len(rows)} techniques and {n} "
+            f"worlds: chi2({dof}) = {chi2:.2f}, p {_p_phrase(p)}."
         )
     return "\n".join(lines) + "\n"
 

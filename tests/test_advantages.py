@@ -16,13 +16,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from toy_env import ToyConfig, ToyEnv
 
 from jaxplore import policy
 from jaxplore.policy import NetworkConfig
 from jaxplore.training import compiled, learner, losses
 from jaxplore.training.config import TrainConfig, config_from_dict, config_to_dict
 from jaxplore.training.rollout import draw_world_keys, group_any, init_runner, make_rollout
+from toy_env import ToyConfig, ToyEnv
 
 ENV = ToyEnv(ToyConfig())  # i_max = 5 decisions per episode
 NET = NetworkConfig(conv_features=(4, 4, 4, 4), skip_features=4, dense_features=32, lstm_features=32)

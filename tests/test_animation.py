@@ -12,7 +12,6 @@ from PIL import Image
 
 from jaxplore import animation, evaluation, report
 from jaxplore.env import ExplorationEnv
-
 from tiny_configs import TINY
 
 T = 20

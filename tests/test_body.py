@@ -15,7 +15,6 @@ import pytest
 
 from jaxplore import grid, planning
 from jaxplore.worlds import explorable
-
 from reference_body import centre_clearance, centre_clearance_edt, reachable, valid_centres
 
 RADIUS_M = 0.18  # Turtlebot 2

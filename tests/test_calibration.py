@@ -9,11 +9,11 @@ import math
 import jax
 import numpy as np
 import pytest
-from test_soft_lidar import RES, random_map, random_poses
 
 from jaxplore import calibration, lidar
 from jaxplore.config import SensorConfig
 from jaxplore.soft_lidar import SensorParams
+from test_soft_lidar import RES, random_map, random_poses
 
 TRUE = dict(range_bias_m=0.03, range_scale=1.015, angle_offset_rad=0.02, noise_std_m=0.01)
 

@@ -12,9 +12,7 @@ from sklearn.cluster import KMeans
 from jaxplore import candidates as cand
 from jaxplore import frontiers, grid
 from jaxplore.config import FrontierConfig
-
 from test_frontiers import building, explored_belief, reachable_frontier
-
 
 # -------------------------------------------------------------------------------------- labels
 _labels = jax.jit(cand.label_components)

@@ -304,8 +304,19 @@ def test_single_device_backend_has_the_data_parallel_methods():
     from jaxplore.training.distributed import DataParallel, SingleDevice
     from jaxplore.training.run import make_env
 
-    for name in ("check", "init", "init_runner", "grad_step", "apply", "put_state", "put_runner", "to_host", "local",
-                 "agree", "checkpoint_info"):  # fmt: skip
+    for name in (
+        "check",
+        "init",
+        "init_runner",
+        "grad_step",
+        "apply",
+        "put_state",
+        "put_runner",
+        "to_host",
+        "local",
+        "agree",
+        "checkpoint_info",
+    ):
         dp, one = (
             inspect.signature(getattr(DataParallel, name)),
             inspect.signature(getattr(SingleDevice, name)),

@@ -16,9 +16,7 @@ from jaxplore.config import EnvConfig, FrontierConfig, SensorConfig, WorldConfig
 from jaxplore.env import ExplorationEnv, filter_costs, select
 from jaxplore.frontiers import Candidates
 from jaxplore.worlds import World, explorable_mask
-
 from reference_body import clearance, valid_centres
-
 from tiny_configs import SMALL
 
 

@@ -8,7 +8,6 @@ import numpy as np
 import pytest
 
 from jaxplore import evaluation, metrics, report
-
 from tiny_configs import TINY
 
 
@@ -218,8 +217,21 @@ def test_parallel_techniques_give_the_same_study():
     """Techniques in parallel threads (workers=2) give exactly the episodes of one at a time."""
     choosers = evaluation.resolve_techniques(["cost", "utility", "random"], TINY.resolution_m)
     seeds = evaluation.default_eval_seeds(2, start=1_000_100)
-    runs = [evaluation.compare(TINY, choosers, "cost", seeds=seeds, max_decisions=8, n_victims=2, batch_size=2,
-                               n_resamples=50, keep_examples=0, workers=w) for w in (1, 2)]  # fmt: skip
+    runs = [
+        evaluation.compare(
+            TINY,
+            choosers,
+            "cost",
+            seeds=seeds,
+            max_decisions=8,
+            n_victims=2,
+            batch_size=2,
+            n_resamples=50,
+            keep_examples=0,
+            workers=w,
+        )
+        for w in (1, 2)
+    ]
     for name in choosers:
         for a, b in zip(runs[0].results[name], runs[1].results[name]):
             assert (a.world, a.n_steps, a.gains, a.distances) == (b.world, b.n_steps, b.gains, b.distances)

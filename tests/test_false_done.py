@@ -89,7 +89,6 @@ from jaxplore import baselines  # noqa: E402
 from jaxplore.config import EnvConfig  # noqa: E402
 from jaxplore.env import ExplorationEnv  # noqa: E402
 from jaxplore.worlds import World  # noqa: E402
-
 from reference_observability import observable_frontier  # noqa: E402
 
 SMALL_CELLS = 32

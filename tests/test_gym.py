@@ -342,6 +342,11 @@ def test_vector_env_equals_single_envs(core):
     obs, infos = venv.reset(seed=SEED + 6)
     assert obs in venv.observation_space
     single_obs = [e.reset(seed=SEED + 6 + i)[0] for i, e in enumerate(singles)]
+    for i, o in enumerate(single_obs):
+        for key in o:
+            np.testing.assert_allclose(
+                obs[key][i], o[key], atol=1e-6, err_msg=f"{key} of env {i} after reset"
+            )
     rng = np.random.default_rng(5)
     pending = np.zeros(n, bool)
     autoresets = 0

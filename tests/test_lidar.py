@@ -12,8 +12,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from jaxplore import SensorConfig
-from jaxplore import lidar
+from jaxplore import SensorConfig, lidar
 
 RES = 0.1
 HOKUYO = SensorConfig.hokuyo_urg04lx(decimation=4)  # 171 beams, 240 degrees, 5.6 m
@@ -48,7 +47,8 @@ def random_free_pose(rng, occ, res=RES):
 
 
 def origin_and_angles(pose, sensor, res=RES):
-    """Sensor origin in cells (float64, with the simulator's 2 mm nudge off cell boundaries) and beam angles."""
+    """Sensor origin in cells (float64, with the simulator's
+    2 mm nudge off cell boundaries) and beam angles."""
     pose = np.asarray(pose, np.float64)
     c, s = math.cos(pose[2]), math.sin(pose[2])
     o = np.array(

@@ -12,8 +12,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from jaxplore import SensorConfig
-from jaxplore import lidar, mapping
+from jaxplore import SensorConfig, lidar, mapping
 from jaxplore.grid import FREE, OCCUPIED, UNKNOWN, unknown_belief
 
 RES = 0.1

@@ -20,7 +20,8 @@ RES = 0.1  # belief cells of 0.1 m: the default 1 m regions are the paper's 10 x
 
 
 def vote_loops(belief, cfg, r=10):
-    """Loop over ``r x r`` regions; pad with unknown; weighted counts in float64, ties occupied > open > unknown."""
+    """Loop over ``r x r`` regions; pad with unknown; weighted
+    counts in float64, ties occupied > open > unknown."""
     h, w = belief.shape
     hr, wr = math.ceil(h / r), math.ceil(w / r)
     out = np.zeros((hr, wr), np.int8)

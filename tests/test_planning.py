@@ -13,7 +13,6 @@ from scipy import ndimage
 
 from jaxplore import grid, planning
 from jaxplore.planning_reference import dijkstra_field
-
 from reference_body import footprint_structure
 
 SQRT2 = math.sqrt(2.0)

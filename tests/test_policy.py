@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 import scipy.stats
 from flax import serialization
-from toy_env import ToyConfig, ToyEnv
 
 from jaxplore import policy
+from toy_env import ToyConfig, ToyEnv
 
 SMALL = policy.NetworkConfig(conv_features=(4, 4, 4, 4), skip_features=4, dense_features=16, lstm_features=8)
 

@@ -246,8 +246,15 @@ def test_resume_from_an_incomplete_checkpoint_is_refused(tmp_path, params, capsy
     from train.__main__ import main
 
     run = tmp_path / "run"
-    save_checkpoint(run, params=params, opt_state=optax.adam(1e-3).init(params), update=3, key=jax.random.PRNGKey(0),
-                    train_cfg=TRAIN, env_config=config_to_dict(ENV))  # fmt: skip
+    save_checkpoint(
+        run,
+        params=params,
+        opt_state=optax.adam(1e-3).init(params),
+        update=3,
+        key=jax.random.PRNGKey(0),
+        train_cfg=TRAIN,
+        env_config=config_to_dict(ENV),
+    )
     _edit(run / "checkpoint.msgpack", run / "checkpoint.msgpack", "train_config", lambda d: d.pop("gamma"))
     with pytest.raises(ValueError, match="train.gamma"):
         load_checkpoint(run)
@@ -317,8 +324,15 @@ def test_export_policy_writes_a_strict_file_and_its_sidecar(tmp_path, params, ca
     from train.__main__ import main
 
     run = tmp_path / "run"
-    save_checkpoint(run, params=params, opt_state=optax.adam(1e-3).init(params), update=9, key=jax.random.PRNGKey(0),
-                    train_cfg=TRAIN, env_config=config_to_dict(ENV))  # fmt: skip
+    save_checkpoint(
+        run,
+        params=params,
+        opt_state=optax.adam(1e-3).init(params),
+        update=9,
+        key=jax.random.PRNGKey(0),
+        train_cfg=TRAIN,
+        env_config=config_to_dict(ENV),
+    )
     out = tmp_path / "ship" / "default.msgpack"
     assert main(["export-policy", str(run), "--out", str(out)]) == 0
     ck = checkpoint.read_policy(out)

@@ -193,7 +193,8 @@ def test_readme_command_runs(block: Block):
     code, out, err = _run(block.script, block.timeout_s)
     what = f"README block at line {block.line}"
     assert code is not None, (
-        f"{what} ran past {block.timeout_s} s:\n{block.script}\n--- stdout ---\n{_tail(out)}\n--- stderr ---\n{_tail(err)}"
+        f"{what} ran past {block.timeout_s} s:\n{block.script}\n"
+        f"--- stdout ---\n{_tail(out)}\n--- stderr ---\n{_tail(err)}"
     )
     assert code == 0, (
         f"{what} exited {code}:\n{block.script}\n--- stdout ---\n{_tail(out)}\n--- stderr ---\n{_tail(err)}"

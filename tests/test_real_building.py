@@ -1,4 +1,5 @@
-"""Closing the loop on a real building: a log -> the bridge's map_server map -> a simulator world -> the study.
+"""Closing the loop on a real building: a log -> the bridge's map_server map -> a simulator world
+-> the study.
 
 A short stretch of the real Mines URG-04LX log is replayed (mapping only), the YAML + PGM it writes
 is loaded back as a ``World``, and ``jaxplore compare --maps`` runs two techniques in it.

@@ -13,7 +13,6 @@ from hypothesis import strategies as st
 from jaxplore import env, soft_filter
 from jaxplore.frontiers import Candidates
 
-
 # Jitted once for the many small calls below (eager dispatch of tiny ops dominates otherwise).
 soft_choice = jax.jit(soft_filter.soft_choice)
 surrogate = jax.jit(soft_filter.surrogate_objective)

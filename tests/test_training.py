@@ -15,7 +15,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from toy_env import ToyConfig, ToyEnv
 
 from jaxplore.config import EnvConfig
 from jaxplore.policy import NetworkConfig
@@ -33,6 +32,7 @@ from jaxplore.training.config import (
 )
 from jaxplore.training.learner import NonFiniteError, monitor_world_keys
 from jaxplore.training.run import load_run_config, run_training
+from toy_env import ToyConfig, ToyEnv
 
 ENV = ToyEnv(ToyConfig())
 FACTORY = "tests.toy_env:make"
@@ -277,8 +277,8 @@ def test_nan_stops_and_keeps_the_last_good_checkpoint(learned, tmp_path):
         env_state=runner.env_state.replace(d=jnp.full_like(runner.env_state.d, jnp.nan))
     )
     save_checkpoint(
-        tmp_path, params=ck.params, opt_state=ck.restore_opt_state(ts.opt_state), update=ck.update, key=runner.key,
-        train_cfg=CFG, env_config={}, env_factory=FACTORY, runner=poisoned,
+        tmp_path, params=ck.params, opt_state=ck.restore_opt_state(ts.opt_state), update=ck.update,
+        key=runner.key, train_cfg=CFG, env_config={}, env_factory=FACTORY, runner=poisoned,
     )  # fmt: skip
     before = (tmp_path / "checkpoint.msgpack").read_bytes()
     with pytest.raises(NonFiniteError, match=r"update 121.*last good checkpoint .*update 120"):

@@ -1,4 +1,5 @@
-"""``python -m train``: help, argument errors, and runs killed (SIGKILL) or interrupted (SIGINT) then resumed."""
+"""``python -m train``: help, argument errors, and runs
+killed (SIGKILL) or interrupted (SIGINT) then resumed."""
 
 from __future__ import annotations
 
@@ -93,8 +94,23 @@ def test_killed_or_interrupted_then_resumed_ends_like_an_uninterrupted_run(tmp_p
         JAX_PLATFORMS="cpu",
     )
     updates, hold_at = 10, 5
-    base = [sys.executable, "-m", "train", "--config", "train/configs/toy.yaml", "--updates", str(updates),
-            "--checkpoint-every", "2", "--eval-every", "0", "--set", "train.n_envs=8", "--no-progress", "--no-plot"]  # fmt: skip
+    base = [
+        sys.executable,
+        "-m",
+        "train",
+        "--config",
+        "train/configs/toy.yaml",
+        "--updates",
+        str(updates),
+        "--checkpoint-every",
+        "2",
+        "--eval-every",
+        "0",
+        "--set",
+        "train.n_envs=8",
+        "--no-progress",
+        "--no-plot",
+    ]
     quiet = dict(cwd=REPO, env=env, capture_output=True, text=True, timeout=600)
     ref = subprocess.run(base + ["--out", str(tmp_path / "ref")], **quiet)
     assert ref.returncode == 0, ref.stderr[-2000:]

@@ -19,9 +19,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 from jaxplore import EnvConfig, WorldConfig, grid
-from jaxplore.worlds import World, coverage, explorable_mask, generate, generate_batch
-from jaxplore.worlds import generator
-
+from jaxplore.worlds import World, coverage, explorable_mask, generate, generate_batch, generator
 from reference_body import clearance as clearance_to_obstacles
 from reference_body import footprint_structure
 

@@ -31,8 +31,10 @@ examples:
 
   # two machines, one process each (the same command on both, but for --process-id; process 0
   # listens on the coordinator address and writes the files)
-  python -m train --config train/configs/a2c40.yaml --coordinator 10.0.0.1:1234 --num-processes 2 --process-id 0
-  python -m train --config train/configs/a2c40.yaml --coordinator 10.0.0.1:1234 --num-processes 2 --process-id 1
+  python -m train --config train/configs/a2c40.yaml --coordinator 10.0.0.1:1234 \\
+      --num-processes 2 --process-id 0
+  python -m train --config train/configs/a2c40.yaml --coordinator 10.0.0.1:1234 \\
+      --num-processes 2 --process-id 1
   # the same with environment variables, or JAX's own cluster detection (SLURM, Open MPI, TPU)
   JAXPLORE_COORDINATOR=10.0.0.1:1234 JAXPLORE_NUM_PROCESSES=2 JAXPLORE_PROCESS_ID=0 python -m train ...
   srun --ntasks=2 python -m train --config train/configs/a2c40.yaml --distributed
@@ -84,8 +86,12 @@ def build_parser() -> argparse.ArgumentParser:
         epilog=EXAMPLES,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("--config", type=Path, help="YAML file with 'env' (EnvConfig fields) and 'train' (TrainConfig fields) "
-                   "sections; e.g. train/configs/paper.yaml or tiny.yaml (default: all defaults)")  # fmt: skip
+    p.add_argument(
+        "--config",
+        type=Path,
+        help="YAML file with 'env' (EnvConfig fields) and 'train' (TrainConfig fields) sections; "
+        "e.g. train/configs/paper.yaml or tiny.yaml (default: all defaults)",
+    )
     p.add_argument(
         "--mode",
         choices=["a2c", "a3c"],
@@ -101,27 +107,48 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--checkpoint-every", type=int, help="updates between checkpoints")
     p.add_argument("--eval-every", type=int, help="updates between test-agent evaluations (0 = none)")
     p.add_argument("--log-every", type=int, help="updates between CSV rows")
-    p.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE",
-                   help="override a config field, e.g. train.gamma=0.95, env.size_m=20, train.network.lstm_features=64 "
-                   "(repeatable; VALUE is read as YAML)")  # fmt: skip
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="SECTION.FIELD=VALUE",
+        help="override a config field, e.g. train.gamma=0.95, env.size_m=20, "
+        "train.network.lstm_features=64 (repeatable; VALUE is read as YAML)",
+    )
     p.add_argument("--out", type=Path, help="run folder (default: runs/<config name>-<mode>)")
-    p.add_argument("--resume", action="store_true", help="continue from the newest good checkpoint in --out "
-                   "(its configuration is used; only --updates, --minutes, --threads and the cadences may change)")  # fmt: skip
-    p.add_argument("--env-factory", metavar="MODULE:FUNC", help="build the environment with FUNC(env_dict) instead of "
-                   "jaxplore.env.ExplorationEnv(EnvConfig(**env)) (e.g. tests.toy_env:make)")  # fmt: skip
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue from the newest good checkpoint in --out (its configuration is used; "
+        "only --updates, --minutes, --threads and the cadences may change)",
+    )
+    p.add_argument(
+        "--env-factory",
+        metavar="MODULE:FUNC",
+        help="build the environment with FUNC(env_dict) instead of "
+        "jaxplore.env.ExplorationEnv(EnvConfig(**env)) (e.g. tests.toy_env:make)",
+    )
     g = p.add_argument_group(
         "several machines (jax.distributed; A2C, the batch split across every process's devices)"
     )
-    g.add_argument("--coordinator", metavar="HOST:PORT", help="process 0's address, the same on every process "
-                   "(or JAXPLORE_COORDINATOR); starts a multi-process run")  # fmt: skip
+    g.add_argument(
+        "--coordinator",
+        metavar="HOST:PORT",
+        help="process 0's address, the same on every process (or JAXPLORE_COORDINATOR); "
+        "starts a multi-process run",
+    )
     g.add_argument(
         "--num-processes", type=int, metavar="N", help="processes in the run (or JAXPLORE_NUM_PROCESSES)"
     )
     g.add_argument(
         "--process-id", type=int, metavar="I", help="this process's rank, 0..N-1 (or JAXPLORE_PROCESS_ID)"
     )
-    g.add_argument("--distributed", action="store_true", help="join a multi-process run; without --coordinator "
-                   "(or JAXPLORE_COORDINATOR), JAX detects the cluster (SLURM, Open MPI, Cloud TPU)")  # fmt: skip
+    g.add_argument(
+        "--distributed",
+        action="store_true",
+        help="join a multi-process run; without --coordinator (or JAXPLORE_COORDINATOR), "
+        "JAX detects the cluster (SLURM, Open MPI, Cloud TPU)",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--no-plot", action="store_true", help="do not write curves.png")
     return p
@@ -137,9 +164,9 @@ def _policy_parsers() -> dict[str, argparse.ArgumentParser]:
     out = {}
     p = out["export-policy"] = argparse.ArgumentParser(
         prog="python -m train export-policy",
-        description="Write a run's policy (parameters and the whole metadata: env and training configs, versions, "
-        "where it came from) to a policy file, and its YAML sidecar generated from that metadata. The source is "
-        "read strictly: an old file is refused (see migrate-policy).",
+        description="Write a run's policy (parameters and the whole metadata: env and training configs, "
+        "versions, where it came from) to a policy file, and its YAML sidecar generated from that metadata. "
+        "The source is read strictly: an old file is refused (see migrate-policy).",
     )
     p.add_argument("source", type=Path, help="run folder, checkpoint.msgpack or policy file")
     p.add_argument(
@@ -150,22 +177,29 @@ def _policy_parsers() -> dict[str, argparse.ArgumentParser]:
     )
     p = out["migrate-policy"] = argparse.ArgumentParser(
         prog="python -m train migrate-policy",
-        description="Re-write an old policy file whose configuration lacks fields or has unknown ones through the "
-        "explicit migration: old cell-count fields converted to metres (jaxplore.config.upgrade_env_dict), --set "
-        "fields filled, every other missing field given today's default, unknown ones dropped. The new file records "
-        "every change (its 'migrations'), and its YAML sidecar is written beside it. OLD and --out may be the same.",
+        description="Re-write an old policy file whose configuration lacks fields or has unknown ones "
+        "through the explicit migration: old cell-count fields converted to metres "
+        "(jaxplore.config.upgrade_env_dict), --set fields filled, every other missing field given today's "
+        "default, unknown ones dropped. The new file records every change (its 'migrations'), and its "
+        "YAML sidecar is written beside it. OLD and --out may be the same.",
     )
     p.add_argument("old", type=Path, help="the old policy file (or checkpoint / run folder)")
     p.add_argument("--out", type=Path, required=True, help="the policy file to write")
-    p.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE",
-                   help="the true value of a field the old file lacks, e.g. env.frontier.neighbourhood=8 (repeatable; "
-                   "VALUE is read as YAML); a field the file records cannot be changed")  # fmt: skip
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="SECTION.FIELD=VALUE",
+        help="the true value of a field the old file lacks, e.g. env.frontier.neighbourhood=8 "
+        "(repeatable; VALUE is read as YAML); a field the file records cannot be changed",
+    )
     p.add_argument(
         "--run", help="what to record as the run it came from (default: the run recorded in the file)"
     )
     p = out["policy-sidecar"] = argparse.ArgumentParser(
         prog="python -m train policy-sidecar",
-        description="(Re)generate the YAML sidecar (NAME.yaml) of a policy file from the file's own metadata.",
+        description="(Re)generate the YAML sidecar (NAME.yaml) of a policy file "
+        "from the file's own metadata.",
     )
     p.add_argument("policy", type=Path, help="the policy file")
     return out
@@ -243,7 +277,8 @@ def main(argv: list[str] | None = None) -> int:
             ck = load_checkpoint(args.out)
             if args.config is not None:
                 say(
-                    f"note: --resume uses the configuration stored in {ck.path}; --config {args.config} is ignored"
+                    f"note: --resume uses the configuration stored in {ck.path}; "
+                    f"--config {args.config} is ignored"
                 )
             env_factory, env_config = ck.env_factory, ck.env_config
             train_dict = config_to_dict(ck.train_cfg)
@@ -310,7 +345,8 @@ def main(argv: list[str] | None = None) -> int:
         "interrupted": "interrupted (checkpoint saved; --resume continues)",
     }.get(result.stopped_by, "done")
     print(f"{how}: {result.update} updates, {s['wall_s_session']:.1f} s this session "
-          f"(compile {s['compile_s'] or 0:.1f} s), {s['decisions_per_s']:.1f} decisions/s, {s['updates_per_s']:.2f} updates/s")  # fmt: skip
+          f"(compile {s['compile_s'] or 0:.1f} s), {s['decisions_per_s']:.1f} decisions/s, "
+          f"{s['updates_per_s']:.2f} updates/s")  # fmt: skip
     if s.get("thread_updates"):
         print(f"updates per A3C thread (this session): {s['thread_updates']}")
     print("wrote:")

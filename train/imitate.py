@@ -43,7 +43,7 @@ import os
 import sys
 import time
 from pathlib import Path
-from typing import NamedTuple, Optional, Sequence
+from typing import NamedTuple, Sequence
 
 import jax
 import jax.numpy as jnp
@@ -136,7 +136,8 @@ def label_interval(selected_by: np.ndarray, lo: np.ndarray, hi: np.ndarray, ws=N
     """The cloning target ``[lo, hi]`` (float32[N] each): the exact interval widened to the selecting
     grid ws (float32 ties can move a boundary onto a grid point), at least ``min_width`` wide, in [0, 1].
 
-    ``selected_by`` bool[N, n_w] over ``ws`` (default ``headroom.W_GRID``); a row with none uses the exact interval.
+    ``selected_by`` bool[N, n_w] over ``ws`` (default ``headroom.W_GRID``); a row with none uses the exact
+    interval.
     """
     ws = np.asarray(load_headroom().W_GRID if ws is None else ws, np.float64)
     sel = np.asarray(selected_by, bool)
@@ -150,7 +151,8 @@ def label_interval(selected_by: np.ndarray, lo: np.ndarray, hi: np.ndarray, ws=N
 
 
 class Recorder:
-    """``on_decision`` hook of ``headroom.run_oracles``: each row's observation and candidates per decision."""
+    """``on_decision`` hook of ``headroom.run_oracles``:
+    each row's observation and candidates per decision."""
 
     def __init__(self, env: ExplorationEnv, n_rows: int, max_decisions: int):
         k, side = env.cfg.frontier.k_max, env.cfg.observation.size
@@ -190,7 +192,8 @@ def check_train_seeds(seeds: Sequence[int]) -> list[int]:
     bad = [s for s in seeds if not TRAIN_SEEDS[0] <= s < TRAIN_SEEDS[1]]
     if bad:
         raise ValueError(
-            f"label seeds {bad[:5]} are outside the training range {TRAIN_SEEDS}: never label evaluation worlds"
+            f"label seeds {bad[:5]} are outside the training "
+            f"range {TRAIN_SEEDS}: never label evaluation worlds"
         )
     return seeds
 
@@ -389,7 +392,8 @@ def make_bc_step(net: ActorCritic, optimiser):
 
 
 def selects(cands: Cands, w: jax.Array) -> jax.Array:
-    """int32[...]: the slot the filter layer picks at weight w (float32[...]) for stored candidates [..., K]."""
+    """int32[...]: the slot the filter layer picks at weight
+    w (float32[...]) for stored candidates [..., K]."""
     flat = jax.tree.map(lambda a: a.reshape((-1, a.shape[-1])), cands)
     return jax.vmap(select)(flat, jnp.broadcast_to(w, cands.valid.shape[:-1]).reshape(-1)).reshape(
         cands.valid.shape[:-1]
@@ -519,8 +523,9 @@ def cmd_labels(args) -> int:
     seeds = check_train_seeds(range(args.seed_start, args.seed_start + args.worlds))
     env = ExplorationEnv(cfg)
     print(
-        f"labels: {len(seeds)} training worlds from seed {args.seed_start}, {cfg.size_m:.0f} m at {cfg.resolution_m} m, "
-        f"<= {max_decisions} decisions, window {oc.window_m:g} m, cap {oc.cap}, base w {oc.base_w}",
+        f"labels: {len(seeds)} training worlds from seed {args.seed_start}, "
+        f"{cfg.size_m:.0f} m at {cfg.resolution_m} m, <= {max_decisions} "
+        f"decisions, window {oc.window_m:g} m, cap {oc.cap}, base w {oc.base_w}",
         flush=True,
     )
     deadline = time.time() + 60 * args.minutes if args.minutes else None
@@ -644,7 +649,8 @@ def cmd_evaluate(args) -> int:
         p = "" if r["p"] is None else statistics.format_p(r["p"])
         diff = "" if r["mean_difference"] is None else f"{r['mean_difference']:+.4f}"
         print(
-            f"{r['technique']:<14} {r['mean']:7.4f} [{r['ci_low']:6.3f}, {r['ci_high']:6.3f}] {diff:>15} {p:>12}"
+            f"{r['technique']:<14} {r['mean']:7.4f} [{r['ci_low']:6.3f}, "
+            f"{r['ci_high']:6.3f}] {diff:>15} {p:>12}"
         )
     per_world = {n: study.scores()[:, i].tolist() for i, n in enumerate(names)}
     _write_json(

@@ -44,7 +44,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxplore import frontiers, grid, planning
+from jaxplore import frontiers, grid
 from jaxplore.bridge.messages import BridgeWarning, Pose2D
 from jaxplore.config import EnvConfig, FrontierConfig, ObservationConfig, SensorConfig
 
@@ -226,7 +226,8 @@ class Explorer:
         factor = int(round(ratio))
         if factor < 1 or abs(ratio - factor) > 1e-6:
             raise ValueError(
-                f"planning_resolution_m {cfg.planning_resolution_m} must be a whole multiple of the map resolution {resolution}"
+                f"planning_resolution_m {cfg.planning_resolution_m} must "
+                f"be a whole multiple of the map resolution {resolution}"
             )
         belief = reduce_to_planning_grid(occupancy, factor)
         res = cfg.planning_resolution_m

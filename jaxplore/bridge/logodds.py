@@ -10,9 +10,9 @@ end point's cell; no-return beams clear up to the range limit and mark nothing; 
 ignored. Hits beyond ``max_range_m`` are treated as no-return (they clear up to ``max_range_m``):
 far returns of a long-range scanner are the least accurate, and it bounds the work per beam.
 
-Beam cells: the segment from the sensor to the end point sampled a little under once per cell
-along its major axis (a DDA / Bresenham-like 8-connected line that cannot skip a cell), all beams at once with ragged numpy index arithmetic;
-no Python loop over beams or cells.
+Beam cells: the segment from the sensor to the end point sampled a little under once per cell along its major
+axis (a DDA / Bresenham-like 8-connected line that cannot skip a cell), all beams at once with ragged numpy
+index arithmetic; no Python loop over beams or cells.
 
 Extent: the grid lives on a fixed lattice anchored at ``origin_xy`` (default (0, 0)); in ``grow``
 mode it is reallocated with ``growth_margin_m`` spare on the sides that grew, keeping its content;
@@ -110,7 +110,8 @@ class LogOddsConfig:
         )
         check(
             0 < self.free_thresh < 0.5 < self.occupied_thresh < 1,
-            f"need 0 < free_thresh < 0.5 < occupied_thresh < 1, got {self.free_thresh}, {self.occupied_thresh}",
+            f"need 0 < free_thresh < 0.5 < occupied_thresh < 1, "
+            f"got {self.free_thresh}, {self.occupied_thresh}",
         )
         check(logit(self.occupied_thresh) <= self.l_max, "occupied_thresh is above what l_max can reach")
         check(logit(self.free_thresh) >= self.l_min, "free_thresh is below what l_min can reach")
@@ -280,8 +281,8 @@ class LogOddsMap:
         self._jump_candidate = pose
         if self._jump_count >= self.config.jump_accept_after:
             warnings.warn(
-                f"LogOddsMap: accepting a pose jump of {jump:.3g} m after {self._jump_count} consistent poses "
-                "(relocalised)",
+                f"LogOddsMap: accepting a pose jump of {jump:.3g} m after "
+                f"{self._jump_count} consistent poses (relocalised)",
                 BridgeWarning,
                 stacklevel=3,
             )
@@ -462,7 +463,8 @@ class LogOddsMap:
         return self.classify(), self.resolution, (ox, oy, 0.0)
 
     def window(self, origin_xy, shape: tuple[int, int]) -> tuple[np.ndarray, tuple[float, float]]:
-        """A fixed-shape int8 crop (UNKNOWN outside the map) whose corner is ``origin_xy`` snapped to the lattice.
+        """A fixed-shape int8 crop (UNKNOWN outside the map)
+        whose corner is ``origin_xy`` snapped to the lattice.
 
         Returns ``(int8[shape] grid, (x, y) of its lower-left corner)``: e.g. a square window
         around the robot for code that needs a static grid shape.

@@ -34,7 +34,8 @@ def require_rclpy():
         import rclpy  # noqa: F401
     except ImportError as err:
         raise ImportError(
-            "the jaxplore ROS 2 node needs rclpy: source a ROS 2 installation (e.g. `source /opt/ros/jazzy/setup.bash`)"
+            "the jaxplore ROS 2 node needs rclpy: source a ROS 2 "
+            "installation (e.g. `source /opt/ros/jazzy/setup.bash`)"
         ) from err
     return rclpy
 

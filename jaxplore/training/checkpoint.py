@@ -288,7 +288,8 @@ def _parse(path: Path) -> dict:
     fmt = raw.get("format") if isinstance(raw, dict) else None
     if fmt not in READABLE_FORMATS:
         raise ValueError(
-            f"{path} is not a jaxplore checkpoint or policy file (format {fmt!r}; this jaxplore reads {', '.join(READABLE_FORMATS)})"
+            f"{path} is not a jaxplore checkpoint or policy file (format {fmt!r}; this jaxplore reads "
+            f"{', '.join(READABLE_FORMATS)})"
         )
     for key in ("env_config", "train_config", "params"):
         if key not in raw:
@@ -343,8 +344,9 @@ def _apply_overrides(sections: dict, schemas: dict, overrides: dict) -> list[str
                 raise ValueError(f"override {path!r}: {part} is not a section in the file")
         if keys[-1] in target:
             if target[keys[-1]] != value:
-                raise ValueError(f"override {path}={value!r}: the file records {path} = {target[keys[-1]]!r}; "
-                                 "a migration only supplies fields the file lacks")  # fmt: skip
+                raise ValueError(f"override {path}={value!r}: the file records "
+                                 f"{path} = {target[keys[-1]]!r}; a migration only "
+                                 f"supplies fields the file lacks")  # fmt: skip
             continue
         target[keys[-1]] = copy.deepcopy(value)
         notes.append(f"{path}: missing, set to {json.dumps(value)} (given explicitly)")
@@ -371,17 +373,17 @@ def _strict_message(path: Path, kind: str, versions: dict, missing: list, unknow
         parts.append(f"unknown field(s) {', '.join(unknown)}")
     writer = f"jaxplore {versions['jaxplore']}" if versions.get("jaxplore") else "an older jaxplore"
     how = (
-        f"Migrate it explicitly: `python -m train migrate-policy {path} --out NEW.msgpack "
-        "[--set env.FIELD=VALUE ...]` (give with --set every missing field whose true value you know; the rest get "
-        "today's defaults, unknown ones are dropped, and the new file records every change), or load it with "
-        "load_policy(path, migrate=True) / load_checkpoint(path, migrate=True)."
+        f"Migrate it explicitly: `python -m train migrate-policy {path} --out NEW.msgpack [--set "
+        f"env.FIELD=VALUE ...]` (give with --set every missing field whose true value you know; the rest get "
+        f"today's defaults, unknown ones are dropped, and the new file records every change), or load it "
+        f"with load_policy(path, migrate=True) / load_checkpoint(path, migrate=True)."
     )
     if kind == "checkpoint":
         how += " A training run cannot be resumed from a migrated checkpoint (--resume is strict)."
     return (
-        f"{path} was written by {writer} and its configuration does not match this jaxplore ({jaxplore_version()}): "
-        f"{'; '.join(parts)}. Loading it with today's defaults could build another environment than the one the "
-        f"policy learned in. {how}"
+        f"{path} was written by {writer} and its configuration does not match this jaxplore "
+        f"({jaxplore_version()}): {'; '.join(parts)}. Loading it with today's defaults could build another "
+        f"environment than the one the policy learned in. {how}"
     )
 
 

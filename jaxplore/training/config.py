@@ -322,6 +322,7 @@ def complete_config_dict(
     for key in data:
         if key not in out:
             notes.append(
-                f"{prefix}.{key}: unknown to this jaxplore, dropped (was {json.dumps(data[key], default=repr)})"
+                f"{prefix}.{key}: unknown to this jaxplore, dropped (was "
+                f"{json.dumps(data[key], default=repr)})"
             )
     return out, sorted(notes, key=lambda n: n.split(":", 1)[0])

@@ -33,8 +33,8 @@ TEST_SCALARS = ("reward", "distance", "coverage", "decisions")
 
 TRAIN_FIELDS = [
     "update", "wall_s", "decisions", "thread", "loss", "policy_loss", "value_loss", "entropy",
-    "advantage", "mean_value", "mean_w", "grad_norm", "replay_error", "valid_fraction", "episodes", "ep_reward", "ep_distance",
-    "ep_coverage", "decisions_per_s", "updates_per_s",
+    "advantage", "mean_value", "mean_w", "grad_norm", "replay_error", "valid_fraction", "episodes",
+    "ep_reward", "ep_distance", "ep_coverage", "decisions_per_s", "updates_per_s",
 ]  # fmt: skip
 TEST_FIELDS = ["update", "wall_s", "world", "reward", "distance", "coverage", "decisions"]
 

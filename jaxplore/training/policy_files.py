@@ -40,7 +40,8 @@ def _header(name: str, meta: dict) -> list[str]:
     ]
     for m in meta.get("migrations") or []:
         lines.append(
-            f"# migrated from {m.get('from')} ({len(m.get('notes') or [])} change(s), listed under migrations)"
+            f"# migrated from {m.get('from')} ({len(m.get('notes') or [])} "
+            f"change(s), listed under migrations)"
         )
     return lines
 

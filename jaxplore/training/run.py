@@ -164,7 +164,8 @@ def _restore_params(template, saved):
     for (path, t), s in zip(jax.tree_util.tree_leaves_with_path(template), jax.tree.leaves(params)):
         if t.shape != s.shape:
             raise ValueError(
-                f"checkpoint parameter {jax.tree_util.keystr(path)} has shape {s.shape}, the network expects {t.shape}"
+                f"checkpoint parameter {jax.tree_util.keystr(path)} "
+                f"has shape {s.shape}, the network expects {t.shape}"
             )
     return jax.tree.map(jnp.asarray, params)
 

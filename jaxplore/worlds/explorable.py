@@ -126,11 +126,11 @@ def sample_start(
 ) -> tuple[jax.Array, jax.Array]:
     """A random start pose in the largest reachable region, and the robot centres it reaches.
 
-    The start cell is drawn uniformly among cells whose disc of ``robot_radius_m + clearance_m``
-    touches no occupied cell (``clear_cells``); its yaw uniformly in [-pi, pi). The region it reaches is flood-filled;
-    when that region holds more than half of all robot centres it is the largest and the loop
-    stops. Otherwise up to ``tries`` draws are made, each from cells no earlier region reached,
-    and the start whose region is largest is kept. (Traceable: a ``while_loop`` with a static cap.)
+    The start cell is drawn uniformly among cells whose disc of ``robot_radius_m + clearance_m`` touches no
+    occupied cell (``clear_cells``); its yaw uniformly in [-pi, pi). The region it reaches is flood-filled;
+    when that region holds more than half of all robot centres it is the largest and the loop stops. Otherwise
+    up to ``tries`` draws are made, each from cells no earlier region reached, and the start whose region is
+    largest is kept. (Traceable: a ``while_loop`` with a static cap.)
 
     Args:
         key: a ``jax.random`` key.

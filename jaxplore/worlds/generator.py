@@ -22,8 +22,8 @@ here looks like a partly collapsed building:
    ``clutter_density`` of the interior area (``rubble_fraction`` of it rubble), times a per-world
    factor in ``[1 - clutter_variation, 1 + clutter_variation]``. No clutter is painted within
    ``door_clearance_m`` of a doorway (on either side, and past its edges along the wall, so clutter
-   cannot seal the space in front of a door either), nor in a lane a robot wide (plus 0.2 m) along the middle of
-   each corridor, so clutter narrows doors and corridors but never closes them.
+   cannot seal the space in front of a door either), nor in a lane a robot wide (plus 0.2 m) along the
+   middle of each corridor, so clutter narrows doors and corridors but never closes them.
 6. **Start and explorable area**: the start is a random cell whose disc of ``robot_radius_m +
    start_clearance_m`` is free, in the largest reachable region (``explorable.sample_start``), with
    a random yaw; ``World.explorable`` is the area reachable from it (``explorable`` module).
@@ -408,7 +408,8 @@ def _check_config(cfg: EnvConfig) -> None:
     )
     if lay.n < min_cells:
         raise ValueError(
-            f"a {cfg.size_m} m world at {cfg.resolution_m} m ({lay.n} cells) is too small to hold walls and a robot"
+            f"a {cfg.size_m} m world at {cfg.resolution_m} m "
+            f"({lay.n} cells) is too small to hold walls and a robot"
         )
 
 
