@@ -386,7 +386,7 @@ def step_fn(env: ExplorationEnv, mesh=None):
     """The benchmarked decision: nearest frontier, then ``env.step``, vmapped and jitted; with a
     device ``mesh``, each device steps its own block of the batch (``shard_map``, as data-parallel
     training does)."""
-    one = lambda s: env.step(s, baselines.nearest(s))  # noqa: E731
+    one = lambda s: env.step(s, baselines.nearest(s))
     if mesh is not None and mesh.size > 1:
         from jaxplore.training.distributed import per_device
 
@@ -1003,13 +1003,13 @@ def main(argv=None) -> int:
 
     load_before = list(os.getloadavg())
     if args.quick:
-        make_cfg = lambda size: quick_config(size, 0.2 if args.resolution == 0.1 else args.resolution)  # noqa: E731
+        make_cfg = lambda size: quick_config(size, 0.2 if args.resolution == 0.1 else args.resolution)
         args.size = 10.0 if args.size == 40.0 else args.size
         if args.batches == ap.get_default("batches"):
             args.batches = [1]
         args.steps, args.repeats, args.numpy_worlds = min(args.steps, 2), 1, min(args.numpy_worlds, 1)
     else:
-        make_cfg = lambda size: EnvConfig.paper(size_m=size, resolution_m=args.resolution)  # noqa: E731
+        make_cfg = lambda size: EnvConfig.paper(size_m=size, resolution_m=args.resolution)
     batches = sorted(set(args.batches))
     if 1 not in batches:
         batches = [1] + batches  # the ratio at batch 1 and the --sizes table need it

@@ -190,7 +190,7 @@ def bench_jax(worlds, rng, batch, scans, repeats, sensor, res, fused):
     occ = np.stack([worlds[i % len(worlds)] for i in range(batch)])
     poses = np.stack([free_poses(rng, o, scans, res) for o in occ])
     occ_j, poses_j = jnp.asarray(occ), jnp.asarray(poses)
-    fresh = lambda: (occ_j, jnp.full((batch, n, n), UNKNOWN, jnp.int8), poses_j)  # noqa: E731
+    fresh = lambda: (occ_j, jnp.full((batch, n, n), UNKNOWN, jnp.int8), poses_j)
     fn = jax_runner(sensor, res, fused)
     t0 = time.perf_counter()
     compiled = fn.lower(*fresh()).compile()

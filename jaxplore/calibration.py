@@ -142,7 +142,7 @@ def probability_grid(
         raise ValueError(f"temperature must be > 0, got {temperature}")
     if not 0.0 <= unknown <= 1.0:
         raise ValueError(f"unknown must be a probability, got {unknown}")
-    logit = lambda p: math.log(p / (1.0 - p))  # noqa: E731
+    logit = lambda p: math.log(p / (1.0 - p))
     mid = 0.5 * (logit(free_thresh) + logit(occupied_thresh))
     lo = np.asarray(log_odds, np.float64)
     p = 0.5 * (1.0 + np.tanh(0.5 * (lo - mid) / temperature))

@@ -255,14 +255,14 @@ def _run_batch(occupied, beliefs, poses, ranges, keys, sensor: SensorConfig, res
 
     def body(beliefs, i):
         ids = jnp.minimum(i * chunk + jnp.arange(chunk, dtype=jnp.int32), total - 1)
-        pick = lambda a: None if a is None else jnp.take(a, ids, axis=0)  # noqa: E731
+        pick = lambda a: None if a is None else jnp.take(a, ids, axis=0)
         beliefs, gains, out = _scan_integrate_chunk(
             occupied, beliefs, pick(poses), pick(ranges), pick(keys), ids, sensor, resolution
         )
         return beliefs, (gains, out)
 
     beliefs, (gains, out) = jax.lax.scan(body, beliefs, jnp.arange(n_chunks, dtype=jnp.int32))
-    flat = lambda a: a.reshape((n_chunks * chunk,) + a.shape[2:])[:total]  # noqa: E731
+    flat = lambda a: a.reshape((n_chunks * chunk,) + a.shape[2:])[:total]
     return beliefs, flat(gains), flat(out)
 
 

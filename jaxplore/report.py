@@ -82,7 +82,7 @@ def summary_markdown(rows: list[dict], n_worlds: int) -> str:
         "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for r in rows:
-        reach = lambda lvl: f"{r[f'to_{lvl}_m']:.1f} ({r[f'reached_{lvl}']}/{n_worlds})"  # noqa: E731
+        reach = lambda lvl: f"{r[f'to_{lvl}_m']:.1f} ({r[f'reached_{lvl}']}/{n_worlds})"
         lines.append(
             f"| {r['technique']} | {100 * r['final_coverage']:.1f} % | {r['travelled_m']:.1f} | "
             f"{r['decisions']:.1f} | {reach('90')} | {reach('95')} | {reach('99')} | "

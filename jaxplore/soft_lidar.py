@@ -473,7 +473,7 @@ def soft_scan_batch(
     batch (and its derivatives' per-cell arrays); forward it runs about as fast as one ``vmap``
     on a CPU (``eval/bench_soft.py``). Returns a ``SoftScan`` with float[B, num_beams] fields.
     """
-    one = lambda g, p: _soft_scan(g, p, params, sensor, resolution)  # noqa: E731
+    one = lambda g, p: _soft_scan(g, p, params, sensor, resolution)
     size = min(chunk, poses.shape[0])
     if prob.ndim == 2:
         return jax.lax.map(lambda p: one(prob, p), poses, batch_size=size)

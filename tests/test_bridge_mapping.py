@@ -109,7 +109,7 @@ def test_beam_cells_against_dense_sampling(x, y, theta, angle, r, no_return):
     length = 5.6 if no_return else float(np.float32(r))  # ranges are float32, range_max a float
     end = (x + length * math.cos(theta + angle), y + length * math.sin(theta + angle))
     ox, oy = m.origin
-    grid_rc = lambda mask: {(r_ + round(oy / RES), c + round(ox / RES)) for r_, c in cells(mask)}  # noqa: E731
+    grid_rc = lambda mask: {(r_ + round(oy / RES), c + round(ox / RES)) for r_, c in cells(mask)}
     free = grid_rc(m.log_odds < 0)
     hit = grid_rc(m.log_odds > 0)
     touched = supercover((x, y), end, RES, (0.0, 0.0))

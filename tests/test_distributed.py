@@ -125,7 +125,7 @@ def _worker(role: str, out: Path) -> None:
         ts_d, runner_d = dp.init(env, cfg)(jax.random.PRNGKey(0))
         flops = lambda c: float(
             (c.cost_analysis() if isinstance(c.cost_analysis(), dict) else c.cost_analysis()[0])["flops"]
-        )  # noqa: E731
+        )
         step = dp.grad_step(env, cfg).lower(ts_d.params, runner_d).compile()  # the run's compile, cached
         info["flops_single"] = flops(compiled.grad_step(env, cfg).lower(ts.params, runner).compile())
         info["flops_per_device"] = flops(step)

@@ -134,7 +134,7 @@ def test_step_bookkeeping_and_reward(episodes):
         np.testing.assert_allclose(float(states[-1].travelled_m), distances.sum(), rtol=1e-5)
         # Gain of each step = change in known cells.
         for before, after, info in zip(states[:-1], states[1:], infos):
-            known = lambda s: int(np.sum(np.asarray(s.belief) != grid.UNKNOWN))  # noqa: E731
+            known = lambda s: int(np.sum(np.asarray(s.belief) != grid.UNKNOWN))
             assert known(after) - known(before) == int(info.gain)
         rewards = np.array([float(i.reward) for i in infos])
         assert np.all(rewards[:-1] == 0.0)

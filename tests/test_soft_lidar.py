@@ -230,7 +230,7 @@ def test_gradients_match_finite_differences(seed):
         params = SensorParams.from_config(GRAD_SENSOR, jnp.float64)
         args = (jnp.asarray(pose), jnp.asarray(prob), params)
         measured = _soft_outputs(args, jnp.zeros(n))[:n] + jnp.asarray(rng.normal(0, 0.03, n))
-        f = lambda a: _soft_outputs(a, measured)  # noqa: E731
+        f = lambda a: _soft_outputs(a, measured)
         check_grads(f, (args,), order=1, modes=("rev",), eps=1e-6, atol=1e-5, rtol=1e-5)
         # Forward mode too, for the pose and parameters (the map has too many inputs for it).
         check_grads(

@@ -67,7 +67,7 @@ def test_gain_gradient_matches_finite_differences(seed):
     with enable_x64():
         belief = soft_mapping.SoftBelief(log_odds=jnp.asarray(log_odds), known=jnp.asarray(known))
         args = (jnp.asarray(pose), jnp.asarray(world), SensorParams.from_config(SENSOR, jnp.float64))
-        f = lambda a: _gain_and_map(a, belief)  # noqa: E731
+        f = lambda a: _gain_and_map(a, belief)
         check_grads(f, (args,), order=1, modes=("rev",), eps=1e-6, atol=1e-5, rtol=1e-5)
         grad_pose = jax.grad(lambda p: f((p, args[1], args[2]))[0])(args[0])
         assert float(jnp.abs(grad_pose).sum()) > 1.0  # the gain moves with the pose

@@ -97,7 +97,7 @@ class LogOddsConfig:
             if not ok:
                 raise ValueError(f"LogOddsConfig: {message}")
 
-        finite = lambda v: isinstance(v, (int, float)) and math.isfinite(v)  # noqa: E731
+        finite = lambda v: isinstance(v, (int, float)) and math.isfinite(v)
         check(
             finite(self.resolution_m) and self.resolution_m > 0,
             f"resolution_m must be > 0, got {self.resolution_m}",

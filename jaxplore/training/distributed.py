@@ -362,7 +362,7 @@ class DataParallel:
 
     def runner_shardings(self, runner: Runner) -> Runner:
         """Shardings of a ``Runner`` (arrays or shapes): batch-split, except the replicated key."""
-        batch = lambda tree: jax.tree.map(lambda _: self.batch, tree)  # noqa: E731
+        batch = lambda tree: jax.tree.map(lambda _: self.batch, tree)
         return Runner(
             env_state=batch(runner.env_state),
             carry=batch(runner.carry),
