@@ -18,7 +18,8 @@ a ``lax.while_loop`` until a cycle changes nothing. Every relaxation is a Bellma
 shortest-path problem with positive costs, so the fixed point is the exact distance (not an
 approximation); the number of cycles grows with how often the shortest paths turn between cones
 (6 to 11 cycles on 40 m generated worlds), not with their length. Each sweep is a ``fori_loop`` over
-rows that updates the field in place, so a sweep costs about one pass over the grid.
+rows that updates the field in place, visiting only the rows (for the transposed sweeps, the
+columns) that hold passable cells, so a sweep costs about one pass over the known region.
 
 Faster and conservative: ``distance_field_coarse`` (``PlanningConfig.cell_m``, ``plan_field``) solves
 the same problem exactly on a grid of ``factor x factor`` blocks (a block is passable only if all
