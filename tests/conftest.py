@@ -8,9 +8,20 @@ from pathlib import Path
 import jax
 import pytest
 
+REPO = Path(__file__).resolve().parents[1]
+
 jax.config.update("jax_platform_name", "cpu")
 
-REPO = Path(__file__).resolve().parents[1]
+# One compilation cache for the whole run, shared by both xdist workers and by the CLI subprocesses
+# the tests start (they read the environment variables): many test files compile the same
+# tiny-config programs, and compiling dominates the suite's time. Keys include the program, jax's
+# version and the flags, so a stale entry is never used.
+_CACHE_DIR = REPO / ".pytest_cache" / "jax_compilation_cache"
+_CACHE_DIR = os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", str(_CACHE_DIR))
+_MIN_COMPILE_S = os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
+Path(_CACHE_DIR).mkdir(parents=True, exist_ok=True)
+jax.config.update("jax_compilation_cache_dir", _CACHE_DIR)
+jax.config.update("jax_persistent_cache_min_compile_time_secs", float(_MIN_COMPILE_S))
 
 
 def shared_data_dir() -> Path:
