@@ -706,9 +706,9 @@ def bench_setting(cfg: EnvConfig, batches, args, *, numpy_worlds: int, profile_b
         c, compile_s = compiled(step, states)
         steppers[b] = (c, states)
         per_device = b // mesh.size if mesh is not None and b % mesh.size == 0 else b
-        traj = run_trajectories(
-            c, states, cfg, args.steps, args.repeats, env.chunk if per_device > (env.chunk or b) else None
-        )
+        # Each device's block, and within it each chunk, runs its own drive loop.
+        group = per_device if env.chunk is None else min(env.chunk, per_device)
+        traj = run_trajectories(c, states, cfg, args.steps, args.repeats, group if group < b else None)
         steppers[b] = (c, traj.pop("middle"))
         row = {"batch": b, "compile_s": compile_s, **traj}
         rows.append(row)
