@@ -22,8 +22,10 @@ shape (tested: equal bit for bit to running the ordered chunks one by one). Plai
 is not bit-invariant to the batch size: XLA may vectorise a floating-point reduction differently
 for another batch shape (measured: one environment's travelled distance differed in the last bit
 between a batch of 20 and batches of 4), so an episode run in another batch arrangement can
-differ by such a rounding, and, rarely, take another decision where two candidates tie to that
-rounding. Numbers to be compared are therefore produced by one command, as the studies are.
+differ by such a rounding and, where two candidates tie to that rounding, take another decision
+and another course from there (the 50-world comparison, re-run in chunks of 8 instead of batches of
+25: 19 of its 450 episodes drove differently, 14 of them the random technique's). Numbers to be
+compared are therefore produced by one command, as the studies are.
 ``chunk=None`` leaves ``vmap`` alone (the choice on a GPU, where a wide batch fills the device);
 ``default_chunk()`` picks by backend.
 """
