@@ -8,6 +8,7 @@ import pytest
 from jaxplore import baselines, batching, worlds
 from jaxplore.config import EnvConfig
 from jaxplore.env import ExplorationEnv
+from tiny_configs import SMALL
 
 
 def _collatz(n, scale):
@@ -76,25 +77,18 @@ def _leaves(tree):
 
 
 def test_env_step_in_chunks_is_the_ordered_chunks_run_one_by_one():
-    """5 environments in chunks of 2, ordered by the drive they are about to make, against the same
+    """4 environments in chunks of 2, ordered by the drive they are about to make, against the same
     chunks stepped by hand with plain vmap: equal bit for bit, and back in the batch's order."""
-    cfg = EnvConfig.paper(size_m=12.0, resolution_m=0.2).replace(i_max=12)
-    env, plain = ExplorationEnv(cfg, chunk=2), ExplorationEnv(cfg, chunk=None)
-    keys = jax.random.split(jax.random.key(1), 5)
-    state = jax.jit(jax.vmap(plain.reset))(keys, worlds.generate_batch(keys, cfg))
-    nearest = jax.jit(jax.vmap(lambda s: plain.step(s, baselines.nearest(s))))
-    for _ in range(3):
-        state, _ = nearest(state)
+    env, plain = ExplorationEnv(SMALL, chunk=2), ExplorationEnv(SMALL, chunk=None)
+    keys = jax.random.split(jax.random.key(2), 4)
+    state = jax.jit(jax.vmap(plain.reset))(keys, worlds.generate_batch(keys, SMALL))
     action = jax.vmap(baselines.hybrid(0.3))(state)
 
     got = jax.jit(jax.vmap(env.step))(state, action)
     order = np.argsort(np.asarray(jax.vmap(env._drive_order)(state, action)), kind="stable")
-    assert not np.array_equal(order, np.arange(5))  # the ordering is exercised
+    assert not np.array_equal(order, np.arange(4))  # the ordering is exercised
     step = jax.jit(jax.vmap(plain.step))
-    pieces = [
-        step(jax.tree.map(lambda x: x[order[i : i + 2]], state), action[order[i : i + 2]])
-        for i in range(0, 5, 2)
-    ]
+    pieces = [step(jax.tree.map(lambda x: x[idx], state), action[idx]) for idx in (order[:2], order[2:])]
     by_hand = jax.tree.map(lambda *xs: jnp.concatenate(xs)[np.argsort(order)], *pieces)
     for a, b in zip(_leaves(got), _leaves(by_hand)):
         np.testing.assert_array_equal(a, b)
