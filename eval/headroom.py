@@ -94,7 +94,7 @@ from jaxplore.cli import env_config
 from jaxplore.env import EnvState, ExplorationEnv, select
 from jaxplore.evaluation import EpisodeResult
 from jaxplore.report import atomic_write_text
-from jaxplore.rollout import EpisodeLog, from_baseline, place_victims
+from jaxplore.rollout import EpisodeLog, decision_record, from_baseline, place_victims
 
 W_GRID = tuple(round(0.1 * i, 1) for i in range(11))
 """The fixed weights of (a) and the w-oracle's options."""
@@ -225,19 +225,7 @@ def make_advance(env: ExplorationEnv):
 
     def one(state: EnvState, slot, victims_rc):
         nxt, info = env.step(state, slot)
-        record = dict(
-            gain=info.gain,
-            distance=info.distance,
-            coverage=info.coverage,
-            travelled_m=info.travelled_m,
-            pose=info.pose,
-            goal_rc=state.candidates.rc[info.chosen],
-            n_candidates=jnp.sum(state.candidates.valid, dtype=jnp.int32),
-            # Found = its cell is known, as rollout counts them.
-            victims_found=jnp.sum(
-                nxt.belief[victims_rc[:, 0], victims_rc[:, 1]] != grid.UNKNOWN, dtype=jnp.int32
-            ),
-        )
+        record = decision_record(state, nxt, info, victims_rc)
         return nxt, record
 
     return jax.jit(jax.vmap(one))

@@ -102,6 +102,22 @@ def _found(belief: jax.Array, victims_rc: jax.Array) -> jax.Array:
     return jnp.sum(belief[victims_rc[:, 0], victims_rc[:, 1]] != grid.UNKNOWN, dtype=jnp.int32)
 
 
+def decision_record(state, next_state, info, victims_rc: jax.Array) -> dict:
+    """What an episode log keeps of the decision from ``state`` to ``next_state`` (``info`` its
+    ``StepInfo``): ``EpisodeLog``'s per-decision fields except the technique's ``w`` and the driven
+    path. A victim is found once its cell is known."""
+    return dict(
+        gain=info.gain,
+        distance=info.distance,
+        coverage=info.coverage,
+        travelled_m=info.travelled_m,
+        pose=info.pose,
+        goal_rc=state.candidates.rc[info.chosen],
+        n_candidates=jnp.sum(state.candidates.valid, dtype=jnp.int32),
+        victims_found=_found(next_state.belief, victims_rc),
+    )
+
+
 def episode_keys(key: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array]:
     """The keys ``run_episode`` draws from an episode key: reset, victims, the technique's init, the
     decisions (decision ``i`` uses ``fold_in(loop, i)``); a replay of the episode uses the same."""
@@ -152,18 +168,10 @@ def run_episode(
     def body(carry):
         i, state, tech_carry, buf = carry
         slot, tech_carry, w = chooser.choose(state, tech_carry, jax.random.fold_in(key_loop, i))
-        n_valid = jnp.sum(state.candidates.valid, dtype=jnp.int32)
         next_state, info = env.step(state, slot)
         record = dict(
-            gain=info.gain,
-            distance=info.distance,
-            coverage=info.coverage,
-            travelled_m=info.travelled_m,
-            pose=info.pose,
-            goal_rc=state.candidates.rc[info.chosen],
+            decision_record(state, next_state, info, victims_rc),
             w=jnp.asarray(w, jnp.float32),
-            n_candidates=n_valid,
-            victims_found=_found(next_state.belief, victims_rc),
             driven_path=info.driven_path,
             n_driven=info.n_driven,
         )
