@@ -49,6 +49,7 @@ import numpy as np
 
 from jaxplore.config import SensorConfig
 from jaxplore.grid import require_positive_resolution, require_square_grid
+from jaxplore.validation import is_traced
 
 ORIGIN_NUDGE = 0.02
 """Least distance, in cells, between the sensor origin and a cell boundary."""
@@ -266,7 +267,7 @@ def validate_scan_inputs(grid, pose, sensor: SensorConfig, resolution) -> None:
         raise ValueError(f"sensor must be a SensorConfig, got {type(sensor).__name__}")
     if np.shape(pose) != (3,):
         raise ValueError(f"pose must be (x, y, yaw) with shape [3], got shape {np.shape(pose)}")
-    if isinstance(pose, jax.core.Tracer):
+    if is_traced(pose):
         return
     p = np.asarray(pose, np.float64)
     if not np.all(np.isfinite(p)):
@@ -298,6 +299,6 @@ def scan(occupied, pose, sensor: SensorConfig, resolution: float, key=None) -> j
     """
     validate_scan_inputs(occupied, pose, sensor, resolution)
     args = (jnp.asarray(occupied, bool), jnp.asarray(pose, jnp.float32))
-    if isinstance(pose, jax.core.Tracer) or isinstance(occupied, jax.core.Tracer):
+    if is_traced(pose, occupied):
         return scan_unchecked(*args, sensor, float(resolution), key)
     return _scan_jit(*args, sensor, float(resolution), key)

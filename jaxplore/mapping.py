@@ -60,6 +60,7 @@ from jaxplore.lidar import (
     validate_scan_inputs,
     window_half_cells,
 )
+from jaxplore.validation import is_traced
 
 REACH_EPS = 1e-3
 """Free marking stops this many cells before the end of a beam (the hit cell's boundary)."""
@@ -350,7 +351,7 @@ def integrate_scan(belief, pose, ranges, sensor: SensorConfig, resolution: float
         ValueError: on a bad grid, resolution, pose or ranges length.
     """
     validate_integrate_inputs(belief, pose, ranges, sensor, resolution)
-    if any(isinstance(a, jax.core.Tracer) for a in (belief, pose, ranges)):
+    if is_traced(belief, pose, ranges):
         return integrate_scan_unchecked(belief, pose, ranges, sensor, resolution)
     return _integrate_jit(belief, pose, ranges, sensor, float(resolution))
 

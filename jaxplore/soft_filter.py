@@ -53,6 +53,7 @@ import numpy as np
 # ``soft_filter.normalised_terms`` is the same function.
 from jaxplore.env import filter_costs, normalised_terms
 from jaxplore.frontiers import Candidates
+from jaxplore.validation import is_traced
 
 _NEG = -1e30  # logit of an invalid slot (finite, so no inf - inf)
 
@@ -96,7 +97,7 @@ def hard_objective(candidates: Candidates, w: jax.Array) -> jax.Array:
 
 def check_temperature(tau) -> None:
     """Raise ``ValueError`` unless ``tau`` is a positive finite number (call outside jit)."""
-    if isinstance(tau, jax.core.Tracer):
+    if is_traced(tau):
         return
     t = np.asarray(tau, np.float64)
     if t.shape != () or not np.isfinite(t) or t <= 0:

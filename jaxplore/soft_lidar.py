@@ -76,6 +76,7 @@ from flax import struct
 
 from jaxplore.config import SensorConfig
 from jaxplore.grid import require_positive_resolution
+from jaxplore.validation import is_traced
 
 SIGMA_MAX = 27.6
 """Extinction of a certainly occupied cell, per cell length: ``-log(1e-12)``, ``p = 1 - 1e-12``."""
@@ -515,7 +516,7 @@ def validate_soft_inputs(prob, pose, sensor: SensorConfig, resolution) -> None:
         raise ValueError(f"sensor must be a SensorConfig, got {type(sensor).__name__}")
     if np.shape(pose) != (3,):
         raise ValueError(f"pose must be (x, y, yaw) with shape [3], got shape {np.shape(pose)}")
-    if not isinstance(prob, jax.core.Tracer):
+    if not is_traced(prob):
         p = np.asarray(prob)
         if p.dtype != bool:
             if not np.issubdtype(p.dtype, np.floating):
@@ -524,7 +525,7 @@ def validate_soft_inputs(prob, pose, sensor: SensorConfig, resolution) -> None:
                 )
             if not (np.all(p >= 0.0) and np.all(p <= 1.0)):
                 raise ValueError("prob must hold probabilities in [0, 1] (no NaN)")
-    if not isinstance(pose, jax.core.Tracer) and not np.all(np.isfinite(np.asarray(pose, np.float64))):
+    if not is_traced(pose) and not np.all(np.isfinite(np.asarray(pose, np.float64))):
         raise ValueError(f"pose must be finite, got {np.asarray(pose).tolist()}")
 
 
