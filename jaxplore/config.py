@@ -13,33 +13,23 @@ from __future__ import annotations
 import copy
 import dataclasses
 import math
-import numbers
 from dataclasses import dataclass, field
 
 import numpy as np
 
-
-def _check(condition: bool, message: str) -> None:
-    if not condition:
-        raise ValueError(message)
+from jaxplore.validation import is_finite_real, require, require_fields
 
 
 def _check_length(name: str, value) -> None:
     """A length in metres must be a finite number > 0."""
-    ok = (
-        isinstance(value, numbers.Real) and not isinstance(value, bool) and math.isfinite(value) and value > 0
-    )
-    _check(ok, f"{name} must be a finite length > 0 m, got {value!r}")
+    require(is_finite_real(value) and value > 0, f"{name} must be a finite length > 0 m, got {value!r}")
 
 
 def _check_resolution(where: str, resolution) -> None:
-    ok = (
-        isinstance(resolution, numbers.Real)
-        and not isinstance(resolution, bool)
-        and math.isfinite(resolution)
-        and resolution > 0
+    require(
+        is_finite_real(resolution) and resolution > 0,
+        f"{where}: resolution must be a finite cell size > 0 m, got {resolution!r}",
     )
-    _check(ok, f"{where}: resolution must be a finite cell size > 0 m, got {resolution!r}")
 
 
 @dataclass(frozen=True)
@@ -81,20 +71,20 @@ class SensorConfig:
     step_fraction: float = 0.5
 
     def __post_init__(self):
-        _check(0.0 < self.fov_deg <= 360.0, f"SensorConfig.fov_deg must be in (0, 360], got {self.fov_deg}")
-        _check(self.n_beams >= 2, f"SensorConfig.n_beams must be >= 2, got {self.n_beams}")
-        _check(self.decimation >= 1, f"SensorConfig.decimation must be >= 1, got {self.decimation}")
-        _check(
+        require(0.0 < self.fov_deg <= 360.0, f"SensorConfig.fov_deg must be in (0, 360], got {self.fov_deg}")
+        require(self.n_beams >= 2, f"SensorConfig.n_beams must be >= 2, got {self.n_beams}")
+        require(self.decimation >= 1, f"SensorConfig.decimation must be >= 1, got {self.decimation}")
+        require(
             0.0 <= self.range_min_m < self.range_max_m,
             f"SensorConfig needs 0 <= range_min_m < range_max_m, got {self.range_min_m}, {self.range_max_m}",
         )
-        _check(self.noise_std_m >= 0.0, f"SensorConfig.noise_std_m must be >= 0, got {self.noise_std_m}")
-        _check(
+        require(self.noise_std_m >= 0.0, f"SensorConfig.noise_std_m must be >= 0, got {self.noise_std_m}")
+        require(
             0.0 <= self.dropout_prob < 1.0,
             f"SensorConfig.dropout_prob must be in [0, 1), got {self.dropout_prob}",
         )
-        _check(self.range_scale > 0.0, f"SensorConfig.range_scale must be > 0, got {self.range_scale}")
-        _check(
+        require(self.range_scale > 0.0, f"SensorConfig.range_scale must be > 0, got {self.range_scale}")
+        require(
             0.0 < self.step_fraction <= 1.0,
             f"SensorConfig.step_fraction must be in (0, 1], got {self.step_fraction}",
         )
@@ -208,52 +198,22 @@ class WorldConfig:
     start_tries: int = 4
 
     def __post_init__(self):
-        _check(
-            self.start_clearance_m >= 0,
-            f"WorldConfig.start_clearance_m must be >= 0, got {self.start_clearance_m}",
-        )
-        _check(
-            self.corridor_width_m > 0,
-            f"WorldConfig.corridor_width_m must be > 0, got {self.corridor_width_m}",
-        )
-        for name in ("corridor_prob", "extra_door_prob", "breach_prob"):
-            value = getattr(self, name)
-            _check(0.0 <= value <= 1.0, f"WorldConfig.{name} must be in [0, 1], got {value}")
-        _check(
-            self.door_clearance_m >= 0,
-            f"WorldConfig.door_clearance_m must be >= 0, got {self.door_clearance_m}",
-        )
-        _check(
-            0 < self.breach_min_m <= self.breach_max_m, "WorldConfig needs 0 < breach_min_m <= breach_max_m"
-        )
-        _check(
-            0.0 <= self.clutter_variation <= 1.0,
-            f"WorldConfig.clutter_variation must be in [0, 1], got {self.clutter_variation}",
-        )
-        _check(
-            self.split_candidates >= 1,
-            f"WorldConfig.split_candidates must be >= 1, got {self.split_candidates}",
-        )
-        _check(self.start_tries >= 1, f"WorldConfig.start_tries must be >= 1, got {self.start_tries}")
-        _check(self.room_min_m > 0, f"WorldConfig.room_min_m must be > 0, got {self.room_min_m}")
-        _check(
-            self.wall_thickness_m > 0,
-            f"WorldConfig.wall_thickness_m must be > 0, got {self.wall_thickness_m}",
-        )
-        _check(self.door_width_m > 0, f"WorldConfig.door_width_m must be > 0, got {self.door_width_m}")
-        _check(self.max_splits >= 0, f"WorldConfig.max_splits must be >= 0, got {self.max_splits}")
-        _check(
-            0.0 <= self.clutter_density < 1.0,
-            f"WorldConfig.clutter_density must be in [0, 1), got {self.clutter_density}",
-        )
-        _check(0 < self.box_min_m <= self.box_max_m, "WorldConfig needs 0 < box_min_m <= box_max_m")
-        _check(
+        lengths = ("room_min_m", "wall_thickness_m", "door_width_m", "corridor_width_m")
+        require_fields(self, lengths, "> 0", lambda v: v > 0)
+        margins = ("start_clearance_m", "door_clearance_m", "max_splits")
+        require_fields(self, margins, ">= 0", lambda v: v >= 0)
+        require_fields(self, ("split_candidates", "start_tries"), ">= 1", lambda v: v >= 1)
+        probabilities = ("corridor_prob", "extra_door_prob", "breach_prob")
+        shares = ("clutter_variation", "rubble_fraction")
+        require_fields(self, probabilities + shares, "in [0, 1]", lambda v: 0.0 <= v <= 1.0)
+        require_fields(self, ("clutter_density",), "in [0, 1)", lambda v: 0.0 <= v < 1.0)
+        require(0 < self.box_min_m <= self.box_max_m, "WorldConfig needs 0 < box_min_m <= box_max_m")
+        require(
             0 < self.rubble_radius_min_m <= self.rubble_radius_max_m,
             "WorldConfig needs 0 < rubble_radius_min_m <= rubble_radius_max_m",
         )
-        _check(
-            0.0 <= self.rubble_fraction <= 1.0,
-            f"WorldConfig.rubble_fraction must be in [0, 1], got {self.rubble_fraction}",
+        require(
+            0 < self.breach_min_m <= self.breach_max_m, "WorldConfig needs 0 < breach_min_m <= breach_max_m"
         )
 
 
@@ -302,22 +262,20 @@ class FrontierConfig:
     neighbourhood: int = 4
 
     def __post_init__(self):
-        _check(self.k_max >= 1, f"FrontierConfig.k_max must be >= 1, got {self.k_max}")
-        _check(self.kmeans_iters >= 1, f"FrontierConfig.kmeans_iters must be >= 1, got {self.kmeans_iters}")
+        require_fields(self, ("k_max", "kmeans_iters", "kmeans_inits"), ">= 1", lambda v: v >= 1)
         for name in ("link_m", "min_cluster_length_m", "max_frontier_length_m"):
             _check_length(f"FrontierConfig.{name}", getattr(self, name))
-        _check(
+        require(
             self.max_points >= self.k_max,
             f"FrontierConfig.max_frontier_length_m = {self.max_frontier_length_m} m gives {self.max_points} "
             f"k-means points of link_m = {self.link_m} m, fewer than k_max = {self.k_max} (needs at least "
             f"{self.k_max * self.link_m:g} m)",
         )
-        _check(
+        require(
             self.gain_radius_m is None or self.gain_radius_m > 0,
             "FrontierConfig.gain_radius_m must be > 0 or None",
         )
-        _check(self.kmeans_inits >= 1, f"FrontierConfig.kmeans_inits must be >= 1, got {self.kmeans_inits}")
-        _check(
+        require(
             self.neighbourhood in (4, 8),
             f"FrontierConfig.neighbourhood must be 4 or 8, got {self.neighbourhood}",
         )
@@ -363,12 +321,12 @@ class PlanningConfig:
     max_sweeps: int = 4096
 
     def __post_init__(self):
-        _check(self.cell_m is None or self.cell_m > 0, "PlanningConfig.cell_m must be > 0 or None")
-        _check(
+        require(self.cell_m is None or self.cell_m > 0, "PlanningConfig.cell_m must be > 0 or None")
+        require(
             self.inflation_m is None or self.inflation_m >= 0,
             "PlanningConfig.inflation_m must be >= 0 or None",
         )
-        _check(self.max_sweeps >= 1, "PlanningConfig.max_sweeps must be >= 1")
+        require(self.max_sweeps >= 1, "PlanningConfig.max_sweeps must be >= 1")
 
 
 @dataclass(frozen=True)
@@ -395,7 +353,7 @@ class ObservationConfig:
     value_occupied: float = 1.0
 
     def __post_init__(self):
-        _check(self.size >= 1, "ObservationConfig.size must be >= 1")
+        require(self.size >= 1, "ObservationConfig.size must be >= 1")
         _check_length("ObservationConfig.region_m", self.region_m)
 
     def cells_per_region(self, resolution: float) -> int:
@@ -407,7 +365,7 @@ class ObservationConfig:
         _check_resolution("ObservationConfig.cells_per_region", resolution)
         ratio = self.region_m / float(resolution)
         cells = int(round(ratio))
-        _check(
+        require(
             cells >= 1 and abs(ratio - cells) <= 1e-6 * ratio,
             f"ObservationConfig.region_m = {self.region_m} m must be a "
             f"whole multiple of the belief resolution {resolution} m",
@@ -450,19 +408,15 @@ class EnvConfig:
     observation: ObservationConfig = field(default_factory=ObservationConfig)
 
     def __post_init__(self):
-        _check(self.size_m > 0, f"EnvConfig.size_m must be > 0, got {self.size_m}")
-        _check(self.resolution_m > 0, f"EnvConfig.resolution_m must be > 0, got {self.resolution_m}")
-        _check(self.robot_radius_m >= 0, f"EnvConfig.robot_radius_m must be >= 0, got {self.robot_radius_m}")
-        _check(self.i_max >= 1, f"EnvConfig.i_max must be >= 1, got {self.i_max}")
-        _check(self.scan_spacing_m > 0, f"EnvConfig.scan_spacing_m must be > 0, got {self.scan_spacing_m}")
-        _check(self.max_scans_per_step >= 1, "EnvConfig.max_scans_per_step must be >= 1")
-        _check(
+        positive = ("size_m", "resolution_m", "scan_spacing_m", "horizon_factor")
+        require_fields(self, positive, "> 0", lambda v: v > 0)
+        require_fields(self, ("robot_radius_m", "visited_radius_m"), ">= 0", lambda v: v >= 0)
+        require_fields(self, ("i_max", "max_scans_per_step"), ">= 1", lambda v: v >= 1)
+        require(
             0.0 < self.coverage_done <= 1.0,
             f"EnvConfig.coverage_done must be in (0, 1], got {self.coverage_done}",
         )
-        _check(self.horizon_factor > 0, "EnvConfig.horizon_factor must be > 0")
-        _check(self.visited_radius_m >= 0, "EnvConfig.visited_radius_m must be >= 0")
-        _check(
+        require(
             self.grid_cells >= 8,
             f"EnvConfig: a {self.size_m} m world at {self.resolution_m} m is under 8 cells a side",
         )
@@ -540,13 +494,10 @@ def upgrade_env_dict(env: dict) -> tuple[dict, list[str]]:
 
     def count(section: str, key: str):
         value = out[section][key]
-        ok = (
-            isinstance(value, numbers.Real)
-            and not isinstance(value, bool)
-            and math.isfinite(value)
-            and value >= 1
+        require(
+            is_finite_real(value) and value >= 1,
+            f"upgrade_env_dict: {section}.{key} must be a count of cells >= 1, got {value!r}",
         )
-        _check(ok, f"upgrade_env_dict: {section}.{key} must be a count of cells >= 1, got {value!r}")
         return value
 
     def section_with(section: str, key: str) -> bool:
@@ -556,7 +507,7 @@ def upgrade_env_dict(env: dict) -> tuple[dict, list[str]]:
     if converted or section_with("frontier", "max_frontier_points"):
         _check_resolution("upgrade_env_dict", res)
     for section, old, new in converted:
-        _check(
+        require(
             new not in out[section], f"upgrade_env_dict: {section} has both the old {old} and the new {new}"
         )
         cells = count(section, old)
@@ -565,7 +516,7 @@ def upgrade_env_dict(env: dict) -> tuple[dict, list[str]]:
             f"{section}.{old} = {cells} cells at {where} -> {section}.{new} = {out[section][new]:g} m"
         )
     if section_with("frontier", "max_frontier_points"):
-        _check(
+        require(
             "max_frontier_length_m" not in out["frontier"],
             "upgrade_env_dict: frontier has both the old "
             "max_frontier_points and the new max_frontier_length_m",

@@ -5,6 +5,8 @@ The lowest layer of ``jaxplore``: it imports only jax and numpy, so every module
 - ``require(ok, message)``: raise ``ValueError(message)`` unless ``ok``. Config ``__post_init__``
   methods and input checks state each rule as one call, with a message that names the field, the
   rule and the value given (``"SensorConfig.n_beams must be >= 2, got 1"``).
+- ``require_fields(config, names, rule, ok)``: the same rule for several fields of a config,
+  each refused as ``"<Class>.<field> must be <rule>, got <value>"``.
 - ``is_finite_real(value)``: a real number (Python or numpy, not a bool) that is finite; what a
   length, a threshold or a count in a config must be before it is compared.
 - ``is_traced(*values)``: whether any value is a jax tracer (inside ``jit``, ``vmap``, ``grad``...).
@@ -17,6 +19,7 @@ from __future__ import annotations
 
 import math
 import numbers
+from collections.abc import Callable
 
 import jax
 
@@ -44,6 +47,19 @@ def require(ok: bool, message: str) -> None:
     """
     if not ok:
         raise ValueError(message)
+
+
+def require_fields(config, names, rule: str, ok: Callable[[object], bool]) -> None:
+    """``require`` one rule of each field ``names`` of ``config``, in order.
+
+    The first field whose value fails ``ok(value)`` raises ``ValueError("<Class>.<name> must be
+    <rule>, got <value>")``, e.g. ``require_fields(self, ("k_max", "kmeans_iters"), ">= 1",
+    lambda v: v >= 1)`` in a ``__post_init__``.
+    """
+    owner = type(config).__name__
+    for name in names:
+        value = getattr(config, name)
+        require(ok(value), f"{owner}.{name} must be {rule}, got {value}")
 
 
 def is_finite_real(value) -> bool:
