@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import ast
+import dataclasses
 import sys
 from pathlib import Path
 
@@ -12,7 +13,7 @@ import numpy as np
 import pytest
 
 from jaxplore import validation
-from jaxplore.validation import is_finite_real, is_traced, require
+from jaxplore.validation import is_finite_real, is_traced, require, require_fields
 
 CONCRETE = [0, 1.5, True, None, "text", np.float32(2.0), np.zeros(3), jnp.zeros(3), jnp.float32(1.0)]
 
@@ -69,6 +70,22 @@ def test_require_raises_the_message_unchanged():
     require(np.bool_(True), "never raised")
     with pytest.raises(ValueError, match="numpy"):
         require(np.float32(2.0) < 1, "numpy")
+
+
+@dataclasses.dataclass(frozen=True)
+class _Sizes:
+    a: int = 1
+    b: int = 2
+    c: int = 3
+
+
+def test_require_fields_names_the_first_field_that_fails():
+    require_fields(_Sizes(), ("a", "b", "c"), ">= 1", lambda v: v >= 1)
+    with pytest.raises(ValueError, match=r"^_Sizes\.b must be >= 1, got 0$"):
+        require_fields(_Sizes(b=0, c=-1), ("a", "b", "c"), ">= 1", lambda v: v >= 1)
+    with pytest.raises(ValueError, match=r"^_Sizes\.c must be in \[0, 2\], got 3$"):
+        require_fields(_Sizes(), ("c", "a"), "in [0, 2]", lambda v: 0 <= v <= 2)
+    require_fields(_Sizes(a=-5), (), "> 0", lambda v: v > 0)  # no fields, nothing checked
 
 
 @pytest.mark.parametrize(
