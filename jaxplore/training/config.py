@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 import jax
 
 from jaxplore.policy import NetworkConfig
+from jaxplore.validation import require, require_fields
 
 TRAIN_SEEDS = (0, 1_000_000)
 """World seeds ``[lo, hi)`` reserved for training (actor-learners and the test agent)."""
@@ -135,72 +136,62 @@ class TrainConfig:
     network: NetworkConfig = field(default_factory=NetworkConfig)
 
     def __post_init__(self):
-        def check(ok, msg):
-            if not ok:
-                raise ValueError(f"TrainConfig: {msg}")
+        self._check_choices()
+        require_fields(self, ("n_envs", "log_every", "checkpoint_every"), ">= 1", lambda v: v >= 1)
+        self._check_groups()
+        require_fields(self, ("n_steps", "n_threads"), ">= 1 or None", lambda v: v is None or v >= 1)
+        counts = ("updates", "seed", "eval_every", "value_coef", "entropy_coef")
+        require_fields(self, counts, ">= 0", lambda v: v >= 0)
+        require_fields(self, ("lr", "max_grad_norm"), "> 0", lambda v: v > 0)
+        require_fields(self, ("minutes",), "> 0 or None", lambda v: v is None or v > 0)
+        require_fields(self, ("gamma", "gae_lambda"), "in [0, 1]", lambda v: 0.0 <= v <= 1.0)
+        n_test_worlds = TEST_AGENT_SEEDS[1] - TEST_AGENT_SEEDS[0]
+        require_fields(
+            self, ("n_eval_worlds",), f"in [1, {n_test_worlds}]", lambda v: 1 <= v <= n_test_worlds
+        )
 
-        check(self.mode in ("a2c", "a3c"), f"mode must be 'a2c' or 'a3c', got {self.mode!r}")
-        check(
-            self.optimizer in ("adam", "rmsprop"),
-            f"optimizer must be 'adam' or 'rmsprop', got {self.optimizer!r}",
+    def _check_choices(self) -> None:
+        """The fields that name one of a few options."""
+        for name, options in (
+            ("mode", ("a2c", "a3c")),
+            ("optimizer", ("adam", "rmsprop")),
+            ("reset_at", ("rollout", "step")),
+            ("reward", ("episode", "dense")),
+            ("advantage", ADVANTAGES),
+        ):
+            value = getattr(self, name)
+            require(
+                value in options,
+                f"TrainConfig.{name} must be one of {', '.join(map(repr, options))}, got {value!r}",
+            )
+        require(
+            isinstance(self.group_normalise, bool),
+            f"TrainConfig.group_normalise must be true or false, got {self.group_normalise!r}",
         )
-        check(
-            self.reset_at in ("rollout", "step"),
-            f"reset_at must be 'rollout' or 'step', got {self.reset_at!r}",
-        )
-        check(
-            self.reward in ("episode", "dense"), f"reward must be 'episode' or 'dense', got {self.reward!r}"
-        )
-        check(self.n_envs >= 1, f"n_envs must be >= 1, got {self.n_envs}")
-        check(
-            self.advantage in ADVANTAGES,
-            f"advantage must be one of {', '.join(map(repr, ADVANTAGES))}, got {self.advantage!r}",
-        )
-        check(
+
+    def _check_groups(self) -> None:
+        """``group_size`` against the batch, and what ``advantage="group"`` needs."""
+        require(
             isinstance(self.group_size, int) and self.group_size >= 1,
-            f"group_size must be an int >= 1, got {self.group_size!r}",
+            f"TrainConfig.group_size must be an int >= 1, got {self.group_size!r}",
         )
         batch = "n_envs, each A3C thread's batch," if self.mode == "a3c" else "n_envs"
-        check(
+        require(
             self.n_envs % self.group_size == 0,
-            f"group_size ({self.group_size}) must divide {batch} ({self.n_envs}): the environments form "
-            f"n_envs / group_size groups",
-        )
-        check(0.0 <= self.gae_lambda <= 1.0, f"gae_lambda must be in [0, 1], got {self.gae_lambda}")
-        check(
-            isinstance(self.group_normalise, bool),
-            f"group_normalise must be true or false, got {self.group_normalise!r}",
+            f"TrainConfig.group_size ({self.group_size}) must divide {batch} ({self.n_envs}): the "
+            f"environments form n_envs / group_size groups",
         )
         if self.advantage == "group":
-            check(
+            require(
                 self.group_size >= 2,
-                f"advantage='group' needs group_size >= 2 (a leave-one-out baseline), got {self.group_size}",
+                f"TrainConfig with advantage='group' needs group_size >= 2 (a leave-one-out baseline), "
+                f"got {self.group_size}",
             )
-            check(
+            require(
                 self.reset_at == "rollout",
-                f"advantage='group' needs reset_at='rollout' (with 'step' the members of a group reset at "
-                f"different decisions and stop sharing their world), got {self.reset_at!r}",
+                f"TrainConfig with advantage='group' needs reset_at='rollout' (with 'step' the members of "
+                f"a group reset at different decisions and stop sharing their world), got {self.reset_at!r}",
             )
-        check(self.n_steps is None or self.n_steps >= 1, f"n_steps must be >= 1 or None, got {self.n_steps}")
-        check(self.updates >= 0, f"updates must be >= 0, got {self.updates}")
-        check(self.minutes is None or self.minutes > 0, f"minutes must be > 0 or None, got {self.minutes}")
-        check(0.0 <= self.gamma <= 1.0, f"gamma must be in [0, 1], got {self.gamma}")
-        check(self.lr > 0, f"lr must be > 0, got {self.lr}")
-        check(self.max_grad_norm > 0, f"max_grad_norm must be > 0, got {self.max_grad_norm}")
-        check(self.value_coef >= 0 and self.entropy_coef >= 0, "value_coef and entropy_coef must be >= 0")
-        check(
-            self.n_threads is None or self.n_threads >= 1,
-            f"n_threads must be >= 1 or None, got {self.n_threads}",
-        )
-        check(0 <= self.seed, f"seed must be >= 0, got {self.seed}")
-        check(
-            self.log_every >= 1 and self.checkpoint_every >= 1, "log_every and checkpoint_every must be >= 1"
-        )
-        check(self.eval_every >= 0, f"eval_every must be >= 0, got {self.eval_every}")
-        check(
-            1 <= self.n_eval_worlds <= TEST_AGENT_SEEDS[1] - TEST_AGENT_SEEDS[0],
-            f"n_eval_worlds must be in [1, {TEST_AGENT_SEEDS[1] - TEST_AGENT_SEEDS[0]}]",
-        )
 
     @property
     def threads(self) -> int:
