@@ -43,6 +43,8 @@ import jax.numpy as jnp
 from flax import struct
 from jax.scipy.special import betaln, digamma
 
+from jaxplore.validation import require, require_fields
+
 OBS_SHAPE = (3, 64, 64)
 """The network input of one decision: channels (occupancy, frontiers, robot), rows, columns."""
 
@@ -69,13 +71,12 @@ class NetworkConfig:
 
     def __post_init__(self):
         object.__setattr__(self, "conv_features", tuple(int(c) for c in self.conv_features))
-        if not self.conv_features or min(self.conv_features) < 1:
-            raise ValueError(f"NetworkConfig.conv_features must be positive ints, got {self.conv_features}")
-        for name in ("first_kernel", "dense_features", "lstm_features"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"NetworkConfig.{name} must be >= 1, got {getattr(self, name)}")
-        if self.skip_features < 0:
-            raise ValueError(f"NetworkConfig.skip_features must be >= 0, got {self.skip_features}")
+        require(
+            len(self.conv_features) > 0 and min(self.conv_features) >= 1,
+            f"NetworkConfig.conv_features must be positive ints, got {self.conv_features}",
+        )
+        require_fields(self, ("first_kernel", "dense_features", "lstm_features"), ">= 1", lambda v: v >= 1)
+        require_fields(self, ("skip_features",), ">= 0", lambda v: v >= 0)
 
 
 @struct.dataclass

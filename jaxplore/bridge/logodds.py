@@ -35,6 +35,7 @@ import numpy as np
 
 from jaxplore.bridge.messages import BridgeWarning, LaserScan, Pose2D, ScanRecord
 from jaxplore.grid import FREE, OCCUPIED, UNKNOWN
+from jaxplore.validation import is_finite_real, require, require_fields
 
 
 def logit(p: float) -> float:
@@ -93,60 +94,60 @@ class LogOddsConfig:
     on_bad_input: str = "warn"
 
     def __post_init__(self):
-        def check(ok, message):
-            if not ok:
-                raise ValueError(f"LogOddsConfig: {message}")
-
-        finite = lambda v: isinstance(v, (int, float)) and math.isfinite(v)
-        check(
-            finite(self.resolution_m) and self.resolution_m > 0,
-            f"resolution_m must be > 0, got {self.resolution_m}",
+        positive = ("resolution_m", "l_hit", "l_max", "max_range_m", "max_abs_coord_m")
+        require_fields(self, positive, "a finite number > 0", lambda v: is_finite_real(v) and v > 0)
+        require_fields(
+            self, ("l_miss", "l_min"), "a finite number < 0", lambda v: is_finite_real(v) and v < 0
         )
-        check(finite(self.l_hit) and self.l_hit > 0, f"l_hit must be > 0, got {self.l_hit}")
-        check(finite(self.l_miss) and self.l_miss < 0, f"l_miss must be < 0, got {self.l_miss}")
-        check(
-            finite(self.l_min) and finite(self.l_max) and self.l_min < 0 < self.l_max,
-            f"need l_min < 0 < l_max, got {self.l_min}, {self.l_max}",
-        )
-        check(
+        require(
             0 < self.free_thresh < 0.5 < self.occupied_thresh < 1,
-            f"need 0 < free_thresh < 0.5 < occupied_thresh < 1, "
+            f"LogOddsConfig needs 0 < free_thresh < 0.5 < occupied_thresh < 1, "
             f"got {self.free_thresh}, {self.occupied_thresh}",
         )
-        check(logit(self.occupied_thresh) <= self.l_max, "occupied_thresh is above what l_max can reach")
-        check(logit(self.free_thresh) >= self.l_min, "free_thresh is below what l_min can reach")
-        check(self.grow or self.size_m is not None, "a fixed window (grow=False) needs size_m")
+        require(
+            logit(self.occupied_thresh) <= self.l_max,
+            "LogOddsConfig.occupied_thresh is above what l_max can reach",
+        )
+        require(
+            logit(self.free_thresh) >= self.l_min, "LogOddsConfig.free_thresh is below what l_min can reach"
+        )
+        self._check_window()
+        require_fields(
+            self, ("growth_margin_m",), "a finite number >= 0", lambda v: is_finite_real(v) and v >= 0
+        )
+        require_fields(self, ("max_cells", "jump_accept_after"), ">= 1", lambda v: v >= 1)
+        require_fields(
+            self,
+            ("no_return_clear_m",),
+            "None or a finite number >= 0",
+            lambda v: v is None or (is_finite_real(v) and v >= 0),
+        )
+        require_fields(
+            self,
+            ("max_jump_m",),
+            "None or a finite number > 0",
+            lambda v: v is None or (is_finite_real(v) and v > 0),
+        )
+        require(
+            self.on_bad_input in ("warn", "raise"),
+            f"LogOddsConfig.on_bad_input must be 'warn' or 'raise', got {self.on_bad_input!r}",
+        )
+
+    def _check_window(self) -> None:
+        """A fixed window needs its size; a given size and origin must be pairs of finite numbers."""
+        require(
+            self.grow or self.size_m is not None, "LogOddsConfig: a fixed window (grow=False) needs size_m"
+        )
         if self.size_m is not None:
-            check(
-                len(self.size_m) == 2 and all(finite(s) and s > 0 for s in self.size_m),
-                f"size_m must be two positive numbers, got {self.size_m}",
+            require(
+                len(self.size_m) == 2 and all(is_finite_real(s) and s > 0 for s in self.size_m),
+                f"LogOddsConfig.size_m must be two positive numbers, got {self.size_m}",
             )
         if self.origin_xy is not None:
-            check(
-                len(self.origin_xy) == 2 and all(finite(v) for v in self.origin_xy),
-                f"origin_xy must be two finite numbers, got {self.origin_xy}",
+            require(
+                len(self.origin_xy) == 2 and all(is_finite_real(v) for v in self.origin_xy),
+                f"LogOddsConfig.origin_xy must be two finite numbers, got {self.origin_xy}",
             )
-        check(finite(self.growth_margin_m) and self.growth_margin_m >= 0, "growth_margin_m must be >= 0")
-        check(self.max_cells >= 1, "max_cells must be >= 1")
-        check(
-            finite(self.max_range_m) and self.max_range_m > 0,
-            f"max_range_m must be > 0, got {self.max_range_m}",
-        )
-        check(
-            self.no_return_clear_m is None
-            or (finite(self.no_return_clear_m) and self.no_return_clear_m >= 0),
-            "no_return_clear_m must be None or >= 0",
-        )
-        check(
-            self.max_jump_m is None or (finite(self.max_jump_m) and self.max_jump_m > 0),
-            "max_jump_m must be None or > 0",
-        )
-        check(self.jump_accept_after >= 1, "jump_accept_after must be >= 1")
-        check(finite(self.max_abs_coord_m) and self.max_abs_coord_m > 0, "max_abs_coord_m must be > 0")
-        check(
-            self.on_bad_input in ("warn", "raise"),
-            f"on_bad_input must be 'warn' or 'raise', got {self.on_bad_input!r}",
-        )
 
 
 class LogOddsMap:
