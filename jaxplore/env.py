@@ -5,6 +5,9 @@ it (``jaxplore.planning``), scanning every ``EnvConfig.scan_spacing_m`` metres o
 arrival (``jaxplore.lidar`` + ``jaxplore.mapping``), then the frontiers, the distance field and the
 candidates are recomputed for the next decision. Everything is a pure function of typed pytrees
 with static shapes: ``reset`` and ``step`` jit once per config and vmap over a batch of robots.
+What a decision is made from (passable cells, distance field, frontiers, candidates) depends on the
+belief and the pose alone: ``ExplorationEnv.decision_state`` derives it, for the simulator's states
+and for a real robot's map (``jaxplore.bridge.explorer``) alike.
 
 Choices the paper leaves open (all config fields):
 
@@ -91,6 +94,29 @@ class StepInfo:
     # the planned path cells it passed, then where it stopped (``pose``); padded with the stop.
     driven_path: jax.Array  # float32[L, 2]: (x, y) metres, L = ExplorationEnv.max_path_cells
     n_driven: jax.Array  # int32[]: points of driven_path in use, in [1, L] (1: the robot did not move)
+
+
+@struct.dataclass
+class DecisionState:
+    """What a decision is made from, derived from a belief and a pose alone (no ground truth).
+
+    ``ExplorationEnv.decision_state`` computes it; the simulator builds every ``EnvState`` on it,
+    and the robot side (``jaxplore.bridge.explorer``) decides on it directly. It has the fields a
+    technique reads (``pose``, ``candidates``, ``step_count``) and ``observe`` reads (``belief``,
+    ``pose``, ``candidates``), so baselines, the learned chooser, ``select`` and ``observe`` take it
+    as they take an ``EnvState``.
+    """
+
+    belief: jax.Array  # int8[H, W]: -1 unknown, 0 free, 100 occupied
+    pose: jax.Array  # float32[3]: (x m, y m, yaw rad)
+    passable: jax.Array  # bool[H, W]: cells the robot's centre may plan through (``_passable``)
+    field: jax.Array  # float32[H, W]: distance field from the robot, cells (inf = unreachable)
+    frontier: jax.Array  # bool[H, W]: observable frontier cells (not near a stop, ``visited``)
+    targets: jax.Array  # bool[H, W]: reachable frontier cells, and reachable cells standing in for
+    # frontier cells beside an obstacle (the module docstring); the candidates cluster these
+    frontier_left: jax.Array  # bool[]: some target is left (``targets.any()``)
+    candidates: Candidates  # K candidate frontier locations with rc, valid, size, gain, distance (m)
+    step_count: jax.Array  # int32[]: decisions taken before this one (0: a new exploration)
 
 
 def select(candidates: Candidates, w: jax.Array) -> jax.Array:
@@ -210,18 +236,7 @@ class ExplorationEnv:
         )
         belief = jnp.where(body & ~world.occupied, jnp.int8(grid.FREE), grid.unknown_belief(cfg.shape))
         belief, _ = self._sense(world.occupied, belief, pose, key_scan)
-        visited = self._stop_mask(pose)
-        return self._observe_belief(
-            world,
-            belief,
-            pose,
-            visited,
-            key_state,
-            step_count=jnp.int32(0),
-            travelled=jnp.float32(0.0),
-            total_gain=jnp.float32(0.0),
-            weighted_gain=jnp.float32(0.0),
-        )
+        return self.state_from_belief(world, belief, pose, self._stop_mask(pose), key_state)
 
     def step(self, state: EnvState, candidate_index: jax.Array) -> tuple[EnvState, StepInfo]:
         """Drive to candidate ``candidate_index``, sensing on the way, and re-plan."""
@@ -253,7 +268,7 @@ class ExplorationEnv:
         travelled = state.travelled_m + distance
         total_gain = state.total_gain + gain
         weighted = state.weighted_gain + total_gain * distance
-        next_state = self._observe_belief(
+        next_state = self.state_from_belief(
             state.world,
             belief,
             pose,
@@ -302,12 +317,13 @@ class ExplorationEnv:
         next_state = jax.tree.map(lambda f, s: jnp.where(info.done, f, s), fresh, next_state)
         return next_state, info
 
-    def select(self, state: EnvState, w: jax.Array) -> jax.Array:
+    def select(self, state: EnvState | DecisionState, w: jax.Array) -> jax.Array:
         """The filter layer on this state's candidates (see ``select``)."""
         return select(state.candidates, w)
 
-    def observe(self, state: EnvState) -> jax.Array:
-        """float32[3, S, S]: the network input (``jaxplore.observation.observe``)."""
+    def observe(self, state: EnvState | DecisionState) -> jax.Array:
+        """float32[3, S, S]: the network input (``jaxplore.observation.observe``) of a state's
+        belief, pose and candidates."""
         robot_rc = grid.world_to_cell(state.pose[:2], self.cfg.resolution_m)
         return observation.observe(
             state.belief,
@@ -356,20 +372,33 @@ class ExplorationEnv:
             grid.world_to_cell(pose[:2], cfg.resolution_m), cfg.visited_radius_m / cfg.resolution_m, cfg.shape
         )
 
-    def _observe_belief(
-        self, world, belief, pose, visited, key, *, step_count, travelled, total_gain, weighted_gain
-    ) -> EnvState:
-        """Everything derived from a new belief and pose: field, frontiers, candidates, coverage, done."""
+    def decision_state(self, belief, pose, key, visited=None, step_count=0) -> DecisionState:
+        """Everything a decision needs from a belief and a pose: passable cells, field, frontiers, candidates.
+
+        The one derivation of a decision's inputs: ``reset`` and ``step`` build their states on it
+        (``state_from_belief``) and the robot side decides on it (``jaxplore.bridge.explorer``).
+
+        Args:
+            belief: int8[H, W] in this config's shape, -1 unknown, 0 free, 100 occupied.
+            pose: float32[3] (x m, y m, yaw rad), in the belief's frame (cell (0, 0)'s corner at 0).
+            key: PRNG key of the clustering (k-means seeding, ``frontiers.find_candidates``).
+            visited: bool[H, W], the cells near where the robot stopped and scanned, whose
+                frontier cells no longer count (None: no stop history, as on a real robot).
+            step_count: int32[], decisions taken before this one (the learned policy starts its
+                memory afresh at 0).
+        """
+        self._check_shape(belief.shape, "belief")
         cfg = self.cfg
-        key_cand, key_next = jax.random.split(key)
         robot_rc = grid.world_to_cell(pose[:2], cfg.resolution_m)
-        field = planning.distance_field(
-            self._passable(belief, pose), robot_rc, max_sweeps=cfg.planning.max_sweeps
-        )
+        passable = self._passable(belief, pose)
+        field = planning.distance_field(passable, robot_rc, max_sweeps=cfg.planning.max_sweeps)
+        frontier = frontiers.frontier_mask(belief, cfg.frontier.neighbourhood)
+        if visited is None:
+            visited = jnp.zeros(cfg.shape, bool)
         # A frontier cell the robot has stood next to and scanned from, and that is still a
         # frontier, borders unknown cells no beam can reach (e.g. seen only diagonally between two
         # occupied corners): it is unobservable, and chasing it again would loop forever.
-        frontier = frontiers.frontier_mask(belief, cfg.frontier.neighbourhood) & ~visited
+        frontier = frontier & ~visited
         reach = jnp.isfinite(field)
         # A frontier cell beside an obstacle is no valid robot centre (the body would touch the
         # obstacle), yet a robot on a reachable cell whose body covers it sees it from there: those
@@ -377,25 +406,62 @@ class ExplorationEnv:
         # frontier" with such frontiers in sight (issue 13).
         beside = grid.dilate_footprint(frontier & ~reach, self.planning_inflation_cells)
         targets = (frontier | (beside & ~visited)) & reach
-        frontier_left = jnp.any(targets)
         candidates = frontiers.find_candidates(
-            belief, targets, field, key_cand, cfg.frontier, cfg.resolution_m, cfg.sensor.range_max_m
+            belief, targets, field, key, cfg.frontier, cfg.resolution_m, cfg.sensor.range_max_m
         )
+        return DecisionState(
+            belief=belief,
+            pose=pose.astype(jnp.float32),
+            passable=passable,
+            field=field,
+            frontier=frontier,
+            targets=targets,
+            frontier_left=jnp.any(targets),
+            candidates=candidates,
+            step_count=jnp.asarray(step_count, jnp.int32),
+        )
+
+    def state_from_belief(
+        self,
+        world: World,
+        belief,
+        pose,
+        visited,
+        key,
+        *,
+        step_count=0,
+        travelled=0.0,
+        total_gain=0.0,
+        weighted_gain=0.0,
+    ) -> EnvState:
+        """The ``EnvState`` of a belief and pose in ``world``: ``decision_state``, then coverage and done.
+
+        Args:
+            world: the ground truth (its ``explorable`` mask gives the coverage).
+            belief, pose, visited: as for ``decision_state`` (``visited`` bool[H, W], required here).
+            key: PRNG key; split into the clustering's key and the state's next ``key``.
+            step_count: int32[], decisions taken in this episode; travelled: float32[] metres;
+            total_gain: float32[] cells; weighted_gain: float32[] cell-metres (the running sums).
+        """
+        cfg = self.cfg
+        step_count = jnp.asarray(step_count, jnp.int32)
+        key_cand, key_next = jax.random.split(key)
+        decision = self.decision_state(belief, pose, key_cand, visited, step_count)
         coverage = worlds.coverage(belief, world.explorable)
-        done = (~frontier_left) | (coverage >= cfg.coverage_done) | (step_count >= cfg.i_max)
+        done = (~decision.frontier_left) | (coverage >= cfg.coverage_done) | (step_count >= cfg.i_max)
         return EnvState(
             world=world,
             belief=belief,
-            pose=pose.astype(jnp.float32),
-            field=field,
-            candidates=candidates,
+            pose=decision.pose,
+            field=decision.field,
+            candidates=decision.candidates,
             visited=visited,
-            frontier_left=frontier_left,
+            frontier_left=decision.frontier_left,
             coverage=coverage,
             step_count=step_count,
-            travelled_m=travelled.astype(jnp.float32),
-            total_gain=total_gain.astype(jnp.float32),
-            weighted_gain=weighted_gain.astype(jnp.float32),
+            travelled_m=jnp.asarray(travelled, jnp.float32),
+            total_gain=jnp.asarray(total_gain, jnp.float32),
+            weighted_gain=jnp.asarray(weighted_gain, jnp.float32),
             done=done,
             key=key_next,
         )

@@ -109,7 +109,7 @@ def observe_small():
         # Every cell explorable: coverage stays below 1 while a cell is unknown, so only the
         # frontier rule can end the episode here.
         world = World(occupied=occupied, start=pose, explorable=jnp.ones_like(occupied))
-        return env._observe_belief(
+        return env.state_from_belief(
             world,
             belief,
             pose,
@@ -249,7 +249,7 @@ def rooms_map() -> np.ndarray:
 
 
 # (robot cell, PRNG seed): cases that ended "no frontier" with a wall face in sight before the
-# viewpoint rule (``ExplorationEnv._observe_belief``), each beside a different obstacle, and held
+# viewpoint rule (``ExplorationEnv.decision_state``), each beside a different obstacle, and held
 # false walls before the mapping fix.
 START_CASES = [((21, 64), 1), ((26, 7), 0), ((41, 4), 0), ((52, 38), 2), ((7, 48), 2)]
 

@@ -17,7 +17,8 @@ Choices (all ``ExplorerConfig`` fields):
   distance field and the clustering scale with the cell count). Set 0.1 m for the simulator's
   default resolution. The grid is then padded with unknown cells to a square whose side is a
   multiple of ``bucket_cells``, so a growing map recompiles the core only when it crosses a bucket
-  (7-13 s of compile on one loaded core), not at every scan.
+  (7-13 s of compile on one loaded core), not at every scan. The ``CORE_CACHE_SIZE`` (8) most
+  recently used compiled cores are kept, shared by all explorers of the process.
 - The LSTM state of the learned policy is kept across decisions (``reset()`` starts over).
 - Goals the caller reports as unreachable (``report_failure``) are blacklisted: candidates within
   ``blacklist_radius_m`` of one are not chosen. If that leaves none while frontiers remain, the
@@ -36,6 +37,7 @@ from __future__ import annotations
 import math
 import time
 import warnings
+from collections import OrderedDict
 from dataclasses import dataclass, field
 from functools import partial
 from typing import Optional
@@ -44,7 +46,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxplore import frontiers, grid
+from jaxplore import grid
 from jaxplore.bridge.messages import BridgeWarning, Pose2D
 from jaxplore.config import EnvConfig, FrontierConfig, ObservationConfig, SensorConfig
 
@@ -212,11 +214,60 @@ class Explorer:
         """
         t0 = time.perf_counter()
         cfg = self.config
+        square, offset, pose = self._planning_grid(occupancy, resolution, origin, pose)
+        side, res = square.shape[0], cfg.planning_resolution_m
+
+        t_map = time.perf_counter()
+        core = _core(cfg.env_config(side))
+        self._key, key = jax.random.split(self._key)
+        local_pose = jnp.array([pose.x - offset[0], pose.y - offset[1], pose.theta], jnp.float32)
+        # The decision index reaches the policy: at 0 it starts its LSTM afresh, after that it keeps
+        # the memory of this exploration's earlier decisions (``learned.chooser_from_apply``).
+        state = core(jnp.asarray(square), local_pose, key, jnp.int32(self.decisions))
+        known = int(np.sum(square != grid.UNKNOWN))
+
+        valid = np.asarray(state.candidates.valid).copy()
+        self._stages = {"map": t_map - t0, "core": time.perf_counter() - t_map}
+        xy = (np.asarray(state.candidates.rc)[:, ::-1] + 0.5) * res + offset
+        report = partial(self._decision, xy=xy, t0=t0, side=side)
+        if not bool(state.frontier_left):
+            return report(state, None, True, "done: no reachable frontier left", -1, valid, np.nan)
+        allowed = self._not_blacklisted(xy, valid)
+        if not allowed.any():
+            # Frontier cells are reachable but too few to form a candidate: go to the nearest one.
+            field = np.asarray(state.field)
+            frontier = np.asarray(state.frontier) & np.isfinite(field)
+            r, c = np.unravel_index(np.argmin(np.where(frontier, field, np.inf)), field.shape)
+            goal = Pose2D((c + 0.5) * res + offset[0], (r + 0.5) * res + offset[1], pose.theta)
+            reason = "nearest frontier cell (no candidate cluster)"
+            return report(state, goal, False, reason, -1, valid, np.nan)
+
+        state = state.replace(candidates=state.candidates.replace(valid=jnp.asarray(allowed)))
+        t_choose = time.perf_counter()
+        slot, w, reason = self._choose(state, key, side)
+        self._stages["choose"] = time.perf_counter() - t_choose
+        slot, reason = self._unless_repeated(slot, reason, xy, allowed, state, known)
+        self.decisions += 1
+        heading = xy[slot] - np.array([pose.x, pose.y])
+        goal = Pose2D(float(xy[slot, 0]), float(xy[slot, 1]), math.atan2(heading[1], heading[0]))
+        return report(state, goal, False, reason, slot, allowed, w)
+
+    def _planning_grid(self, occupancy, resolution: float, origin, pose):
+        """The checked inputs of ``decide`` on the planning grid.
+
+        Returns:
+            square: int8[S, S], the map reduced to ``planning_resolution_m`` cells
+                (``reduce_to_planning_grid``) and padded with unknown to a side ``S`` that is a
+                multiple of ``bucket_cells``, the robot's cell free;
+            offset: float64[2], the map origin ``(x, y)`` (the corner of cell (0, 0)), metres;
+            pose: the robot's ``Pose2D`` in the map frame.
+        """
+        cfg = self.config
         occupancy = np.asarray(occupancy)
         grid.require_positive_resolution(resolution)
         if occupancy.ndim != 2 or occupancy.size == 0:
             raise ValueError(f"occupancy must be a non-empty 2-D grid, got shape {occupancy.shape}")
-        ox, oy = float(origin[0]), float(origin[1])
+        offset = np.array([float(origin[0]), float(origin[1])])
         if len(origin) > 2 and abs(float(origin[2])) > 1e-9:
             raise ValueError(f"map origin yaw must be 0 (an axis-aligned map), got {origin[2]}")
         pose = Pose2D.coerce(pose)
@@ -231,8 +282,7 @@ class Explorer:
             )
         belief = reduce_to_planning_grid(occupancy, factor)
         res = cfg.planning_resolution_m
-        rx, ry = pose.x - ox, pose.y - oy
-        robot_rc = (int(math.floor(ry / res)), int(math.floor(rx / res)))
+        robot_rc = (int(math.floor((pose.y - offset[1]) / res)), int(math.floor((pose.x - offset[0]) / res)))
         if not (0 <= robot_rc[0] < belief.shape[0] and 0 <= robot_rc[1] < belief.shape[1]):
             raise ValueError(f"robot pose ({pose.x:.2f}, {pose.y:.2f}) lies outside the map")
         side = int(math.ceil(max(belief.shape) / cfg.bucket_cells) * cfg.bucket_cells)
@@ -240,58 +290,26 @@ class Explorer:
         square[: belief.shape[0], : belief.shape[1]] = belief
         # The robot stands on free floor, whatever the map says about its cell.
         square[robot_rc] = grid.FREE
+        return square, offset, pose
 
-        t_map = time.perf_counter()
-        core = _core(cfg.env_config(side))
-        self._key, key = jax.random.split(self._key)
-        local_pose = jnp.array([rx, ry, pose.theta], jnp.float32)
-        # The decision index reaches the policy: at 0 it starts its LSTM afresh, after that it keeps
-        # the memory of this exploration's earlier decisions (``learned.chooser_from_apply``).
-        state = core(jnp.asarray(square), local_pose, key, jnp.int32(self.decisions))
-        known = int(np.sum(square != grid.UNKNOWN))
-
-        valid = np.asarray(state.candidates.valid).copy()
-        self._stages = {"map": t_map - t0, "core": time.perf_counter() - t_map}
-        xy_local = (np.asarray(state.candidates.rc)[:, ::-1] + 0.5) * res
-        xy = xy_local + np.array([ox, oy])
-        if not bool(state.frontier_left):
-            return self._decision(
-                None, True, "done: no reachable frontier left", -1, state, xy, valid, np.nan, t0, side
-            )
-
-        allowed = valid & ~self._near(xy, self._blacklist, cfg.blacklist_radius_m)
+    def _not_blacklisted(self, xy: np.ndarray, valid: np.ndarray) -> np.ndarray:
+        """bool[K]: the valid candidates not near a failed goal; all valid ones (and the blacklist
+        cleared, with a warning) when that would leave none."""
+        allowed = valid & ~self._near(xy, self._blacklist, self.config.blacklist_radius_m)
         if valid.any() and not allowed.any():
             warnings.warn(
                 "every candidate is near a blacklisted goal; clearing the blacklist",
                 BridgeWarning,
-                stacklevel=2,
+                stacklevel=3,
             )
             self._blacklist.clear()
             allowed = valid
-        if not allowed.any():
-            # Frontier cells are reachable but too few to form a candidate: go to the nearest one.
-            field = np.asarray(state.field)
-            rule = cfg.env_config(side).frontier.neighbourhood  # the core's frontier rule
-            frontier = np.asarray(frontiers.frontier_mask(jnp.asarray(square), rule)) & np.isfinite(field)
-            r, c = np.unravel_index(np.argmin(np.where(frontier, field, np.inf)), field.shape)
-            goal = Pose2D((c + 0.5) * res + ox, (r + 0.5) * res + oy, pose.theta)
-            return self._decision(
-                goal,
-                False,
-                "nearest frontier cell (no candidate cluster)",
-                -1,
-                state,
-                xy,
-                valid,
-                np.nan,
-                t0,
-                side,
-            )
+        return allowed
 
-        state = state.replace(candidates=state.candidates.replace(valid=jnp.asarray(allowed)))
-        t_choose = time.perf_counter()
-        slot, w, reason = self._choose(state, key, side)
-        self._stages["choose"] = time.perf_counter() - t_choose
+    def _unless_repeated(self, slot: int, reason: str, xy, allowed, state, known: int):
+        """``(slot, reason)``: the chosen slot, or the nearest candidate away from the previous
+        goal when the choice repeats it without progress; records the goal sent."""
+        cfg = self.config
         if self._is_repeat(xy[slot], known):
             near_last = self._near(xy, [self._last_goal], cfg.repeat_radius_m)
             others = allowed & ~near_last
@@ -301,10 +319,7 @@ class Explorer:
         if self._last_goal is None or math.dist(self._last_goal, xy[slot]) > cfg.repeat_radius_m:
             self._known_at_last_goal = known
         self._last_goal = (float(xy[slot, 0]), float(xy[slot, 1]))
-        self.decisions += 1
-        offset = xy[slot] - np.array([pose.x, pose.y])
-        goal = Pose2D(float(xy[slot, 0]), float(xy[slot, 1]), math.atan2(offset[1], offset[0]))
-        return self._decision(goal, False, reason, slot, state, xy, allowed, w, t0, side)
+        return slot, reason
 
     # ---------------------------------------------------------------------------- helpers
     def _is_repeat(self, goal_xy, known: int) -> bool:
@@ -343,7 +358,7 @@ class Explorer:
             self._choosers[side] = load_chooser(path, env=ExplorationEnv(self.config.env_config(side)))
         return self._choosers[side]
 
-    def _decision(self, goal, done, reason, slot, state, xy, valid, w, t0, side) -> Decision:
+    def _decision(self, state, goal, done, reason, slot, valid, w, *, xy, t0, side) -> Decision:
         from jaxplore.env import filter_costs
 
         distance = np.asarray(state.candidates.distance)
@@ -383,34 +398,65 @@ def _run_chooser(chooser, state, carry, key):
     return chooser.choose(state, carry, key)
 
 
-_CORES: dict = {}
+# Compiled cores kept (``_CORES``): one per planning-grid side and explorer settings
+# (``ExplorerConfig.env_config``). A growing map needs a new side every ``bucket_cells`` cells
+# (25.6 m at the defaults) and never returns to a smaller one, so 8 cover a 200 m map for one
+# explorer, or a few explorers side by side; beyond that the least recently used core is dropped
+# with its compiled program, rather than every size a long-running robot ever saw being kept.
+CORE_CACHE_SIZE = 8
+
+
+class CoreCache:
+    """The ``maxsize`` most recently used cores, by ``EnvConfig``: a hit returns the very jitted
+    function built before, so its compiled program is reused; a miss builds one (compiled on its
+    first call) and drops the least recently used core beyond ``maxsize``."""
+
+    def __init__(self, maxsize: int):
+        if maxsize < 1:
+            raise ValueError(f"CoreCache maxsize must be >= 1, got {maxsize}")
+        self.maxsize = maxsize
+        self._cores: OrderedDict = OrderedDict()
+
+    def get(self, env_cfg: EnvConfig):
+        core = self._cores.pop(env_cfg, None)
+        if core is None:
+            core = _build_core(env_cfg)
+        self._cores[env_cfg] = core  # now the most recently used
+        while len(self._cores) > self.maxsize:
+            self._cores.popitem(last=False)
+        return core
+
+    def __contains__(self, env_cfg) -> bool:
+        return env_cfg in self._cores
+
+    def __len__(self) -> int:
+        return len(self._cores)
+
+    def clear(self) -> None:
+        self._cores.clear()
+
+
+_CORES = CoreCache(CORE_CACHE_SIZE)
 
 
 def _core(env_cfg: EnvConfig):
-    """The jitted map -> (field, frontiers, candidates) function for one planning-grid shape."""
-    if env_cfg not in _CORES:
-        from jaxplore.env import ExplorationEnv
+    """The jitted map -> decision state function for one planning-grid shape (cached, ``_CORES``)."""
+    return _CORES.get(env_cfg)
 
-        env = ExplorationEnv(env_cfg)
 
-        @jax.jit
-        def core(belief, pose, key, step_count):
-            dummy = jnp.zeros(env_cfg.shape, bool)
-            from jaxplore.worlds import World
+def _build_core(env_cfg: EnvConfig):
+    """``core(belief int8[S, S], pose float32[3], key, step_count int32[]) -> DecisionState``, jitted:
+    the simulator's ``ExplorationEnv.decision_state`` on the planning grid."""
+    from jaxplore.env import ExplorationEnv
 
-            world = World(occupied=dummy, start=pose, explorable=dummy)
-            # No stop history on a real robot: repeats are handled by the explorer's fallback.
-            return env._observe_belief(
-                world,
-                belief,
-                pose,
-                dummy,
-                key,
-                step_count=step_count,
-                travelled=jnp.float32(0.0),
-                total_gain=jnp.float32(0.0),
-                weighted_gain=jnp.float32(0.0),
-            )
+    env = ExplorationEnv(env_cfg)
 
-        _CORES[env_cfg] = core
-    return _CORES[env_cfg]
+    @jax.jit
+    def core(belief, pose, key, step_count):
+        # The clustering draws from the first half of the decision key, as the simulator's
+        # ``state_from_belief`` does from its own; no stop history on a real robot (visited=None):
+        # repeats are handled by the explorer's fallback.
+        key_cluster, _ = jax.random.split(key)
+        return env.decision_state(belief, pose, key_cluster, visited=None, step_count=step_count)
+
+    return core
