@@ -98,6 +98,31 @@ def _progress(total: int, desc: str):
     return bar, bar.update
 
 
+def _run_study(args, cfg, choosers, reference, desc: str, *, seeds=None, worlds=None, size_m=None, **options):
+    """``evaluation.compare`` of ``choosers`` in ``seeds`` or ``worlds`` under a progress bar ``desc``.
+
+    Adds the common flags: ``--victims`` and the decision cap of a ``size_m`` world (default
+    ``cfg.size_m``). ``options`` are compare's other keywords (batch size, bootstrap resamples...).
+    """
+    from jaxplore import evaluation
+
+    n_worlds = len(worlds) if worlds is not None else len(seeds)
+    bar, update = _progress(n_worlds * len(choosers), desc)
+    study = evaluation.compare(
+        cfg,
+        choosers,
+        reference,
+        seeds=seeds,
+        worlds=worlds,
+        max_decisions=_decision_cap(args, cfg.size_m if size_m is None else size_m),
+        n_victims=args.victims,
+        progress=update,
+        **options,
+    )
+    bar.close()
+    return study
+
+
 def _default_names(args) -> list[str]:
     if args.techniques:
         return list(args.techniques)
@@ -142,24 +167,20 @@ def cmd_compare(args) -> int:
         seeds = evaluation.check_eval_seeds(evaluation.default_eval_seeds(args.worlds, args.seed_start))
         world_list, world_names = None, None
     choosers = _techniques(names, cfg, args.policy, args.migrate_policy)
-    n_worlds = len(world_list) if world_list is not None else len(seeds)
-    bar, update = _progress(n_worlds * len(choosers), "compare")
     t0 = time.perf_counter()
-    study = evaluation.compare(
+    study = _run_study(
+        args,
         cfg,
         choosers,
         reference,
+        "compare",
         seeds=seeds,
         worlds=world_list,
         world_names=world_names,
-        max_decisions=_decision_cap(args, cfg.size_m),
-        n_victims=args.victims,
         batch_size=args.batch,
-        progress=update,
         n_resamples=args.bootstrap,
         workers=args.workers,
     )
-    bar.close()
     study.config["wall_s"] = time.perf_counter() - t0
     study.config.update(_settings(args))
     paths = report.write_study(study, Path(args.out))
@@ -184,19 +205,8 @@ def cmd_run(args) -> int:
     seed = args.seed if args.seed is not None else evaluation.EVAL_SEED_START + int(time.time()) % 1_000_000
     seeds = evaluation.check_eval_seeds([seed])
     choosers = _techniques(names, cfg, args.policy, args.migrate_policy)
-    bar, update = _progress(len(choosers), f"run (world seed {seed})")
-    study = evaluation.compare(
-        cfg,
-        choosers,
-        reference,
-        seeds=seeds,
-        max_decisions=_decision_cap(args, cfg.size_m),
-        n_victims=args.victims,
-        batch_size=1,
-        progress=update,
-        n_resamples=200,
-    )
-    bar.close()
+    desc = f"run (world seed {seed})"
+    study = _run_study(args, cfg, choosers, reference, desc, seeds=seeds, batch_size=1, n_resamples=200)
     study.config.update(_settings(args))
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -241,19 +251,17 @@ def cmd_scale(args) -> int:
         cfg = _study_env(args, size)
         choosers = _techniques([technique], cfg, args.policy, args.migrate_policy)
         seeds = evaluation.default_eval_seeds(args.worlds, args.seed_start + int(size) * 10_000)
-        bar, update = _progress(len(seeds), f"scale {size:.0f} m")
-        study = evaluation.compare(
+        study = _run_study(
+            args,
             cfg,
             choosers,
             technique,
+            f"scale {size:.0f} m",
             seeds=seeds,
-            max_decisions=_decision_cap(args, size),
-            n_victims=args.victims,
+            size_m=size,
             batch_size=args.batch,
-            progress=update,
             n_resamples=200,
         )
-        bar.close()
         eps = study.results[technique]
         examples.append((cfg, eps[0]))
         decisions = sum(e.n_steps for e in eps)
@@ -383,57 +391,92 @@ def _add_common(p, *, size=True):
     )
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="jaxplore", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-
-    p = sub.add_parser(
-        "run",
-        help="the main job: shipped policy vs baselines in one fresh world, with figures",
-        description="Explore one fresh random world with the shipped policy and every baseline "
+_COMMANDS = {
+    # name: (the one-line help in the command list, the description of its own --help)
+    "run": (
+        "the main job: shipped policy vs baselines in one fresh world, with figures",
+        "Explore one fresh random world with the shipped policy and every baseline "
         "from the same start; write a picture of the run and print the results.\n\n"
         "example: jaxplore run --size 40 --seed 1000123 --out out/run",
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+    ),
+    "compare": (
+        "the paper's comparison study with statistics and figures",
+        "Run every technique in the same worlds from the same start poses and write "
+        "JSON, a Markdown table and the paper's figures.\n\n"
+        "examples:\n  jaxplore compare --worlds 50 --out results/compare\n"
+        "  jaxplore compare --techniques cost hybrid_75_25 --reference hybrid_75_25 --worlds 10\n"
+        "  jaxplore compare --maps ../shared/data/maps/dungeon --out results/dungeon",
+    ),
+    "scale": (
+        "the scalability study: coverage on 20-80 m worlds",
+        "Coverage, distance and decisions of one technique on worlds of several sizes, "
+        "next to the paper's numbers.\n\nexample: jaxplore scale --worlds 30 --sizes 20 40 60 80",
+    ),
+    "replay": (
+        "stream a real laser log through mapping and decisions",
+        "Map a real log (CARMEN, Mines .dat, ROS1/ROS2 bag) with the log-odds mapper and "
+        "ask the explorer every N scans where it would send the robot; write the map "
+        "(PNG, map_server YAML + PGM), an overlay of trajectory and goals, and a JSON "
+        "of decision latencies.\n\nexample: jaxplore replay "
+        "../shared/data/lidar/intel-corrected.log.gz --out results/replay_intel --every 20",
+    ),
+}
+"""The subcommands' texts: ``(help, description)``; a description keeps its line breaks."""
+
+
+def _add_command(sub, name: str) -> argparse.ArgumentParser:
+    """Subcommand ``name`` with its texts from ``_COMMANDS``."""
+    help, description = _COMMANDS[name]
+    return sub.add_parser(
+        name, help=help, description=description, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    _add_common(p)
-    p.add_argument(
-        "--seed", type=int, default=None, help=">= 1000000 (evaluation range); default: from the clock"
-    )
-    p.add_argument("--techniques", nargs="+", default=None, help="technique names (default: all)")
-    p.add_argument("--reference", default="learned", help=argparse.SUPPRESS)
-    p.add_argument("--out", default="out/run", help="output folder (default out/run)")
+
+
+def _add_out(p, default: str) -> None:
+    p.add_argument("--out", default=default, help=f"output folder (default {default})")
+
+
+def _add_animate(p, subject: str = "") -> None:
+    """``--animate [FILE]``: a movie of ``subject`` (e.g. " of the first world"), one frame per decision."""
     p.add_argument(
         "--animate",
         nargs="?",
         const="",
         default=None,
         metavar="FILE",
-        help="also write a movie, one frame "
-        "per decision: FILE.gif, or FILE.mp4 with ffmpeg on PATH (default FILE: OUT/exploration.gif)",
+        help=f"also write a movie{subject}, one frame per decision: FILE.gif, or FILE.mp4 with ffmpeg on "
+        "PATH (default FILE: OUT/exploration.gif)",
     )
+
+
+def _add_worlds(p, default: int, help: str, seed_start: int) -> None:
+    """``--worlds`` and ``--seed-start`` of the studies on random worlds."""
+    p.add_argument("--worlds", type=int, default=default, help=help)
+    p.add_argument("--seed-start", type=int, default=seed_start, help="first evaluation seed (>= 1000000)")
+
+
+def _add_batch(p, default: int) -> None:
+    p.add_argument("--batch", type=int, default=default, help=f"episodes run together (default {default})")
+
+
+def _add_run(sub) -> None:
+    p = _add_command(sub, "run")
+    _add_common(p)
+    p.add_argument(
+        "--seed", type=int, default=None, help=">= 1000000 (evaluation range); default: from the clock"
+    )
+    p.add_argument("--techniques", nargs="+", default=None, help="technique names (default: all)")
+    p.add_argument("--reference", default="learned", help=argparse.SUPPRESS)
+    _add_out(p, "out/run")
+    _add_animate(p)
     # The shipped policy was trained at 0.2 m cells; the main job runs there by default (4x faster).
     p.set_defaults(func=cmd_run, resolution=0.2)
 
-    p = sub.add_parser(
-        "compare",
-        help="the paper's comparison study with statistics and figures",
-        description="Run every technique in the same worlds from the same start poses and write "
-        "JSON, a Markdown table and the paper's figures.\n\n"
-        "examples:\n  jaxplore compare --worlds 50 --out results/compare\n"
-        "  jaxplore compare --techniques cost hybrid_75_25 --reference hybrid_75_25 --worlds 10\n"
-        "  jaxplore compare --maps ../shared/data/maps/dungeon --out results/dungeon",
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+
+def _add_compare(sub) -> None:
+    p = _add_command(sub, "compare")
     _add_common(p)
-    p.add_argument(
-        "--worlds",
-        type=int,
-        default=50,
-        help="number of worlds (default 50; with --maps: at most this many maps)",
-    )
-    p.add_argument("--seed-start", type=int, default=1_000_000, help="first evaluation seed (>= 1000000)")
+    _add_worlds(p, 50, "number of worlds (default 50; with --maps: at most this many maps)", 1_000_000)
     p.add_argument(
         "--techniques",
         nargs="+",
@@ -448,56 +491,35 @@ def build_parser() -> argparse.ArgumentParser:
         default=80.0,
         help="square simulator world that maps are padded into (default 80)",
     )
-    p.add_argument("--batch", type=int, default=16, help="episodes run together (default 16)")
+    _add_batch(p, 16)
     p.add_argument(
         "--workers", type=int, default=2, help="techniques run at once, one thread each (default 2)"
     )
     p.add_argument(
         "--bootstrap", type=int, default=10_000, help="bootstrap resamples for the CIs (default 10000)"
     )
-    p.add_argument("--out", default="results/compare", help="output folder (default results/compare)")
-    p.add_argument(
-        "--animate",
-        nargs="?",
-        const="",
-        default=None,
-        metavar="FILE",
-        help="also write a movie of the "
-        "first world, one frame per decision: FILE.gif, or FILE.mp4 with ffmpeg on PATH (default FILE: "
-        "OUT/exploration.gif)",
-    )
+    _add_out(p, "results/compare")
+    _add_animate(p, " of the first world")
     p.set_defaults(func=cmd_compare)
 
-    p = sub.add_parser(
-        "scale",
-        help="the scalability study: coverage on 20-80 m worlds",
-        description="Coverage, distance and decisions of one technique on worlds of several sizes, "
-        "next to the paper's numbers.\n\nexample: jaxplore scale --worlds 30 --sizes 20 40 60 80",
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+
+def _add_scale(sub) -> None:
+    p = _add_command(sub, "scale")
     _add_common(p, size=False)
     p.add_argument(
         "--sizes", type=float, nargs="+", default=[20.0, 40.0, 60.0, 80.0], help="world sides in metres"
     )
-    p.add_argument("--worlds", type=int, default=30, help="worlds per size (default 30)")
-    p.add_argument("--seed-start", type=int, default=2_000_000, help="first evaluation seed (>= 1000000)")
+    _add_worlds(p, 30, "worlds per size (default 30)", 2_000_000)
     p.add_argument("--technique", default="learned", help="technique to run (default learned)")
-    p.add_argument("--batch", type=int, default=8, help="episodes run together (default 8)")
-    p.add_argument("--out", default="results/scale", help="output folder (default results/scale)")
+    _add_batch(p, 8)
+    _add_out(p, "results/scale")
     p.set_defaults(func=cmd_scale)
 
-    p = sub.add_parser(
-        "replay",
-        help="stream a real laser log through mapping and decisions",
-        description="Map a real log (CARMEN, Mines .dat, ROS1/ROS2 bag) with the log-odds mapper and "
-        "ask the explorer every N scans where it would send the robot; write the map "
-        "(PNG, map_server YAML + PGM), an overlay of trajectory and goals, and a JSON "
-        "of decision latencies.\n\nexample: jaxplore replay "
-        "../shared/data/lidar/intel-corrected.log.gz --out results/replay_intel --every 20",
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+
+def _add_replay(sub) -> None:
+    p = _add_command(sub, "replay")
     p.add_argument("log", help="the log file (or ROS2 bag folder)")
-    p.add_argument("--out", default="results/replay", help="output folder (default results/replay)")
+    _add_out(p, "results/replay")
     p.add_argument("--every", type=int, default=20, help="decide every N mapped scans (default 20)")
     p.add_argument(
         "--technique", default="learned", help="learned (default, the shipped policy) or a baseline name"
@@ -506,6 +528,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--map-resolution", type=float, default=0.05, help="map cell in metres (default 0.05)")
     p.add_argument("--max-scans", type=int, default=None, help="stop after this many scans")
     p.set_defaults(func=cmd_replay)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``jaxplore`` parser: the subcommands run, compare, scale and replay."""
+    parser = argparse.ArgumentParser(
+        prog="jaxplore", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for add in (_add_run, _add_compare, _add_scale, _add_replay):
+        add(sub)
     return parser
 
 
