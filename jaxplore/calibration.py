@@ -159,6 +159,65 @@ def _scan_set(records: Sequence, index: np.ndarray, origin, decimation: int) -> 
     return ScanSet(poses=poses.reshape(-1, 3), ranges=ranges, index=np.asarray(index, np.int64))
 
 
+def _posed_records(records: Iterable, max_records: int | None) -> list:
+    """The records (of the first ``max_records``) that have a pose."""
+    kept = []
+    for i, record in enumerate(records):
+        if max_records is not None and i >= max_records:
+            break
+        if record.pose is not None:
+            kept.append(record)
+    return kept
+
+
+def _check_log(path, kept: Sequence, held_every: int) -> None:
+    """Raise ``ValueError`` unless the posed records are enough scans of one laser, mounted once."""
+    if len(kept) < 2 * held_every:
+        raise ValueError(f"{path}: {len(kept)} scans with a pose, need at least {2 * held_every}")
+    first = kept[0].scan
+    same = [
+        r
+        for r in kept
+        if r.scan.num_beams == first.num_beams
+        and abs(r.scan.angle_min - first.angle_min) < 1e-9
+        and abs(r.scan.angle_increment - first.angle_increment) < 1e-12
+    ]
+    if len(same) != len(kept):
+        raise ValueError(
+            f"{path}: scans of differing geometry ({len(kept) - len(same)} differ from the first)"
+        )
+    offsets = {(r.laser_offset.x, r.laser_offset.y, r.laser_offset.theta) for r in kept}
+    if len(offsets) != 1:
+        raise ValueError(f"{path}: the laser's mounting changes during the log")
+
+
+def _split(n: int, held_every: int, fit_every: int, max_fit_scans: int, max_held_scans: int | None):
+    """``(held_mask bool[n], fit_index, held_index)``: the split of ``n`` scans (module docstring, 1.)."""
+    index = np.arange(n)
+    held_mask = index % held_every == held_every // 2
+    fit_index = index[~held_mask][::fit_every][:max_fit_scans]
+    held_index = index[held_mask]
+    if max_held_scans is not None and len(held_index) > max_held_scans:
+        held_index = held_index[np.linspace(0, len(held_index) - 1, max_held_scans).round().astype(int)]
+    return held_mask, fit_index, held_index
+
+
+def _build_map(records: Sequence, resolution_m: float, map_temperature: float):
+    """``(prob float32[H, W], origin)``: the log-odds map of ``records`` as probabilities, and its
+    grid corner in the map frame (metres)."""
+    from jaxplore.bridge import BridgeWarning, LogOddsMap
+
+    mapper = LogOddsMap(resolution_m=resolution_m)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", BridgeWarning)  # time going backwards etc.: dropped, as on a robot
+        for record in records:
+            mapper.integrate_record(record)
+    prob = probability_grid(
+        mapper.log_odds, mapper.config.free_thresh, mapper.config.occupied_thresh, map_temperature
+    )
+    return prob, mapper.origin
+
+
 def prepare_log(
     path,
     resolution_m: float = 0.05,
@@ -189,55 +248,15 @@ def prepare_log(
     Raises:
         ValueError: a log without poses, scans of differing geometry, or too few scans.
     """
-    from jaxplore.bridge import BridgeWarning, LogOddsMap, read_log
+    from jaxplore.bridge import read_log
 
     if held_every < 2 or fit_every < 1 or max_fit_scans < 1:
         raise ValueError("need held_every >= 2, fit_every >= 1 and max_fit_scans >= 1")
-    if records is None:
-        records = read_log(path)
-    kept = []
-    for i, record in enumerate(records):
-        if max_records is not None and i >= max_records:
-            break
-        if record.pose is not None:
-            kept.append(record)
-    if len(kept) < 2 * held_every:
-        raise ValueError(f"{path}: {len(kept)} scans with a pose, need at least {2 * held_every}")
-    first = kept[0].scan
-    same = [
-        r
-        for r in kept
-        if r.scan.num_beams == first.num_beams
-        and abs(r.scan.angle_min - first.angle_min) < 1e-9
-        and abs(r.scan.angle_increment - first.angle_increment) < 1e-12
-    ]
-    if len(same) != len(kept):
-        raise ValueError(
-            f"{path}: scans of differing geometry ({len(kept) - len(same)} differ from the first)"
-        )
-    offsets = {(r.laser_offset.x, r.laser_offset.y, r.laser_offset.theta) for r in kept}
-    if len(offsets) != 1:
-        raise ValueError(f"{path}: the laser's mounting changes during the log")
-
-    index = np.arange(len(kept))
-    held_mask = index % held_every == held_every // 2
-    map_records = [r for r, h in zip(kept, held_mask) if not h]
-    mapper = LogOddsMap(resolution_m=resolution_m)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", BridgeWarning)  # time going backwards etc.: dropped, as on a robot
-        for record in map_records:
-            mapper.integrate_record(record)
-    prob = probability_grid(
-        mapper.log_odds, mapper.config.free_thresh, mapper.config.occupied_thresh, map_temperature
-    )
-    origin = mapper.origin
-
-    map_index = index[~held_mask]
-    fit_index = map_index[::fit_every][:max_fit_scans]
-    held_index = index[held_mask]
-    if max_held_scans is not None and len(held_index) > max_held_scans:
-        held_index = held_index[np.linspace(0, len(held_index) - 1, max_held_scans).round().astype(int)]
-    sensor = sensor_from_scan(first, kept[0].laser_offset, decimation, range_max_m)
+    kept = _posed_records(read_log(path) if records is None else records, max_records)
+    _check_log(path, kept, held_every)
+    held_mask, fit_index, held_index = _split(len(kept), held_every, fit_every, max_fit_scans, max_held_scans)
+    prob, origin = _build_map([r for r, h in zip(kept, held_mask) if not h], resolution_m, map_temperature)
+    sensor = sensor_from_scan(kept[0].scan, kept[0].laser_offset, decimation, range_max_m)
     return CalibrationData(
         prob=prob,
         resolution=float(resolution_m),
@@ -332,6 +351,66 @@ class FitResult:
     outlier_share: float = float("nan")  # the fitted eps of the beam model
 
 
+def _fit_inputs(data_or_prob, scans, sensor, resolution):
+    """``(prob, scans, sensor, resolution)`` of ``fit``'s two ways of being called."""
+    if isinstance(data_or_prob, CalibrationData):
+        data = data_or_prob
+        return data.prob, data.fit, data.sensor, data.resolution
+    if scans is None or sensor is None or resolution is None:
+        raise ValueError("fit(prob, scans, sensor, resolution): scans, sensor and resolution are needed")
+    return data_or_prob, scans, sensor, resolution
+
+
+def _check_fit(scans: ScanSet, sensor: SensorConfig, fields, steps: int, learning_rate: float) -> None:
+    """Raise ``ValueError`` on unknown fields, bad settings, or scans that cannot be fitted."""
+    unknown = set(fields) - set(FIT_FIELDS)
+    if unknown:
+        raise ValueError(f"unknown parameters to fit: {sorted(unknown)} (choose from {list(FIT_FIELDS)})")
+    if steps < 1 or not learning_rate > 0:
+        raise ValueError("need steps >= 1 and learning_rate > 0")
+    if not np.any(np.asarray(valid_returns(scans.ranges, sensor))):
+        raise ValueError("no valid returns to fit (all readings are no returns, invalid or beyond range_max)")
+    if np.shape(scans.ranges)[-1] != sensor.num_beams:
+        raise ValueError(f"scans have {np.shape(scans.ranges)[-1]} beams, the sensor {sensor.num_beams}")
+
+
+def _initial_params(prob, scans: ScanSet, sensor: SensorConfig, resolution, fields, initial_noise_m: float):
+    """The sensor's parameters, with the noise at the robust spread of their residuals when the
+    noise is fitted or the sensor has none (``initial_noise_m`` if no residual is finite)."""
+    init = SensorParams.from_config(sensor)
+    if "noise_std_m" in fields or sensor.noise_std_m <= 0:
+        # Start the noise at the robust spread of the initial residuals (1.4826 MAD): the
+        # likelihood's scale is then right from the first step.
+        r = residuals(prob, scans, init, sensor, resolution)
+        r = r[np.isfinite(r)]
+        spread = 1.4826 * float(np.median(np.abs(r - np.median(r)))) if r.size else initial_noise_m
+        init = init.replace(noise_std_m=jnp.float32(max(spread, 1e-3)))
+    return init
+
+
+def _adam(loss_fn, raw0: dict, mask: dict, steps: int, learning_rate: float, progress):
+    """``(raw, losses)``: ``steps`` full-batch Adam steps on ``loss_fn(raw)`` from ``raw0``, the
+    learning rate cosine-decayed to 1 %, each gradient times ``mask`` (0 freezes a parameter)."""
+    schedule = optax.cosine_decay_schedule(learning_rate, steps, alpha=0.01)
+    optimiser = optax.adam(schedule)
+
+    @jax.jit
+    def step(raw, state):
+        value, grad = jax.value_and_grad(loss_fn)(raw)
+        grad = jax.tree.map(lambda g, m: g * m, grad, mask)
+        updates, state = optimiser.update(grad, state, raw)
+        return optax.apply_updates(raw, updates), state, value
+
+    raw, state = raw0, optimiser.init(raw0)
+    losses = []
+    for i in range(steps):
+        raw, state, value = step(raw, state)
+        losses.append(float(value))
+        if progress is not None:
+            progress(i, losses[-1])
+    return raw, losses
+
+
 def fit(
     data_or_prob,
     scans: ScanSet | None = None,
@@ -360,31 +439,10 @@ def fit(
     Raises:
         ValueError: unknown fields, no valid returns, or bad settings.
     """
-    if isinstance(data_or_prob, CalibrationData):
-        data = data_or_prob
-        prob, scans, sensor, resolution = data.prob, data.fit, data.sensor, data.resolution
-    else:
-        prob = data_or_prob
-        if scans is None or sensor is None or resolution is None:
-            raise ValueError("fit(prob, scans, sensor, resolution): scans, sensor and resolution are needed")
-    unknown = set(fields) - set(FIT_FIELDS)
-    if unknown:
-        raise ValueError(f"unknown parameters to fit: {sorted(unknown)} (choose from {list(FIT_FIELDS)})")
-    if steps < 1 or not learning_rate > 0:
-        raise ValueError("need steps >= 1 and learning_rate > 0")
-    if not np.any(np.asarray(valid_returns(scans.ranges, sensor))):
-        raise ValueError("no valid returns to fit (all readings are no returns, invalid or beyond range_max)")
-    if np.shape(scans.ranges)[-1] != sensor.num_beams:
-        raise ValueError(f"scans have {np.shape(scans.ranges)[-1]} beams, the sensor {sensor.num_beams}")
+    prob, scans, sensor, resolution = _fit_inputs(data_or_prob, scans, sensor, resolution)
+    _check_fit(scans, sensor, fields, steps, learning_rate)
     if init is None:
-        init = SensorParams.from_config(sensor)
-        if "noise_std_m" in fields or sensor.noise_std_m <= 0:
-            # Start the noise at the robust spread of the initial residuals (1.4826 MAD): the
-            # likelihood's scale is then right from the first step.
-            r = residuals(prob, scans, init, sensor, resolution)
-            r = r[np.isfinite(r)]
-            spread = 1.4826 * float(np.median(np.abs(r - np.median(r)))) if r.size else initial_noise_m
-            init = init.replace(noise_std_m=jnp.float32(max(spread, 1e-3)))
+        init = _initial_params(prob, scans, sensor, resolution, fields, initial_noise_m)
     sigma = extinction(jnp.asarray(prob))
     poses = jnp.asarray(scans.poses, jnp.float32)
     ranges = jnp.asarray(scans.ranges, jnp.float32)
@@ -392,28 +450,12 @@ def fit(
     mask["outlier_logit"] = jnp.float32(1.0)
     raw0 = {**_to_raw(init), "outlier_logit": jnp.float32(-2.0)}
 
-    schedule = optax.cosine_decay_schedule(learning_rate, steps, alpha=0.01)
-    optimiser = optax.adam(schedule)
-
     def loss_fn(raw):
         return scan_loss(
             _from_raw(raw), sigma, poses, ranges, sensor, float(resolution), raw["outlier_logit"]
         )
 
-    @jax.jit
-    def step(raw, state):
-        value, grad = jax.value_and_grad(loss_fn)(raw)
-        grad = jax.tree.map(lambda g, m: g * m, grad, mask)
-        updates, state = optimiser.update(grad, state, raw)
-        return optax.apply_updates(raw, updates), state, value
-
-    raw, state = raw0, optimiser.init(raw0)
-    losses = []
-    for i in range(steps):
-        raw, state, value = step(raw, state)
-        losses.append(float(value))
-        if progress is not None:
-            progress(i, losses[-1])
+    raw, losses = _adam(loss_fn, raw0, mask, steps, learning_rate, progress)
     return FitResult(
         params=_from_raw(raw),
         initial=init,
