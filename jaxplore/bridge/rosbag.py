@@ -299,6 +299,76 @@ def _chain(transforms: dict[str, tuple[str, Pose2D]], base: str | None, frame: s
     return None
 
 
+class _BagPoses:
+    """The pose side of a bag: the robot's pose track (from Odometry or tf, whichever gives the
+    first usable sample), the tf links between frames, and the ``ScanRecord`` of a scan."""
+
+    def __init__(self, name: str, odom_topic, odom_frame: str, base_frame, pose_tolerance_s: float):
+        self.name, self.odom_topic, self.odom_frame, self.base_frame = (
+            name,
+            odom_topic,
+            odom_frame,
+            base_frame,
+        )
+        self.pose_tolerance_s = pose_tolerance_s
+        self.track = _PoseTrack()
+        self.links: dict[str, tuple[str, Pose2D]] = {}
+        self.source: str | None = None  # "odom" or "tf", fixed by the first usable sample
+        self.warned_offset = False
+
+    def add_odometry(self, topic: str, message) -> None:
+        """A ``nav_msgs/Odometry`` sample, unless poses come from tf or another odometry topic."""
+        if self.source not in (None, "odom") or self.odom_topic not in (None, topic):
+            return
+        self.odom_topic, self.source = topic, "odom"
+        if self.base_frame is None:
+            self.base_frame = _frame(message.child_frame_id) or "base_link"
+        p = message.pose.pose
+        self.track.add(
+            _stamp(message.header), Pose2D(float(p.position.x), float(p.position.y), _yaw(p.orientation))
+        )
+
+    def add_tf(self, message) -> None:
+        """A ``tf2_msgs/TFMessage``: ``odom_frame -> base`` transforms are poses, the others links."""
+        for t in message.transforms:
+            parent, child = _frame(t.header.frame_id), _frame(t.child_frame_id)
+            if parent == self.odom_frame and self.source in (None, "tf") and self.base_frame in (None, child):
+                self.source, self.base_frame = "tf", child
+                self.track.add(_stamp(t.header), _transform_pose(t.transform))
+            elif parent != self.odom_frame:
+                self.links[child] = (parent, _transform_pose(t.transform))
+
+    def record(self, scan: LaserScan, source: str) -> ScanRecord:
+        """``scan`` with the pose at its stamp and the laser's offset from the base."""
+        base = self.base_frame
+        pose = self.track.at(scan.stamp, self.pose_tolerance_s) if self.source else None
+        offset = _chain(self.links, base, scan.frame_id) if base else None
+        if offset is None:
+            if pose is not None and base and scan.frame_id != base and not self.warned_offset:
+                self.warned_offset = True
+                warnings.warn(
+                    f"{self.name}: no transform from {base!r} to {scan.frame_id!r}; "
+                    "assuming the laser sits at the robot base",
+                    BridgeWarning,
+                    stacklevel=3,
+                )
+            offset = Pose2D()
+        return ScanRecord(scan, pose, offset, scan.stamp, None, source)
+
+
+def _open_bag(path: Path) -> tuple[Iterator[tuple[str, str, int, object]], str]:
+    """``(messages, name)``: the message stream of a ROS1 bag file or a ROS2 bag folder (or a
+    file inside one), and the bag's name."""
+    if path.is_file() and path.suffix != ".bag" and (path.parent / "metadata.yaml").exists():
+        path = path.parent
+    if path.is_dir():
+        return _rosbags_messages(path), path.name
+    with open(path, "rb") as f:
+        if f.read(len(ROS1_MAGIC)) != ROS1_MAGIC:
+            raise ValueError(f"{path}: not a ROS1 v2.0 bag (no '#ROSBAG V2.0' header)")
+    return _ros1_messages(path), path.name
+
+
 def read_rosbag(
     path,
     *,
@@ -321,42 +391,10 @@ def read_rosbag(
         pose_tolerance_s: furthest a pose sample may be from a scan's stamp to be used.
         max_wait_s: bag time a scan waits for a later pose sample before it is resolved.
     """
-    path = Path(path)
-    if path.is_file() and path.suffix != ".bag" and (path.parent / "metadata.yaml").exists():
-        path = path.parent
-    if path.is_dir():
-        messages = _rosbags_messages(path)
-        name = path.name
-    else:
-        with open(path, "rb") as f:
-            if f.read(len(ROS1_MAGIC)) != ROS1_MAGIC:
-                raise ValueError(f"{path}: not a ROS1 v2.0 bag (no '#ROSBAG V2.0' header)")
-        messages = _ros1_messages(path)
-        name = path.name
-
-    track = _PoseTrack()
-    links: dict[str, tuple[str, Pose2D]] = {}
-    pose_source: str | None = None  # "odom" or "tf", fixed by the first usable sample
+    messages, name = _open_bag(Path(path))
+    poses = _BagPoses(name, odom_topic, odom_frame, base_frame, pose_tolerance_s)
     pending: deque[tuple[LaserScan, str]] = deque()
-    warned_offset = False
     count = 0
-
-    def resolve(scan: LaserScan, source: str) -> ScanRecord:
-        nonlocal warned_offset
-        pose = track.at(scan.stamp, pose_tolerance_s) if pose_source else None
-        offset = _chain(links, base_frame, scan.frame_id) if base_frame else None
-        if offset is None:
-            if pose is not None and base_frame and scan.frame_id != base_frame and not warned_offset:
-                warned_offset = True
-                warnings.warn(
-                    f"{name}: no transform from {base_frame!r} to {scan.frame_id!r}; "
-                    "assuming the laser sits at the robot base",
-                    BridgeWarning,
-                    stacklevel=3,
-                )
-            offset = Pose2D()
-        return ScanRecord(scan, pose, offset, scan.stamp, None, source)
-
     for topic, msgtype, time_ns, message in messages:
         bag_time = time_ns * 1e-9
         if msgtype == LASERSCAN and (scan_topic is None or topic == scan_topic):
@@ -365,25 +403,14 @@ def read_rosbag(
             if scan.stamp == 0.0:
                 scan.stamp = bag_time
             pending.append((scan, f"{name}:{topic}#{count}"))
-        elif msgtype == ODOMETRY and pose_source in (None, "odom") and odom_topic in (None, topic):
-            odom_topic, pose_source = topic, "odom"
-            if base_frame is None:
-                base_frame = _frame(message.child_frame_id) or "base_link"
-            p = message.pose.pose
-            track.add(
-                _stamp(message.header), Pose2D(float(p.position.x), float(p.position.y), _yaw(p.orientation))
-            )
+        elif msgtype == ODOMETRY:
+            poses.add_odometry(topic, message)
         elif msgtype == TFMESSAGE:
-            for t in message.transforms:
-                parent, child = _frame(t.header.frame_id), _frame(t.child_frame_id)
-                if parent == odom_frame and pose_source in (None, "tf") and base_frame in (None, child):
-                    pose_source, base_frame = "tf", child
-                    track.add(_stamp(t.header), _transform_pose(t.transform))
-                elif parent != odom_frame:
-                    links[child] = (parent, _transform_pose(t.transform))
+            poses.add_tf(message)
+        # A scan waits for a pose sample at or after its stamp, or max_wait_s of bag time.
         while pending and (
-            pending[0][0].stamp <= track.last_time or bag_time - pending[0][0].stamp > max_wait_s
+            pending[0][0].stamp <= poses.track.last_time or bag_time - pending[0][0].stamp > max_wait_s
         ):
-            yield resolve(*pending.popleft())
+            yield poses.record(*pending.popleft())
     while pending:
-        yield resolve(*pending.popleft())
+        yield poses.record(*pending.popleft())
