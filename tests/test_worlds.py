@@ -7,6 +7,8 @@ an explicit 8-neighbour graph without corner cutting).
 
 from __future__ import annotations
 
+import hashlib
+
 import chex
 import jax
 import jax.numpy as jnp
@@ -117,6 +119,41 @@ def test_batch_equals_loop(worlds):
     for i in range(3):
         for a, b in zip(jax.tree.leaves(batch), jax.tree.leaves(ws[i])):
             np.testing.assert_array_equal(a[i], b)
+
+
+# The generator's output for the eight ``worlds`` as of issue 16 (the same before and after its
+# rewrite of ``_partition``): sha256 of each world's occupied, explorable and start (x, y) bytes, and
+# the start yaws in radians.
+PINNED_WORLDS_SHA256 = "12a917733e0a90370a50f6d61d8990439715071dcbef383625d4300854929d22"
+PINNED_YAWS = [
+    -0.22080636,
+    -1.97144437,
+    1.73962903,
+    -1.48426628,
+    0.0937129,
+    2.75527382,
+    -1.54195094,
+    1.99965942,
+]
+
+
+@pytest.mark.skipif(jax.default_backend() != "cpu", reason="pinned on the CPU backend the studies ran on")
+def test_generator_output_is_pinned(worlds):
+    """The generator's output, bit for bit: the studies' per-world data come from these worlds, so a
+    change here (a reordered draw, another float expression) must be deliberate, not a side effect.
+    Update the pin only with a change that means to make new worlds (and then rerun the studies).
+
+    The yaw ``-pi + 2 pi u`` is compared to 1e-6 rad: whether LLVM contracts it into a fused
+    multiply-add depends on the XLA CPU optimisation level (``--xla_backend_optimization_level=0``
+    moves some yaws by a float32 ulp or two), and the suite may compile at another level than the
+    studies (which run at the default)."""
+    _, ws = worlds
+    digest = hashlib.sha256()
+    for w in ws:
+        for a in (w.occupied, w.explorable, w.start[:2]):
+            digest.update(np.ascontiguousarray(a).tobytes())
+    assert digest.hexdigest() == PINNED_WORLDS_SHA256
+    np.testing.assert_allclose([w.start[2] for w in ws], PINNED_YAWS, rtol=0, atol=1e-6)
 
 
 @pytest.mark.slow

@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -102,15 +103,29 @@ def _rect(axis, along0, along1, span0, span1):
     ).astype(jnp.int32)
 
 
-def _intersects(rect, others, active):
-    """bool: whether the int[4] rectangle overlaps any active rectangle of int[K, 4]."""
-    overlap = (
-        (rect[0] < others[:, 1])
-        & (others[:, 0] < rect[1])
-        & (rect[2] < others[:, 3])
-        & (others[:, 2] < rect[3])
-    )
-    return jnp.any(overlap & active)
+class _Rects(NamedTuple):
+    """A static-size set of ``K`` cell rectangles, each in use or not."""
+
+    box: jax.Array  # int32[K, 4]: (r0, r1, c0, c1), rows [r0, r1) and columns [c0, c1)
+    on: jax.Array  # bool[K]: whether each rectangle is in use
+
+    @classmethod
+    def empty(cls, k: int) -> "_Rects":
+        return cls(jnp.zeros((k, 4), jnp.int32), jnp.zeros(k, bool))
+
+    def put(self, at, box, on) -> "_Rects":
+        """Rows ``at .. at + k - 1`` replaced by ``box`` int32[k, 4] and ``on`` bool[k]."""
+        return _Rects(
+            jax.lax.dynamic_update_slice(self.box, box, (at, 0)),
+            jax.lax.dynamic_update_slice(self.on, on, (at,)),
+        )
+
+
+def _intersects(rect, others: _Rects):
+    """bool: whether the int[4] rectangle overlaps any rectangle of ``others`` in use."""
+    b = others.box
+    overlap = (rect[0] < b[:, 1]) & (b[:, 0] < rect[1]) & (rect[2] < b[:, 3]) & (b[:, 2] < rect[3])
+    return jnp.any(overlap & others.on)
 
 
 def _randint(u, lo, hi):
@@ -118,134 +133,208 @@ def _randint(u, lo, hi):
     return (lo + jnp.floor(u * (jnp.maximum(hi - lo, 0) + 1))).astype(jnp.int32)
 
 
+def _named_draws(flat: jax.Array, shapes: dict[str, tuple[int, ...]]) -> dict[str, jax.Array]:
+    """``flat`` float[sum of the sizes] cut, in the order given, into one array per name and shape."""
+    out, offset = {}, 0
+    for name, shape in shapes.items():
+        size = int(np.prod(shape))
+        out[name] = flat[offset : offset + size].reshape(shape)
+        offset += size
+    return out
+
+
+def _split_draw_shapes(lay: _Layout) -> dict[str, tuple[int, ...]]:
+    """The uniforms of one split attempt, in the order they are cut from its row of draws."""
+    return {
+        "leaf": (1 + 2 * lay.splits,),
+        "cand": (lay.candidates,),
+        "axis": (),
+        "corridor": (),
+        "wall": (2, 6),  # per wall: the _SplitDraws fields door_at (2 columns) .. gap, in order
+    }
+
+
 def _partition_draws(lay: _Layout) -> int:
-    """Uniform numbers one split attempt uses."""
-    return (1 + 2 * lay.splits) + lay.candidates + 2 + 12
+    """Uniforms one split attempt uses."""
+    return sum(int(np.prod(shape)) for shape in _split_draw_shapes(lay).values())
 
 
-def _partition(u_all, lay: _Layout, cfg: EnvConfig):
-    """Run the split attempts. Returns wall, cut (doorways + gaps) and keep-out rectangles.
+class _SplitDraws(NamedTuple):
+    """The uniforms in (0, 1) of one split attempt, by use (``S`` = max_splits, ``C`` = candidates).
 
-    ``u_all``: float[max(splits, 1), _partition_draws] uniforms in (0, 1), one row per attempt.
+    The per-wall fields have one row for the split's wall and one for a corridor's second wall.
+    """
+
+    leaf: jax.Array  # float[1 + 2S]: Gumbel noise of the area-weighted choice of the room
+    cand: jax.Array  # float[C]: positions tried for the (first) wall
+    axis: jax.Array  # float[]: which side of the room the wall cuts
+    corridor: jax.Array  # float[]: whether a large enough room gets a corridor
+    door_at: jax.Array  # float[2, 2]: each wall's doorway positions along it (the second optional)
+    extra_door: jax.Array  # float[2]: whether each wall gets its second doorway
+    gap_width: jax.Array  # float[2]: each wall's collapse gap width
+    gap_at: jax.Array  # float[2]: each gap's position along its wall
+    gap: jax.Array  # float[2]: whether each wall has its gap
+
+    @classmethod
+    def of(cls, row: jax.Array, lay: _Layout) -> "_SplitDraws":
+        """The draws of one attempt from its row ``float[_partition_draws(lay)]``."""
+        u = _named_draws(row, _split_draw_shapes(lay))
+        w = u["wall"]
+        return cls(
+            u["leaf"], u["cand"], u["axis"], u["corridor"], w[:, 0:2], w[:, 2], w[:, 3], w[:, 4], w[:, 5]
+        )
+
+
+class _Plan(NamedTuple):
+    """The split loop's carry (``S`` = max_splits; which split writes which slot: ``_partition``)."""
+
+    rooms: _Rects  # [1 + 2S]: the leaves of the partition; ``on`` = live
+    splittable: jax.Array  # bool[1 + 2S]: whether a leaf may be split again (corridors may not)
+    walls: _Rects  # [2S]: interior walls
+    doors: _Rects  # [4S]: doorways, two slots per wall
+    keep: _Rects  # [5S]: clutter keep-out zones (one per doorway, one corridor lane)
+    gaps: _Rects  # [2S]: collapse gaps, one slot per wall
+
+
+class _Cut(NamedTuple):
+    """Where one split attempt puts its wall(s), in the room's axes (int32[] or bool[] each)."""
+
+    ok: jax.Array  # bool: the attempt splits (a room qualified, a candidate position was clear)
+    room: jax.Array  # int32: slot of the room it splits
+    axis: jax.Array  # int32: 1 = vertical walls (along = columns), 0 = horizontal (along = rows)
+    lo: jax.Array  # int32: the room's first cell along the axis
+    hi: jax.Array  # int32: the room's end (exclusive) along the axis
+    o0: jax.Array  # int32: the room's first cell across the axis (the walls' span)
+    o1: jax.Array  # int32: the room's end (exclusive) across the axis
+    at: jax.Array  # int32: first cell of the (first) wall along the axis
+    corridor: jax.Array  # bool: a second wall, ``corridor`` cells after the first, bounds a corridor
+
+
+def _choose_room(plan: _Plan, u_leaf, lay: _Layout):
+    """(int32 slot, bool whether any room can be split, bool across rows, bool across columns)."""
+    t, m = lay.wall, lay.room_min
+    box = plan.rooms.box
+    height, width = box[:, 1] - box[:, 0], box[:, 3] - box[:, 2]
+    can_rows, can_cols = height >= 2 * m + t, width >= 2 * m + t
+    ok_leaf = plan.rooms.on & plan.splittable & (can_rows | can_cols)
+    area = (height * width).astype(jnp.float32)
+    # Area-weighted choice of the room to split (Gumbel-max over the splittable leaves).
+    score = jnp.log(jnp.maximum(area, 1.0)) - jnp.log(-jnp.log(u_leaf))
+    j = jnp.argmax(jnp.where(ok_leaf, score, -jnp.inf))
+    return j, jnp.any(ok_leaf), can_rows[j], can_cols[j]
+
+
+def _place_cut(plan: _Plan, u: _SplitDraws, lay: _Layout, cfg: EnvConfig) -> _Cut:
+    """The room one attempt splits, its axis, and the first candidate position that blocks no door."""
+    t, m, cw = lay.wall, lay.room_min, lay.corridor
+    j, any_leaf, can_rows, can_cols = _choose_room(plan, u.leaf, lay)
+    r0, r1, c0, c1 = plan.rooms.box[j]
+    h, w = r1 - r0, c1 - c0
+    # Split the longer side; near-square rooms either way.
+    p_cols = jnp.where(w > 1.3 * h, 1.0, jnp.where(h > 1.3 * w, 0.0, 0.5))
+    p_cols = jnp.where(can_cols, jnp.where(can_rows, p_cols, 1.0), 0.0)
+    axis = (u.axis < p_cols).astype(jnp.int32)
+    lo, hi = jnp.where(axis == 1, c0, r0), jnp.where(axis == 1, c1, r1)
+    o0, o1 = jnp.where(axis == 1, r0, c0), jnp.where(axis == 1, r1, c1)
+    length, span = hi - lo, o1 - o0
+    corridor = (length >= 2 * m + 2 * t + cw) & (span >= 3 * m) & (u.corridor < cfg.world.corridor_prob)
+    extra = jnp.where(corridor, t + cw, 0)
+    cand = _randint(u.cand, lo + m, hi - m - t - extra)
+
+    def clear(s):
+        w1 = _rect(axis, s, s + t, o0, o1)
+        w2 = _rect(axis, s + t + cw, s + 2 * t + cw, o0, o1)
+        return ~_intersects(w1, plan.keep) & ~(corridor & _intersects(w2, plan.keep))
+
+    good = jax.vmap(clear)(cand)
+    return _Cut(any_leaf & jnp.any(good), j, axis, lo, hi, o0, o1, cand[jnp.argmax(good)], corridor)
+
+
+def _split_room(plan: _Plan, i, cut: _Cut, lay: _Layout) -> _Plan:
+    """Split ``i``'s children: A (before the wall) replaces the room, B (after it) and C (the
+    corridor, never split again) go to slots ``1 + 2i`` and ``2 + 2i``."""
+    t, cw, s = lay.wall, lay.corridor, cut.at
+    extra = jnp.where(cut.corridor, t + cw, 0)
+    side_a = jnp.where(cut.ok, _rect(cut.axis, cut.lo, s, cut.o0, cut.o1), plan.rooms.box[cut.room])
+    rooms = plan.rooms._replace(box=plan.rooms.box.at[cut.room].set(side_a))
+    new_rooms = jnp.stack(
+        [
+            _rect(cut.axis, s + t + extra, cut.hi, cut.o0, cut.o1),
+            _rect(cut.axis, s + t, s + t + cw, cut.o0, cut.o1),
+        ]
+    )
+    rooms = rooms.put(1 + 2 * i, new_rooms, jnp.stack([cut.ok, cut.ok & cut.corridor]))
+    splittable = jax.lax.dynamic_update_slice(plan.splittable, jnp.array([True, False]), (1 + 2 * i,))
+    return plan._replace(rooms=rooms, splittable=splittable)
+
+
+def _add_walls(plan: _Plan, i, cut: _Cut, u: _SplitDraws, lay: _Layout, cfg: EnvConfig) -> _Plan:
+    """Split ``i``'s walls (the second only for a corridor), two doorways each (the second
+    optional), their keep-out zones plus the corridor's lane, and a collapse gap each."""
+    wc, t, cw, e = cfg.world, lay.wall, lay.corridor, lay.door_margin
+    axis, o0, o1 = cut.axis, cut.o0, cut.o1
+    a0 = cut.at + jnp.array([0, t + cw])
+    on = jnp.stack([cut.ok, cut.ok & cut.corridor])
+    d = _randint(u.door_at, o0 + e, o1 - e - lay.door)  # [wall, door]
+    second = (o1 - o0 >= 3 * lay.door + 2 * e) & (u.extra_door < wc.extra_door_prob)
+    bw = _randint(u.gap_width, lay.breach_min, lay.breach_max)
+    bd = _randint(u.gap_at, o0, o1 - bw)
+    rect = jax.vmap(_rect, in_axes=(None, 0, 0, 0, 0))
+    aa0, aa1 = jnp.repeat(a0, 2), jnp.repeat(a0 + t, 2)
+    dd = d.reshape(-1)
+    clear = lay.door_clear
+    lane0 = cut.at + t + (cw - lay.lane) // 2
+    new_keep = jnp.concatenate(
+        [
+            rect(axis, aa0 - clear, aa1 + clear, dd - clear, dd + lay.door + clear),
+            _rect(axis, lane0, lane0 + lay.lane, o0, o1)[None],
+        ]
+    )
+    door_on = jnp.stack([on, on & second], axis=1).reshape(-1)
+    return plan._replace(
+        walls=plan.walls.put(2 * i, rect(axis, a0, a0 + t, jnp.stack([o0, o0]), jnp.stack([o1, o1])), on),
+        doors=plan.doors.put(4 * i, rect(axis, aa0, aa1, dd, dd + lay.door), door_on),
+        keep=plan.keep.put(5 * i, new_keep, jnp.append(door_on, cut.ok & cut.corridor)),
+        gaps=plan.gaps.put(2 * i, rect(axis, a0, a0 + t, bd, bd + bw), on & (u.gap < wc.breach_prob)),
+    )
+
+
+def _partition(u_all, lay: _Layout, cfg: EnvConfig) -> tuple[_Rects, _Rects, _Rects]:
+    """Run the split attempts: (walls [2S], cuts [6S] = doorways then gaps, keep-out zones [5S]).
+
+    ``u_all``: float[max(S, 1), _partition_draws] uniforms in (0, 1), one row per attempt
+    (``S`` = max_splits).
 
     Split ``i`` writes walls ``2i, 2i+1`` (the second only for a corridor), doorways ``4i..4i+3``
     (two per wall, the second optional), keep-out zones ``5i..5i+4`` (one per doorway, and a lane
     along the corridor's middle so clutter never closes a corridor), gaps ``2i, 2i+1``, and leaves
     ``j`` (the room it split, now side A), ``1+2i`` (side B) and ``2+2i`` (the corridor).
     """
-    s_max, t, m, cw = lay.splits, lay.wall, lay.room_min, lay.corridor
+    s_max, t = lay.splits, lay.wall
     n_leaves = 1 + 2 * s_max
-    wc = cfg.world
-    leaves = jnp.zeros((n_leaves, 4), jnp.int32).at[0].set(jnp.array([t, lay.n - t, t, lay.n - t]))
-    live = jnp.zeros(n_leaves, bool).at[0].set(True)
-    splittable = jnp.zeros(n_leaves, bool).at[0].set(True)
-    walls = jnp.zeros((2 * s_max, 4), jnp.int32)
-    wall_on = jnp.zeros(2 * s_max, bool)
-    doors = jnp.zeros((4 * s_max, 4), jnp.int32)
-    door_on = jnp.zeros(4 * s_max, bool)
-    keep = jnp.zeros((5 * s_max, 4), jnp.int32)
-    keep_on = jnp.zeros(5 * s_max, bool)
-    breaches = jnp.zeros((2 * s_max, 4), jnp.int32)
-    breach_on = jnp.zeros(2 * s_max, bool)
+    first = jnp.array([t, lay.n - t, t, lay.n - t])
+    plan = _Plan(
+        rooms=_Rects(
+            jnp.zeros((n_leaves, 4), jnp.int32).at[0].set(first), jnp.zeros(n_leaves, bool).at[0].set(True)
+        ),
+        splittable=jnp.zeros(n_leaves, bool).at[0].set(True),
+        walls=_Rects.empty(2 * s_max),
+        doors=_Rects.empty(4 * s_max),
+        keep=_Rects.empty(5 * s_max),
+        gaps=_Rects.empty(2 * s_max),
+    )
 
-    def split(i, state):
-        leaves, live, splittable, walls, wall_on, doors, door_on, keep, keep_on, breaches, breach_on = state
-        u = u_all[i]
-        u_leaf, u_cand = u[:n_leaves], u[n_leaves : n_leaves + lay.candidates]
-        u_axis, u_corr = u[n_leaves + lay.candidates], u[n_leaves + lay.candidates + 1]
-        u_wall = u[n_leaves + lay.candidates + 2 :].reshape(2, 6)
+    def split(i, plan):
+        u = _SplitDraws.of(u_all[i], lay)
+        cut = _place_cut(plan, u, lay, cfg)
+        return _add_walls(_split_room(plan, i, cut, lay), i, cut, u, lay, cfg)
 
-        height = leaves[:, 1] - leaves[:, 0]
-        width = leaves[:, 3] - leaves[:, 2]
-        can_rows = height >= 2 * m + t
-        can_cols = width >= 2 * m + t
-        ok_leaf = live & splittable & (can_rows | can_cols)
-        area = (height * width).astype(jnp.float32)
-        # Area-weighted choice of the room to split (Gumbel-max over the splittable leaves).
-        score = jnp.log(jnp.maximum(area, 1.0)) - jnp.log(-jnp.log(u_leaf))
-        j = jnp.argmax(jnp.where(ok_leaf, score, -jnp.inf))
-        any_leaf = jnp.any(ok_leaf)
-        r0, r1, c0, c1 = leaves[j]
-        h, w = height[j], width[j]
-
-        # Split the longer side; near-square rooms either way.
-        p_cols = jnp.where(w > 1.3 * h, 1.0, jnp.where(h > 1.3 * w, 0.0, 0.5))
-        p_cols = jnp.where(can_cols[j], jnp.where(can_rows[j], p_cols, 1.0), 0.0)
-        axis = (u_axis < p_cols).astype(jnp.int32)
-        lo, hi = jnp.where(axis == 1, c0, r0), jnp.where(axis == 1, c1, r1)
-        o0, o1 = jnp.where(axis == 1, r0, c0), jnp.where(axis == 1, r1, c1)
-        length, span = hi - lo, o1 - o0
-        corridor = (length >= 2 * m + 2 * t + cw) & (span >= 3 * m) & (u_corr < wc.corridor_prob)
-        extra = jnp.where(corridor, t + cw, 0)
-
-        # Candidate positions of the (first) wall; keep the first that blocks no doorway.
-        cand = _randint(u_cand, lo + m, hi - m - t - extra)
-
-        def clear(s):
-            w1 = _rect(axis, s, s + t, o0, o1)
-            w2 = _rect(axis, s + t + cw, s + 2 * t + cw, o0, o1)
-            return ~_intersects(w1, keep, keep_on) & ~(corridor & _intersects(w2, keep, keep_on))
-
-        good = jax.vmap(clear)(cand)
-        ok = any_leaf & jnp.any(good)
-        s = cand[jnp.argmax(good)]
-
-        # Children: A before the wall, B after it, C the corridor (never split again).
-        leaves = leaves.at[j].set(jnp.where(ok, _rect(axis, lo, s, o0, o1), leaves[j]))
-        new_leaves = jnp.stack(
-            [_rect(axis, s + t + extra, hi, o0, o1), _rect(axis, s + t, s + t + cw, o0, o1)]
-        )
-        leaves = jax.lax.dynamic_update_slice(leaves, new_leaves, (1 + 2 * i, 0))
-        live = jax.lax.dynamic_update_slice(live, jnp.stack([ok, ok & corridor]), (1 + 2 * i,))
-        splittable = jax.lax.dynamic_update_slice(splittable, jnp.array([True, False]), (1 + 2 * i,))
-
-        # Walls (the second only for a corridor), two doorways each (the second optional), their
-        # keep-out zones, and a collapse gap each.
-        e = lay.door_margin
-        a0 = s + jnp.array([0, t + cw])
-        on = jnp.stack([ok, ok & corridor])
-        d = _randint(u_wall[:, 0:2], o0 + e, o1 - e - lay.door)  # [wall, door]
-        second = (span >= 3 * lay.door + 2 * e) & (u_wall[:, 2] < wc.extra_door_prob)
-        bw = _randint(u_wall[:, 3], lay.breach_min, lay.breach_max)
-        bd = _randint(u_wall[:, 4], o0, o1 - bw)
-        rect = jax.vmap(_rect, in_axes=(None, 0, 0, 0, 0))
-        aa0, aa1 = jnp.repeat(a0, 2), jnp.repeat(a0 + t, 2)
-        dd = d.reshape(-1)
-        new_walls = rect(axis, a0, a0 + t, jnp.stack([o0, o0]), jnp.stack([o1, o1]))
-        new_doors = rect(axis, aa0, aa1, dd, dd + lay.door)
-        lane0 = s + t + (cw - lay.lane) // 2
-        new_keep = jnp.concatenate(
-            [
-                rect(
-                    axis,
-                    aa0 - lay.door_clear,
-                    aa1 + lay.door_clear,
-                    dd - lay.door_clear,
-                    dd + lay.door + lay.door_clear,
-                ),
-                _rect(axis, lane0, lane0 + lay.lane, o0, o1)[None],
-            ]
-        )
-        new_door_on = jnp.stack([on, on & second], axis=1).reshape(-1)
-        new_breaches = rect(axis, a0, a0 + t, bd, bd + bw)
-        new_breach_on = on & (u_wall[:, 5] < wc.breach_prob)
-        walls = jax.lax.dynamic_update_slice(walls, new_walls, (2 * i, 0))
-        wall_on = jax.lax.dynamic_update_slice(wall_on, on, (2 * i,))
-        doors = jax.lax.dynamic_update_slice(doors, new_doors, (4 * i, 0))
-        keep = jax.lax.dynamic_update_slice(keep, new_keep, (5 * i, 0))
-        keep_on = jax.lax.dynamic_update_slice(keep_on, jnp.append(new_door_on, ok & corridor), (5 * i,))
-        door_on = jax.lax.dynamic_update_slice(door_on, new_door_on, (4 * i,))
-        breaches = jax.lax.dynamic_update_slice(breaches, new_breaches, (2 * i, 0))
-        breach_on = jax.lax.dynamic_update_slice(breach_on, new_breach_on, (2 * i,))
-        return leaves, live, splittable, walls, wall_on, doors, door_on, keep, keep_on, breaches, breach_on
-
-    state = (leaves, live, splittable, walls, wall_on, doors, door_on, keep, keep_on, breaches, breach_on)
     if s_max > 0:
-        state = jax.lax.fori_loop(0, s_max, split, state)
-    _, _, _, walls, wall_on, doors, door_on, keep, keep_on, breaches, breach_on = state
-    cuts = jnp.concatenate([doors, breaches])
-    cut_on = jnp.concatenate([door_on, breach_on])
-    return walls, wall_on, cuts, cut_on, keep, keep_on
+        plan = jax.lax.fori_loop(0, s_max, split, plan)
+    cuts = _Rects(
+        jnp.concatenate([plan.doors.box, plan.gaps.box]), jnp.concatenate([plan.doors.on, plan.gaps.on])
+    )
+    return plan.walls, cuts, plan.keep
 
 
 def _clutter_slots(cfg: EnvConfig) -> tuple[float, float, int, int]:
@@ -332,13 +421,8 @@ def _draw(key: jax.Array, cfg: EnvConfig) -> dict[str, jax.Array]:
         "rubble": (n_rubble, 9),
         "start": (_explorable.start_draws(cfg.world.start_tries),),
     }
-    sizes = [int(np.prod(shape)) for shape in shapes.values()]
-    flat = jax.random.uniform(key, (sum(sizes),), jnp.float32, 1e-7, 1.0 - 1e-7)
-    out, offset = {}, 0
-    for (name, shape), size in zip(shapes.items(), sizes):
-        out[name] = flat[offset : offset + size].reshape(shape)
-        offset += size
-    return out
+    total = sum(int(np.prod(shape)) for shape in shapes.values())
+    return _named_draws(jax.random.uniform(key, (total,), jnp.float32, 1e-7, 1.0 - 1e-7), shapes)
 
 
 def _occupancy(key: jax.Array, cfg: EnvConfig) -> tuple[jax.Array, jax.Array]:
@@ -349,12 +433,12 @@ def _occupancy(key: jax.Array, cfg: EnvConfig) -> tuple[jax.Array, jax.Array]:
     u = _draw(key, cfg)
     outer = jnp.array([[0, t, 0, n], [n - t, n, 0, n], [0, n, 0, t], [0, n, n - t, n]], jnp.int32)
     outer_mask = raster.union_of_rects(outer, jnp.ones(4, bool), shape)
-    walls, wall_on, cuts, cut_on, keep, keep_on = _partition(u["part"], lay, cfg)
+    walls, cuts, keep = _partition(u["part"], lay, cfg)
     structure = outer_mask | (
-        raster.union_of_rects(walls, wall_on, shape) & ~raster.union_of_rects(cuts, cut_on, shape)
+        raster.union_of_rects(walls.box, walls.on, shape) & ~raster.union_of_rects(cuts.box, cuts.on, shape)
     )
     clutter = _clutter(u["factor"], u["boxes"], u["rubble"], lay, cfg) & ~raster.union_of_rects(
-        keep, keep_on, shape
+        keep.box, keep.on, shape
     )
     return structure | clutter, u["start"]
 
