@@ -43,7 +43,10 @@ def require(ok: bool, message: str) -> None:
     """Raise ``ValueError(message)`` unless ``ok``.
 
     ``message`` names what is wrong and the value given, e.g. ``f"EnvConfig.i_max must be >= 1,
-    got {i_max}"``, so the error alone says which input to fix.
+    got {i_max}"``, so the error alone says which input to fix. An f-string message is formatted
+    whether or not it is raised (a few microseconds): for checks that run once (configs, the edge
+    of a public function), not per message of a stream (``bridge.LaserScan.validate`` runs for
+    every scan and keeps ``if ...: raise``).
     """
     if not ok:
         raise ValueError(message)
