@@ -373,6 +373,43 @@ def resolve_techniques(
     return out
 
 
+def _study_worlds(seeds, worlds, world_names):
+    """``(seeds, stacked, names)`` of ``compare``: its seeds (one per fixed world by default), the
+    fixed worlds stacked into one batch (``None`` for random worlds) and a name per world."""
+    if worlds is not None:
+        seeds = list(range(EVAL_SEED_START, EVAL_SEED_START + len(worlds))) if seeds is None else seeds
+        if len(seeds) != len(worlds):
+            raise ValueError(f"{len(seeds)} seeds for {len(worlds)} worlds")
+        names = list(world_names) if world_names is not None else [f"world_{i}" for i in range(len(worlds))]
+        return seeds, _stack_worlds(worlds), names
+    if seeds is None:
+        raise ValueError("compare needs seeds or worlds")
+    return seeds, None, [f"seed_{s}" for s in seeds]
+
+
+def _run_techniques(
+    env, techniques, keys, names, stacked, *, workers: int, max_decisions: int, n_victims: int, **options
+):
+    """``{name: [EpisodeResult per world]}`` in the order of ``techniques``: every technique's
+    episodes (``run_technique`` with the caps and ``options``), ``workers`` techniques at once."""
+    tasks = []
+    for group in group_techniques(techniques):
+        runner = make_episode_runner(env, [techniques[n] for n in group], max_decisions, n_victims)
+        tasks += [(runner, index, name) for index, name in enumerate(group)]
+
+    def run(task):
+        runner, index, name = task
+        caps = dict(max_decisions=max_decisions, n_victims=n_victims)
+        return name, run_technique(env, runner, index, name, keys, names, stacked, **caps, **options)
+
+    # Techniques run in parallel threads: a compiled episode batch releases the GIL, and one batch
+    # alone keeps the cores only partly busy (parts of a decision run one environment after
+    # another). Measured on 2 cores: the 50-world study took 803 s with 1 worker, 553 s with 2.
+    with ThreadPoolExecutor(max_workers=min(workers, len(tasks))) as pool:
+        done = dict(pool.map(run, tasks))
+    return {name: done[name] for name in techniques}
+
+
 def compare(
     cfg: EnvConfig,
     techniques: dict[str, Chooser],
@@ -405,49 +442,23 @@ def compare(
         )
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
-    if worlds is not None:
-        seeds = list(range(EVAL_SEED_START, EVAL_SEED_START + len(worlds))) if seeds is None else seeds
-        if len(seeds) != len(worlds):
-            raise ValueError(f"{len(seeds)} seeds for {len(worlds)} worlds")
-        stacked = _stack_worlds(worlds)
-        names = list(world_names) if world_names is not None else [f"world_{i}" for i in range(len(worlds))]
-    else:
-        if seeds is None:
-            raise ValueError("compare needs seeds or worlds")
-        stacked = None
-        names = [f"seed_{s}" for s in seeds]
+    seeds, stacked, names = _study_worlds(seeds, worlds, world_names)
     seeds = check_eval_seeds(seeds)
-    eval_cfg = cfg.replace(i_max=max(cfg.i_max, max_decisions))
-    env = ExplorationEnv(eval_cfg)
+    env = ExplorationEnv(cfg.replace(i_max=max(cfg.i_max, max_decisions)))
     keys = jnp.stack([jax.random.PRNGKey(s) for s in seeds])
-    batch_size, tasks = min(batch_size, len(seeds)), []
-    for group in group_techniques(techniques):
-        runner = make_episode_runner(env, [techniques[n] for n in group], max_decisions, n_victims)
-        tasks += [(runner, index, name) for index, name in enumerate(group)]
-
-    def run(task):
-        runner, index, name = task
-        return name, run_technique(
-            env,
-            runner,
-            index,
-            name,
-            keys,
-            names,
-            stacked,
-            max_decisions=max_decisions,
-            n_victims=n_victims,
-            batch_size=batch_size,
-            progress=progress,
-            keep_examples=keep_examples,
-        )
-
-    # Techniques run in parallel threads: a compiled episode batch releases the GIL, and one batch
-    # alone keeps the cores only partly busy (parts of a decision run one environment after
-    # another). Measured on 2 cores: the 50-world study took 803 s with 1 worker, 553 s with 2.
-    with ThreadPoolExecutor(max_workers=min(workers, len(tasks))) as pool:
-        done = dict(pool.map(run, tasks))
-    results = {name: done[name] for name in techniques}
+    results = _run_techniques(
+        env,
+        techniques,
+        keys,
+        names,
+        stacked,
+        workers=workers,
+        max_decisions=max_decisions,
+        n_victims=n_victims,
+        batch_size=min(batch_size, len(seeds)),
+        progress=progress,
+        keep_examples=keep_examples,
+    )
     study = StudyResult(
         techniques=list(techniques),
         reference=reference,
