@@ -57,48 +57,28 @@ and writes JSON (default ``results/bench_env.json``).
 from __future__ import annotations
 
 import argparse
-import json
+import importlib.util
 import math
-import os
-import platform
 import sys
 import time
 from pathlib import Path
 
+# eval/harness.py, the set-up every eval script shares, loaded from beside this file (its docstring: why).
+_spec = importlib.util.spec_from_file_location("harness", Path(__file__).with_name("harness.py"))
+harness = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(harness)
+
+# Before jax starts: the thread pinning and the host device count are fixed at start-up.
 if "--one-thread" in sys.argv:
-    os.environ["XLA_FLAGS"] = (
-        os.environ.get("XLA_FLAGS", "") + " --xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
-    ).strip()
-    os.environ.setdefault("OMP_NUM_THREADS", "1")  # scikit-learn's KMeans
-    try:
-        os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
-    except (AttributeError, OSError):
-        pass
-
-
-def _devices_arg(argv) -> int:
-    """``--devices N`` read before jax starts (the host device count is fixed at start-up)."""
-    for i, a in enumerate(argv):
-        if a == "--devices" and i + 1 < len(argv):
-            return int(argv[i + 1])
-        if a.startswith("--devices="):
-            return int(a.split("=", 1)[1])
-    return 1
-
-
-if _devices_arg(sys.argv) > 1:
-    os.environ["XLA_FLAGS"] = (
-        os.environ.get("XLA_FLAGS", "") + f" --xla_force_host_platform_device_count={_devices_arg(sys.argv)}"
-    ).strip()
-
-import numpy as np  # noqa: E402
-
-REPO = Path(__file__).resolve().parents[1]
-if str(REPO) not in sys.path:
-    sys.path.insert(0, str(REPO))
+    harness.limit_threads(blas=("OMP_NUM_THREADS",))  # OpenMP: scikit-learn's KMeans
+    harness.pin_one_cpu()
+_DEVICES = int(harness.argv_option(sys.argv, "--devices", 1))
+if _DEVICES > 1:
+    harness.add_xla_flags(f"--xla_force_host_platform_device_count={_DEVICES}")
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
 from scipy import ndimage  # noqa: E402
 from scipy.sparse.csgraph import dijkstra  # noqa: E402
 from sklearn.cluster import KMeans  # noqa: E402
@@ -107,13 +87,11 @@ from threadpoolctl import threadpool_limits  # noqa: E402
 from jaxplore import baselines, frontiers, grid, planning, worlds  # noqa: E402
 from jaxplore import candidates as cand  # noqa: E402
 from jaxplore.config import EnvConfig, FrontierConfig, SensorConfig  # noqa: E402
+from jaxplore.env import ExplorationEnv  # noqa: E402
 from jaxplore.planning_reference import grid_graph  # noqa: E402
 
-FOUR_NEIGHBOURS = ndimage.generate_binary_structure(
-    2, 1
-)  # the default frontier rule (FrontierConfig.neighbourhood)
-from jaxplore.env import ExplorationEnv  # noqa: E402
-
+# The default frontier rule (FrontierConfig.neighbourhood): a cell's four edge neighbours.
+FOUR_NEIGHBOURS = ndimage.generate_binary_structure(2, 1)
 SQRT2 = math.sqrt(2.0)
 UNKNOWN, FREE, OCCUPIED = grid.UNKNOWN, grid.FREE, grid.OCCUPIED
 
@@ -414,28 +392,8 @@ def on_mesh(tree, mesh):
     return jax.device_put(tree, NamedSharding(mesh, PartitionSpec("data")))
 
 
-def compiled(fn, *args):
-    """(compiled ``fn`` for these argument shapes, compile seconds)."""
-    t0 = time.perf_counter()
-    c = fn.lower(*args).compile()
-    return c, time.perf_counter() - t0
-
-
 def take(tree, n: int):
     return jax.tree.map(lambda x: x[:n], tree)
-
-
-def timed(fn, *args, repeats: int):
-    """(output, median wall s, median CPU s) over ``repeats`` calls after one untimed warm-up call,
-    each ended by ``block_until_ready``."""
-    out = jax.block_until_ready(fn(*args))
-    wall, cpu = [], []
-    for _ in range(repeats):
-        t0, c0 = time.perf_counter(), time.process_time()
-        out = jax.block_until_ready(fn(*args))
-        wall.append(time.perf_counter() - t0)
-        cpu.append(time.process_time() - c0)
-    return out, float(np.median(wall)), float(np.median(cpu))
 
 
 def scans_of(distance: np.ndarray, cfg: EnvConfig) -> np.ndarray:
@@ -470,10 +428,9 @@ def run_trajectories(step, states, cfg: EnvConfig, steps: int, repeats: int, chu
                 middle = s
             if bool(np.all(np.asarray(s.done))):
                 break  # every episode of the batch has ended: further steps would be no-ops
-            t0, c0 = time.perf_counter(), time.process_time()
-            s_next, info = jax.block_until_ready(step(s))
-            wall += time.perf_counter() - t0
-            cpu += time.process_time() - c0
+            (s_next, info), w, c = harness.call(step, s)
+            wall += w
+            cpu += c
             active = np.asarray(s_next.step_count - s.step_count) > 0
             active_total += int(active.sum())
             if rep == 0:
@@ -589,8 +546,8 @@ def profile(env: ExplorationEnv, step, states, repeats: int) -> dict:
     out, sub, comp = {}, {}, {}
 
     def run(name, *args, into=out):
-        c, comp[name] = compiled(fns[name], *args)
-        res, wall, cpu = timed(c, *args, repeats=repeats)
+        c, comp[name] = harness.compiled(fns[name], *args)
+        res, wall, cpu, _ = harness.timed(c, *args, repeats=repeats)
         into[name] = {"wall_ms": wall / b * 1e3, "cpu_ms": cpu / b * 1e3}
         return res
 
@@ -605,7 +562,7 @@ def profile(env: ExplorationEnv, step, states, repeats: int) -> dict:
     run("cand_boundaries", reach, into=sub)
     run("cand_cluster", reach, key, into=sub)
     run("cand_gain", belief, found.rc, into=sub)
-    _, wall, cpu = timed(step, states, repeats=repeats)
+    _, wall, cpu, _ = harness.timed(step, states, repeats=repeats)
     total = {"wall_ms": wall / b * 1e3, "cpu_ms": cpu / b * 1e3}
     out["rest"] = {
         key: max(total[key] - sum(v[key] for v in out.values()), 0.0) for key in ("wall_ms", "cpu_ms")
@@ -634,9 +591,9 @@ def run_numpy(cfg: EnvConfig, world, n_worlds: int, steps: int, seed: int) -> di
         reset_s.append(time.perf_counter() - t0)
         ex.timings = dict.fromkeys(NumpyExplorer.STAGES, 0.0)
         for _ in range(steps):
-            t0, c0 = time.perf_counter(), time.process_time()
+            clock = harness.Clock()
             info = ex.step()
-            wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+            wall, cpu = clock.wall, clock.cpu
             if not info["active"]:
                 continue
             times.append(wall)
@@ -673,42 +630,45 @@ def quick_config(size_m: float, resolution_m: float) -> EnvConfig:
     )
 
 
-def bench_setting(cfg: EnvConfig, batches, args, *, numpy_worlds: int, profile_batches=()) -> dict:
-    """Every measurement of one config: worlds, resets, the batch table, profile, numpy."""
-    env = ExplorationEnv(cfg)
-    n_max = max(batches)
-    keys = jax.random.split(jax.random.key(args.seed), n_max)
+def reset_batch(env: ExplorationEnv, n: int, seed: int) -> dict:
+    """``n`` generated worlds and their reset states (``jit(vmap(env.reset))``, compiled apart)."""
+    cfg = env.cfg
+    keys = jax.random.split(jax.random.key(seed), n)
     print(
-        f"[{cfg.size_m:g} m at {cfg.resolution_m:g} m, "
-        f"{cfg.grid_cells}^2 cells] generating {n_max} worlds ...",
+        f"[{cfg.size_m:g} m at {cfg.resolution_m:g} m, {cfg.grid_cells}^2 cells] generating {n} worlds ...",
         flush=True,
     )
-    t0 = time.perf_counter()
-    world = jax.block_until_ready(worlds.generate_batch(keys, cfg))
-    gen_s = time.perf_counter() - t0
-    reset = jax.jit(jax.vmap(env.reset))
-    reset_c, reset_compile = compiled(reset, keys, world)
-    t0 = time.perf_counter()
-    states_all = jax.block_until_ready(reset_c(keys, world))
-    reset_s = time.perf_counter() - t0
+    world, gen_s, _ = harness.call(worlds.generate_batch, keys, cfg)
+    reset_c, reset_compile = harness.compiled(jax.jit(jax.vmap(env.reset)), keys, world)
+    states, reset_s, _ = harness.call(reset_c, keys, world)
     print(
         f"  worlds {gen_s:.1f} s (compile included), reset compile {reset_compile:.1f} s, reset "
-        f"{reset_s / n_max * 1e3:.1f} ms/env",
+        f"{reset_s / n * 1e3:.1f} ms/env",
         flush=True,
     )
+    return {
+        "world": world,
+        "states": states,
+        "worlds_s": gen_s,
+        "reset_compile_s": reset_compile,
+        "reset_ms_per_env": reset_s / n * 1e3,
+    }
 
-    mesh = device_mesh(getattr(args, "devices", 1))
+
+def batch_rows(env: ExplorationEnv, states_all, batches, args, mesh) -> tuple[list[dict], dict]:
+    """The main table: a row per batch size (trajectories from the first ``b`` reset states), and per
+    batch size the compiled step with the states halfway along (for the profile)."""
     step = step_fn(env, mesh)
     rows, steppers = [], {}
     for b in batches:
         # A batch the devices cannot share evenly runs on the first device (plain vmap).
-        states = on_mesh(take(states_all, b), mesh if mesh is not None and b % mesh.size == 0 else None)
-        c, compile_s = compiled(step, states)
-        steppers[b] = (c, states)
-        per_device = b // mesh.size if mesh is not None and b % mesh.size == 0 else b
+        shared = mesh is not None and b % mesh.size == 0
+        states = on_mesh(take(states_all, b), mesh if shared else None)
+        c, compile_s = harness.compiled(step, states)
+        per_device = b // mesh.size if shared else b
         # Each device's block, and within it each chunk, runs its own drive loop.
         group = per_device if env.chunk is None else min(env.chunk, per_device)
-        traj = run_trajectories(c, states, cfg, args.steps, args.repeats, group if group < b else None)
+        traj = run_trajectories(c, states, env.cfg, args.steps, args.repeats, group if group < b else None)
         steppers[b] = (c, traj.pop("middle"))
         row = {"batch": b, "compile_s": compile_s, **traj}
         rows.append(row)
@@ -719,56 +679,75 @@ def bench_setting(cfg: EnvConfig, batches, args, *, numpy_worlds: int, profile_b
             f"{compile_s:.1f} s)",
             flush=True,
         )
-    best = max(rows, key=lambda r: r["decisions_per_s"])
+    return rows, steppers
 
+
+def batch_profiles(env: ExplorationEnv, steppers: dict, batches, mesh, repeats: int) -> list[dict]:
+    """``profile`` at each of ``batches`` that the main table ran (on one device: its share)."""
     profiles = []
-    for b in dict.fromkeys(best["batch"] if p == "best" else p for p in profile_batches):
+    for b in dict.fromkeys(batches):
         if b not in steppers:
             continue
         c, middle = steppers[b]
         if mesh is not None:  # the parts run on one device: its share of the batch
             b_dev = b // mesh.size if b % mesh.size == 0 else b
             middle = jax.device_put(take(middle, b_dev), jax.devices()[0])
-            c = compiled(step_fn(env), middle)[0]
+            c = harness.compiled(step_fn(env), middle)[0]
         print(f"  profiling the parts of a decision at B={int(np.shape(middle.done)[0])} ...", flush=True)
-        profiles.append(profile(env, c, middle, max(args.repeats, 3)))
+        profiles.append(profile(env, c, middle, repeats))
+    return profiles
 
-    np_result = None
-    if numpy_worlds > 0:
-        print(
-            f"  numpy/scipy/sklearn version on {numpy_worlds} world(s), {args.steps} decisions each ...",
-            flush=True,
-        )
-        # One thread, as a plain single-environment implementation runs. On a loaded machine
-        # scikit-learn's OpenMP threads spin against each other: KMeans then costs 20 to 80 times
-        # more CPU than on one thread, which would flatter the JAX side absurdly.
-        with threadpool_limits(limits=1):
-            np_result = run_numpy(cfg, world, numpy_worlds, args.steps, args.seed)
-        print(
-            f"  numpy: {np_result['decisions_per_s']:.2f} decisions/s wall, "
-            f"{np_result['decisions_per_cpu_s']:.2f} per CPU s (median {np_result['median_ms']:.0f} ms, "
-            f"{np_result['mean_scans']:.1f} scans/decision)",
-            flush=True,
-        )
+
+def numpy_row(cfg: EnvConfig, world, numpy_worlds: int, steps: int, seed: int) -> dict:
+    """``run_numpy`` on one thread, printed."""
+    print(f"  numpy/scipy/sklearn version on {numpy_worlds} world(s), {steps} decisions each ...", flush=True)
+    # One thread, as a plain single-environment implementation runs. On a loaded machine
+    # scikit-learn's OpenMP threads spin against each other: KMeans then costs 20 to 80 times
+    # more CPU than on one thread, which would flatter the JAX side absurdly.
+    with threadpool_limits(limits=1):
+        result = run_numpy(cfg, world, numpy_worlds, steps, seed)
+    print(
+        f"  numpy: {result['decisions_per_s']:.2f} decisions/s wall, "
+        f"{result['decisions_per_cpu_s']:.2f} per CPU s (median {result['median_ms']:.0f} ms, "
+        f"{result['mean_scans']:.1f} scans/decision)",
+        flush=True,
+    )
+    return result
+
+
+def config_summary(cfg: EnvConfig) -> dict:
+    """The settings of ``cfg`` that a decision's cost depends on."""
     return {
-        "config": {
-            "size_m": cfg.size_m,
-            "resolution_m": cfg.resolution_m,
-            "grid": list(cfg.shape),
-            "beams": cfg.sensor.num_beams,
-            "scan_spacing_m": cfg.scan_spacing_m,
-            "max_scans_per_step": cfg.max_scans_per_step,
-            "k_max": cfg.frontier.k_max,
-            "max_frontier_length_m": cfg.frontier.max_frontier_length_m,
-            "kmeans_inits": cfg.frontier.kmeans_inits,
-            "kmeans_iters": cfg.frontier.kmeans_iters,
-            "planning_cell_m": cfg.planning.cell_m,
-        },
+        "size_m": cfg.size_m,
+        "resolution_m": cfg.resolution_m,
+        "grid": list(cfg.shape),
+        "beams": cfg.sensor.num_beams,
+        "scan_spacing_m": cfg.scan_spacing_m,
+        "max_scans_per_step": cfg.max_scans_per_step,
+        "k_max": cfg.frontier.k_max,
+        "max_frontier_length_m": cfg.frontier.max_frontier_length_m,
+        "kmeans_inits": cfg.frontier.kmeans_inits,
+        "kmeans_iters": cfg.frontier.kmeans_iters,
+        "planning_cell_m": cfg.planning.cell_m,
+    }
+
+
+def bench_setting(cfg: EnvConfig, batches, args, *, numpy_worlds: int, profile_batches=()) -> dict:
+    """Every measurement of one config: worlds, resets, the batch table, profile, numpy."""
+    env = ExplorationEnv(cfg)
+    reset = reset_batch(env, max(batches), args.seed)
+    mesh = device_mesh(getattr(args, "devices", 1))
+    rows, steppers = batch_rows(env, reset.pop("states"), batches, args, mesh)
+    best = max(rows, key=lambda r: r["decisions_per_s"])
+    profiled = [best["batch"] if p == "best" else p for p in profile_batches]
+    profiles = batch_profiles(env, steppers, profiled, mesh, max(args.repeats, 3))
+    world = reset.pop("world")
+    np_result = numpy_row(cfg, world, numpy_worlds, args.steps, args.seed) if numpy_worlds > 0 else None
+    return {
+        "config": config_summary(cfg),
         "devices": 1 if mesh is None else mesh.size,
         "chunk": env.chunk,
-        "worlds_s": gen_s,
-        "reset_compile_s": reset_compile,
-        "reset_ms_per_env": reset_s / n_max * 1e3,
+        **reset,
         "rows": rows,
         "best_batch": best["batch"],
         "profiles": profiles,
@@ -792,29 +771,8 @@ def ratios(setting: dict) -> dict:
     return out
 
 
-def machine_info() -> dict:
-    try:
-        affinity = len(os.sched_getaffinity(0))
-    except AttributeError:
-        affinity = None
-    import jaxlib
-
-    return {
-        "platform": platform.platform(),
-        "processor": platform.processor() or platform.machine(),
-        "python": platform.python_version(),
-        "cpu_count": os.cpu_count(),
-        "cpus_usable": affinity,
-        "jax": jax.__version__,
-        "jaxlib": jaxlib.__version__,
-        "backend": jax.default_backend(),
-        "device": str(jax.devices()[0]),
-        "xla_flags": os.environ.get("XLA_FLAGS", ""),
-    }
-
-
-def print_report(result: dict) -> None:
-    main = result["main"]
+def print_main_table(main: dict, ratios: dict) -> None:
+    """The batch table of the main setting, the numpy row and the ratios."""
     cfg = main["config"]
     print()
     print(
@@ -842,7 +800,7 @@ def print_report(result: dict) -> None:
             f"{npr['decisions_per_cpu_s']:10.2f} {1e3 / max(npr['decisions_per_s'], 1e-9):8.1f} "
             f"{0.0:9.1f} {npr['decisions']:>9d} {npr['mean_scans']:9.1f}"
         )
-    for k, v in result["ratios"].items():
+    for k, v in ratios.items():
         print(f"  {k}: {v:.2f}x")
     print(
         f"  best batch {main['best_batch']}; targets (issue 3): 500 decisions/s at the best batch, 20x numpy"
@@ -853,6 +811,9 @@ def print_report(result: dict) -> None:
         "and below coverage_done; coverage: mean at the end of the trajectory)"
     )
 
+
+def print_profiles(main: dict) -> None:
+    """The parts of a JAX decision at each profiled batch, and of a numpy decision."""
     for prof in main["profiles"]:
         print(f"\nParts of a decision at batch {prof['batch']} (ms per decision; wall / CPU)")
         step_cpu = prof["parts"]["step"]["cpu_ms"]
@@ -866,34 +827,44 @@ def print_report(result: dict) -> None:
             f"reachable frontier cells, {prof['valid_candidates_mean']:.1f} candidates; cand_cluster "
             f"includes cand_sample and cand_boundaries)"
         )
+    npr = main["numpy"]
     if npr:
         total = sum(npr["parts_ms"].values())
         print("\nParts of a numpy decision (ms per decision, wall)")
         for name, v in npr["parts_ms"].items():
             print(f"  {name:14s} {v:9.2f}  {v / total * 100 if total else 0:5.1f} %")
 
-    if result.get("sizes"):
-        print("\nCost of a decision vs world size (ms per decision, wall / CPU)")
-        print(
-            f"{'size m':>6s} {'cells':>8s} {'B=1 wall':>9s} {'B=1 CPU':>8s} {'best B':>6s} {'wall':>8s} "
-            f"{'CPU':>8s} {'numpy wall':>10s} {'numpy CPU':>9s} {'CPU ratio':>9s}"
+
+def print_sizes(sizes: list[dict]) -> None:
+    """The cost of a decision against the world size (``--sizes``)."""
+
+    def ms(rate):
+        return 1e3 / rate if rate else float("nan")
+
+    print("\nCost of a decision vs world size (ms per decision, wall / CPU)")
+    print(
+        f"{'size m':>6s} {'cells':>8s} {'B=1 wall':>9s} {'B=1 CPU':>8s} {'best B':>6s} {'wall':>8s} "
+        f"{'CPU':>8s} {'numpy wall':>10s} {'numpy CPU':>9s} {'CPU ratio':>9s}"
+    )
+    for s in sizes:
+        size_np = s["numpy"]
+        cpu_ratio = (
+            s["best"]["decisions_per_cpu_s"] / size_np["decisions_per_cpu_s"] if size_np else float("nan")
         )
-        for s in result["sizes"]:
+        print(
+            f"{s['size_m']:6g} {s['cells']:8d} {ms(s['batch1']['decisions_per_s']):9.1f} "
+            f"{ms(s['batch1']['decisions_per_cpu_s']):8.1f} {s['best']['batch']:6d} "
+            f"{ms(s['best']['decisions_per_s']):8.1f} {ms(s['best']['decisions_per_cpu_s']):8.1f} "
+            f"{ms(size_np['decisions_per_s']) if size_np else float('nan'):10.1f} "
+            f"{ms(size_np['decisions_per_cpu_s']) if size_np else float('nan'):9.1f} {cpu_ratio:8.1f}x"
+        )
 
-            def ms(rate):
-                return 1e3 / rate if rate else float("nan")
 
-            size_np = s["numpy"]
-            cpu_ratio = (
-                s["best"]["decisions_per_cpu_s"] / size_np["decisions_per_cpu_s"] if size_np else float("nan")
-            )
-            print(
-                f"{s['size_m']:6g} {s['cells']:8d} {ms(s['batch1']['decisions_per_s']):9.1f} "
-                f"{ms(s['batch1']['decisions_per_cpu_s']):8.1f} {s['best']['batch']:6d} "
-                f"{ms(s['best']['decisions_per_s']):8.1f} {ms(s['best']['decisions_per_cpu_s']):8.1f} "
-                f"{ms(size_np['decisions_per_s']) if size_np else float('nan'):10.1f} "
-                f"{ms(size_np['decisions_per_cpu_s']) if size_np else float('nan'):9.1f} {cpu_ratio:8.1f}x"
-            )
+def print_report(result: dict) -> None:
+    print_main_table(result["main"], result["ratios"])
+    print_profiles(result["main"])
+    if result.get("sizes"):
+        print_sizes(result["sizes"])
     print(
         f"\nload average before {result['load_before']}, after {result['load_after']} "
         f"({result['machine']['cpu_count']} CPUs); CPU = this process's CPU time, all threads"
@@ -929,12 +900,23 @@ def size_summary(setting: dict, best_batch: int) -> dict:
     }
 
 
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(
-        description=__doc__.split("\n\n")[0],
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-        epilog=__doc__.split("\n\n", 1)[1],
-    )
+MACHINE_FACTS = (
+    "platform",
+    "processor",
+    "python",
+    "cpu_count",
+    "cpus_usable",
+    "jax",
+    "jaxlib",
+    "backend",
+    "device",
+    "xla_flags",
+)
+"""What the JSON records of the machine."""
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    ap = harness.parser(__doc__, epilog=__doc__.split("\n\n", 1)[1])
     ap.add_argument(
         "--batches",
         type=int,
@@ -989,32 +971,32 @@ def main(argv=None) -> int:
         default=1,
         help="host devices (CPU cores) sharing each batch, as data-parallel training does (default 1)",
     )
-    ap.add_argument(
-        "--out",
-        type=Path,
-        default=REPO / "results" / "bench_env.json",
-        help="JSON output (default results/bench_env.json)",
-    )
+    harness.add_out_argument(ap, "bench_env.json", help="JSON output (default results/bench_env.json)")
     args = ap.parse_args(argv)
     if min(args.batches) < 1 or args.steps < 1 or args.repeats < 1:
         ap.error("--batches, --steps and --repeats must be >= 1")
     if args.resolution <= 0 or args.size <= 0:
         ap.error("--size and --resolution must be > 0")
-
-    load_before = list(os.getloadavg())
     if args.quick:
-        make_cfg = lambda size: quick_config(size, 0.2 if args.resolution == 0.1 else args.resolution)
         args.size = 10.0 if args.size == 40.0 else args.size
         if args.batches == ap.get_default("batches"):
             args.batches = [1]
         args.steps, args.repeats, args.numpy_worlds = min(args.steps, 2), 1, min(args.numpy_worlds, 1)
+    return args
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    load_before = harness.load_average()
+    if args.quick:
+        make_cfg = lambda size: quick_config(size, 0.2 if args.resolution == 0.1 else args.resolution)
     else:
         make_cfg = lambda size: EnvConfig.paper(size_m=size, resolution_m=args.resolution)
     batches = sorted(set(args.batches))
     if 1 not in batches:
         batches = [1] + batches  # the ratio at batch 1 and the --sizes table need it
 
-    t_start = time.perf_counter()
+    clock = harness.Clock()
     main_setting = bench_setting(
         make_cfg(args.size),
         batches,
@@ -1023,9 +1005,9 @@ def main(argv=None) -> int:
         profile_batches=() if args.no_profile else (1, "best"),
     )
     result = {
-        "machine": machine_info(),
+        "machine": harness.machine_info(*MACHINE_FACTS),
         "load_before": load_before,
-        "args": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()},
+        "args": harness.args_dict(args),
         "main": main_setting,
         "ratios": ratios(main_setting),
     }
@@ -1043,11 +1025,10 @@ def main(argv=None) -> int:
                 )
             sizes.append(size_summary(setting, best))
         result["sizes"] = sizes
-    result["load_after"] = list(os.getloadavg())
-    result["total_s"] = time.perf_counter() - t_start
+    result["load_after"] = harness.load_average()
+    result["total_s"] = clock.wall
     print_report(result)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=2))
+    harness.write_json(args.out, result)
     print(f"\nwrote {args.out} ({result['total_s']:.0f} s in all)")
     return 0
 
