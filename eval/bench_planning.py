@@ -34,31 +34,23 @@ core. Prints a table and writes JSON (default ``results/bench_planning.json``).
 
 from __future__ import annotations
 
-import argparse
-import json
+import importlib.util
 import math
-import os
-import platform
 import sys
-import time
 from pathlib import Path
 
-if "--all-threads" not in sys.argv:
-    os.environ["XLA_FLAGS"] = (
-        os.environ.get("XLA_FLAGS", "") + " --xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
-    ).strip()
-    try:
-        os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
-    except (AttributeError, OSError):
-        pass
+# eval/harness.py, the set-up every eval script shares, loaded from beside this file (its docstring: why).
+_spec = importlib.util.spec_from_file_location("harness", Path(__file__).with_name("harness.py"))
+harness = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(harness)
 
-import numpy as np  # noqa: E402
-
-REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
+if "--all-threads" not in sys.argv:  # before jax starts its thread pools
+    harness.limit_threads(blas=())
+    harness.pin_one_cpu()
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
 
 from jaxplore import frontiers, grid, planning, worlds  # noqa: E402
 from jaxplore.config import EnvConfig  # noqa: E402
@@ -110,20 +102,6 @@ def scan_jacobi_field(passable, start, max_iters=100_000):
 
 
 # ----------------------------------------------------------------------------------- helpers
-def timed(fn, *args, repeats):
-    """(output, compile s, median wall s, median CPU s) over ``repeats`` calls after a first one."""
-    t0 = time.perf_counter()
-    jax.block_until_ready(fn(*args))
-    compile_s = time.perf_counter() - t0
-    wall, cpu = [], []
-    for _ in range(repeats):
-        t0, c0 = time.perf_counter(), time.process_time()
-        out = jax.block_until_ready(fn(*args))
-        wall.append(time.perf_counter() - t0)
-        cpu.append(time.process_time() - c0)
-    return out, compile_s, float(np.median(wall)), float(np.median(cpu))
-
-
 def max_rel_error(field, ref) -> float:
     field = np.asarray(field)
     if not np.array_equal(np.isfinite(field), np.isfinite(ref)):
@@ -160,48 +138,27 @@ def half_explored(occupied: np.ndarray, start, radius_cells: int) -> np.ndarray:
     return belief
 
 
-# -------------------------------------------------------------------------------------- main
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--batches", type=int, nargs="+", default=[1, 64])
-    ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--check", type=int, default=4, help="fields per batch checked against scipy")
-    ap.add_argument(
-        "--quick", action="store_true", help="smaller grids (20 m) and batches (1, 4): a smoke run"
-    )
-    ap.add_argument("--out", type=Path, default=REPO / "results" / "bench_planning.json")
-    ap.add_argument(
-        "--all-threads", action="store_true", help="let XLA use every core (default: one pinned thread)"
-    )
-    args = ap.parse_args(argv)
+def row(variant: str, batch: int, wall: float, cpu: float, compile_s: float, **extra) -> dict:
+    """A table row: per-field (or per-belief) wall and CPU ms of a call on ``batch`` inputs."""
+    return {
+        "variant": variant,
+        "batch": batch,
+        "ms_per_field": wall / batch * 1e3,
+        "cpu_ms_per_field": cpu / batch * 1e3,
+        "compile_s": compile_s,
+        **extra,
+    }
 
-    cfg = EnvConfig.paper(size_m=20.0) if args.quick else EnvConfig.paper()
-    batches = [1, 4] if args.quick else args.batches
-    n_max = max(batches)
-    print(
-        f"building {n_max} worlds of {cfg.size_m:g} m at {cfg.resolution_m} m ({cfg.grid_cells}^2 cells) ...",
-        flush=True,
-    )
-    passable, starts, occupied = make_worlds(n_max, args.seed, cfg)
 
-    n_check = min(args.check, n_max)
-    t0, c0 = time.perf_counter(), time.process_time()
-    refs = [scipy_field(passable[i], starts[i]) for i in range(n_check)]
-    scipy_ms = (time.perf_counter() - t0) / n_check * 1e3
-    scipy_cpu_ms = (time.process_time() - c0) / n_check * 1e3
+def scipy_refs(passable, starts, n: int):
+    """The scipy fields of the first ``n`` worlds, and the wall and CPU seconds one of them took."""
+    clock = harness.Clock()
+    refs = [scipy_field(passable[i], starts[i]) for i in range(n)]
+    return refs, clock.wall / n, clock.cpu / n
 
-    rows = [
-        {
-            "variant": "scipy",
-            "batch": 1,
-            "ms_per_field": scipy_ms,
-            "cpu_ms_per_field": scipy_cpu_ms,
-            "compile_s": 0.0,
-            "max_rel_err": 0.0,
-            "cycles": None,
-        }
-    ]
+
+def field_rows(passable, starts, refs, batches, args) -> list[dict]:
+    """A row per field variant (module docstring) and batch size, checked against ``refs``."""
     variants = {
         "sweeps": jax.jit(jax.vmap(planning.distance_field_with_cycles)),
         "sweeps-batched": jax.jit(jax.vmap(lambda p, s: planning._single_field(p, s, 1024))),
@@ -209,48 +166,42 @@ def main(argv=None) -> int:
         "coarse-4": jax.jit(jax.vmap(lambda p, s: planning.distance_field_coarse(p, s, 4))),
         "scan-jacobi": jax.jit(jax.vmap(scan_jacobi_field)),
     }
+    rows = []
     for name, fn in variants.items():
         for b in batches:
             if name == "scan-jacobi" and b > (4 if args.quick else 1):
                 continue  # far too slow to be worth the machine time
             p, s = jnp.asarray(passable[:b]), jnp.asarray(starts[:b])
-            out, compile_s, wall, cpu = timed(fn, p, s, repeats=args.repeats if name != "scan-jacobi" else 1)
+            out, wall, cpu, compile_s = harness.timed(
+                fn, p, s, repeats=args.repeats if name != "scan-jacobi" else 1
+            )
             field, cycles = out if isinstance(out, tuple) else (out, None)
-            checked = range(min(b, n_check))
-            row = {
-                "variant": name,
-                "batch": b,
-                "ms_per_field": wall / b * 1e3,
-                "cpu_ms_per_field": cpu / b * 1e3,
-                "compile_s": compile_s,
-                "cycles": None if cycles is None else [int(c) for c in np.asarray(cycles)],
-            }
+            checked = range(min(b, len(refs)))
+            r = row(name, b, wall, cpu, compile_s)
+            r["cycles"] = None if cycles is None else [int(c) for c in np.asarray(cycles)]
             if name.startswith("coarse"):
                 excess = [mean_excess(field[i], refs[i]) for i in checked]
                 err = float(np.mean([e for e, _ in excess]))
-                row.update(
-                    mean_rel_excess=err, reach=float(np.mean([r for _, r in excess])), max_rel_err=None
-                )
+                r.update(mean_rel_excess=err, reach=float(np.mean([x for _, x in excess])), max_rel_err=None)
             else:
                 err = max(max_rel_error(field[i], refs[i]) for i in checked)
-                row["max_rel_err"] = err
-            rows.append(row)
+                r["max_rel_err"] = err
+            rows.append(r)
             print(
                 f"  {name:15s} B={b:3d}  {wall / b * 1e3:8.2f} ms/field wall, {cpu / b * 1e3:8.2f} CPU "
                 f"(compile {compile_s:.1f} s, err {err:.1e})",
                 flush=True,
             )
+    return rows
 
-    # The candidate step on half-explored beliefs.
+
+def candidate_rows(cfg: EnvConfig, occupied, starts, batches, repeats: int) -> list[dict]:
+    """The candidate step (frontier mask + ``find_candidates``), alone and after the field, on
+    half-explored beliefs."""
+    n_max = max(batches)
     beliefs = np.stack([half_explored(occupied[i], starts[i], cfg.grid_cells // 4) for i in range(n_max)])
     inflation = cfg.robot_radius_m / cfg.resolution_m
-
-    def decide(belief, start, key):
-        field = planning.distance_field(planning.passable(belief, inflation), start)
-        mask = frontiers.frontier_mask(belief)
-        return frontiers.find_candidates(
-            belief, mask, field, key, cfg.frontier, cfg.resolution_m, cfg.sensor.range_max_m
-        )
+    field_of = lambda belief, start: planning.distance_field(planning.passable(belief, inflation), start)
 
     def candidates_only(belief, field, key):
         mask = frontiers.frontier_mask(belief)
@@ -258,53 +209,45 @@ def main(argv=None) -> int:
             belief, mask, field, key, cfg.frontier, cfg.resolution_m, cfg.sensor.range_max_m
         )
 
-    cand_rows = []
+    decide = lambda belief, start, key: candidates_only(belief, field_of(belief, start), key)
+    rows = []
     for b in batches:
         bl, st = jnp.asarray(beliefs[:b]), jnp.asarray(starts[:b])
         keys = jax.random.split(jax.random.key(1), b)
-        fields = jax.jit(jax.vmap(lambda x, s: planning.distance_field(planning.passable(x, inflation), s)))(
-            bl, st
-        )
+        fields = jax.jit(jax.vmap(field_of))(bl, st)
         for name, fn, fargs in [
             ("candidates", jax.jit(jax.vmap(candidates_only)), (bl, fields, keys)),
             ("field+candidates", jax.jit(jax.vmap(decide)), (bl, st, keys)),
         ]:
-            out, compile_s, wall, cpu = timed(fn, *fargs, repeats=args.repeats)
+            out, wall, cpu, compile_s = harness.timed(fn, *fargs, repeats=repeats)
             n_valid = float(np.mean(np.asarray(out.valid).sum(axis=-1)))
-            cand_rows.append(
-                {
-                    "variant": name,
-                    "batch": b,
-                    "ms_per_field": wall / b * 1e3,
-                    "cpu_ms_per_field": cpu / b * 1e3,
-                    "compile_s": compile_s,
-                    "mean_valid_candidates": n_valid,
-                }
-            )
+            rows.append(row(name, b, wall, cpu, compile_s, mean_valid_candidates=n_valid))
             print(
                 f"  {name:17s} B={b:3d}  {wall / b * 1e3:8.2f} ms/belief wall, {cpu / b * 1e3:8.2f} CPU "
                 f"(compile {compile_s:.1f} s, {n_valid:.1f} candidates)",
                 flush=True,
             )
+    return rows
 
-    # How the exact field's cost grows with the world size (batch 1).
-    size_rows = []
-    for size in [10.0, 20.0] if args.quick else [20.0, 40.0, 80.0]:
+
+def size_rows(sizes, seed: int, repeats: int) -> list[dict]:
+    """How the exact field's cost grows with the world size (batch 1, two worlds each, against scipy)."""
+    rows = []
+    for size in sizes:
         scfg = EnvConfig.paper(size_m=size)
-        sp, ss, _ = make_worlds(2, args.seed + 1, scfg)
-        t0, c0 = time.perf_counter(), time.process_time()
-        sref = [scipy_field(sp[i], ss[i]) for i in range(2)]
-        s_cpu = (time.process_time() - c0) / 2 * 1e3
+        sp, ss, _ = make_worlds(2, seed, scfg)
+        sref, _, s_cpu = scipy_refs(sp, ss, 2)
+        s_cpu *= 1e3
         fn = jax.jit(planning.distance_field_with_cycles)
         cpus, cyc = [], []
         for i in range(2):
-            (field, cycles), _, _, cpu = timed(
-                fn, jnp.asarray(sp[i]), jnp.asarray(ss[i]), repeats=args.repeats
+            (field, cycles), _, cpu, _ = harness.timed(
+                fn, jnp.asarray(sp[i]), jnp.asarray(ss[i]), repeats=repeats
             )
             assert max_rel_error(field, sref[i]) < 1e-4
             cpus.append(cpu * 1e3)
             cyc.append(int(cycles))
-        size_rows.append(
+        rows.append(
             {
                 "size_m": size,
                 "cells": scfg.grid_cells,
@@ -317,7 +260,10 @@ def main(argv=None) -> int:
             f"  size {size:4.0f} m  {np.mean(cpus):8.2f} ms/field CPU, scipy {s_cpu:8.2f} ms, cycles {cyc}",
             flush=True,
         )
+    return rows
 
+
+def print_tables(rows, cand_rows, sizes, scipy_cpu_ms: float) -> None:
     print()
     print(
         f"{'variant':17s} {'batch':>5s} {'wall ms':>9s} {'CPU ms':>8s} {'compile s':>9s} "
@@ -343,11 +289,43 @@ def main(argv=None) -> int:
         "CPU time; coarse: mean excess over exact, r = reach)"
     )
     print(f"\n{'world':>6s} {'cells':>6s} {'sweeps CPU ms':>13s} {'scipy CPU ms':>12s} {'cycles':>8s}")
-    for r in size_rows:
+    for r in sizes:
         print(
             f"{r['size_m']:5.0f}m {r['cells']:5d}^2 {r['cpu_ms_per_field']:13.2f} "
             f"{r['scipy_cpu_ms']:12.2f} {str(r['cycles']):>8s}"
         )
+
+
+# -------------------------------------------------------------------------------------- main
+def main(argv=None) -> int:
+    ap = harness.parser(__doc__)
+    ap.add_argument("--batches", type=int, nargs="+", default=[1, 64])
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--check", type=int, default=4, help="fields per batch checked against scipy")
+    ap.add_argument(
+        "--quick", action="store_true", help="smaller grids (20 m) and batches (1, 4): a smoke run"
+    )
+    harness.add_out_argument(ap, "bench_planning.json")
+    ap.add_argument(
+        "--all-threads", action="store_true", help="let XLA use every core (default: one pinned thread)"
+    )
+    args = ap.parse_args(argv)
+
+    cfg = EnvConfig.paper(size_m=20.0) if args.quick else EnvConfig.paper()
+    batches = [1, 4] if args.quick else args.batches
+    n_max = max(batches)
+    print(
+        f"building {n_max} worlds of {cfg.size_m:g} m at {cfg.resolution_m} m ({cfg.grid_cells}^2 cells) ...",
+        flush=True,
+    )
+    passable, starts, occupied = make_worlds(n_max, args.seed, cfg)
+    refs, scipy_wall, scipy_cpu = scipy_refs(passable, starts, min(args.check, n_max))
+    rows = [row("scipy", 1, scipy_wall, scipy_cpu, 0.0, max_rel_err=0.0, cycles=None)]
+    rows += field_rows(passable, starts, refs, batches, args)
+    cand_rows = candidate_rows(cfg, occupied, starts, batches, args.repeats)
+    sizes = size_rows([10.0, 20.0] if args.quick else [20.0, 40.0, 80.0], args.seed + 1, args.repeats)
+    print_tables(rows, cand_rows, sizes, rows[0]["cpu_ms_per_field"])
 
     result = {
         "grid": list(cfg.shape),
@@ -355,19 +333,12 @@ def main(argv=None) -> int:
         "size_m": cfg.size_m,
         "repeats": args.repeats,
         "xla_threads": "all" if args.all_threads else 1,
-        "machine": {
-            "platform": platform.platform(),
-            "processor": platform.processor(),
-            "cpus": os.cpu_count(),
-            "jax": jax.__version__,
-            "device": str(jax.devices()[0]),
-        },
+        "machine": harness.machine_info("platform", "processor", "cpus", "jax", "device"),
         "fields": rows,
         "candidates": cand_rows,
-        "sizes": size_rows,
+        "sizes": sizes,
     }
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=2))
+    harness.write_json(args.out, result)
     print(f"\nwrote {args.out}")
     return 0
 

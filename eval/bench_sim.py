@@ -24,26 +24,23 @@ average is recorded next to them. Prints a table and writes JSON (default
 
 from __future__ import annotations
 
-import argparse
-import json
+import importlib.util
 import math
 import os
-import platform
 import statistics
-import sys
-import time
 from pathlib import Path
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 
-REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
+from jaxplore import EnvConfig, SensorConfig, lidar, mapping
+from jaxplore.grid import FREE, OCCUPIED, UNKNOWN
 
-import jax  # noqa: E402
-import jax.numpy as jnp  # noqa: E402
-
-from jaxplore import EnvConfig, SensorConfig, lidar, mapping  # noqa: E402
-from jaxplore.grid import FREE, OCCUPIED, UNKNOWN  # noqa: E402
+# eval/harness.py, the set-up every eval script shares, loaded from beside this file (its docstring: why).
+_spec = importlib.util.spec_from_file_location("harness", Path(__file__).with_name("harness.py"))
+harness = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(harness)
 
 # ----------------------------------------------------------------------------- worlds and poses
 
@@ -89,15 +86,8 @@ def numpy_scan_integrate(occ, belief, pose, sensor: SensorConfig, res: float):
     h, w = occ.shape
     reach = sensor.range_max_m / res
     c, s = math.cos(pose[2]), math.sin(pose[2])
-    o = (
-        np.array(
-            [
-                pose[0] + c * sensor.mount_x_m - s * sensor.mount_y_m,
-                pose[1] + s * sensor.mount_x_m + c * sensor.mount_y_m,
-            ]
-        )
-        / res
-    )
+    mx, my = sensor.mount_x_m, sensor.mount_y_m
+    o = np.array([pose[0] + c * mx - s * my, pose[1] + s * mx + c * my]) / res  # lidar.sensor_origin, cells
     cell = np.floor(o)
     frac = np.clip(o - cell, lidar.ORIGIN_NUDGE, 1 - lidar.ORIGIN_NUDGE)
     r_o, c_o = int(cell[1]), int(cell[0])
@@ -173,30 +163,16 @@ def jax_runner(sensor: SensorConfig, res: float, fused: bool):
     return jax.jit(jax.vmap(run), donate_argnums=1)
 
 
-def time_calls(fn, make_args, repeats: int):
-    walls, cpus = [], []
-    for _ in range(repeats):
-        args = make_args()
-        jax.block_until_ready(args)
-        w0, c0 = time.perf_counter(), time.process_time()
-        jax.block_until_ready(fn(*args))
-        walls.append(time.perf_counter() - w0)
-        cpus.append(time.process_time() - c0)
-    return statistics.median(walls), statistics.median(cpus)
-
-
 def bench_jax(worlds, rng, batch, scans, repeats, sensor, res, fused):
     n = worlds.shape[-1]
     occ = np.stack([worlds[i % len(worlds)] for i in range(batch)])
     poses = np.stack([free_poses(rng, o, scans, res) for o in occ])
     occ_j, poses_j = jnp.asarray(occ), jnp.asarray(poses)
     fresh = lambda: (occ_j, jnp.full((batch, n, n), UNKNOWN, jnp.int8), poses_j)
-    fn = jax_runner(sensor, res, fused)
-    t0 = time.perf_counter()
-    compiled = fn.lower(*fresh()).compile()
-    compile_s = time.perf_counter() - t0
+    compiled, compile_s = harness.compiled(jax_runner(sensor, res, fused), *fresh())
     jax.block_until_ready(compiled(*fresh()))  # warm-up
-    wall, cpu = time_calls(compiled, fresh, repeats)
+    _, walls, cpus = harness.measure(compiled, repeats, fresh=fresh)
+    wall, cpu = statistics.median(walls), statistics.median(cpus)
     count = batch * scans
     return {
         "batch": batch,
@@ -211,15 +187,15 @@ def bench_jax(worlds, rng, batch, scans, repeats, sensor, res, fused):
 def bench_numpy(worlds, rng, scans, repeats, sensor, res):
     occ = worlds[0]
     poses = free_poses(rng, occ, scans, res)
-    times, cpus = [], []
-    for _ in range(repeats):
-        belief = np.full(occ.shape, UNKNOWN, np.int8)
-        t0, c0 = time.perf_counter(), time.process_time()
+
+    def integrate_all(belief):
         for p in poses:
             numpy_scan_integrate(occ, belief, p, sensor, res)
-        times.append(time.perf_counter() - t0)
-        cpus.append(time.process_time() - c0)
-    wall = statistics.median(times)
+        return belief
+
+    fresh = lambda: (np.full(occ.shape, UNKNOWN, np.int8),)
+    beliefs, times, cpus = harness.measure(integrate_all, repeats, fresh=fresh, block=False)
+    belief, wall = beliefs[-1], statistics.median(times)
     # The same scans through the JAX path must build the same belief.
     belief_j = jnp.full(occ.shape, UNKNOWN, jnp.int8)
     step = jax.jit(lambda b, p: mapping.scan_and_integrate(jnp.asarray(occ), b, p, sensor, res)[0])
@@ -235,9 +211,22 @@ def bench_numpy(worlds, rng, scans, repeats, sensor, res):
     }
 
 
+def print_table(rows: dict, ref: dict) -> None:
+    print()
+    print(f"{'path':10s}{'batch':>7s}{'scans/s':>12s}{'x numpy':>9s}{'CPU us/scan':>13s}{'compile s':>11s}")
+    for path, rs in rows.items():
+        for r in rs:
+            print(
+                f"{path:10s}{r['batch']:7d}{r['scans_per_s']:12.0f}"
+                f"{r['scans_per_s'] / ref['scans_per_s']:9.1f}"
+                f"{r['cpu_us_per_scan']:13.1f}{r['compile_s']:11.2f}"
+            )
+    print(f"{'numpy':10s}{1:7d}{ref['scans_per_s']:12.0f}{1.0:9.1f}{ref['cpu_us_per_scan']:13.1f}{'':11s}")
+
+
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--out", default=str(REPO / "results" / "bench_sim.json"), help="JSON output path")
+    ap = harness.parser(__doc__, whole=True)
+    harness.add_out_argument(ap, "bench_sim.json", help="JSON output path")
     ap.add_argument("--quick", action="store_true", help="tiny run: batches 1 and 16, few scans and repeats")
     ap.add_argument("--batches", default="1,16,64,256", help="comma-separated batch sizes")
     ap.add_argument("--scans", type=int, default=16, help="scans per environment per timed call")
@@ -252,7 +241,7 @@ def main(argv=None):
     cfg = EnvConfig.paper()
     sensor, res = cfg.sensor, cfg.resolution_m
     rng = np.random.default_rng(args.seed)
-    load_before = os.getloadavg()
+    load_before = harness.load_average()
     worlds, source = make_worlds(cfg, min(max(batches), 16), args.seed)
     print(f"world {cfg.size_m:g} m at {res} m ({cfg.grid_cells}^2 cells), {sensor.num_beams} beams, {source}")
     print(
@@ -270,20 +259,11 @@ def main(argv=None):
                 f"CPU/scan   compile {r['compile_s']:.2f} s"
             )
     ref = bench_numpy(worlds, rng, args.numpy_scans, max(1, args.repeats // 2), sensor, res)
-    load_after = os.getloadavg()
-    best = max(rows["fused"] + rows["composed"], key=lambda r: r["scans_per_s"])
-
-    print()
-    print(f"{'path':10s}{'batch':>7s}{'scans/s':>12s}{'x numpy':>9s}{'CPU us/scan':>13s}{'compile s':>11s}")
-    for path, rs in rows.items():
-        for r in rs:
-            print(
-                f"{path:10s}{r['batch']:7d}{r['scans_per_s']:12.0f}"
-                f"{r['scans_per_s'] / ref['scans_per_s']:9.1f}"
-                f"{r['cpu_us_per_scan']:13.1f}{r['compile_s']:11.2f}"
-            )
-    print(f"{'numpy':10s}{1:7d}{ref['scans_per_s']:12.0f}{1.0:9.1f}{ref['cpu_us_per_scan']:13.1f}{'':11s}")
-    lean = min(rows["fused"] + rows["composed"], key=lambda r: r["cpu_us_per_scan"])
+    load_after = harness.load_average()
+    every = rows["fused"] + rows["composed"]
+    best = max(every, key=lambda r: r["scans_per_s"])
+    lean = min(every, key=lambda r: r["cpu_us_per_scan"])
+    print_table(rows, ref)
     print(
         f"CPU time per scan: numpy / JAX = {ref['cpu_us_per_scan'] / lean['cpu_us_per_scan']:.1f}x (less "
         f"sensitive to other jobs than wall time)"
@@ -306,23 +286,17 @@ def main(argv=None):
         "best_scans_per_s": best["scans_per_s"],
         "best": {"path": "fused" if best in rows["fused"] else "composed", "batch": best["batch"]},
         "speedup_vs_numpy": best["scans_per_s"] / ref["scans_per_s"],
-        "cpu_time_ratio_numpy_over_jax": ref["cpu_us_per_scan"]
-        / min(r["cpu_us_per_scan"] for r in rows["fused"] + rows["composed"]),
-        "machine": {
-            "platform": platform.platform(),
-            "cpus": os.cpu_count(),
-            "device": str(jax.devices()[0]),
-            "jax": jax.__version__,
-            "load_average_before": load_before,
-            "load_average_after": load_after,
-            "note": "cores shared with other jobs; figures vary run to run",
-        },
+        "cpu_time_ratio_numpy_over_jax": ref["cpu_us_per_scan"] / lean["cpu_us_per_scan"],
+        "machine": harness.machine_info(
+            *("platform", "cpus", "device", "jax"),
+            load_average_before=load_before,
+            load_average_after=load_after,
+            note="cores shared with other jobs; figures vary run to run",
+        ),
         "quick": args.quick,
     }
-    path = Path(args.out)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(out, indent=2))
-    print(f"wrote {path}")
+    harness.write_json(args.out, out)
+    print(f"wrote {args.out}")
 
 
 if __name__ == "__main__":
