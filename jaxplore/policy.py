@@ -134,6 +134,42 @@ class _ResetLSTM(nn.Module):
         return carry, y
 
 
+def map_trunk(cfg: NetworkConfig, carry: LSTMCarry, obs: jax.Array, reset: jax.Array):
+    """The shared context of the map picture: encoder, skips, dense layer and reset-LSTM.
+
+    Called from inside the ``nn.compact`` method of a module (``ActorCritic``,
+    ``jaxplore.scorer.CandidateScorer``): the layers it creates belong to that module, under the
+    names ``conv{i}``, ``skip{i}``, ``dense`` and ``lstm`` at its top level, so both networks have
+    the same trunk parameters (names and shapes) for the same ``NetworkConfig``.
+
+    Args:
+        cfg: the trunk's sizes (``NetworkConfig``; its actor and critic are not built here).
+        carry: LSTM state ``(c, h)`` before the first step, each float32[B, lstm_features].
+        obs: float32[T, B, 3, 64, 64] observations.
+        reset: bool[T, B]; True where the step is the first of a new episode (carry zeroed).
+
+    Returns:
+        ``(carry, y)``: the LSTM state after the last step and its outputs float32[T, B, lstm_features].
+    """
+    t, b = obs.shape[:2]
+    x = jnp.moveaxis(obs.reshape((t * b,) + obs.shape[2:]), 1, -1)  # NCHW -> NHWC
+    maps = []
+    for i, features in enumerate(cfg.conv_features):
+        k = cfg.first_kernel if i == 0 else 3
+        x = nn.elu(nn.Conv(features, (k, k), strides=(2, 2), padding="SAME", name=f"conv{i}")(x))
+        maps.append(x)
+    out_h, out_w = x.shape[1:3]
+    parts = [x]
+    if cfg.skip_features:
+        for i, m in enumerate(maps[:-1]):
+            sh, sw = m.shape[1] // out_h, m.shape[2] // out_w
+            skip = nn.Conv(cfg.skip_features, (sh, sw), strides=(sh, sw), padding="VALID", name=f"skip{i}")
+            parts.append(nn.elu(skip(m)))
+    x = jnp.concatenate(parts, axis=-1).reshape((t, b, -1))
+    x = nn.elu(nn.Dense(cfg.dense_features, name="dense")(x))
+    return _ResetLSTM(cfg.lstm_features, name="lstm")(carry, (x, reset))
+
+
 class ActorCritic(nn.Module):
     """The CNN-LSTM actor-critic over a sequence of decisions (see the module docstring)."""
 
@@ -153,28 +189,7 @@ class ActorCritic(nn.Module):
             float32[T, B] concentrations, and V(s) float32[T, B].
         """
         cfg = self.cfg
-        t, b = obs.shape[:2]
-        x = jnp.moveaxis(obs.reshape((t * b,) + obs.shape[2:]), 1, -1)  # NCHW -> NHWC
-        maps = []
-        for i, features in enumerate(cfg.conv_features):
-            k = cfg.first_kernel if i == 0 else 3
-            x = nn.elu(nn.Conv(features, (k, k), strides=(2, 2), padding="SAME", name=f"conv{i}")(x))
-            maps.append(x)
-        out_h, out_w = x.shape[1:3]
-        parts = [x]
-        if cfg.skip_features:
-            for i, m in enumerate(maps[:-1]):
-                sh, sw = m.shape[1] // out_h, m.shape[2] // out_w
-                parts.append(
-                    nn.elu(
-                        nn.Conv(
-                            cfg.skip_features, (sh, sw), strides=(sh, sw), padding="VALID", name=f"skip{i}"
-                        )(m)
-                    )
-                )
-        x = jnp.concatenate(parts, axis=-1).reshape((t, b, -1))
-        x = nn.elu(nn.Dense(cfg.dense_features, name="dense")(x))
-        carry, y = _ResetLSTM(cfg.lstm_features, name="lstm")(carry, (x, reset))
+        carry, y = map_trunk(cfg, carry, obs, reset)
         logits = nn.Dense(2, kernel_init=nn.initializers.orthogonal(0.01), name="actor")(y)
         conc = 1.0 + nn.softplus(logits)
         value = nn.Dense(1, kernel_init=nn.initializers.orthogonal(1.0), name="critic")(y)[..., 0]
