@@ -67,16 +67,7 @@ def label_components(mask: jax.Array, max_iters: int | None = None) -> jax.Array
         jumped = flat[jnp.minimum(flat, n - 1)].reshape(h, w)
         return jnp.where(mask, jnp.minimum(smallest, jumped), none)
 
-    def cond(carry):
-        i, _, changed = carry
-        return changed & (i < max_iters)
-
-    def body(carry):
-        i, labels, _ = carry
-        new = iterate(labels)
-        return i + 1, new, jnp.any(new != labels)
-
-    _, labels, _ = jax.lax.while_loop(cond, body, (jnp.int32(0), labels0, jnp.bool_(True)))
+    labels, _ = grid.fixed_point(iterate, labels0, max_iters)
     return labels
 
 
@@ -124,7 +115,7 @@ def kmeans(
     px, py = points[:, 0:1], points[:, 1:2]
     w = weights[:, None]
 
-    def update(_, c):
+    def update(c):
         d2 = jnp.where(active[None, :], _sq_dists(points, c), jnp.inf)
         member = jnp.where(d2 <= jnp.min(d2, axis=1, keepdims=True), w, 0.0)
         mass = jnp.sum(member, axis=0)
@@ -133,17 +124,7 @@ def kmeans(
 
     # Stop once an update changes nothing: the update is deterministic, so a fixed point stays one
     # and the remaining iterations would return it unchanged (the result is the same bit for bit).
-    def cond(carry):
-        i, _, changed = carry
-        return changed & (i < int(iters))
-
-    def body(carry):
-        i, c, _ = carry
-        new = update(i, c)
-        return i + 1, new, jnp.any(new != c)
-
-    start = centroids.astype(jnp.float32)
-    _, centroids, _ = jax.lax.while_loop(cond, body, (jnp.int32(0), start, jnp.bool_(True)))
+    centroids, _ = grid.fixed_point(update, centroids.astype(jnp.float32), int(iters))
     assign, best = _assign(points, weights, centroids, active)
     onehot = (assign[:, None] == jnp.arange(k)[None, :]) & (weights > 0)[:, None]
     mass = jnp.sum(jnp.where(onehot, w, 0.0), axis=0)

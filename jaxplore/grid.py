@@ -10,6 +10,9 @@ Everything here is a pure function of arrays with static shapes, jit- and vmap-a
 
 from __future__ import annotations
 
+import functools
+from typing import Callable, TypeVar
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -22,6 +25,8 @@ OCCUPIED = 100
 """Belief code of a cell observed occupied (OccupancyGrid: 100)."""
 
 BELIEF_DTYPE = jnp.int8
+
+_T = TypeVar("_T")
 
 
 def unknown_belief(shape: tuple[int, int]) -> jax.Array:
@@ -238,17 +243,41 @@ def flood_fill(passable: jax.Array, seeds: jax.Array, max_iters: int = 10_000) -
                 diag = diag | (shift(reached, dr, dc) & via)
         return reached | (diag & passable)
 
+    reached, _ = fixed_point(sweep, start, max_iters)
+    return reached
+
+
+def fixed_point(step: Callable[[_T], _T], init: _T, max_iters: int) -> tuple[_T, jax.Array]:
+    """Apply ``step`` from ``init`` until a step changes nothing, or ``max_iters`` steps have run.
+
+    A traceable ``lax.while_loop`` (jit- and vmap-able; under ``vmap`` the batch runs until its
+    last element stops, and elements that stopped keep their value).
+
+    Args:
+        step: maps a pytree of arrays to one of the same structure, shapes and dtypes.
+        init: the starting pytree (one without leaves converges after one step).
+        max_iters: the cap on the number of steps (a Python int or an int32 scalar; ``<= 0`` runs
+            none and returns ``init``).
+
+    Returns:
+        ``(x, n)``: the last iterate (a pytree like ``init``) and int32[] the number of steps run.
+        Converged means the last step returned its input exactly, element for element in every
+        leaf (``!=``, so a NaN never converges); then ``x = step(x)`` and ``n`` counts that last,
+        unchanged step too. If ``n == max_iters`` the last step may still have changed ``x``.
+    """
+
     def cond(carry):
         i, _, changed = carry
         return changed & (i < max_iters)
 
     def body(carry):
-        i, reached, _ = carry
-        new = sweep(reached)
-        return i + 1, new, jnp.any(new != reached)
+        i, x, _ = carry
+        new = step(x)
+        diffs = [jnp.any(a != b) for a, b in zip(jax.tree.leaves(new), jax.tree.leaves(x))]
+        return i + 1, new, functools.reduce(jnp.logical_or, diffs, jnp.bool_(False))
 
-    _, reached, _ = jax.lax.while_loop(cond, body, (jnp.int32(0), start, jnp.bool_(True)))
-    return reached
+    n, x, _ = jax.lax.while_loop(cond, body, (jnp.int32(0), init, jnp.bool_(True)))
+    return x, n
 
 
 def require_square_grid(grid, name: str = "grid") -> None:

@@ -164,18 +164,7 @@ def _solve(p: jax.Array, init: jax.Array, max_cycles: int) -> tuple[jax.Array, j
         f = _sweep(_sweep(f, down, False, rows), up, True, rows)
         return _sweep(_sweep(f.T, right, False, cols), left, True, cols).T
 
-    def cond(carry):
-        n, _, changed = carry
-        return changed & (n < max_cycles)
-
-    def body(carry):
-        n, f, _ = carry
-        g = cycle(f)
-        return n + 1, g, jnp.any(g != f)
-
-    init = jnp.where(p, init.astype(jnp.float32), _INF)
-    n, field, _ = jax.lax.while_loop(cond, body, (jnp.int32(0), init, jnp.bool_(True)))
-    return field, n
+    return grid.fixed_point(cycle, jnp.where(p, init.astype(jnp.float32), _INF), max_cycles)
 
 
 def _single_field(p: jax.Array, start_rc: jax.Array, max_cycles: int) -> tuple[jax.Array, jax.Array]:

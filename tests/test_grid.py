@@ -141,3 +141,48 @@ def test_offsets_around_other_shapes_fall_back_to_the_dilation():
     np.testing.assert_array_equal(np.asarray(got), np.asarray(grid.dilate_offsets(one, offsets)))
     assert int(got.sum()) == 3
     assert not bool(grid.offsets_around(jnp.array([2, 3]), np.zeros((0, 2), int), shape).any())
+
+
+# ------------------------------------------------------------------------------ fixed_point
+def _count_to_five(x):
+    return jnp.minimum(x + 1, 5)
+
+
+def test_fixed_point_hand_worked():
+    # 0 -> 1 -> 2 -> 3 -> 4 -> 5 changes five times; the sixth step returns 5 unchanged and stops.
+    x, n = jax.jit(lambda x0: grid.fixed_point(_count_to_five, x0, 100))(jnp.int32(0))
+    assert (int(x), int(n)) == (5, 6)
+    # Starting at the fixed point: one step, which changes nothing.
+    x, n = grid.fixed_point(_count_to_five, jnp.int32(5), 100)
+    assert (int(x), int(n)) == (5, 1)
+
+
+@pytest.mark.parametrize("cap, expected", [(0, 0), (1, 1), (3, 3), (6, 5), (7, 5)])
+def test_fixed_point_honours_the_cap(cap, expected):
+    # At most ``cap`` steps: 0 -> 1 -> ... stops at min(cap, 5) after min(cap, 6) steps.
+    x, n = grid.fixed_point(_count_to_five, jnp.int32(0), cap)
+    assert (int(x), int(n)) == (expected, min(cap, 6))
+
+
+def test_fixed_point_traced_cap_and_nan():
+    # A traced cap works like a static one; a NaN compares unequal to itself, so it never converges.
+    run = jax.jit(lambda cap: grid.fixed_point(lambda x: x, jnp.float32(jnp.nan), cap))
+    x, n = run(jnp.int32(4))
+    assert np.isnan(float(x)) and int(n) == 4
+
+
+def test_fixed_point_pytree_runs_until_every_leaf_is_unchanged():
+    # (a, b) -> (a // 2, b + [a > 0]) from (20, 0): a = 10, 5, 2, 1, 0 while b counts those 5 halvings;
+    # b keeps changing as long as a does, and the sixth step changes neither.
+    def step(state):
+        a, b = state["a"], state["b"]
+        return {"a": a // 2, "b": b + (a > 0).astype(jnp.int32)}
+
+    out, n = grid.fixed_point(step, {"a": jnp.int32(20), "b": jnp.zeros(3, jnp.int32)}, 50)
+    assert int(out["a"]) == 0 and out["b"].tolist() == [5, 5, 5] and int(n) == 6
+
+
+def test_fixed_point_under_vmap_counts_each_element():
+    # Each element stops after its own steps (5 - x0 changes plus one) and keeps its value.
+    x, n = jax.vmap(lambda x0: grid.fixed_point(_count_to_five, x0, 100))(jnp.array([0, 3, 5], jnp.int32))
+    assert x.tolist() == [5, 5, 5] and n.tolist() == [6, 3, 1]
