@@ -21,7 +21,15 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 from jaxplore import EnvConfig, WorldConfig, grid
-from jaxplore.worlds import World, coverage, explorable_mask, generate, generate_batch, generator
+from jaxplore.worlds import (
+    World,
+    coverage,
+    explorable_mask,
+    generate,
+    generate_batch,
+    generator,
+    sample_start,
+)
 from reference_body import clearance as clearance_to_obstacles
 from reference_body import footprint_structure
 
@@ -249,6 +257,30 @@ def test_generate_rejects_bad_config():
         generate(jax.random.PRNGKey(0), tiny)
     with pytest.raises(ValueError, match="room_min_m"):
         generate(jax.random.PRNGKey(0), CFG.replace(world=WorldConfig(room_min_m=1.0, door_width_m=1.2)))
+
+
+def test_sample_start_from_given_uniforms_hand_case():
+    # 12 x 12 cells of 1 m, a wall down column 3: robot centres (radius 0.4 m: the cell itself) are
+    # 20 cells left of it and 70 right. Uniform 0 picks the first candidate cell in row-major order:
+    # try 1 takes (1, 1) on the left (20 of 90 centres is not more than half, so it tries again),
+    # try 2 the first cell no region reached yet, (1, 4) on the right; the larger region wins.
+    occupied = np.ones((12, 12), bool)
+    occupied[1:11, 1:11] = False
+    occupied[:, 3] = True
+    right = ~occupied & (np.arange(12)[None, :] > 3)
+    for tries, want_xy, want_reach in [(1, (1.5, 1.5), ~occupied & ~right), (2, (4.5, 1.5), right)]:
+        u = jnp.array([0.0] * tries + [0.5])  # the last uniform is the yaw's: -pi + 2 pi 0.5 = 0
+        start, reach = sample_start(None, occupied, 1.0, 0.4, 0.0, tries, uniforms=u)
+        np.testing.assert_array_equal(np.asarray(start), np.array([*want_xy, 0.0], np.float32))
+        np.testing.assert_array_equal(np.asarray(reach), want_reach)
+
+
+def test_sample_start_rejects_bad_draws():
+    occupied = np.zeros((8, 8), bool)
+    with pytest.raises(ValueError, match="key or uniforms"):
+        sample_start(None, occupied, 1.0, 0.4, 0.0, 2)
+    with pytest.raises(ValueError, match=r"shape \(3,\) for 2 tries"):
+        sample_start(None, occupied, 1.0, 0.4, 0.0, 2, uniforms=jnp.zeros(2))
 
 
 def test_world_config_validates():

@@ -105,7 +105,7 @@ def coverage(belief: jax.Array, explorable: jax.Array) -> jax.Array:
 
 
 def start_draws(tries: int) -> int:
-    """How many uniforms ``sample_start_from_uniforms`` uses for ``tries`` draws."""
+    """How many uniforms ``sample_start`` uses for ``tries`` draws."""
     return tries + 1
 
 
@@ -117,12 +117,13 @@ def _pick(mask: jax.Array, u: jax.Array) -> jax.Array:
 
 
 def sample_start(
-    key: jax.Array,
+    key: jax.Array | None,
     occupied: jax.Array,
     resolution: float,
     robot_radius_m: float,
     clearance_m: float,
     tries: int,
+    uniforms: jax.Array | None = None,
 ) -> tuple[jax.Array, jax.Array]:
     """A random start pose in the largest reachable region, and the robot centres it reaches.
 
@@ -133,33 +134,47 @@ def sample_start(
     largest is kept. (Traceable: a ``while_loop`` with a static cap.)
 
     Args:
-        key: a ``jax.random`` key.
+        key: a ``jax.random`` key (unused, and may be None, when ``uniforms`` is given).
         occupied: bool[H, W].
         resolution, robot_radius_m, clearance_m: metres (static).
         tries: static cap on the flood fills.
+        uniforms: float[start_draws(tries)] uniforms in [0, 1) to use instead of drawing them from
+            ``key`` (the generator draws all of a world's numbers in one call): one per try, then
+            the yaw's.
 
     Returns:
         start: float32[3] (x m, y m, yaw rad); the grid centre with yaw 0 if no cell qualifies.
         reach: bool[H, W], the robot centres reachable from the start.
     """
-    u = jax.random.uniform(key, (start_draws(tries),), jnp.float32)
-    return sample_start_from_uniforms(u, occupied, resolution, robot_radius_m, clearance_m, tries)
-
-
-def sample_start_from_uniforms(
-    u: jax.Array,
-    occupied: jax.Array,
-    resolution: float,
-    robot_radius_m: float,
-    clearance_m: float,
-    tries: int,
-) -> tuple[jax.Array, jax.Array]:
-    """``sample_start`` driven by ``u: float[start_draws(tries)]`` uniforms in [0, 1)."""
+    if uniforms is None:
+        if key is None:
+            raise ValueError("sample_start needs a key or uniforms, got neither")
+        uniforms = jax.random.uniform(key, (start_draws(tries),), jnp.float32)
+    elif np.shape(uniforms) != (start_draws(tries),):
+        raise ValueError(
+            f"sample_start: uniforms must have shape ({start_draws(tries)},) for {tries} tries, "
+            f"got {np.shape(uniforms)}"
+        )
     occupied = jnp.asarray(occupied, bool)
     shape = occupied.shape
     radius = radius_cells(robot_radius_m, resolution)
     centres = clear_cells(occupied, radius)
     valid = clear_cells(occupied, radius_cells(robot_radius_m + clearance_m, resolution)) & centres
+    reach, index = _largest_region(uniforms, centres, valid, tries)
+    found = index >= 0
+    rc = jnp.stack([index // shape[1], index % shape[1]])
+    xy = grid.cell_to_world(rc, resolution)
+    centre_xy = jnp.array([shape[1] * resolution / 2.0, shape[0] * resolution / 2.0], jnp.float32)
+    yaw = -jnp.pi + 2.0 * jnp.pi * uniforms[tries]
+    start = jnp.where(found, jnp.concatenate([xy, yaw[None]]), jnp.concatenate([centre_xy, jnp.zeros(1)]))
+    return start.astype(jnp.float32), reach
+
+
+def _largest_region(u: jax.Array, centres: jax.Array, valid: jax.Array, tries: int):
+    """``sample_start``'s draws: (bool[H, W] the robot centres reached from the best start found,
+    int32 its flat cell index, -1 if none). ``u[i]`` picks try ``i``'s cell among ``valid`` cells
+    no earlier try reached; ``centres`` are the robot centres the flood fills run through."""
+    shape = centres.shape
     n_centres = jnp.sum(centres, dtype=jnp.int32)
     flat_index = jnp.arange(shape[0] * shape[1], dtype=jnp.int32).reshape(shape)
 
@@ -193,10 +208,4 @@ def sample_start_from_uniforms(
         jnp.bool_(False),
     )
     _, _, reach, _, index, _ = jax.lax.while_loop(cond, body, init)
-    found = index >= 0
-    rc = jnp.stack([index // shape[1], index % shape[1]])
-    xy = grid.cell_to_world(rc, resolution)
-    centre_xy = jnp.array([shape[1] * resolution / 2.0, shape[0] * resolution / 2.0], jnp.float32)
-    yaw = -jnp.pi + 2.0 * jnp.pi * u[tries]
-    start = jnp.where(found, jnp.concatenate([xy, yaw[None]]), jnp.concatenate([centre_xy, jnp.zeros(1)]))
-    return start.astype(jnp.float32), reach
+    return reach, index

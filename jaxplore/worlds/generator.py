@@ -445,13 +445,14 @@ def _occupancy(key: jax.Array, cfg: EnvConfig) -> tuple[jax.Array, jax.Array]:
 
 def _with_start(u_start: jax.Array, occupied: jax.Array, cfg: EnvConfig) -> World:
     """The world around ``occupied``: a start in the largest region and its explorable area."""
-    start, reach = _explorable.sample_start_from_uniforms(
-        u_start,
+    start, reach = _explorable.sample_start(
+        None,
         occupied,
         cfg.resolution_m,
         cfg.robot_radius_m,
         cfg.world.start_clearance_m,
         cfg.world.start_tries,
+        uniforms=u_start,
     )
     radius = _explorable.radius_cells(cfg.robot_radius_m, cfg.resolution_m)
     return World(
