@@ -18,43 +18,21 @@ numpy is imported. Prints a table and writes JSON (default ``results/bench_bridg
 
 from __future__ import annotations
 
-import os
+import importlib.util
+import math
+import time
+import warnings
+from pathlib import Path
 
-for _var in (
-    "OMP_NUM_THREADS",
-    "OPENBLAS_NUM_THREADS",
-    "MKL_NUM_THREADS",
-    "NUMEXPR_NUM_THREADS",
-    "VECLIB_MAXIMUM_THREADS",
-    "XLA_FLAGS",
-):
-    os.environ.setdefault(_var, "1" if _var != "XLA_FLAGS" else "--xla_cpu_multi_thread_eigen=false")
-
-import argparse  # noqa: E402
-import json  # noqa: E402
-import math  # noqa: E402
-import platform  # noqa: E402
-import sys  # noqa: E402
-import time  # noqa: E402
-import warnings  # noqa: E402
-from pathlib import Path  # noqa: E402
+# eval/harness.py, the set-up every eval script shares, loaded from beside this file (its docstring: why).
+_spec = importlib.util.spec_from_file_location("harness", Path(__file__).with_name("harness.py"))
+harness = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(harness)
+harness.limit_threads(xla=("--xla_cpu_multi_thread_eigen=false",))  # before numpy starts its thread pools
 
 import numpy as np  # noqa: E402
 
-REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
-
 from jaxplore.bridge import BridgeWarning, LaserScan, LogOddsMap, Pose2D, read_log  # noqa: E402
-
-
-def pin_one_cpu() -> str:
-    try:
-        cpu = min(os.sched_getaffinity(0))
-        os.sched_setaffinity(0, {cpu})
-        return f"cpu {cpu}"
-    except (AttributeError, OSError):
-        return "not pinned (no sched_setaffinity)"
-
 
 # ----------------------------------------------------------------------------- plain reference
 
@@ -162,20 +140,14 @@ def run(records, repeats: int):
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
-    parser.add_argument(
-        "--data",
-        type=Path,
-        default=Path(os.environ.get("JAXPLORE_SHARED_DATA", REPO.parent / "shared" / "data")),
-    )
-    parser.add_argument("--out", type=Path, default=REPO / "results" / "bench_bridge.json")
+    parser = harness.parser(__doc__, whole=True)
+    harness.add_data_argument(parser)
+    harness.add_out_argument(parser, "bench_bridge.json")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--synthetic-scans", type=int, default=200)
     args = parser.parse_args(argv)
 
-    pinned = pin_one_cpu()
+    pinned = harness.pin_one_cpu()
     workloads = {
         "hokuyo-worst": hokuyo_scans(args.synthetic_scans, "worst"),
         "hokuyo-noreturn": hokuyo_scans(args.synthetic_scans, "noreturn"),
@@ -187,12 +159,10 @@ def main(argv=None):
         workloads["intel"] = log_scans(lidar / "intel-corrected.log.gz")
 
     results = {}
-    header = (
+    harness.print_header(
         f"{'workload':<16} {'scans':>5} {'beams':>5} {'median ms':>9} {'p90 ms':>7} {'max ms':>7} "
         f"{'loop ms':>8} {'speedup':>7} {'same map':>8}"
     )
-    print(header)
-    print("-" * len(header))
     for name, records in workloads.items():
         r = run(records, args.repeats)
         results[name] = r
@@ -205,24 +175,18 @@ def main(argv=None):
     worst = max(r["median_ms"] for k, r in results.items() if k.startswith("hokuyo") or k == "mines")
     print(
         f"\ntarget: 682-beam scan <= {target} ms median on one thread; worst 682-beam median {worst:.3f} ms "
-        f"-> {'PASS' if worst <= target else 'FAIL'}"
+        f"-> {harness.verdict(worst <= target)}"
     )
     payload = dict(
         benchmark="bridge log-odds mapping, one scan at a time",
         resolution_m=0.05,
-        machine=dict(
-            platform=platform.platform(),
-            processor=platform.processor(),
-            python=platform.python_version(),
-            numpy=np.__version__,
-            cpus=os.cpu_count(),
-            pinned=pinned,
+        machine=harness.machine_info(
+            "platform", "processor", "python", "numpy", "cpus", "pinned", pinned=pinned
         ),
         target_ms=target,
         results=results,
     )
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(payload, indent=2))
+    harness.write_json(args.out, payload)
     print(f"wrote {args.out}")
 
 

@@ -36,45 +36,22 @@ jobs share the machine). Prints a table and writes JSON (default ``results/bench
 
 from __future__ import annotations
 
+import importlib.util
+import math
 import os
+import warnings
+from pathlib import Path
 
-for _var in (
-    "OMP_NUM_THREADS",
-    "OPENBLAS_NUM_THREADS",
-    "MKL_NUM_THREADS",
-    "NUMEXPR_NUM_THREADS",
-    "VECLIB_MAXIMUM_THREADS",
-):
-    os.environ.setdefault(_var, "1")
-os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_cpu_multi_thread_eigen=false").strip()
-
-
-def pin_one_cpu() -> str:
-    try:
-        cpu = min(os.sched_getaffinity(0))
-        os.sched_setaffinity(0, {cpu})
-        return f"cpu {cpu}"
-    except (AttributeError, OSError):
-        return "not pinned (no sched_setaffinity)"
-
-
-PINNED = pin_one_cpu()  # before jax starts its thread pools
-
-import argparse  # noqa: E402
-import json  # noqa: E402
-import math  # noqa: E402
-import platform  # noqa: E402
-import sys  # noqa: E402
-import time  # noqa: E402
-import warnings  # noqa: E402
-from pathlib import Path  # noqa: E402
+# eval/harness.py, the set-up every eval script shares, loaded from beside this file (its docstring: why).
+_spec = importlib.util.spec_from_file_location("harness", Path(__file__).with_name("harness.py"))
+harness = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(harness)
+harness.limit_threads(xla=("--xla_cpu_multi_thread_eigen=false",))
+PINNED = harness.pin_one_cpu()  # before jax starts its thread pools
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
-
-REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
 
 from jaxplore import baselines, grid, lidar, planning, worlds  # noqa: E402
 from jaxplore.bridge import BridgeWarning, LaserScan, LogOddsMap, Pose2D, read_log  # noqa: E402
@@ -192,18 +169,11 @@ def time_decisions(occupancy, origin, pose, technique: str, resolution: float, n
     explorer_module._CORES.clear()
     jax.clear_caches()
     explorer = Explorer(ExplorerConfig(technique=technique, planning_resolution_m=resolution))
-    t0 = time.perf_counter()
-    first = explorer.decide(occupancy, MAP_RES, origin, pose)
-    first_s = time.perf_counter() - t0
-    for _ in range(warmup):
-        explorer.decide(occupancy, MAP_RES, origin, pose)
-    wall, cpu, stages = [], [], []
-    for _ in range(n):
-        w0, c0 = time.perf_counter(), time.process_time()
-        d = explorer.decide(occupancy, MAP_RES, origin, pose)
-        wall.append(time.perf_counter() - w0)
-        cpu.append(time.process_time() - c0)
-        stages.append(d.stage_s)
+    decide = lambda: explorer.decide(occupancy, MAP_RES, origin, pose)
+    (first,), (first_s,), _ = harness.measure(decide, 1, block=False)
+    harness.measure(decide, warmup, block=False)
+    decisions, wall, cpu = harness.measure(decide, n, block=False)
+    stages = [d.stage_s for d in decisions]
     wall_ms, cpu_ms = 1000 * np.asarray(wall), 1000 * np.asarray(cpu)
     return dict(
         technique=technique,
@@ -232,54 +202,36 @@ def map_stats(occupancy: np.ndarray) -> dict:
     )
 
 
-def main(argv=None):
-    parser = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
-    parser.add_argument(
-        "--data",
-        type=Path,
-        default=Path(os.environ.get("JAXPLORE_SHARED_DATA", REPO.parent / "shared" / "data")),
-    )
-    parser.add_argument("--out", type=Path, default=REPO / "results" / "bench_explorer.json")
-    parser.add_argument("--decisions", type=int, default=30, help="timed decisions per row (default 30)")
-    parser.add_argument(
-        "--warmup", type=int, default=3, help="untimed decisions after the compiling one (default 3)"
-    )
-    parser.add_argument("--resolutions", type=float, nargs="+", default=[0.2, 0.1], help="planning cells, m")
-    parser.add_argument("--techniques", nargs="+", default=["learned", "cost"])
-    parser.add_argument("--maps", nargs="+", default=["generated", "intel"], choices=["generated", "intel"])
-    args = parser.parse_args(argv)
-
-    load_start = os.getloadavg()
+def build_maps(names, data: Path) -> dict:
+    """name: (occupancy, origin, robot pose, info) of each map of ``names`` (module docstring)."""
     maps = {}
-    for name in args.maps:
-        t0 = time.perf_counter()
+    for name in names:
+        clock = harness.Clock()
         if name == "generated":
             occupancy, origin, pose, info = generated_map()
         else:
-            log = args.data / "lidar" / "intel-corrected.log.gz"
+            log = data / "lidar" / "intel-corrected.log.gz"
             if not log.exists():
                 print(f"skipping intel: {log} not found")
                 continue
             occupancy, origin, pose, info = intel_map(log)
-        info.update(
-            map_stats(occupancy), built_s=time.perf_counter() - t0, robot=[pose.x, pose.y, pose.theta]
-        )
+        info.update(map_stats(occupancy), built_s=clock.wall, robot=[pose.x, pose.y, pose.theta])
         maps[name] = (occupancy, origin, pose, info)
         print(
             f"map {name}: {info['source']}; {100 * info['known_fraction']:.0f} % known "
             f"(built in {info['built_s']:.0f} s)"
         )
+    return maps
 
+
+def time_rows(maps: dict, args) -> list[dict]:
+    """``time_decisions`` of every (map, planning resolution, technique), printed as a table."""
     rows = []
-    header = (
+    harness.print_header(
         f"{'map':<10} {'plan m':>6} {'grid':>9} {'technique':<9} {'median ms':>9} {'p90 ms':>7} "
-        f"{'cpu ms':>7} {'map':>5} {'core':>6} {'choose':>6} {'other':>5} {'compile s':>9} {'cands':>5}"
+        f"{'cpu ms':>7} {'map':>5} {'core':>6} {'choose':>6} {'other':>5} {'compile s':>9} {'cands':>5}",
+        blank=True,
     )
-    print()
-    print(header)
-    print("-" * len(header))
     for name, (occupancy, origin, pose, _) in maps.items():
         for res in args.resolutions:
             for technique in args.techniques:
@@ -293,6 +245,25 @@ def main(argv=None):
                     f"{r['p90_ms']:>7.1f} {r['cpu_median_ms']:>7.1f} {st['map']:>5.1f} {st['core']:>6.1f} "
                     f"{st['choose']:>6.1f} {st['other']:>5.1f} {r['first_call_s']:>9.1f} {r['candidates']:>5}"
                 )
+    return rows
+
+
+def main(argv=None):
+    parser = harness.parser(__doc__, whole=True)
+    harness.add_data_argument(parser)
+    harness.add_out_argument(parser, "bench_explorer.json")
+    parser.add_argument("--decisions", type=int, default=30, help="timed decisions per row (default 30)")
+    parser.add_argument(
+        "--warmup", type=int, default=3, help="untimed decisions after the compiling one (default 3)"
+    )
+    parser.add_argument("--resolutions", type=float, nargs="+", default=[0.2, 0.1], help="planning cells, m")
+    parser.add_argument("--techniques", nargs="+", default=["learned", "cost"])
+    parser.add_argument("--maps", nargs="+", default=["generated", "intel"], choices=["generated", "intel"])
+    args = parser.parse_args(argv)
+
+    load_start = harness.load_average()
+    maps = build_maps(args.maps, args.data)
+    rows = time_rows(maps, args)
     target = 100.0
     default_res = ExplorerConfig().planning_resolution_m
     at_default = [r for r in rows if math.isclose(r["planning_resolution_m"], default_res)]
@@ -300,21 +271,16 @@ def main(argv=None):
     print(
         f"\ntarget: one decision on a 40 x 40 m, 0.05 m map <= {target:.0f} ms median on one thread; worst "
         f"at the default planning grid ({default_res} m): "
-        f"{worst:.1f} ms -> {'PASS' if worst <= target else 'FAIL'}"
+        f"{worst:.1f} ms -> {harness.verdict(worst <= target)}"
     )
-    load_end = os.getloadavg()
+    load_end = harness.load_average()
     print(f"load average {load_start[0]:.1f} at start, {load_end[0]:.1f} at end ({os.cpu_count()} CPUs)")
     payload = dict(
         benchmark="bridge Explorer.decide, one decision on a 40 x 40 m map at 0.05 m",
-        machine=dict(
-            platform=platform.platform(),
-            processor=_cpu_model(),
-            python=platform.python_version(),
-            jax=jax.__version__,
-            numpy=np.__version__,
-            cpus=os.cpu_count(),
+        machine=harness.machine_info(
+            *("platform", "processor", "python", "jax", "numpy", "cpus", "pinned", "xla_flags"),
+            processor=harness.cpu_model(),  # the model name (/proc/cpuinfo), not just the architecture
             pinned=PINNED,
-            xla_flags=os.environ.get("XLA_FLAGS"),
             load_average_start=load_start[0],
             load_average_end=load_end[0],
         ),
@@ -324,19 +290,8 @@ def main(argv=None):
         maps={name: info for name, (*_, info) in maps.items()},
         results=rows,
     )
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(payload, indent=2))
+    harness.write_json(args.out, payload)
     print(f"wrote {args.out}")
-
-
-def _cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor()
 
 
 if __name__ == "__main__":

@@ -29,27 +29,19 @@ Prints a table and writes JSON (default ``results/bench_soft.json``).
 
 from __future__ import annotations
 
-import os
+import importlib.util
+import math
 import sys
+from pathlib import Path
 
-if "all" not in sys.argv:  # before jax is imported
-    os.environ["XLA_FLAGS"] = (
-        os.environ.get("XLA_FLAGS", "") + " --xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
-    ).strip()
-    try:
-        os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
-    except (AttributeError, OSError):
-        pass
+# eval/harness.py, the set-up every eval script shares, loaded from beside this file (its docstring: why).
+_spec = importlib.util.spec_from_file_location("harness", Path(__file__).with_name("harness.py"))
+harness = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(harness)
 
-import argparse  # noqa: E402
-import json  # noqa: E402
-import math  # noqa: E402
-import platform  # noqa: E402
-import time  # noqa: E402
-from pathlib import Path  # noqa: E402
-
-REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
+if harness.argv_option(sys.argv, "--threads", "1") != "all":  # before jax starts its thread pools
+    harness.limit_threads(blas=())
+    harness.pin_one_cpu()
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
@@ -94,38 +86,12 @@ def numpy_soft_scan(sigma: np.ndarray, pose, sensor, resolution: float) -> np.nd
     return (integral - t_end * reach) * resolution + t_end * sensor.range_max_m
 
 
-def timed(fn, *args):
-    t0 = time.perf_counter()
-    jax.block_until_ready(fn(*args))
-    return time.perf_counter() - t0
-
-
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--batches", default="1,16,64,256")
-    ap.add_argument("--repeats", type=int, default=15)
-    ap.add_argument("--worlds", type=int, default=4, help="distinct worlds, repeated over the batch")
-    ap.add_argument("--threads", choices=("1", "all"), default="1", help="XLA threads (default one, pinned)")
-    ap.add_argument("--out", type=Path, default=REPO / "results" / "bench_soft.json")
-    args = ap.parse_args(argv)
-    batches = [int(b) for b in args.batches.split(",")]
-
-    cfg = EnvConfig.paper()
-    sensor, res = cfg.sensor, cfg.resolution_m
-    params = SensorParams.from_config(sensor)
-    t0 = time.perf_counter()
-    made = [worlds.generate(jax.random.PRNGKey(1000 + i), cfg) for i in range(args.worlds)]
-    print(
-        f"{args.worlds} worlds of {cfg.shape[0]} x {cfg.shape[1]} cells in {time.perf_counter() - t0:.1f} s; "
-        f"{sensor.num_beams} beams, {soft_lidar.slots_per_beam(sensor, res)} slots per soft beam, "
-        f"{lidar.crossings_per_beam(sensor, res)} per hard beam; jax {jax.__version__} on "
-        f"{jax.devices()[0].platform}"
-    )
-    occ_all = jnp.stack([w.occupied for w in made])
-    sig_all = jax.vmap(soft_lidar.extinction)(occ_all.astype(jnp.float32))
-
+def scan_variants(sensor, res: float, params: SensorParams) -> dict:
+    """name: (jitted ``fn(grids[B, H, W], poses[B, 3])``, whether it takes the extinction grids rather
+    than the bool worlds): the variants of the module docstring."""
+    expected = lambda o, p: soft_lidar._soft_scan(o, p, params, sensor, res).expected_m
     hard = jax.jit(jax.vmap(lambda o, p: lidar.scan_unchecked(o, p, sensor, res)))
-    soft = jax.jit(jax.vmap(lambda o, p: soft_lidar._soft_scan(o, p, params, sensor, res).expected_m))
+    soft = jax.jit(jax.vmap(expected))
     soft_chunked = jax.jit(lambda o, p: soft_lidar.soft_scan_batch(o, p, params, sensor, res).expected_m)
     soft_sigma = jax.jit(
         jax.vmap(lambda s, p: soft_lidar.soft_scan_from_extinction(s, p, params, sensor, res).expected_m)
@@ -133,14 +99,8 @@ def main(argv=None) -> int:
 
     @jax.jit
     def soft_grad(occ, poses):
-        def total(p):
-            return jnp.sum(
-                jax.vmap(lambda o, q: soft_lidar._soft_scan(o, q, params, sensor, res).expected_m)(occ, p)
-            )
+        return jax.value_and_grad(lambda p: jnp.sum(jax.vmap(expected)(occ, p)))(poses)
 
-        return jax.value_and_grad(total)(poses)
-
-    # name: (function, takes the extinction grids rather than the bool worlds)
     @jax.jit
     def soft_vectorised(occ, poses):
         def one(o, p):
@@ -149,7 +109,7 @@ def main(argv=None) -> int:
 
         return jax.vmap(one)(occ, poses)
 
-    variants = {
+    return {
         "hard": (hard, False),
         "soft": (soft, False),
         "soft, chunked": (soft_chunked, False),
@@ -157,51 +117,54 @@ def main(argv=None) -> int:
         "soft, vectorised": (soft_vectorised, False),
         "soft + grad": (soft_grad, False),
     }
-    rng = np.random.default_rng(0)
-    rows = []
-    for b in batches:
-        pick = np.arange(b) % args.worlds
-        occ, sig = occ_all[pick], sig_all[pick]
-        poses = []
-        for j in pick:
-            free = np.argwhere(np.asarray(made[j].explorable) & ~np.asarray(made[j].occupied))
-            cell = free[rng.integers(len(free))]
-            poses.append([(cell[1] + 0.5) * res, (cell[0] + 0.5) * res, rng.uniform(-np.pi, np.pi)])
-        poses = jnp.asarray(poses, jnp.float32)
-        compile_s = {}
-        for name, (fn, on_sigma) in variants.items():
-            compile_s[name] = timed(fn, sig if on_sigma else occ, poses)
-        times = {name: [] for name in variants}
-        for _ in range(args.repeats if b < 256 else max(3, args.repeats // 2)):
-            for name, (fn, on_sigma) in variants.items():
-                times[name].append(timed(fn, sig if on_sigma else occ, poses))
-        med = {name: float(np.median(v)) for name, v in times.items()}
-        best = {name: float(np.min(v)) for name, v in times.items()}
-        row = dict(
-            batch=b,
-            median_ms={k: 1e3 * v for k, v in med.items()},
-            min_ms={k: 1e3 * v for k, v in best.items()},
-            compile_s=compile_s,
-            ratio_median={k: med[k] / med["hard"] for k in variants if k != "hard"},
-            ratio_min={k: best[k] / best["hard"] for k in variants if k != "hard"},
-        )
-        if b == 1:
-            sig_np = np.asarray(sig[0], np.float64)
-            ref = numpy_soft_scan(sig_np, np.asarray(poses[0], np.float64), sensor, res)
-            got = np.asarray(soft(occ, poses))[0]
-            numpy_times = []
-            for _ in range(max(3, args.repeats // 3)):
-                t1 = time.perf_counter()
-                numpy_soft_scan(sig_np, np.asarray(poses[0], np.float64), sensor, res)
-                numpy_times.append(time.perf_counter() - t1)
-            row["numpy_soft_ms"] = 1e3 * float(np.median(numpy_times))
-            row["numpy_max_abs_diff_m"] = float(np.max(np.abs(ref - got)))
-        rows.append(row)
 
-    names = [k for k in variants if k != "hard"]
+
+def random_poses(rng, made, pick, res: float):
+    """float32[B, 3]: a random free, explorable cell's centre and a random heading in world ``pick[i]``."""
+    poses = []
+    for j in pick:
+        free = np.argwhere(np.asarray(made[j].explorable) & ~np.asarray(made[j].occupied))
+        cell = free[rng.integers(len(free))]
+        poses.append([(cell[1] + 0.5) * res, (cell[0] + 0.5) * res, rng.uniform(-np.pi, np.pi)])
+    return jnp.asarray(poses, jnp.float32)
+
+
+def batch_row(variants: dict, occ, sig, poses, repeats: int) -> dict:
+    """Median and minimum ms of every variant on one batch, the calls interleaved (module docstring)."""
+    one_call = lambda name: harness.call(variants[name][0], sig if variants[name][1] else occ, poses)[1]
+    compile_s = {name: one_call(name) for name in variants}
+    times = {name: [] for name in variants}
+    for _ in range(repeats):
+        for name in variants:
+            times[name].append(one_call(name))
+    med = {name: float(np.median(v)) for name, v in times.items()}
+    best = {name: float(np.min(v)) for name, v in times.items()}
+    return dict(
+        batch=int(poses.shape[0]),
+        median_ms={k: 1e3 * v for k, v in med.items()},
+        min_ms={k: 1e3 * v for k, v in best.items()},
+        compile_s=compile_s,
+        ratio_median={k: med[k] / med["hard"] for k in variants if k != "hard"},
+        ratio_min={k: best[k] / best["hard"] for k in variants if k != "hard"},
+    )
+
+
+def numpy_check(soft, occ, sig, poses, sensor, res: float, repeats: int) -> dict:
+    """The plain numpy soft scan of the first robot: its median ms and its largest difference (m)
+    from the JAX soft scan."""
+    sig_np, pose = np.asarray(sig[0], np.float64), np.asarray(poses[0], np.float64)
+    ref = numpy_soft_scan(sig_np, pose, sensor, res)
+    got = np.asarray(soft(occ, poses))[0]
+    _, walls, _ = harness.measure(lambda: numpy_soft_scan(sig_np, pose, sensor, res), repeats, block=False)
+    return {
+        "numpy_soft_ms": 1e3 * float(np.median(walls)),
+        "numpy_max_abs_diff_m": float(np.max(np.abs(ref - got))),
+    }
+
+
+def print_table(rows: list[dict], names: list[str]) -> None:
     header = f"{'batch':>5} {'hard ms':>9} " + " ".join(f"{n + ' ms':>16} {'x':>5}" for n in names)
-    print(header)
-    print("-" * len(header))
+    harness.print_header(header)
     for r in rows:
         print(
             f"{r['batch']:>5} {r['median_ms']['hard']:>9.3f} "
@@ -218,24 +181,55 @@ def main(argv=None) -> int:
     worst_min = max(r["ratio_min"]["soft"] for r in rows)
     print(
         f"target: soft <= 3x hard at every batch size; worst ratio of medians {worst:.2f}x, of minima "
-        f"{worst_min:.2f}x -> {'PASS' if worst <= 3.0 else 'FAIL'}  (compile times in the JSON)"
+        f"{worst_min:.2f}x -> {harness.verdict(worst <= 3.0)}  (compile times in the JSON)"
     )
+
+
+def main(argv=None) -> int:
+    ap = harness.parser(__doc__)
+    ap.add_argument("--batches", default="1,16,64,256")
+    ap.add_argument("--repeats", type=int, default=15)
+    ap.add_argument("--worlds", type=int, default=4, help="distinct worlds, repeated over the batch")
+    ap.add_argument("--threads", choices=("1", "all"), default="1", help="XLA threads (default one, pinned)")
+    harness.add_out_argument(ap, "bench_soft.json")
+    args = ap.parse_args(argv)
+    batches = [int(b) for b in args.batches.split(",")]
+
+    cfg = EnvConfig.paper()
+    sensor, res = cfg.sensor, cfg.resolution_m
+    clock = harness.Clock()
+    made = [worlds.generate(jax.random.PRNGKey(1000 + i), cfg) for i in range(args.worlds)]
+    print(
+        f"{args.worlds} worlds of {cfg.shape[0]} x {cfg.shape[1]} cells in {clock.wall:.1f} s; "
+        f"{sensor.num_beams} beams, {soft_lidar.slots_per_beam(sensor, res)} slots per soft beam, "
+        f"{lidar.crossings_per_beam(sensor, res)} per hard beam; jax {jax.__version__} on "
+        f"{jax.devices()[0].platform}"
+    )
+    occ_all = jnp.stack([w.occupied for w in made])
+    sig_all = jax.vmap(soft_lidar.extinction)(occ_all.astype(jnp.float32))
+    variants = scan_variants(sensor, res, SensorParams.from_config(sensor))
+    rng = np.random.default_rng(0)
+    rows = []
+    for b in batches:
+        pick = np.arange(b) % args.worlds
+        occ, sig = occ_all[pick], sig_all[pick]
+        poses = random_poses(rng, made, pick, res)
+        row = batch_row(variants, occ, sig, poses, args.repeats if b < 256 else max(3, args.repeats // 2))
+        if b == 1:
+            row.update(
+                numpy_check(variants["soft"][0], occ, sig, poses, sensor, res, max(3, args.repeats // 3))
+            )
+        rows.append(row)
+    print_table(rows, [k for k in variants if k != "hard"])
     payload = dict(
         benchmark="soft vs hard laser scan, per batch of robots (40 m world, 0.1 m, 171 beams)",
-        machine=dict(
-            platform=platform.platform(),
-            processor=platform.processor(),
-            cpus=os.cpu_count(),
-            threads=args.threads,
-            python=platform.python_version(),
-            jax=jax.__version__,
-            device=str(jax.devices()[0]),
+        machine=harness.machine_info(
+            "platform", "processor", "cpus", "threads", "python", "jax", "device", threads=args.threads
         ),
         target_ratio=3.0,
         rows=rows,
     )
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(payload, indent=2))
+    harness.write_json(args.out, payload)
     print(f"wrote {args.out}")
     return 0
 
