@@ -10,9 +10,8 @@ policy's mean reward over the worlds reached the baseline's. Prints a table and 
 
 from __future__ import annotations
 
-import argparse
 import csv
-import json
+import importlib.util
 import sys
 from collections import defaultdict
 from pathlib import Path
@@ -27,6 +26,11 @@ from jaxplore.config import EnvConfig
 from jaxplore.env import ExplorationEnv
 from jaxplore.training.config import config_from_dict
 from jaxplore.training.learner import monitor_world_keys
+
+# eval/harness.py, the set-up every eval script shares, loaded from beside this file (its docstring: why).
+_spec = importlib.util.spec_from_file_location("harness", Path(__file__).with_name("harness.py"))
+harness = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(harness)
 
 DEFAULT_BASELINES = ("hybrid_75_25", "hybrid_50_50", "hybrid_25_75", "cost", "utility")
 
@@ -67,11 +71,7 @@ def policy_curve(test_csv: Path) -> list[tuple[int, float, float]]:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(
-        description=__doc__.split("\n\n")[0],
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-        epilog="example: python eval/baseline_level.py runs/shipped",
-    )
+    p = harness.parser(__doc__, epilog="example: python eval/baseline_level.py runs/shipped")
     p.add_argument("run", type=Path, help="a training run folder (config.yaml, test_agent.csv)")
     p.add_argument("--baselines", nargs="+", default=list(DEFAULT_BASELINES), help="baseline names")
     p.add_argument("--out", type=Path, default=None, help="JSON path (default RUN/baseline_level.json)")
@@ -112,7 +112,7 @@ def main(argv=None) -> int:
         when = f"{reached[0]:>15}  {reached[1] / 60:8.1f}m" if reached else f"{'not reached':>15}  {'-':>9}"
         print(f"{name:<14} {level:7.3f}  {when}")
     out = args.out or args.run / "baseline_level.json"
-    out.write_text(json.dumps(result, indent=1))
+    harness.write_json(out, result, indent=1)
     print(f"wrote {out}")
     return 0
 

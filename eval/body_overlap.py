@@ -12,9 +12,7 @@ writes ``body_overlap.json``.
 
 from __future__ import annotations
 
-import argparse
-import json
-import time
+import importlib.util
 from pathlib import Path
 
 import jax
@@ -23,6 +21,11 @@ import numpy as np
 
 from jaxplore.config import EnvConfig, SensorConfig
 from jaxplore.env import ExplorationEnv
+
+# eval/harness.py, the set-up every eval script shares, loaded from beside this file (its docstring: why).
+_spec = importlib.util.spec_from_file_location("harness", Path(__file__).with_name("harness.py"))
+harness = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(harness)
 
 
 def clearance_m(occupied: np.ndarray, xy: np.ndarray, resolution: float) -> float:
@@ -46,7 +49,7 @@ def measure(resolution: float, args) -> dict:
     rng = np.random.default_rng(args.seed)
     stops = overlapping = 0
     worst = np.inf
-    t0 = time.perf_counter()
+    clock = harness.Clock()
     for episode in range(args.episodes):
         state = reset(jax.random.PRNGKey(args.seed * 1000 + episode))
         occupied = np.asarray(state.world.occupied)
@@ -64,12 +67,12 @@ def measure(resolution: float, args) -> dict:
         "overlapping_stops": int(overlapping),
         "smallest_clearance_m": worst,
         "robot_radius_m": cfg.robot_radius_m,
-        "wall_s": time.perf_counter() - t0,
+        "wall_s": clock.wall,
     }
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser = harness.parser(__doc__)
     parser.add_argument("--episodes", type=int, default=24, help="random episodes per resolution")
     parser.add_argument("--size", type=float, default=16.0, help="world side, metres")
     parser.add_argument("--decisions", type=int, default=20, help="decisions per episode at most")
@@ -87,9 +90,7 @@ def main(argv=None) -> int:
             f"{r['resolution_m']:>10.2f} {r['stops']:>6d} {r['overlapping_stops']:>12d} "
             f"{r['smallest_clearance_m']:>23.3f} {r['robot_radius_m']:>10.2f}"
         )
-    args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "body_overlap.json").write_text(json.dumps(rows, indent=2))
-    print(f"wrote {args.out / 'body_overlap.json'}")
+    print(f"wrote {harness.write_json(args.out / 'body_overlap.json', rows)}")
     return 0
 
 

@@ -21,18 +21,19 @@ map is mostly the map's discretisation, about one cell).
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
-import sys
-import time
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
+import numpy as np
 
-import numpy as np  # noqa: E402
+from jaxplore import calibration
+from jaxplore.soft_lidar import SensorParams, base_beam_angles, expected_ranges
 
-from jaxplore import calibration  # noqa: E402
-from jaxplore.soft_lidar import SensorParams  # noqa: E402
+# eval/harness.py, the set-up every eval script shares, loaded from beside this file (its docstring: why).
+_spec = importlib.util.spec_from_file_location("harness", Path(__file__).with_name("harness.py"))
+harness = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(harness)
 
 
 def residual_table(rows: dict[str, dict[str, float]]) -> str:
@@ -50,34 +51,10 @@ def residual_table(rows: dict[str, dict[str, float]]) -> str:
     return "\n".join(lines)
 
 
-def scan_figure(
-    path: Path,
-    data: calibration.CalibrationData,
-    before: SensorParams,
-    after: SensorParams,
-    res_before: np.ndarray,
-    res_after: np.ndarray,
-) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from jaxplore.soft_lidar import base_beam_angles, expected_ranges
-
-    held = data.held
-    valid = np.isfinite(res_after).sum(axis=1)
-    i = int(np.argmax(valid))  # the held-back scan with the most valid returns
-    pose = held.poses[i]
-    sensor = data.sensor
-    measured = held.ranges[i]
-    sims = {
-        name: np.asarray(expected_ranges(data.prob, pose, sensor, data.resolution, p))
-        for name, p in (("before", before), ("after", after))
-    }
-    fig, axes = plt.subplots(1, 3, figsize=(17, 5.6), gridspec_kw={"width_ratios": [1.2, 1.4, 1.0]})
-
-    ax = axes[0]
+def _map_panel(ax, data: calibration.CalibrationData, i: int, sims: dict, before, after, ok) -> None:
+    """The map around held-back scan ``i``, its real endpoints and the simulated ones."""
+    held, sensor = data.held, data.sensor
+    pose, measured = held.poses[i], held.ranges[i]
     ox, oy = data.origin_xy
     h, w = data.prob.shape
     ax.imshow(
@@ -97,7 +74,6 @@ def scan_figure(
         sy = y + s * float(params.mount_x_m) + c * float(params.mount_y_m)
         return sx + ranges * np.cos(a), sy + ranges * np.sin(a)
 
-    ok = np.isfinite(measured) & (measured <= sensor.range_max_m)
     ax.plot(*endpoints(np.where(ok, measured, np.nan), before), "k.", ms=4, label="real (nominal geometry)")
     for name, style in (("before", "rx"), ("after", "b+")):
         params = before if name == "before" else after
@@ -112,9 +88,12 @@ def scan_figure(
     ax.set_ylabel("y (m)")
     ax.legend(loc="lower left", fontsize=8)
 
-    ax = axes[1]
+
+def _ranges_panel(ax, data: calibration.CalibrationData, i: int, sims: dict, ok) -> None:
+    """Held-back scan ``i``'s ranges against the beam angle, real and simulated."""
+    sensor = data.sensor
     deg = np.degrees(base_beam_angles(sensor) + sensor.angle_offset_rad)
-    ax.plot(deg, np.where(ok, measured, np.nan), "k-", lw=1.2, label="real")
+    ax.plot(deg, np.where(ok, data.held.ranges[i], np.nan), "k-", lw=1.2, label="real")
     ax.plot(deg, np.where(ok, sims["before"], np.nan), "r-", lw=0.8, label="simulated, before")
     ax.plot(deg, np.where(ok, sims["after"], np.nan), "b--", lw=0.8, label="simulated, after")
     ax.set_xlabel("beam angle in the sensor frame (deg)")
@@ -122,7 +101,9 @@ def scan_figure(
     ax.set_title("ranges, real vs simulated")
     ax.legend(fontsize=8)
 
-    ax = axes[2]
+
+def _residuals_panel(ax, res_before: np.ndarray, res_after: np.ndarray) -> None:
+    """Histograms of the held-back residuals before and after the fit."""
     bins = np.linspace(-0.3, 0.3, 61)
     for r, name, colour in ((res_before, "before", "r"), (res_after, "after", "b")):
         v = r[np.isfinite(r)]
@@ -137,12 +118,41 @@ def scan_figure(
     ax.set_ylabel("returns")
     ax.set_title("held-back residuals")
     ax.legend(fontsize=8)
+
+
+def scan_figure(
+    path: Path,
+    data: calibration.CalibrationData,
+    before: SensorParams,
+    after: SensorParams,
+    res_before: np.ndarray,
+    res_after: np.ndarray,
+) -> None:
+    """The held-back scan with the most valid returns, real vs simulated before and after, and the
+    held-back residuals: three panels in one PNG at ``path``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    i = int(np.argmax(np.isfinite(res_after).sum(axis=1)))
+    pose, measured = data.held.poses[i], data.held.ranges[i]
+    sims = {
+        name: np.asarray(expected_ranges(data.prob, pose, data.sensor, data.resolution, p))
+        for name, p in (("before", before), ("after", after))
+    }
+    ok = np.isfinite(measured) & (measured <= data.sensor.range_max_m)
+    fig, axes = plt.subplots(1, 3, figsize=(17, 5.6), gridspec_kw={"width_ratios": [1.2, 1.4, 1.0]})
+    _map_panel(axes[0], data, i, sims, before, after, ok)
+    _ranges_panel(axes[1], data, i, sims, ok)
+    _residuals_panel(axes[2], res_before, res_after)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
 
-def main(argv=None) -> int:
+def parse_args(argv=None):
+    """(the parser, the parsed options)."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("log", type=Path, help="log with good poses (CARMEN, Mines, ROS bag)")
     ap.add_argument("--out", type=Path, required=True, help="output folder")
@@ -165,9 +175,48 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     if not args.log.exists():
         ap.error(f"log {args.log} does not exist")
+    return ap, args
+
+
+def fit_with_progress(data: calibration.CalibrationData, fields, args) -> calibration.FitResult:
+    """``calibration.fit`` with a tqdm bar (unless ``--no-progress``)."""
+    bar = None
+    if not args.no_progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=args.steps, desc="fitting", unit="step")
+
+    def progress(step, loss):
+        if bar is not None:
+            bar.update(1)
+            bar.set_postfix(loss=f"{loss:.4f}")
+
+    try:
+        return calibration.fit(
+            data, fields=fields, steps=args.steps, learning_rate=args.lr, progress=progress
+        )
+    finally:
+        if bar is not None:
+            bar.close()
+
+
+def residual_rows(data: calibration.CalibrationData, result) -> tuple[dict, dict]:
+    """(summary rows ``"<scans>/<params>"``, raw residuals by ``(scans, params)``) for the fit and the
+    held-back scans, before and after."""
+    rows, raw = {}, {}
+    for scans_name, scans in (("fit", data.fit), ("held-back", data.held)):
+        for params_name, params in (("before", result.initial), ("after", result.params)):
+            r = calibration.residuals(data.prob, scans, params, data.sensor, data.resolution)
+            raw[(scans_name, params_name)] = r
+            rows[f"{scans_name}/{params_name}"] = calibration.residual_summary(r)
+    return rows, raw
+
+
+def main(argv=None) -> int:
+    ap, args = parse_args(argv)
     fields = tuple(f.strip() for f in args.fields.split(",") if f.strip())
 
-    t0 = time.perf_counter()
+    clock = harness.Clock()
     try:
         data = calibration.prepare_log(
             args.log,
@@ -185,38 +234,15 @@ def main(argv=None) -> int:
     print(
         f"{args.log.name}: map {data.prob.shape[1]} x {data.prob.shape[0]} cells at {data.resolution} m, "
         f"{len(data.fit)} fit scans, {len(data.held)} held-back scans, {data.sensor.num_beams} beams "
-        f"({time.perf_counter() - t0:.1f} s)"
+        f"({clock.wall:.1f} s)"
     )
-
-    bar = None
-    if not args.no_progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=args.steps, desc="fitting", unit="step")
-
-    def progress(step, loss):
-        if bar is not None:
-            bar.update(1)
-            bar.set_postfix(loss=f"{loss:.4f}")
-
-    t1 = time.perf_counter()
+    clock = harness.Clock()
     try:
-        result = calibration.fit(
-            data, fields=fields, steps=args.steps, learning_rate=args.lr, progress=progress
-        )
+        result = fit_with_progress(data, fields, args)
     except ValueError as err:
         ap.error(str(err))
-    finally:
-        if bar is not None:
-            bar.close()
-    fit_s = time.perf_counter() - t1
-
-    rows, raw = {}, {}
-    for scans_name, scans in (("fit", data.fit), ("held-back", data.held)):
-        for params_name, params in (("before", result.initial), ("after", result.params)):
-            r = calibration.residuals(data.prob, scans, params, data.sensor, data.resolution)
-            raw[(scans_name, params_name)] = r
-            rows[f"{scans_name}/{params_name}"] = calibration.residual_summary(r)
+    fit_s = clock.wall
+    rows, raw = residual_rows(data, result)
     table = residual_table(rows)
 
     args.out.mkdir(parents=True, exist_ok=True)
@@ -226,9 +252,7 @@ def main(argv=None) -> int:
         result.params,
         data.sensor,
         source=str(args.log),
-        settings={
-            k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items() if k != "no_progress"
-        },
+        settings=harness.args_dict(args, drop=("no_progress",)),
         fitted_fields=list(result.fields),
         initial=result.initial.as_dict(),
         residuals=rows,

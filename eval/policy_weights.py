@@ -11,9 +11,7 @@ the map and the moment spreads it; one that learned a fixed weight does not.
 
 from __future__ import annotations
 
-import argparse
-import json
-import time
+import importlib.util
 from pathlib import Path
 
 import jax
@@ -24,6 +22,11 @@ from jaxplore import evaluation, learned
 from jaxplore.cli import env_config
 from jaxplore.env import ExplorationEnv
 from jaxplore.rollout import run_episode
+
+# eval/harness.py, the set-up every eval script shares, loaded from beside this file (its docstring: why).
+_spec = importlib.util.spec_from_file_location("harness", Path(__file__).with_name("harness.py"))
+harness = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(harness)
 
 
 def weight_summary(w: np.ndarray, n_steps: np.ndarray) -> dict:
@@ -43,7 +46,7 @@ def weight_summary(w: np.ndarray, n_steps: np.ndarray) -> dict:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p = harness.parser(__doc__)
     p.add_argument("--worlds", type=int, default=8)
     p.add_argument("--policy", default=None, help="policy file (default: the shipped one)")
     p.add_argument("--max-decisions", type=int, default=300)
@@ -54,17 +57,16 @@ def main(argv=None) -> int:
     chooser = learned.load_chooser(args.policy or learned.default_policy_path(), env=env)
     seeds = evaluation.default_eval_seeds(args.worlds)
     keys = jnp.stack([jax.random.PRNGKey(s) for s in seeds])
-    t0 = time.perf_counter()
+    clock = harness.Clock()
     run = jax.jit(jax.vmap(lambda k: run_episode(env, chooser, k, None, args.max_decisions, 0)))
     logs = jax.device_get(run(keys))
     summary = {
         "seeds": seeds,
-        "wall_s": time.perf_counter() - t0,
+        "wall_s": clock.wall,
         "policy": str(args.policy or learned.default_policy_path()),
         **weight_summary(np.asarray(logs.w), np.asarray(logs.n_steps)),
     }
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(summary, indent=1))
+    harness.write_json(args.out, summary, indent=1)
     print(
         f"{summary['decisions']} decisions in {len(seeds)} worlds ({summary['wall_s']:.0f} s): w mean "
         f"{summary['mean']:.3f}, std {summary['std_all']:.3f} (within an episode "
