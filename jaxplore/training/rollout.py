@@ -4,7 +4,8 @@ PureJaxRL style: the runner state is a pytree carried through ``lax.scan`` over 
 steps, the environments are ``vmap``-ed, and the LSTM carry is zeroed inside the network where an
 episode begins (``reset``: True on the first decision after a reset). Finished episodes restart on
 worlds drawn from the learner seed range (``config.LEARNER_SEEDS``), at the end of the rollout
-or at once (``make_rollout``'s ``reset_at``).
+or at once (``make_rollout``'s ``reset_at``). An environment is anything with the members of
+``training.environment.Environment`` (the simulator, the tests' toy environment).
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from flax import struct
 
 from jaxplore import metrics, policy
 from jaxplore.training.config import LEARNER_SEEDS, world_key
+from jaxplore.training.environment import Environment, require_environment
 
 
 @struct.dataclass
@@ -81,10 +83,11 @@ def group_any(mask: jax.Array, group_size: int) -> jax.Array:
 
 
 def init_runner(
-    env, net_cfg: policy.NetworkConfig, key: jax.Array, n_envs: int, group_size: int = 1
+    env: Environment, net_cfg: policy.NetworkConfig, key: jax.Array, n_envs: int, group_size: int = 1
 ) -> Runner:
     """``n_envs`` fresh episodes on learner-range worlds, zero LSTM state; the members of each
     group of ``group_size`` consecutive environments share a world (``draw_group_world_keys``)."""
+    require_environment(env)
     key, sub = jax.random.split(key)
     env_state = jax.vmap(env.reset)(draw_group_world_keys(sub, n_envs, group_size))
     return Runner(
@@ -113,7 +116,7 @@ def dense_reward(gain, distance, travelled_after, horizon_m, explorable_cells):
 
 
 def make_rollout(
-    env,
+    env: Environment,
     net: policy.ActorCritic,
     n_steps: int,
     reset_at: str = "rollout",
@@ -152,82 +155,95 @@ def make_rollout(
         raise ValueError(f"reset_at must be one of {RESET_MODES}, got {reset_at!r}")
     if reward not in REWARDS:
         raise ValueError(f"reward must be one of {REWARDS}, got {reward!r}")
+    require_environment(env)
     per_step = reset_at == "step"
-    horizon_m = env.cfg.horizon_m if reward == "dense" else None
 
     def rollout(params, runner: Runner):
-        def one_step(c, _):
-            r, finished = c
-            key, k_act, k_reset = jax.random.split(r.key, 3)
-            n = r.reset.shape[0]
-            live = ~finished
-            carry, w, index, log_prob, value, obs = policy.act(
-                net, env, params, r.carry, r.env_state, r.reset, k_act
-            )
-            if per_step:
-                keys = draw_group_world_keys(k_reset, n, group_size)
-                env_state, info = jax.vmap(env.step_autoreset)(r.env_state, index, keys)
-                next_reset, finished = info.done, finished
-            else:
-                env_state, info = jax.vmap(env.step)(r.env_state, index)
-                next_reset, finished = jnp.zeros_like(r.reset), finished | info.done
-            ended = info.done & live
-            distance = jnp.where(live, info.distance, 0.0).astype(jnp.float32)
-            ep_distance = r.ep_distance + distance
-            paper_reward = jnp.where(live, info.reward, 0.0).astype(jnp.float32)
-            if reward == "dense":
-                explorable = jnp.sum(
-                    r.env_state.world.explorable, axis=(-2, -1)
-                )  # the world of this decision
-                paid = jnp.where(
-                    live, dense_reward(info.gain, info.distance, info.travelled_m, horizon_m, explorable), 0.0
-                )
-            else:
-                paid = paper_reward
-            step = Trajectory(
-                obs=obs,
-                reset=r.reset,
-                valid=live,
-                w=w,
-                log_prob=log_prob,
-                value=value,
-                reward=paid.astype(jnp.float32),
-                episode_reward=paper_reward,
-                done=ended | ~live,
-                ended=ended,
-                distance=distance,
-                gain=jnp.where(live, info.gain, 0.0).astype(jnp.float32),
-                coverage=info.coverage.astype(jnp.float32),
-                ep_distance=ep_distance,
-            )
-            r = Runner(
-                env_state=env_state,
-                carry=carry,
-                reset=next_reset,
-                ep_distance=jnp.where(ended, 0.0, ep_distance),
-                key=key,
-            )
-            return (r, finished), step
-
+        one_step = _decision_step(env, net, params, per_step, reward, group_size)
         carry0 = runner.carry
         no_one_finished = jnp.zeros_like(runner.reset)
         (runner, finished), traj = jax.lax.scan(one_step, (runner, no_one_finished), None, length=n_steps)
         obs = jax.vmap(env.observe)(runner.env_state)
         _, _, last_value = policy.step(net, params, runner.carry, obs, runner.reset)
         if not per_step:
-            key, k_reset = jax.random.split(runner.key)
-            restart = group_any(finished, group_size)
-            fresh = jax.vmap(env.reset)(draw_group_world_keys(k_reset, finished.shape[0], group_size))
-            env_state = jax.tree.map(
-                lambda f, s: jnp.where(_bcast(restart, s), f, s), fresh, runner.env_state
-            )
-            ep_distance = (
-                runner.ep_distance if group_size == 1 else jnp.where(restart, 0.0, runner.ep_distance)
-            )
-            runner = runner.replace(env_state=env_state, reset=restart, ep_distance=ep_distance, key=key)
+            runner = _restart_finished(env, runner, finished, group_size)
         return runner, traj, carry0, last_value
 
     return rollout
+
+
+def _decision_step(env, net: policy.ActorCritic, params, per_step: bool, reward: str, group_size: int):
+    """The ``lax.scan`` body of ``make_rollout``: ``((runner, finished), _) -> ((runner, finished),
+    Trajectory of one decision)``, where ``finished`` bool[B] marks the environments whose episode
+    ended earlier in this rollout (``reset_at="rollout"``: frozen until it ends)."""
+
+    def one_step(c, _):
+        r, finished = c
+        key, k_act, k_reset = jax.random.split(r.key, 3)
+        n = r.reset.shape[0]
+        live = ~finished
+        carry, w, index, log_prob, value, obs = policy.act(
+            net, env, params, r.carry, r.env_state, r.reset, k_act
+        )
+        if per_step:
+            keys = draw_group_world_keys(k_reset, n, group_size)
+            env_state, info = jax.vmap(env.step_autoreset)(r.env_state, index, keys)
+            next_reset, finished = info.done, finished
+        else:
+            env_state, info = jax.vmap(env.step)(r.env_state, index)
+            next_reset, finished = jnp.zeros_like(r.reset), finished | info.done
+        ended = info.done & live
+        distance = jnp.where(live, info.distance, 0.0).astype(jnp.float32)
+        ep_distance = r.ep_distance + distance
+        paper_reward = jnp.where(live, info.reward, 0.0).astype(jnp.float32)
+        if reward == "dense":
+            paid = jnp.where(live, _dense_paid(env, r.env_state, info), 0.0)
+        else:
+            paid = paper_reward
+        step = Trajectory(
+            obs=obs,
+            reset=r.reset,
+            valid=live,
+            w=w,
+            log_prob=log_prob,
+            value=value,
+            reward=paid.astype(jnp.float32),
+            episode_reward=paper_reward,
+            done=ended | ~live,
+            ended=ended,
+            distance=distance,
+            gain=jnp.where(live, info.gain, 0.0).astype(jnp.float32),
+            coverage=info.coverage.astype(jnp.float32),
+            ep_distance=ep_distance,
+        )
+        r = Runner(
+            env_state=env_state,
+            carry=carry,
+            reset=next_reset,
+            ep_distance=jnp.where(ended, 0.0, ep_distance),
+            key=key,
+        )
+        return (r, finished), step
+
+    return one_step
+
+
+def _dense_paid(env, env_state, info) -> jax.Array:
+    """float32[B]: each decision's dense reward (``dense_reward``), in the world of that decision
+    (``env_state`` before the step: its ``world.explorable`` cells)."""
+    explorable = jnp.sum(env_state.world.explorable, axis=(-2, -1))
+    return dense_reward(info.gain, info.distance, info.travelled_m, env.cfg.horizon_m, explorable)
+
+
+def _restart_finished(env, runner: Runner, finished: jax.Array, group_size: int) -> Runner:
+    """``reset_at="rollout"``'s end: every group with a finished member restarts on a fresh world
+    (the others carry on); their next decision is the first of an episode."""
+    key, k_reset = jax.random.split(runner.key)
+    restart = group_any(finished, group_size)
+    fresh = jax.vmap(env.reset)(draw_group_world_keys(k_reset, finished.shape[0], group_size))
+    env_state = jax.tree.map(lambda f, s: jnp.where(_bcast(restart, s), f, s), fresh, runner.env_state)
+    ep_distance = runner.ep_distance if group_size == 1 else jnp.where(restart, 0.0, runner.ep_distance)
+    return runner.replace(env_state=env_state, reset=restart, ep_distance=ep_distance, key=key)
 
 
 def _bcast(mask, like):
