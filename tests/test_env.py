@@ -1,4 +1,5 @@
-"""The decision-level environment: jit, vmap, random rollouts and their invariants, oracles."""
+"""The decision-level environment: random rollouts and their invariants, oracles (jit, vmap and one
+compile per shape: the environment contract, tests/test_env_contract.py)."""
 
 from __future__ import annotations
 
@@ -174,38 +175,6 @@ def test_drive_reaches_goal_and_distance_matches_field(env, reset_fn, step_fn):
     np.testing.assert_array_equal(np.asarray(grid.world_to_cell(new.pose[:2], SMALL.resolution_m)), goal_rc)
     # The path starts at the exact pose rather than the cell centre: within one cell of the field's length.
     assert abs(float(info.distance) - expected_m) <= SMALL.resolution_m * 1.5
-
-
-def test_same_key_same_trajectory(reset_fn, step_fn):
-    a, _ = rollout(reset_fn, step_fn, jax.random.PRNGKey(7), np.random.default_rng(3))
-    b, _ = rollout(reset_fn, step_fn, jax.random.PRNGKey(7), np.random.default_rng(3))
-    assert len(a) == len(b)
-    for sa, sb in zip(a, b):
-        chex.assert_trees_all_equal(sa, sb)
-
-
-def test_vmap_equals_loop(env, reset_fn, step_fn):
-    keys = jax.random.split(jax.random.PRNGKey(11), 3)
-    batched = env.batched_reset(keys)
-    slots = jnp.zeros(3, jnp.int32)
-    stepped, infos = env.batched_step(batched, slots)
-    for i in range(3):
-        single = reset_fn(keys[i])
-        chex.assert_trees_all_close(jax.tree.map(lambda x: x[i], batched), single, atol=1e-5)
-        one, info = step_fn(single, jnp.int32(0))
-        chex.assert_trees_all_close(jax.tree.map(lambda x: x[i], stepped), one, atol=1e-4)
-        np.testing.assert_allclose(float(infos.gain[i]), float(info.gain))
-
-
-def test_one_compile_per_shape(env):
-    @jax.jit
-    @chex.assert_max_traces(n=1)
-    def go(key, slot):
-        state = env.reset(key)
-        return env.step(state, slot)
-
-    for seed in range(3):
-        jax.block_until_ready(go(jax.random.PRNGKey(seed), jnp.int32(seed % 2)))
 
 
 def test_visited_marks_every_stop(episodes):
