@@ -3,14 +3,25 @@
 from __future__ import annotations
 
 import json
+import logging
 import math
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
+from scipy import ndimage
 
 from jaxplore import grid
 from jaxplore.bridge import Pose2D
-from jaxplore.bridge.explorer import Explorer, ExplorerConfig, reduce_to_planning_grid
+from jaxplore.bridge import explorer as explorer_module
+from jaxplore.bridge.explorer import (
+    CORE_CACHE_SIZE,
+    CoreCache,
+    Explorer,
+    ExplorerConfig,
+    reduce_to_planning_grid,
+)
 
 RES = 0.05
 
@@ -112,6 +123,59 @@ def test_blacklist_and_repeat_fallback(explorer_cfg):
     ex.report_failure(first.goal)
     third = ex.decide(occ, RES, (0, 0, 0), pose)
     assert third.goal.x > 5.4
+
+
+def test_core_is_the_decision_state_of_the_map(explorer_cfg):
+    # The core is the simulator's ExplorationEnv.decision_state on the padded planning grid, with
+    # no World: its frontier is the 4-neighbourhood rule on that grid (scipy reference), its
+    # targets are reachable, and "done" is decided on them.
+    ex = Explorer(explorer_cfg)
+    square, offset, pose = ex._planning_grid(room_map(True), RES, (0.0, 0.0, 0.0), Pose2D(2.0, 2.5, 0.0))
+    core = explorer_module._core(explorer_cfg.env_config(square.shape[0]))
+    local = jnp.array([pose.x - offset[0], pose.y - offset[1], pose.theta], jnp.float32)
+    state = core(jnp.asarray(square), local, jax.random.PRNGKey(0), jnp.int32(3))
+    unknown_beside = ndimage.binary_dilation(square == grid.UNKNOWN, ndimage.generate_binary_structure(2, 1))
+    np.testing.assert_array_equal(np.asarray(state.frontier), (square == grid.FREE) & unknown_beside)
+    targets, field = np.asarray(state.targets), np.asarray(state.field)
+    assert targets.any() and bool(state.frontier_left) and np.all(np.isfinite(field[targets]))
+    rc = np.asarray(state.candidates.rc)[np.asarray(state.candidates.valid)]
+    assert len(rc) >= 1 and np.all(np.isfinite(field[rc[:, 0], rc[:, 1]]))
+    assert int(state.step_count) == 3 and bool(state.passable[int(local[1] / 0.2), int(local[0] / 0.2)])
+
+
+def test_compiled_cores_are_a_bounded_lru(monkeypatch):
+    cfgs = [ExplorerConfig(technique="cost", k_max=k).env_config(16) for k in (2, 3, 4)]
+    cache = CoreCache(maxsize=2)
+    first = cache.get(cfgs[0])
+    cache.get(cfgs[1])
+    assert cache.get(cfgs[0]) is first  # a hit: the very jitted core, with its compiled program
+    cache.get(cfgs[2])  # a miss beyond maxsize drops the least recently used, cfgs[1]
+    assert len(cache) == 2 and cfgs[0] in cache and cfgs[2] in cache and cfgs[1] not in cache
+    assert cache.get(cfgs[0]) is first
+    with pytest.raises(ValueError, match="maxsize"):
+        CoreCache(0)
+    # The explorers' shared cache keeps CORE_CACHE_SIZE cores however many grid sizes it meets.
+    monkeypatch.setattr(explorer_module, "_CORES", CoreCache(CORE_CACHE_SIZE))
+    sides = [16 * (i + 1) for i in range(CORE_CACHE_SIZE + 3)]
+    for side in sides:
+        explorer_module._core(cfgs[0].replace(size_m=side * 0.2))
+    assert len(explorer_module._CORES) == CORE_CACHE_SIZE
+    assert cfgs[0].replace(size_m=sides[-1] * 0.2) in explorer_module._CORES
+    assert cfgs[0].replace(size_m=sides[0] * 0.2) not in explorer_module._CORES
+
+
+def test_a_decision_on_a_known_grid_size_compiles_nothing(explorer_cfg, caplog):
+    ex = Explorer(explorer_cfg)
+    ex.decide(room_map(True), RES, (0.0, 0.0, 0.0), Pose2D(2.0, 2.5, 0.0))
+    core = explorer_module._core(explorer_cfg.env_config(64))
+    caplog.clear()
+    with jax.log_compiles(), caplog.at_level(logging.WARNING):
+        # Another map of the same 64-cell planning grid, another pose: the cached core runs as is.
+        d = ex.decide(two_frontier_map(), RES, (0.0, 0.0, 0.0), Pose2D(2.0, 3.6, 0.0))
+    assert not d.done and d.planning_shape == (64, 64)
+    compiles = [r.getMessage() for r in caplog.records if r.name.startswith("jax")]
+    assert compiles == []
+    assert explorer_module._core(explorer_cfg.env_config(64)) is core
 
 
 @pytest.mark.parametrize("planning_m, cells_for_0_8_m2", [(0.2, 20), (0.1, 80)])
