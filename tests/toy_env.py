@@ -1,6 +1,9 @@
 """A tiny decision-level environment with the interface of ``jaxplore.env.ExplorationEnv``.
 
-The trainer is tested against it, so that the learning core is tested on its own (and quickly).
+The trainer is tested against it, so that the learning core is tested on its own (and quickly). It
+satisfies the training ``Environment`` protocol (``jaxplore.training.environment``) but for the
+dense reward's extras (``info.travelled_m``, ``state.world``); ``tests/test_env_contract.py``
+checks it with the simulator.
 
 Every decision offers ``k`` candidate frontiers with a path distance ``d`` (metres, uniform in
 ``[d_min, d_max]``) and a shown gain ``g`` (uniform in ``[0, 1]``). Whatever the robot chooses, it
@@ -67,7 +70,7 @@ def reward_eq6(gains: jax.Array, dists: jax.Array, horizon: float) -> jax.Array:
 
 
 class ToyEnv:
-    """See the module docstring; the methods mirror ``ExplorationEnv``."""
+    """See the module docstring; the methods mirror ``ExplorationEnv`` (hashable by identity)."""
 
     def __init__(self, cfg: ToyConfig = ToyConfig()):
         self.cfg = cfg
