@@ -75,6 +75,7 @@ from __future__ import annotations
 import argparse
 import csv
 import dataclasses
+import importlib.util
 import io
 import json
 import math
@@ -95,6 +96,11 @@ from jaxplore.env import EnvState, ExplorationEnv, select
 from jaxplore.evaluation import EpisodeResult
 from jaxplore.report import atomic_write_text
 from jaxplore.rollout import EpisodeLog, decision_record, from_baseline, place_victims
+
+# eval/harness.py, the set-up every eval script shares, loaded from beside this file (its docstring: why).
+_spec = importlib.util.spec_from_file_location("harness", Path(__file__).with_name("harness.py"))
+harness = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(harness)
 
 W_GRID = tuple(round(0.1 * i, 1) for i in range(11))
 """The fixed weights of (a) and the w-oracle's options."""
@@ -253,6 +259,31 @@ class OracleConfig:
                 f"got {self.cap}, {self.chunk}, {self.workers}"
             )
 
+    @classmethod
+    def from_args(cls, args: argparse.Namespace) -> "OracleConfig":
+        """From the options of ``add_oracle_arguments`` and ``--workers``."""
+        return cls(
+            base_w=args.base_w,
+            window_m=args.window_m,
+            cap=args.lookahead_cap,
+            chunk=args.chunk,
+            workers=args.workers,
+        )
+
+
+def add_oracle_arguments(p: argparse.ArgumentParser, *, chunk: int = 4) -> None:
+    """The oracles' options (``OracleConfig`` but ``workers``), here and in ``train/imitate.py labels``."""
+    p.add_argument("--window-m", type=float, default=30.0, help="look-ahead window Delta, m (default 30)")
+    p.add_argument(
+        "--lookahead-cap", type=int, default=6, help="base-rule decisions per look-ahead at most (default 6)"
+    )
+    p.add_argument(
+        "--base-w", type=float, default=0.5, help="the base rule's w (default 0.5: Hybrid 0.50/0.50)"
+    )
+    p.add_argument(
+        "--chunk", type=int, default=chunk, help=f"option look-aheads per vmapped call (default {chunk})"
+    )
+
 
 def _evaluate(
     lookahead: Lookahead, states, rows: np.ndarray, slots: np.ndarray, chunk: int, pool
@@ -349,6 +380,24 @@ def _start_rows(env: ExplorationEnv, keys: jax.Array, worlds, n_sets: int, n_vic
     return states, victims
 
 
+def _initial_counts(states: EnvState, victims) -> tuple[np.ndarray, np.ndarray]:
+    """Per row: the coverage and the victims already seen at the reset (as ``rollout.run_episode``)."""
+    seen = jax.vmap(lambda s, v: jnp.sum(s.belief[v[:, 0], v[:, 1]] != grid.UNKNOWN, dtype=jnp.int32))
+    return jax.device_get((states.coverage, seen(states, victims)))
+
+
+def _log_decision(log, decisions, t: int, active, record, chosen, base, by_w, w_rows, base_w: float) -> None:
+    """Decision ``t`` of every ``active`` row into the episode log and the oracle's decision log;
+    ``w_rows`` bool[R]: rows of the ``w`` option set (their log gets the grid w that was followed)."""
+    for r in active:
+        for name in record:
+            log[name][r, t] = record[name][r]
+        if w_rows[r]:
+            log["w"][r, t] = _w_used(by_w[r], chosen[r], base_w)
+        decisions["chosen"][r, t], decisions["base"][r, t] = chosen[r], base[r]
+        decisions["selected_by"][r, t] = by_w[r] == chosen[r]
+
+
 def run_oracles(
     env: ExplorationEnv,
     option_sets: Sequence[str],
@@ -377,17 +426,11 @@ def run_oracles(
     n_sets, n_worlds = len(option_sets), int(keys.shape[0])
     states, victims = _start_rows(env, keys, worlds, n_sets, n_victims)
     set_index = jnp.repeat(jnp.arange(n_sets, dtype=jnp.int32), n_worlds)
+    w_rows = np.repeat([name == "w" for name in option_sets], n_worlds)
     masks_fn, advance = make_option_masks(env, option_sets, oc.base_w), make_advance(env)
     lookahead = Lookahead(env, oc.base_w, oc.window_m, oc.cap)
     t0 = time.perf_counter()
-    initial = jax.device_get(
-        (
-            states.coverage,
-            jax.vmap(lambda s, v: jnp.sum(s.belief[v[:, 0], v[:, 1]] != grid.UNKNOWN, dtype=jnp.int32))(
-                states, victims
-            ),
-        )
-    )
+    initial = _initial_counts(states, victims)
     log, decisions = _buffers(n_sets * n_worlds, max_decisions, len(W_GRID))
     n_steps = np.zeros(n_sets * n_worlds, np.int32)
     with ThreadPoolExecutor(max_workers=oc.workers) as pool:
@@ -401,14 +444,9 @@ def run_oracles(
             if on_decision is not None:
                 on_decision(t, states, active)
             states, record = advance(states, jnp.asarray(chosen, jnp.int32), victims)
-            record = jax.device_get(record)
-            for r in active:
-                for name in record:
-                    log[name][r, t] = record[name][r]
-                if option_sets[r // n_worlds] == "w":
-                    log["w"][r, t] = _w_used(by_w[r], chosen[r], oc.base_w)
-                decisions["chosen"][r, t], decisions["base"][r, t] = chosen[r], base[r]
-                decisions["selected_by"][r, t] = by_w[r] == chosen[r]
+            _log_decision(
+                log, decisions, t, active, jax.device_get(record), chosen, base, by_w, w_rows, oc.base_w
+            )
             n_steps[active] += 1
             if log_every and t % log_every == 0:
                 elapsed = time.perf_counter() - t0
@@ -456,17 +494,41 @@ def run_fixed(cfg, seeds: Sequence[int], args, policy_path: Optional[str] = None
     }
     techniques.update(evaluation.resolve_techniques(["hybrid_75_25", "cost"], cfg.resolution_m))
     techniques.update({w_name(w): from_baseline(baselines.hybrid(w)) for w in W_GRID})
+    return compare_in_worlds(
+        cfg,
+        techniques,
+        seeds,
+        args.max_decisions,
+        args.batch,
+        args.bootstrap,
+        victims=args.victims,
+        workers=args.workers,
+    )
+
+
+def compare_in_worlds(
+    cfg,
+    techniques: dict,
+    seeds: Sequence[int],
+    max_decisions: int,
+    batch: int,
+    bootstrap: int,
+    victims=10,
+    workers=2,
+) -> evaluation.StudyResult:
+    """``techniques`` in the worlds of ``seeds`` as the headroom study runs them: ``evaluation.compare``
+    with D_h = the ``learned`` technique's distance, no example episodes kept."""
     return evaluation.compare(
         cfg,
         techniques,
         "learned",
         seeds=seeds,
-        max_decisions=args.max_decisions,
-        n_victims=args.victims,
-        batch_size=args.batch,
-        n_resamples=args.bootstrap,
+        max_decisions=max_decisions,
+        n_victims=victims,
+        batch_size=batch,
+        n_resamples=bootstrap,
         keep_examples=0,
-        workers=args.workers,
+        workers=workers,
     )
 
 
@@ -665,14 +727,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument(
         "--max-decisions", type=int, default=300, help="decisions per episode at most (default 300)"
     )
-    p.add_argument("--window-m", type=float, default=30.0, help="look-ahead window Delta, m (default 30)")
-    p.add_argument(
-        "--lookahead-cap", type=int, default=6, help="base-rule decisions per look-ahead at most (default 6)"
-    )
-    p.add_argument(
-        "--base-w", type=float, default=0.5, help="the base rule's w (default 0.5: Hybrid 0.50/0.50)"
-    )
-    p.add_argument("--chunk", type=int, default=4, help="option look-aheads per vmapped call (default 4)")
+    add_oracle_arguments(p)
     p.add_argument(
         "--workers",
         type=int,
@@ -705,25 +760,70 @@ def parse_args(argv=None) -> argparse.Namespace:
     return args
 
 
-def main(argv=None) -> int:
-    args = parse_args(argv)
-    t_start, cpu_start = time.perf_counter(), time.process_time()
-    try:
-        oc = OracleConfig(
-            base_w=args.base_w,
-            window_m=args.window_m,
-            cap=args.lookahead_cap,
-            chunk=args.chunk,
-            workers=args.workers,
-        )
-        cfg = env_config(args.size, args.resolution, args.decimation)
-        seeds = evaluation.check_eval_seeds(evaluation.default_eval_seeds(args.worlds, args.seed_start))
-        policy = Path(args.policy) if args.policy else learned.default_policy_path()
-        if not policy.exists():
-            raise ValueError(f"no policy at {policy} for the 'learned' reference (pass --policy PATH)")
-    except ValueError as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 2
+def study_settings(args) -> tuple[OracleConfig, object, list[int], Path]:
+    """(oracle knobs, env config, seeds, policy path) of the options; ``ValueError`` on bad ones."""
+    oc = OracleConfig.from_args(args)
+    cfg = env_config(args.size, args.resolution, args.decimation)
+    seeds = evaluation.check_eval_seeds(evaluation.default_eval_seeds(args.worlds, args.seed_start))
+    policy = Path(args.policy) if args.policy else learned.default_policy_path()
+    if not policy.exists():
+        raise ValueError(f"no policy at {policy} for the 'learned' reference (pass --policy PATH)")
+    return oc, cfg, seeds, policy
+
+
+def comparison_oracles(cfg, seeds, oc: OracleConfig, args, world_names):
+    """``run_oracles`` (``w`` and ``candidate``) in the comparison's worlds of ``seeds``."""
+    env = ExplorationEnv(cfg.replace(i_max=max(cfg.i_max, args.max_decisions)))
+    keys = jnp.stack([jax.random.PRNGKey(s) for s in seeds])
+    # The worlds exactly as run_technique draws them for these keys.
+    worlds = env.make_worlds(jax.vmap(lambda k: jax.random.split(k, 4)[0])(keys))
+    return run_oracles(
+        env,
+        ("w", "candidate"),
+        keys,
+        worlds,
+        world_names,
+        oc,
+        max_decisions=args.max_decisions,
+        n_victims=args.victims,
+        log_every=25,
+    )
+
+
+def analyse(results: dict[str, list[EpisodeResult]], n_resamples: int) -> dict:
+    """Every table of the report: per-world columns (Fig. 6 value and area-normalised), the fixed-w
+    summary, the two tables against the best hybrid, the grid-w means."""
+    evaluation.score_against_reference(results, "learned")
+    columns, fixed = headroom_columns(results, "normalised_objective")
+    area_columns, _ = headroom_columns(results, "area_normalised_objective")
+    main_names = [n for n in columns if not n.startswith("w=")]
+    return {
+        "columns": columns,
+        "area_columns": area_columns,
+        "fixed": fixed,
+        "table": headroom_table({n: columns[n] for n in main_names}, fixed["best_hybrid"], n_resamples),
+        "area": headroom_table({n: area_columns[n] for n in main_names}, fixed["best_hybrid"], n_resamples),
+        "grid_rows": grid_summary(columns, n_resamples),
+    }
+
+
+EPISODE_FIELDS = (
+    "world",
+    "n_steps",
+    "travelled_m",
+    "final_coverage",
+    "total_gain",
+    "normalised_objective",
+    "gains",
+    "distances",
+)
+"""What ``headroom.json`` keeps of every episode."""
+
+
+def run(args) -> int:
+    """The whole study (module docstring); writes ``headroom.json`` and ``headroom_worlds.csv``."""
+    clock = harness.Clock()
+    oc, cfg, seeds, policy = study_settings(args)
     print(
         f"headroom: {args.worlds} worlds of {cfg.size_m:.0f} m at "
         f"{cfg.resolution_m} m, <= {args.max_decisions} decisions; "
@@ -731,43 +831,24 @@ def main(argv=None) -> int:
         file=sys.stderr,
     )
     study = run_fixed(cfg, seeds, args, policy)
-    t_fixed, cpu_fixed = time.perf_counter() - t_start, time.process_time() - cpu_start
+    t_fixed, cpu_fixed = clock.wall, clock.cpu
     print(f"references and {len(W_GRID)} fixed w: {t_fixed:.0f} s", file=sys.stderr)
-    env = ExplorationEnv(cfg.replace(i_max=max(cfg.i_max, args.max_decisions)))
-    keys = jnp.stack([jax.random.PRNGKey(s) for s in seeds])
-    # The worlds exactly as run_technique draws them for these keys.
-    worlds = env.make_worlds(jax.vmap(lambda k: jax.random.split(k, 4)[0])(keys))
-    oracles, logs, run = run_oracles(
-        env,
-        ("w", "candidate"),
-        keys,
-        worlds,
-        study.worlds,
-        oc,
-        max_decisions=args.max_decisions,
-        n_victims=args.victims,
-        log_every=25,
-    )
-    t_oracles = run["wall_s"]
+    oracles, logs, oracle_run = comparison_oracles(cfg, seeds, oc, args, study.worlds)
+    t_oracles = oracle_run["wall_s"]
     results = assemble(study.results, oracles)
-    evaluation.score_against_reference(results, "learned")
-    columns, fixed = headroom_columns(results, "normalised_objective")
-    area_columns, _ = headroom_columns(results, "area_normalised_objective")
-    main_names = [n for n in columns if not n.startswith("w=")]
-    table = headroom_table({n: columns[n] for n in main_names}, fixed["best_hybrid"], args.bootstrap)
-    area = headroom_table({n: area_columns[n] for n in main_names}, fixed["best_hybrid"], args.bootstrap)
-    grid_rows, diag = grid_summary(columns, args.bootstrap), oracle_diagnostics(logs)
-    wall = time.perf_counter() - t_start
+    tables = analyse(results, args.bootstrap)
+    diag = oracle_diagnostics(logs)
+    wall = clock.wall
     timing = {
-        "cpu_s": time.process_time() - cpu_start,
+        "cpu_s": clock.cpu,
         "cpu_fixed_and_references_s": cpu_fixed,
-        "load_average": list(os.getloadavg()),
+        "load_average": harness.load_average(),
         "fixed_and_references_s": t_fixed,
         "oracles_s": t_oracles,
         "total_s": wall,
         "per_world_s": wall / len(seeds),
         "oracles_per_world_s": t_oracles / len(seeds),
-        "lookahead_traces": run["lookahead_traces"],
+        "lookahead_traces": oracle_run["lookahead_traces"],
         "fixed_per_world_s": t_fixed / len(seeds),
     }
     out = Path(args.out)
@@ -781,43 +862,33 @@ def main(argv=None) -> int:
             "reference": "learned",
         },
         "wall": timing,
-        "fixed": fixed,
-        "table": table,
-        "area_table": area,
-        "fixed_w": grid_rows,
-        "per_world": columns,
-        "per_world_area": area_columns,
+        "fixed": tables["fixed"],
+        "table": tables["table"],
+        "area_table": tables["area"],
+        "fixed_w": tables["grid_rows"],
+        "per_world": tables["columns"],
+        "per_world_area": tables["area_columns"],
         "oracles": diag,
         "decisions": decision_logs_json(logs, study.worlds),
         "episodes": {
-            t: [
-                {
-                    k: getattr(ep, k)
-                    for k in (
-                        "world",
-                        "n_steps",
-                        "travelled_m",
-                        "final_coverage",
-                        "total_gain",
-                        "normalised_objective",
-                        "gains",
-                        "distances",
-                    )
-                }
-                for ep in eps
-            ]
-            for t, eps in results.items()
+            t: [{k: getattr(ep, k) for k in EPISODE_FIELDS} for ep in eps] for t, eps in results.items()
         },
     }
     atomic_write_text(out / "headroom.json", json.dumps(_clean(payload), indent=1))
-    atomic_write_text(out / "headroom_worlds.csv", worlds_csv(columns, fixed, results, seeds))
-    print(format_report(table, area, grid_rows, fixed, diag))
+    atomic_write_text(
+        out / "headroom_worlds.csv", worlds_csv(tables["columns"], tables["fixed"], results, seeds)
+    )
+    print(format_report(tables["table"], tables["area"], tables["grid_rows"], tables["fixed"], diag))
     print(
         f"wall time: {wall:.0f} s ({wall / len(seeds):.1f} s a world: references + fixed w {t_fixed:.0f} s, "
         f"oracles {t_oracles:.0f} s); CPU time {timing['cpu_s']:.0f} s; load average {os.getloadavg()[0]:.1f}"
     )
     print(f"wrote {out / 'headroom.json'} and {out / 'headroom_worlds.csv'}")
     return 0
+
+
+def main(argv=None) -> int:
+    return harness.run_command(run, parse_args(argv))
 
 
 if __name__ == "__main__":

@@ -61,15 +61,20 @@ OBS_LEVELS = 2
 """Observation values are multiples of 1/2 (free 0, unknown 0.5, occupied 1; marks 0 or 1)."""
 
 
-def load_headroom():
-    """``eval/headroom.py`` as a module (``eval`` is a folder of scripts, not a package)."""
-    if "headroom" in sys.modules:
-        return sys.modules["headroom"]
-    spec = importlib.util.spec_from_file_location("headroom", REPO / "eval" / "headroom.py")
+def eval_module(name: str):
+    """``eval/<name>.py`` as a module, loaded once (``eval`` is a folder of scripts, not a package)."""
+    if name in sys.modules:
+        return sys.modules[name]
+    spec = importlib.util.spec_from_file_location(name, REPO / "eval" / f"{name}.py")
     module = importlib.util.module_from_spec(spec)
-    sys.modules["headroom"] = module
+    sys.modules[name] = module
     spec.loader.exec_module(module)
     return module
+
+
+def load_headroom():
+    """``eval/headroom.py``: the w-oracle (``run_oracles``) and its settings."""
+    return eval_module("headroom")
 
 
 # ------------------------------------------------------------------------------------ labels
@@ -513,13 +518,7 @@ def cmd_labels(args) -> int:
     if max_decisions > cfg.i_max:
         raise ValueError(f"--max-decisions {max_decisions} exceeds the shipped config's i_max {cfg.i_max}")
     enable_compile_cache(Path(args.out) / ".xla_cache")
-    oc = hr.OracleConfig(
-        base_w=args.base_w,
-        window_m=args.window_m,
-        cap=args.lookahead_cap,
-        chunk=args.chunk,
-        workers=args.workers,
-    )
+    oc = hr.OracleConfig.from_args(args)
     seeds = check_train_seeds(range(args.seed_start, args.seed_start + args.worlds))
     env = ExplorationEnv(cfg)
     print(
@@ -628,16 +627,8 @@ def cmd_evaluate(args) -> int:
         "w=0.6": from_baseline(baselines.hybrid(0.6)),
     }
     t0 = time.perf_counter()
-    study = evaluation.compare(
-        cfg,
-        techniques,
-        "learned",
-        seeds=seeds,
-        max_decisions=args.max_decisions,
-        batch_size=args.batch,
-        n_resamples=args.bootstrap,
-        keep_examples=0,
-        workers=2,
+    study = load_headroom().compare_in_worlds(
+        cfg, techniques, seeds, args.max_decisions, args.batch, args.bootstrap
     )
     wall = time.perf_counter() - t0
     names = list(techniques)
@@ -678,11 +669,10 @@ def parse_args(argv=None) -> argparse.Namespace:
     lab.add_argument(
         "--max-decisions", type=int, default=None, help="default: the shipped config's i_max (160)"
     )
-    lab.add_argument("--window-m", type=float, default=30.0)
-    lab.add_argument("--lookahead-cap", type=int, default=6)
-    lab.add_argument("--base-w", type=float, default=0.5)
-    lab.add_argument("--chunk", type=int, default=2, help="look-aheads per vmapped call (default 2)")
-    lab.add_argument("--workers", type=int, default=2)
+    load_headroom().add_oracle_arguments(lab, chunk=2)
+    lab.add_argument(
+        "--workers", type=int, default=2, help="threads running the look-ahead chunks (default 2)"
+    )
     lab.add_argument("--batch", type=int, default=2, help="worlds run together (default 2)")
     lab.add_argument("--minutes", type=float, default=None, help="stop starting new batches after this long")
     lab.add_argument("--out", default="runs/imitate/labels")
@@ -715,11 +705,7 @@ def parse_args(argv=None) -> argparse.Namespace:
 
 def main(argv=None) -> int:
     args = parse_args(argv)
-    try:
-        return args.fn(args)
-    except ValueError as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 2
+    return eval_module("harness").run_command(args.fn, args)
 
 
 if __name__ == "__main__":
