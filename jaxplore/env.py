@@ -49,6 +49,7 @@ from flax import struct
 from jaxplore import batching, frontiers, grid, mapping, metrics, observation, planning, worlds
 from jaxplore.config import EnvConfig
 from jaxplore.frontiers import Candidates
+from jaxplore.validation import is_traced
 from jaxplore.worlds import World
 
 
@@ -586,7 +587,7 @@ def _check_start(world: World, cfg: EnvConfig) -> None:
     Inside jit (a traced world) nothing can be checked; generated and loaded worlds always start
     on a free cell with clearance.
     """
-    if isinstance(world.start, jax.core.Tracer) or isinstance(world.occupied, jax.core.Tracer):
+    if is_traced(world.start, world.occupied):
         return
     start = np.asarray(world.start, np.float64)
     if start.shape != (3,) or not np.all(np.isfinite(start)):

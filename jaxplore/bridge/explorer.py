@@ -49,6 +49,7 @@ import numpy as np
 from jaxplore import grid
 from jaxplore.bridge.messages import BridgeWarning, Pose2D
 from jaxplore.config import EnvConfig, FrontierConfig, ObservationConfig, SensorConfig
+from jaxplore.validation import require_fields
 
 
 @dataclass(frozen=True)
@@ -84,16 +85,11 @@ class ExplorerConfig:
     seed: int = 0
 
     def __post_init__(self):
-        if self.planning_resolution_m <= 0:
-            raise ValueError(
-                f"ExplorerConfig.planning_resolution_m must be > 0, got {self.planning_resolution_m}"
-            )
-        if self.bucket_cells < 16:
-            raise ValueError(f"ExplorerConfig.bucket_cells must be >= 16, got {self.bucket_cells}")
-        if not (math.isfinite(self.min_progress_m2) and self.min_progress_m2 >= 0):
-            raise ValueError(
-                f"ExplorerConfig.min_progress_m2 must be a finite area >= 0 m^2, got {self.min_progress_m2}"
-            )
+        require_fields(self, ("planning_resolution_m",), "> 0", lambda v: v > 0)
+        require_fields(self, ("bucket_cells",), ">= 16", lambda v: v >= 16)
+        require_fields(
+            self, ("min_progress_m2",), "a finite area >= 0 m^2", lambda v: math.isfinite(v) and v >= 0
+        )
         if self.technique == "learned":
             # The policy's 1 m observation regions need a whole number of planning cells.
             ObservationConfig().cells_per_region(self.planning_resolution_m)
