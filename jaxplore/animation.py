@@ -219,9 +219,7 @@ class MovieFigure:
     def __init__(
         self, frames: Sequence[EpisodeFrames], size_m: float, panel_in: float = 3.0, cols_max: int = 4
     ):
-        from matplotlib.colors import ListedColormap
-
-        from jaxplore.report import BELIEF_COLOURS
+        from jaxplore.report import show_belief_codes
 
         if not frames:
             raise ValueError("a movie needs at least one technique's frames")
@@ -231,21 +229,10 @@ class MovieFigure:
         rows = -(-n // cols)
         self.figure = Figure(figsize=(panel_in * cols, (panel_in + 0.4) * rows + 1.4), layout="constrained")
         spec = self.figure.add_gridspec(rows + 1, cols, height_ratios=[panel_in + 0.4] * rows + [1.4])
-        cmap = ListedColormap(list(BELIEF_COLOURS))
         self.images, self._artists = [], []
         for i, ep in enumerate(self.frames):
             ax = self.figure.add_subplot(spec[i // cols, i % cols])
-            self.images.append(
-                ax.imshow(
-                    np.zeros(ep.beliefs.shape[1:], np.int8),
-                    origin="lower",
-                    cmap=cmap,
-                    vmin=0,
-                    vmax=2,
-                    extent=(0.0, size_m, 0.0, size_m),
-                    interpolation="nearest",
-                )
-            )
+            self.images.append(show_belief_codes(ax, np.zeros(ep.beliefs.shape[1:], np.int8), size_m))
             self._artists.append(self._panel_artists(ax, ROUTE_COLOURS[i % len(ROUTE_COLOURS)]))
             ax.set_xticks([])
             ax.set_yticks([])

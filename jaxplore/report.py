@@ -250,23 +250,28 @@ def belief_codes(belief) -> np.ndarray:
     return np.where(belief < 0, 0, np.where(belief >= 50, 2, 1))
 
 
-def _draw_episode(ax, ep, size_m: float, resolution_m: float, title: str) -> None:
-    """One kept episode on ``ax``: its final belief, the path the robot drove with its stops
-    (``viz.plot_route``), the chosen frontiers (red dots) and the start (star)."""
+def show_belief_codes(ax, codes, size_m: float):
+    """Draw int[H, W] ``belief_codes`` on ``ax`` over the ``size_m`` x ``size_m`` world, cell-exact;
+    returns the ``AxesImage`` (an animation updates it with ``set_data``)."""
     from matplotlib.colors import ListedColormap
 
-    from jaxplore import viz
-
-    cmap = ListedColormap(list(BELIEF_COLOURS))
-    ax.imshow(
-        belief_codes(ep.example["belief"]),
+    return ax.imshow(
+        codes,
         origin="lower",
-        cmap=cmap,
+        cmap=ListedColormap(list(BELIEF_COLOURS)),
         vmin=0,
         vmax=2,
         extent=(0.0, size_m, 0.0, size_m),
         interpolation="nearest",
     )
+
+
+def _draw_episode(ax, ep, size_m: float, resolution_m: float, title: str) -> None:
+    """One kept episode on ``ax``: its final belief, the path the robot drove with its stops
+    (``viz.plot_route``), the chosen frontiers (red dots) and the start (star)."""
+    from jaxplore import viz
+
+    show_belief_codes(ax, belief_codes(ep.example["belief"]), size_m)
     poses = ep.example["poses"]
     viz.plot_route(ax, ep.example.get("route"), poses[1:])
     goals = (ep.example["goals_rc"][:, ::-1] + 0.5) * resolution_m
