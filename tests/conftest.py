@@ -12,6 +12,18 @@ REPO = Path(__file__).resolve().parents[1]
 
 jax.config.update("jax_platform_name", "cpu")
 
+# Compile with LLVM's lowest optimisation level: compiling, not running, dominates the suite (the
+# programs run on tiny shapes), and level 0 takes about a third less CPU time for the same programs
+# (tests/test_gym.py's vector-env check: 66 -> 41 CPU-s; the real-env training test: 104 -> 76).
+# It is still IEEE float32 without fast-math, but LLVM fuses multiply-adds differently at level 0, so a
+# float can differ from a default-level run in its last bit or two (a start yaw of the generator, by
+# 1-2 ulp). Tests compare within one process, or against references with tolerances; the one pin of
+# the generator's output (tests/test_worlds.py) allows 1e-6 rad on the yaw. Benchmarks and studies
+# run outside pytest at the default level. Set before the first computation (the backend reads
+# XLA_FLAGS once); CLI subprocesses the tests start inherit it.
+if "--xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_backend_optimization_level=0").strip()
+
 # One compilation cache for the whole run, shared by both xdist workers and by the CLI subprocesses
 # the tests start (they read the environment variables): many test files compile the same
 # tiny-config programs, and compiling dominates the suite's time. Keys include the program, jax's
