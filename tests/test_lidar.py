@@ -12,6 +12,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+import reference_rays
 from jaxplore import SensorConfig, lidar
 
 RES = 0.1
@@ -39,28 +40,14 @@ def random_box_map(rng, n=64, boxes=12, discs=6):
 
 
 def random_free_pose(rng, occ, res=RES):
-    free = np.argwhere(~occ)
-    r, c = free[rng.integers(len(free))]
-    return np.array(
-        [(c + rng.random()) * res, (r + rng.random()) * res, rng.uniform(-math.pi, math.pi)], np.float32
-    )
+    return reference_rays.random_free_pose(rng, occ, res)
 
 
 def origin_and_angles(pose, sensor, res=RES):
     """Sensor origin in cells (float64, with the simulator's
     2 mm nudge off cell boundaries) and beam angles."""
-    pose = np.asarray(pose, np.float64)
-    c, s = math.cos(pose[2]), math.sin(pose[2])
-    o = np.array(
-        [
-            pose[0] + c * sensor.mount_x_m - s * sensor.mount_y_m,
-            pose[1] + s * sensor.mount_x_m + c * sensor.mount_y_m,
-        ]
-    )
-    o = o / res
-    base = np.floor(o)
-    o = base + np.clip(o - base, lidar.ORIGIN_NUDGE, 1 - lidar.ORIGIN_NUDGE)
-    return o, pose[2] + sensor.beam_angles().astype(np.float64)
+    o = reference_rays.sensor_origin_cells(pose, sensor, res)
+    return o, float(pose[2]) + sensor.beam_angles().astype(np.float64)
 
 
 def fine_march(occ, pose, sensor, res=RES, step_fraction=1 / 20):

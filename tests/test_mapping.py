@@ -12,6 +12,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+import reference_rays
 from jaxplore import SensorConfig, lidar, mapping
 from jaxplore.grid import FREE, OCCUPIED, UNKNOWN, unknown_belief
 
@@ -35,11 +36,7 @@ def random_map(rng, n=N, density=0.03, boxes=10):
 
 
 def random_free_pose(rng, occ, res=RES):
-    free = np.argwhere(~occ)
-    r, c = free[rng.integers(len(free))]
-    return np.array(
-        [(c + rng.random()) * res, (r + rng.random()) * res, rng.uniform(-math.pi, math.pi)], np.float32
-    )
+    return reference_rays.random_free_pose(rng, occ, res)
 
 
 def walk(pose, sensor, res=RES):
@@ -48,19 +45,7 @@ def walk(pose, sensor, res=RES):
     Yields ``(cells, entry, corner)`` lists per beam: entry distance (cells) and the distance of
     the entry point from the nearest grid corner. The origin gets the simulator's 2 mm nudge.
     """
-    pose = np.asarray(pose, np.float64)
-    c, s = math.cos(pose[2]), math.sin(pose[2])
-    o = (
-        np.array(
-            [
-                pose[0] + c * sensor.mount_x_m - s * sensor.mount_y_m,
-                pose[1] + s * sensor.mount_x_m + c * sensor.mount_y_m,
-            ]
-        )
-        / res
-    )
-    base = np.floor(o)
-    o = base + np.clip(o - base, lidar.ORIGIN_NUDGE, 1 - lidar.ORIGIN_NUDGE)
+    o = reference_rays.sensor_origin_cells(pose, sensor, res)
     reach = sensor.range_max_m / res
     out = []
     for a in pose[2] + sensor.beam_angles().astype(np.float64):
