@@ -1,6 +1,7 @@
 """Classic frontier-selection techniques the paper compares against, plus two more.
 
-Every technique is a pure function ``choose(state: EnvState, key) -> int32[]`` (a candidate slot),
+Every technique is a pure function ``choose(state, key) -> int32[]`` (a candidate slot; ``state`` an
+``env.EnvState`` or a robot's ``env.DecisionState``),
 jit- and vmap-able over environment states, so the evaluation suite runs all of them in the same
 compiled episode loop.
 
@@ -38,9 +39,9 @@ import jax
 import jax.numpy as jnp
 
 from jaxplore import grid
-from jaxplore.env import EnvState, select
+from jaxplore.env import DecisionInputs, select
 
-Technique = Callable[[EnvState, jax.Array], jax.Array]
+Technique = Callable[[DecisionInputs, jax.Array], jax.Array]
 
 POLICY_RADIUS_M = 10.0
 EXPLORE_LITE_POTENTIAL_SCALE = 3.0
@@ -51,12 +52,12 @@ def _argmin_valid(values: jax.Array, valid: jax.Array) -> jax.Array:
     return jnp.argmin(jnp.where(valid, values, jnp.inf)).astype(jnp.int32)
 
 
-def nearest(state: EnvState, key: jax.Array | None = None) -> jax.Array:
+def nearest(state: DecisionInputs, key: jax.Array | None = None) -> jax.Array:
     """Cost: the valid candidate with the shortest path distance."""
     return _argmin_valid(state.candidates.distance, state.candidates.valid)
 
 
-def utility(state: EnvState, key: jax.Array | None = None) -> jax.Array:
+def utility(state: DecisionInputs, key: jax.Array | None = None) -> jax.Array:
     """Utility: the valid candidate with the largest information gain."""
     return _argmin_valid(-state.candidates.gain, state.candidates.valid)
 
@@ -70,19 +71,19 @@ def hybrid_name(weight_distance: float) -> str:
 def hybrid(weight_distance: float) -> Technique:
     """Hybrid: the filter layer with ``w = weight_distance`` (and ``1 - w`` on information gain)."""
 
-    def choose(state: EnvState, key: jax.Array | None = None) -> jax.Array:
+    def choose(state: DecisionInputs, key: jax.Array | None = None) -> jax.Array:
         return select(state.candidates, jnp.float32(weight_distance))
 
     choose.__name__ = hybrid_name(weight_distance)
     return choose
 
 
-def _offsets_m(state: EnvState, resolution: float) -> jax.Array:
+def _offsets_m(state: DecisionInputs, resolution: float) -> jax.Array:
     """float32[K, 2]: (dx, dy) from the robot to every candidate, metres."""
     return grid.cell_to_world(state.candidates.rc, resolution) - state.pose[:2]
 
 
-def uniform_random(state: EnvState, key: jax.Array) -> jax.Array:
+def uniform_random(state: DecisionInputs, key: jax.Array) -> jax.Array:
     """Random: a uniformly random valid candidate."""
     logits = jnp.where(state.candidates.valid, 0.0, -jnp.inf)
     any_valid = jnp.any(state.candidates.valid)
@@ -96,7 +97,7 @@ def clockwise_policy(resolution: float, radius_m: float = POLICY_RADIUS_M) -> Te
     ahead, growing to the right. A candidate exactly ahead comes first.
     """
 
-    def choose(state: EnvState, key: jax.Array) -> jax.Array:
+    def choose(state: DecisionInputs, key: jax.Array) -> jax.Array:
         offset = _offsets_m(state, resolution)
         bearing = jnp.arctan2(offset[:, 1], offset[:, 0])
         clockwise = jnp.mod(state.pose[2] - bearing, 2.0 * jnp.pi)
@@ -115,7 +116,7 @@ def explore_lite(
 ) -> Technique:
     """explore_lite: lowest ``potential_scale * distance_m - gain_scale * size_m``."""
 
-    def choose(state: EnvState, key: jax.Array | None = None) -> jax.Array:
+    def choose(state: DecisionInputs, key: jax.Array | None = None) -> jax.Array:
         distance = jnp.linalg.norm(_offsets_m(state, resolution), axis=-1)
         size_m = state.candidates.size.astype(jnp.float32) * resolution
         return _argmin_valid(potential_scale * distance - gain_scale * size_m, state.candidates.valid)

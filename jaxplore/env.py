@@ -120,6 +120,10 @@ class DecisionState:
     step_count: jax.Array  # int32[]: decisions taken before this one (0: a new exploration)
 
 
+DecisionInputs = EnvState | DecisionState
+"""What a technique chooses from: a simulator state, or a robot's decision state (the same fields)."""
+
+
 def select(candidates: Candidates, w: jax.Array) -> jax.Array:
     """The paper's filter layer: the valid candidate with the lowest ``w d_norm + (1-w)(1-g_norm)``.
 
@@ -322,7 +326,7 @@ class ExplorationEnv:
         """The filter layer on this state's candidates (see ``select``)."""
         return select(state.candidates, w)
 
-    def observe(self, state: EnvState | DecisionState) -> jax.Array:
+    def observe(self, state: DecisionInputs) -> jax.Array:
         """float32[3, S, S]: the network input (``jaxplore.observation.observe``) of a state's
         belief, pose and candidates."""
         robot_rc = grid.world_to_cell(state.pose[:2], self.cfg.resolution_m)

@@ -24,7 +24,7 @@ import numpy as np
 from flax import struct
 
 from jaxplore import grid
-from jaxplore.env import EnvState, ExplorationEnv
+from jaxplore.env import DecisionInputs, ExplorationEnv
 from jaxplore.worlds import World
 
 
@@ -32,7 +32,7 @@ class Chooser(NamedTuple):
     """A technique with (possibly empty) recurrent state."""
 
     init: Callable[[jax.Array], Any]
-    choose: Callable[[EnvState, Any, jax.Array], tuple[jax.Array, Any, jax.Array]]
+    choose: Callable[[DecisionInputs, Any, jax.Array], tuple[jax.Array, Any, jax.Array]]
 
 
 def from_baseline(technique) -> Chooser:
