@@ -340,6 +340,26 @@ def _check_call_inputs(obs, reset, features, valid) -> None:
     )
 
 
+def env_features(env, state) -> jax.Array:
+    """float32[K, F]: the scorer's input for one unbatched state of ``env``.
+
+    An environment may say how its candidates look to the scorer with a method
+    ``candidate_features(state) -> float32[K, F]`` (the optional member of the training
+    ``Environment`` protocol; the tests' toy environment has one); otherwise ``state`` must be a
+    simulator state and ``state_features(state, env.cfg.resolution_m)`` is used.
+    """
+    own = getattr(env, "candidate_features", None)
+    if callable(own):
+        return own(state)
+    return state_features(state, env.cfg.resolution_m)
+
+
+def features_valid(features: jax.Array) -> jax.Array:
+    """bool[..., K]: the slots that hold a candidate, read from the ``valid`` column of
+    float32[..., K, F] features (1 in a candidate's slot, 0 elsewhere)."""
+    return features[..., FEATURE_NAMES.index("valid")] > 0.5
+
+
 def initial_carry(cfg: ScorerConfig, batch: int) -> policy.LSTMCarry:
     """The zero LSTM state ``(c, h)`` of a batch, each float32[batch, network.lstm_features]."""
     return policy.initial_carry(cfg.network, batch)
@@ -360,6 +380,13 @@ def _init(cfg: ScorerConfig):
     # the same fast RBG initialiser key.
     net = CandidateScorer(cfg)
     return jax.jit(lambda key, *inputs: net.init(policy._init_key(key), *inputs)["params"])
+
+
+def init_from_example(key: jax.Array, cfg: ScorerConfig, obs, reset, features, valid):
+    """Parameters initialised on an example input (obs float32[T, B, 3, 64, 64], reset bool[T, B],
+    features float32[T, B, K, F], valid bool[T, B, K]); usable inside a traced function."""
+    carry = initial_carry(cfg, obs.shape[1])
+    return CandidateScorer(cfg).init(policy._init_key(key), carry, obs, reset, features, valid)["params"]
 
 
 def step(net: CandidateScorer, params, carry, obs, reset, features, valid):

@@ -212,7 +212,7 @@ def test_group_members_share_their_world_and_groups_do_not():
     runner, traj, _, _ = rollout(params, runner)
     check_groups(traj.obs[0])
     # The members' episodes differ only by the sampled w's.
-    w = np.asarray(traj.w)
+    w = np.asarray(traj.action)
     assert np.all(np.std(w.reshape(5, 2, 4), axis=-1) > 0)
     # Every member finished: the groups restart together on new shared worlds, in step.
     assert np.all(traj.ended[-1]) and np.all(runner.reset) and np.all(runner.env_state.step == 0)

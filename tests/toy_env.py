@@ -16,6 +16,12 @@ computed here from the recorded ``d_i`` and ``g_i`` (written out again, independ
 The observation (float32[3, 64, 64]) encodes the candidates: channel 0 a border "wall", channel 1
 each candidate ``j`` as a pixel at angle ``2 pi j / k`` around the centre and at a radius growing
 with ``d`` (intensity ``0.5 + 0.5 g``), channel 2 the robot at the centre.
+
+``candidate_features`` gives the candidate scorer (``jaxplore.scorer``) the same candidates as
+float32[k, F] in its columns: valid, d_norm and g_norm (as ``select`` normalises them), the
+distance in its metres scale, the shown gain as it is, each candidate's bearing (the angle the
+observation draws it at), and the decision index; the columns the toy has no notion of
+(position, cluster size, visited-nearby) are 0. Every slot is valid.
 """
 
 from __future__ import annotations
@@ -27,6 +33,8 @@ from dataclasses import dataclass
 import jax
 import jax.numpy as jnp
 from flax import struct
+
+from jaxplore import scorer
 
 
 @dataclass(frozen=True)
@@ -105,6 +113,23 @@ class ToyEnv:
         g_norm = state.g / jnp.max(state.g)
         cost = w * d_norm + (1.0 - w) * (1.0 - g_norm)
         return jnp.argmin(cost).astype(jnp.int32)
+
+    def candidate_features(self, state: ToyState) -> jax.Array:
+        """float32[k, F]: the scorer's input (module docstring; F = ``scorer.NUM_FEATURES``)."""
+        c = self.cfg
+        angle = 2.0 * math.pi * jnp.arange(c.k) / c.k
+        columns = {
+            "valid": jnp.ones((c.k,)),
+            "d_norm": state.d / jnp.max(state.d),
+            "g_norm": state.g / jnp.max(state.g),
+            "distance": state.d / scorer.DISTANCE_SCALE_M,
+            "gain": state.g,
+            "bearing_cos": jnp.cos(angle),
+            "bearing_sin": jnp.sin(angle),
+            "decision": jnp.broadcast_to(state.step / scorer.STEP_SCALE, (c.k,)),
+        }
+        zero = jnp.zeros((c.k,))
+        return jnp.stack([columns.get(n, zero) for n in scorer.FEATURE_NAMES], axis=-1).astype(jnp.float32)
 
     def step(self, state: ToyState, idx: jax.Array) -> tuple[ToyState, ToyInfo]:
         c = self.cfg

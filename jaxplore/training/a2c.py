@@ -17,7 +17,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from jaxplore import policy
+from jaxplore.training.agents import agent_for, network
 from jaxplore.training.config import TrainConfig
 from jaxplore.training.learner import make_apply, make_grad_step, make_optimizer
 from jaxplore.training.rollout import Runner, init_runner
@@ -25,7 +25,7 @@ from jaxplore.training.rollout import Runner, init_runner
 
 @struct.dataclass
 class TrainState:
-    params: Any  # the actor-critic's parameters
+    params: Any  # the policy network's parameters (w-policy or scorer, ``cfg.policy.kind``)
     opt_state: Any  # the optimiser's state
     update: jax.Array  # int32[]: updates applied so far
 
@@ -36,16 +36,14 @@ def init(env, cfg: TrainConfig, key: jax.Array) -> tuple[TrainState, Runner]:
     runner = init_runner(env, cfg.network, k_runner, cfg.n_envs, cfg.group_size)
     # Initialise on a real observation: on a constant dummy input XLA would constant-fold the
     # whole forward pass at compile time, which is very slow.
-    obs = jax.vmap(env.observe)(jax.tree.map(lambda x: x[:1], runner.env_state))[None]
-    params = policy.init_from_example(k_params, cfg.network, obs, runner.reset[None, :1])
+    params = agent_for(network(cfg)).init_from_example(k_params, env, runner.env_state, runner.reset)
     opt_state = make_optimizer(cfg).init(params)
     return TrainState(params=params, opt_state=opt_state, update=jnp.int32(0)), runner
 
 
 def make_update(env, cfg: TrainConfig):
     """``update(train_state, runner) -> (train_state, runner, metrics)``: one A2C update (pure)."""
-    net = policy.ActorCritic(cfg.network)
-    grad_step = make_grad_step(env, net, cfg)
+    grad_step = make_grad_step(env, network(cfg), cfg)
     apply = make_apply(make_optimizer(cfg))
 
     def update(ts: TrainState, runner: Runner):

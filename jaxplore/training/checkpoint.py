@@ -25,6 +25,12 @@ the policy learned in. ``migrate=True`` is the explicit migration: the env dict 
 fields whose true value is known, then any field still missing gets today's default and unknown
 ones are dropped; every change is a note (``Checkpoint.notes``, a ``PolicyMigrationWarning``).
 ``python -m train migrate-policy`` writes such a load into a new file that records the notes.
+One documented exception, not a migration: a training config without ``policy`` (every file
+written before the candidate scorer, all of them w-policies) is read as the w-policy
+(``config.IMPLIED_WHEN_ABSENT``), strictly and with no note; a partial ``policy`` is refused.
+
+Both policy kinds (``TrainConfig.policy.kind``) are stored the same way; ``load_policy`` returns
+a ``PolicyApply`` for the w-policy and a ``ScorerApply`` for the candidate scorer.
 
 Every file is written to a temporary file in the same folder, flushed to disk, then moved into
 place with ``os.replace``, so a run killed at any moment (even by SIGKILL) leaves a complete file.
@@ -52,8 +58,9 @@ import jax.numpy as jnp
 import numpy as np
 from flax import serialization
 
-from jaxplore import policy
+from jaxplore import policy, scorer
 from jaxplore.training.config import (
+    IMPLIED_WHEN_ABSENT,
     TrainConfig,
     _dataclass_in,
     complete_config_dict,
@@ -393,6 +400,8 @@ def _configs(
     """``(train_cfg, env_config, notes)`` of a parsed file, strictly or through the migration."""
     factory = raw.get("env_factory", DEFAULT_ENV_FACTORY)
     sections = {"env": json.loads(raw["env_config"]), "train": json.loads(raw["train_config"])}
+    if isinstance(sections["train"], dict):
+        sections["train"] = _implied(sections["train"])
     schemas = {"env": _env_schema(factory), "train": TrainConfig}
     notes: list[str] = []
     if overrides and not migrate:
@@ -421,6 +430,17 @@ def _configs(
     except (TypeError, ValueError) as e:
         raise ValueError(f"{path}: {e}") from e
     return train_cfg, env_config, notes
+
+
+def _implied(train: dict) -> dict:
+    """The stored training dict with each field of ``IMPLIED_WHEN_ABSENT`` it lacks set to what
+    its absence means, completed with that section's defaults (a file from before the field)."""
+    out = dict(train)
+    for name, implied in IMPLIED_WHEN_ABSENT.items():
+        if name not in out:
+            cls = _dataclass_in(typing.get_type_hints(TrainConfig)[name])
+            out[name] = config_to_dict(config_from_dict(cls, implied))
+    return out
 
 
 def _checkpoint(raw: dict, path: Path, migrate: bool = False, overrides: dict | None = None) -> Checkpoint:
@@ -495,12 +515,36 @@ class PolicyApply:
     obs float32[B, 3, 64, 64], reset bool[B]. Hashable (a static jit argument)."""
 
     network: policy.NetworkConfig
+    kind = "weight"
 
     def __call__(self, params, carry, obs, reset):
         return policy.step(policy.ActorCritic(self.network), params, carry, obs, reset)
 
     def initial_carry(self, batch: int = 1):
         return policy.initial_carry(self.network, batch)
+
+
+@dataclass(frozen=True)
+class ScorerApply:
+    """``apply_fn(params, carry, obs, reset, features, valid) -> (carry, Categorical, value)`` for
+    one decision of a batch of the candidate scorer: obs float32[B, 3, 64, 64], reset bool[B],
+    features float32[B, K, F] (``scorer.candidate_features``), valid bool[B, K]. Hashable."""
+
+    cfg: scorer.ScorerConfig
+    kind = "scorer"
+
+    def __call__(self, params, carry, obs, reset, features, valid):
+        return scorer.step(scorer.CandidateScorer(self.cfg), params, carry, obs, reset, features, valid)
+
+    def initial_carry(self, batch: int = 1):
+        return scorer.initial_carry(self.cfg, batch)
+
+
+def apply_of(train_cfg: TrainConfig) -> PolicyApply | ScorerApply:
+    """The one-decision apply function of the policy ``train_cfg`` trains (``policy.kind``)."""
+    if train_cfg.policy.kind == "scorer":
+        return ScorerApply(train_cfg.scorer)
+    return PolicyApply(train_cfg.network)
 
 
 def env_config_object(env_config: dict, env_factory: str = DEFAULT_ENV_FACTORY):
@@ -517,7 +561,7 @@ class LoadedPolicy:
     """What ``load_policy`` returns: unpacks as ``apply_fn, params, env_cfg``; ``file`` is the
     ``Checkpoint`` read, ``notes`` what a ``migrate=True`` load changed (empty otherwise)."""
 
-    apply_fn: PolicyApply
+    apply_fn: PolicyApply | ScorerApply
     params: Any
     env_cfg: Any
     file: Checkpoint
@@ -557,7 +601,8 @@ def read_policy(path, migrate: bool = False, overrides: dict | None = None) -> C
 def load_policy(path, migrate: bool = False, overrides: dict | None = None) -> LoadedPolicy:
     """``(apply_fn, params, env_cfg)`` from a policy file, a checkpoint file, or a run folder.
 
-    ``apply_fn`` is a ``PolicyApply`` (``apply_fn.initial_carry(B)`` gives the zero LSTM state);
+    ``apply_fn`` is a ``PolicyApply`` for the w-policy, a ``ScorerApply`` for the candidate scorer
+    (``apply_fn.kind`` says which; ``apply_fn.initial_carry(B)`` gives the zero LSTM state);
     ``env_cfg`` is the ``EnvConfig`` the policy was trained in (a dict for a custom environment).
 
     Strict by default: a file whose env or training config (network included) lacks fields of
@@ -567,5 +612,5 @@ def load_policy(path, migrate: bool = False, overrides: dict | None = None) -> L
     """
     ck = read_policy(path, migrate, overrides)
     return LoadedPolicy(
-        PolicyApply(ck.train_cfg.network), ck.params, env_config_object(ck.env_config, ck.env_factory), ck
+        apply_of(ck.train_cfg), ck.params, env_config_object(ck.env_config, ck.env_factory), ck
     )

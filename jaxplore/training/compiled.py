@@ -11,8 +11,7 @@ import functools
 
 import jax
 
-from jaxplore import policy
-from jaxplore.training import a2c, learner
+from jaxplore.training import a2c, agents, learner
 from jaxplore.training.config import TrainConfig
 
 
@@ -45,7 +44,7 @@ def _update(env, cfg):
 
 @_cached
 def _grad_step(env, cfg):
-    return jax.jit(learner.make_grad_step(env, policy.ActorCritic(cfg.network), cfg))
+    return jax.jit(learner.make_grad_step(env, agents.network(cfg), cfg))
 
 
 @_cached
@@ -59,8 +58,9 @@ def _init_a2c(env, cfg):
 
 
 @_cached
-def _evaluate(env, network, max_steps):
-    return jax.jit(learner.make_evaluate(env, policy.ActorCritic(network), max_steps))
+def _evaluate(env, network, policy, max_steps):
+    net = agents.network(TrainConfig(network=network, policy=policy))
+    return jax.jit(learner.make_evaluate(env, net, max_steps))
 
 
 def update(env, cfg: TrainConfig):
@@ -95,7 +95,7 @@ def init_runner(env, cfg: TrainConfig):
 
 def evaluate(env, cfg: TrainConfig, max_steps: int | None = None):
     """Jitted test agent ``(params, keys) -> EvalResult``."""
-    return _evaluate(env, cfg.network, max_steps)
+    return _evaluate(env, cfg.network, cfg.policy, max_steps)
 
 
 def monitor_keys(n_worlds: int):

@@ -11,6 +11,13 @@ JSON-ready dicts and back, so checkpoints and YAML files describe themselves.
 ``config_dict_mismatch`` names (as dotted paths) the fields a dict lacks or has in excess, and
 ``complete_config_dict`` fills / drops them with a note for each: what strict policy loading and
 its explicit migration use (``jaxplore.training.checkpoint``).
+
+Policy kinds. ``TrainConfig.policy`` (a ``PolicyConfig``) says which network is trained: the
+paper's w-policy (``kind="weight"``, the default: ``policy.ActorCritic``, a Beta over w, then the
+filter layer) or the candidate scorer (``kind="scorer"``: ``scorer.CandidateScorer``, a
+Categorical over the candidate slots). Both share ``TrainConfig.network`` (the scorer's trunk and
+LSTM) and the whole training code. Files written before the field existed hold no ``policy``:
+``IMPLIED_WHEN_ABSENT`` says that its absence means the w-policy (module ``checkpoint``).
 """
 
 from __future__ import annotations
@@ -25,6 +32,7 @@ from dataclasses import dataclass, field
 import jax
 
 from jaxplore.policy import NetworkConfig
+from jaxplore.scorer import ScorerConfig
 from jaxplore.validation import require, require_fields
 
 TRAIN_SEEDS = (0, 1_000_000)
@@ -39,6 +47,55 @@ EVAL_SEED_START = 1_000_000
 
 ADVANTAGES = ("critic", "gae", "group")
 """The policy-gradient advantages ``TrainConfig.advantage`` may name (see ``losses``)."""
+
+
+POLICY_KINDS = ("weight", "scorer")
+"""What ``PolicyConfig.kind`` may name: the paper's w-policy, or the candidate scorer."""
+
+
+@dataclass(frozen=True)
+class PolicyConfig:
+    """Which policy training builds, and the scorer's own sizes.
+
+    Attributes:
+        kind: ``"weight"`` (default: the paper's CNN-LSTM choosing w for the filter layer) or
+            ``"scorer"`` (``jaxplore.scorer.CandidateScorer``, choosing the candidate slot itself).
+        embed_features, mlp_features, attention_layers, attention_heads: the scorer's sizes
+            (``scorer.ScorerConfig``; unused by the w-policy). Its trunk and LSTM are
+            ``TrainConfig.network``.
+    """
+
+    kind: str = "weight"
+    embed_features: int = 64
+    mlp_features: int = 128
+    attention_layers: int = 2
+    attention_heads: int = 4
+
+    def __post_init__(self):
+        require(
+            self.kind in POLICY_KINDS,
+            f"PolicyConfig.kind must be one of {', '.join(map(repr, POLICY_KINDS))}, got {self.kind!r}",
+        )
+        self.scorer_config(NetworkConfig())  # its ValueError names a bad size
+
+    def scorer_config(self, network: NetworkConfig) -> ScorerConfig:
+        """The ``ScorerConfig`` of these sizes on the trunk ``network``."""
+        return ScorerConfig(
+            network=network,
+            embed_features=self.embed_features,
+            mlp_features=self.mlp_features,
+            attention_layers=self.attention_layers,
+            attention_heads=self.attention_heads,
+        )
+
+
+IMPLIED_WHEN_ABSENT = {"policy": {"kind": "weight"}}
+"""``TrainConfig`` fields a stored training config may lack, and what their absence means.
+
+``policy`` was added after policy files and run folders existed; every file written before it
+trained the paper's w-policy, so a file without ``train.policy`` is read (strictly, without a
+migration note) as ``PolicyConfig(kind="weight")`` with the scorer sizes at their defaults, which
+the w-policy never reads. A file that holds ``policy`` must hold all of its fields."""
 
 
 def world_key(seed) -> jax.Array:
@@ -104,7 +161,8 @@ class TrainConfig:
         n_eval_worlds: fixed worlds of the test agent (seeds ``TEST_AGENT_SEEDS[0] + i``).
         exact_resume: A2C checkpoints also hold the environments' and LSTM's state and the key, so
             a resumed run continues bit for bit as if uninterrupted (costs checkpoint size).
-        network: the actor-critic's sizes.
+        network: the actor-critic's sizes (with ``policy.kind="scorer"``: the scorer's trunk and LSTM).
+        policy: which policy is trained (``PolicyConfig``: the w-policy by default, or the scorer).
     """
 
     mode: str = "a2c"
@@ -134,6 +192,7 @@ class TrainConfig:
     n_eval_worlds: int = 8
     exact_resume: bool = True
     network: NetworkConfig = field(default_factory=NetworkConfig)
+    policy: PolicyConfig = field(default_factory=PolicyConfig)
 
     def __post_init__(self):
         self._check_choices()
@@ -192,6 +251,11 @@ class TrainConfig:
                 f"TrainConfig with advantage='group' needs reset_at='rollout' (with 'step' the members of "
                 f"a group reset at different decisions and stop sharing their world), got {self.reset_at!r}",
             )
+
+    @property
+    def scorer(self) -> ScorerConfig:
+        """The candidate scorer's ``ScorerConfig`` (trunk ``network``, sizes from ``policy``)."""
+        return self.policy.scorer_config(self.network)
 
     @property
     def threads(self) -> int:

@@ -338,6 +338,14 @@ class DataParallel:
 
     def check(self, cfg: TrainConfig) -> None:
         """ValueError unless ``cfg`` can train data-parallel on these devices."""
+        if cfg.policy.kind != "weight":
+            raise ValueError(
+                f"data-parallel training serves the w-policy only (policy.kind 'weight'), got "
+                f"{cfg.policy.kind!r}: its device-exact pieces, the per-environment network (PerEnvNet) "
+                "and the whole-batch sampler (WholeBatchBeta), exist for the Beta over w, not yet for "
+                "the scorer's Categorical over candidate slots; train the scorer on one device "
+                "(parallel=None, or a single process with one device)"
+            )
         if cfg.mode != "a2c":
             raise ValueError(
                 f"data-parallel training is synchronous A2C only (mode 'a2c'), got mode {cfg.mode!r}; "

@@ -22,6 +22,13 @@ What the trainer relies on beyond the signatures:
 - ``reward="dense"`` (``make_rollout``) also reads ``info.travelled_m`` (float32[], metres driven in
   the episode after the step) and ``state.world.explorable`` (bool[H, W]): the simulator has them,
   the toy environment does not.
+
+One optional member, for the candidate scorer (``TrainConfig.policy.kind = "scorer"``):
+``candidate_features(state) -> float32[K, F]``, the scorer's per-slot input (the columns of
+``scorer.candidate_features``; column 0, ``valid``, is 1 exactly in the slots that hold a
+candidate, and the index it picks is passed to ``step``). The toy environment has it; where it is
+absent, ``scorer.env_features`` reads the features from a simulator state
+(``scorer.state_features`` at ``cfg.resolution_m``). The w-policy never calls it.
 """
 
 from __future__ import annotations
@@ -88,6 +95,8 @@ class Environment(Protocol):
 
 
 METHODS = ("reset", "step", "step_autoreset", "observe", "select")
+OPTIONAL_METHODS = ("candidate_features",)
+"""Members only the candidate scorer uses (see the module docstring); not checked."""
 CONFIG_FIELDS = ("i_max", "horizon_m")
 
 

@@ -3,7 +3,8 @@
 ``make_grad_step`` is the whole per-learner computation (collect a rollout with the learner's
 parameters, compute eqs. 3-5, differentiate); A2C applies its gradient at once, A3C threads apply
 theirs to the shared parameters. ``make_evaluate`` is the test agent: the deterministic policy
-(mean w) on fixed worlds, one full episode each.
+(mean w, or the scorer's most probable slot) on fixed worlds, one full episode each. ``net`` is
+either policy's network (``training.agents``): one code path for both.
 """
 
 from __future__ import annotations
@@ -13,8 +14,8 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from jaxplore import policy
 from jaxplore.training import losses
+from jaxplore.training.agents import agent_for
 from jaxplore.training.config import TEST_AGENT_SEEDS, TrainConfig, world_key
 from jaxplore.training.rollout import Runner, episode_metrics, make_rollout
 
@@ -75,17 +76,18 @@ def policy_advantage(cfg: TrainConfig, traj, values, last_value):
     return returns, None
 
 
-def make_grad_step(env, net: policy.ActorCritic, cfg: TrainConfig):
+def make_grad_step(env, net, cfg: TrainConfig):
     """``grad_step(params, runner) -> (grads, runner, metrics)``: one rollout and its gradient.
 
     The policy term uses ``cfg.advantage`` (``policy_advantage``); the environments of a group
     share their worlds (``cfg.group_size``, ``rollout.make_rollout``)."""
     check_group_rollout(env, cfg)
     rollout = make_rollout(env, net, resolve_n_steps(env, cfg), cfg.reset_at, cfg.reward, cfg.group_size)
+    agent = agent_for(net)
 
     def loss_fn(params, traj, carry0, last_value):
-        _, dist, values = net.apply({"params": params}, carry0, traj.obs, traj.reset)
-        log_prob = dist.log_prob(traj.w)
+        dist, values = agent.replay(params, carry0, traj)
+        log_prob = dist.log_prob(traj.action)
         returns, advantage = policy_advantage(cfg, traj, values, last_value)
         total, parts = losses.actor_critic_loss(
             log_prob, dist.entropy(), values, returns, cfg.value_coef, cfg.entropy_coef, mask=traj.valid,
@@ -140,13 +142,14 @@ def monitor_world_keys(n_worlds: int) -> jax.Array:
     return jax.vmap(world_key)(TEST_AGENT_SEEDS[0] + jnp.arange(n_worlds))
 
 
-def make_evaluate(env, net: policy.ActorCritic, max_steps: int | None = None):
+def make_evaluate(env, net, max_steps: int | None = None):
     """``evaluate(params, keys) -> EvalResult``: one deterministic episode per world key.
 
     Each episode runs for at most ``max_steps`` decisions (default ``env.cfg.i_max``); a finished
     environment is frozen (its state stops changing) for the rest of the scan.
     """
     n_steps = int(max_steps or env.cfg.i_max)
+    agent = agent_for(net)
 
     def evaluate(params, keys):
         n = keys.shape[0]
@@ -154,7 +157,7 @@ def make_evaluate(env, net: policy.ActorCritic, max_steps: int | None = None):
         zeros = jnp.zeros((n,), jnp.float32)
         init = (
             state,
-            policy.initial_carry(net.cfg, n),
+            agent.initial_carry(n),
             jnp.ones((n,), bool),
             jnp.zeros((n,), bool),
             zeros,
@@ -165,7 +168,8 @@ def make_evaluate(env, net: policy.ActorCritic, max_steps: int | None = None):
 
         def body(c, _):
             state, carry, reset, finished, reward, distance, coverage, decisions = c
-            carry, _, index, _, _, _ = policy.act(net, env, params, carry, state, reset, None)
+            act = agent.act(env, params, carry, state, reset, None)
+            carry, index = act.carry, act.index
             new_state, info = jax.vmap(env.step)(state, index)
             live = ~finished
             state = jax.tree.map(lambda a, b: jnp.where(_bcast(live, a), a, b), new_state, state)

@@ -36,6 +36,9 @@ TRAIN_FIELDS = [
     "advantage", "mean_value", "mean_w", "grad_norm", "replay_error", "valid_fraction", "episodes",
     "ep_reward", "ep_distance", "ep_coverage", "decisions_per_s", "updates_per_s",
 ]  # fmt: skip
+SCORER_TRAIN_FIELDS = [("chosen_prob" if f == "mean_w" else f) for f in TRAIN_FIELDS]
+"""The candidate scorer's train.csv columns: ``chosen_prob`` (the mean probability of the slot it
+chose) in place of the w-policy's ``mean_w``; its policy entropy is ``entropy`` as for w."""
 TEST_FIELDS = ["update", "wall_s", "world", "reward", "distance", "coverage", "decisions"]
 
 
@@ -70,7 +73,10 @@ def _fmt(v):
 class RunLogger:
     """Appends rows to the run's CSV files (flushed at once) and, if available, TensorBoard."""
 
-    def __init__(self, run_dir, resume_update: int | None = None, tensorboard: bool = True):
+    def __init__(
+        self, run_dir, resume_update: int | None = None, tensorboard: bool = True, train_fields=TRAIN_FIELDS
+    ):
+        """``train_fields``: the train.csv columns (``TRAIN_FIELDS``, or ``SCORER_TRAIN_FIELDS``)."""
         self.run_dir = Path(run_dir)
         self.run_dir.mkdir(parents=True, exist_ok=True)
         self.train_path = self.run_dir / TRAIN_CSV
@@ -79,9 +85,9 @@ class RunLogger:
             for p in (self.train_path, self.test_path):
                 p.unlink(missing_ok=True)
         else:
-            _truncate_csv(self.train_path, TRAIN_FIELDS, resume_update)
+            _truncate_csv(self.train_path, train_fields, resume_update)
             _truncate_csv(self.test_path, TEST_FIELDS, resume_update)
-        self._train = self._open(self.train_path, TRAIN_FIELDS)
+        self._train = self._open(self.train_path, train_fields)
         self._test = self._open(self.test_path, TEST_FIELDS)
         self.tb = None
         if tensorboard:
@@ -196,12 +202,13 @@ def plot_curves(run_dir) -> Path:
     ax.set(xlabel="update", title="losses")
     ax.legend() if len(u) else None
     ax = axes[1, 0]
+    action, label = ("mean_w", "mean w") if "mean_w" in tr else ("chosen_prob", "chosen slot's probability")
     if len(u):
-        ax.plot(u, _smooth(tr["mean_w"], n), label="mean w", color="C2")
+        ax.plot(u, _smooth(tr[action], n), label=label, color="C2")
         ax2 = ax.twinx()
         ax2.plot(u, _smooth(tr["entropy"], n), label="entropy", color="C3")
         ax2.set_ylabel("entropy", color="C3")
-    ax.set(xlabel="update", ylabel="mean w", title="policy")
+    ax.set(xlabel="update", ylabel=label, title="policy")
     ax = axes[1, 1]
     if te.get("update"):
         tu = np.asarray(te["update"])

@@ -1,11 +1,12 @@
-"""Collecting decisions: a batch of auto-resetting environments driven by the actor-critic.
+"""Collecting decisions: a batch of auto-resetting environments driven by the policy network.
 
 PureJaxRL style: the runner state is a pytree carried through ``lax.scan`` over the decision
 steps, the environments are ``vmap``-ed, and the LSTM carry is zeroed inside the network where an
 episode begins (``reset``: True on the first decision after a reset). Finished episodes restart on
 worlds drawn from the learner seed range (``config.LEARNER_SEEDS``), at the end of the rollout
 or at once (``make_rollout``'s ``reset_at``). An environment is anything with the members of
-``training.environment.Environment`` (the simulator, the tests' toy environment).
+``training.environment.Environment`` (the simulator, the tests' toy environment). The network is
+the paper's w-policy or the candidate scorer (``training.agents``: the same rollout for both).
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from jaxplore import metrics, policy
+from jaxplore.training.agents import agent_for
 from jaxplore.training.config import LEARNER_SEEDS, world_key
 from jaxplore.training.environment import Environment, require_environment
 
@@ -39,8 +41,8 @@ class Trajectory:
     obs: jax.Array  # float32[T, B, 3, 64, 64]: observation before the decision
     reset: jax.Array  # bool[T, B]: the decision is the first of an episode (LSTM reset)
     valid: jax.Array  # bool[T, B]: the environment was in a running episode (else frozen, ignored)
-    w: jax.Array  # float32[T, B]: the weight w in (0, 1) that was sampled
-    log_prob: jax.Array  # float32[T, B]: log pi(w | s) under the behaviour parameters
+    action: jax.Array  # float32[T, B] the sampled weight w in (0, 1), or int32[T, B] the scorer's slot
+    log_prob: jax.Array  # float32[T, B]: log pi(action | s) under the behaviour parameters
     value: jax.Array  # float32[T, B]: V(s) under the behaviour parameters
     reward: jax.Array  # float32[T, B]: the training reward (``make_rollout``'s ``reward``)
     episode_reward: (
@@ -52,6 +54,7 @@ class Trajectory:
     gain: jax.Array  # float32[T, B]: g_i, cells
     coverage: jax.Array  # float32[T, B]: coverage after the decision, [0, 1]
     ep_distance: jax.Array  # float32[T, B]: metres travelled in the episode up to this decision
+    features: Any = None  # float32[T, B, K, F]: the scorer's candidate features; None for the w-policy
 
 
 def draw_world_keys(key: jax.Array, n: int) -> jax.Array:
@@ -85,8 +88,9 @@ def group_any(mask: jax.Array, group_size: int) -> jax.Array:
 def init_runner(
     env: Environment, net_cfg: policy.NetworkConfig, key: jax.Array, n_envs: int, group_size: int = 1
 ) -> Runner:
-    """``n_envs`` fresh episodes on learner-range worlds, zero LSTM state; the members of each
-    group of ``group_size`` consecutive environments share a world (``draw_group_world_keys``)."""
+    """``n_envs`` fresh episodes on learner-range worlds, zero LSTM state (of the trunk ``net_cfg``,
+    ``TrainConfig.network``, for either policy); the members of each group of ``group_size``
+    consecutive environments share a world (``draw_group_world_keys``)."""
     require_environment(env)
     key, sub = jax.random.split(key)
     env_state = jax.vmap(env.reset)(draw_group_world_keys(sub, n_envs, group_size))
@@ -117,13 +121,16 @@ def dense_reward(gain, distance, travelled_after, horizon_m, explorable_cells):
 
 def make_rollout(
     env: Environment,
-    net: policy.ActorCritic,
+    net,
     n_steps: int,
     reset_at: str = "rollout",
     reward: str = "episode",
     group_size: int = 1,
 ):
     """``rollout(params, runner) -> (runner, traj, carry0, last_value)``, pure and jit-able.
+
+    ``net`` is the policy network (``training.agents.network``: ``ActorCritic``, its
+    ``distributed.PerEnvNet``, or ``scorer.CandidateScorer``).
 
     ``reward`` is what the learner is paid: ``"episode"`` (the paper) = eq. (6) on an episode's
     last decision and 0 before it; ``"dense"`` = each decision's own term of objective (2)
@@ -158,13 +165,14 @@ def make_rollout(
     require_environment(env)
     per_step = reset_at == "step"
 
+    agent = agent_for(net)
+
     def rollout(params, runner: Runner):
-        one_step = _decision_step(env, net, params, per_step, reward, group_size)
+        one_step = _decision_step(env, agent, params, per_step, reward, group_size)
         carry0 = runner.carry
         no_one_finished = jnp.zeros_like(runner.reset)
         (runner, finished), traj = jax.lax.scan(one_step, (runner, no_one_finished), None, length=n_steps)
-        obs = jax.vmap(env.observe)(runner.env_state)
-        _, _, last_value = policy.step(net, params, runner.carry, obs, runner.reset)
+        last_value = agent.value(env, params, runner.carry, runner.env_state, runner.reset)
         if not per_step:
             runner = _restart_finished(env, runner, finished, group_size)
         return runner, traj, carry0, last_value
@@ -172,19 +180,19 @@ def make_rollout(
     return rollout
 
 
-def _decision_step(env, net: policy.ActorCritic, params, per_step: bool, reward: str, group_size: int):
+def _decision_step(env, agent, params, per_step: bool, reward: str, group_size: int):
     """The ``lax.scan`` body of ``make_rollout``: ``((runner, finished), _) -> ((runner, finished),
     Trajectory of one decision)``, where ``finished`` bool[B] marks the environments whose episode
-    ended earlier in this rollout (``reset_at="rollout"``: frozen until it ends)."""
+    ended earlier in this rollout (``reset_at="rollout"``: frozen until it ends); ``agent`` is a
+    ``training.agents`` agent."""
 
     def one_step(c, _):
         r, finished = c
         key, k_act, k_reset = jax.random.split(r.key, 3)
         n = r.reset.shape[0]
         live = ~finished
-        carry, w, index, log_prob, value, obs = policy.act(
-            net, env, params, r.carry, r.env_state, r.reset, k_act
-        )
+        act = agent.act(env, params, r.carry, r.env_state, r.reset, k_act)
+        index = act.index
         if per_step:
             keys = draw_group_world_keys(k_reset, n, group_size)
             env_state, info = jax.vmap(env.step_autoreset)(r.env_state, index, keys)
@@ -201,12 +209,12 @@ def _decision_step(env, net: policy.ActorCritic, params, per_step: bool, reward:
         else:
             paid = paper_reward
         step = Trajectory(
-            obs=obs,
+            obs=act.obs,
             reset=r.reset,
             valid=live,
-            w=w,
-            log_prob=log_prob,
-            value=value,
+            action=act.action,
+            log_prob=act.log_prob,
+            value=act.value,
             reward=paid.astype(jnp.float32),
             episode_reward=paper_reward,
             done=ended | ~live,
@@ -215,10 +223,11 @@ def _decision_step(env, net: policy.ActorCritic, params, per_step: bool, reward:
             gain=jnp.where(live, info.gain, 0.0).astype(jnp.float32),
             coverage=info.coverage.astype(jnp.float32),
             ep_distance=ep_distance,
+            features=act.features,
         )
         r = Runner(
             env_state=env_state,
-            carry=carry,
+            carry=act.carry,
             reset=next_reset,
             ep_distance=jnp.where(ended, 0.0, ep_distance),
             key=key,
@@ -256,7 +265,8 @@ def _masked_mean(x, mask):
 
 def episode_metrics(traj: Trajectory) -> dict:
     """Means over the episodes that ended in ``traj``: reward, distance (m), final coverage, count;
-    and the mean w of the valid decisions."""
+    and over the valid decisions, the w-policy's mean w (``mean_w``) or the scorer's mean
+    probability of the slot it chose (``chosen_prob``; its entropy is the loss's ``entropy``)."""
     ended = traj.ended
     episodes = jnp.sum(ended.astype(jnp.float32))
     nan = jnp.float32(jnp.nan)
@@ -266,6 +276,18 @@ def episode_metrics(traj: Trajectory) -> dict:
         "ep_reward": jnp.where(some, _masked_mean(traj.episode_reward, ended), nan),
         "ep_distance": jnp.where(some, _masked_mean(traj.ep_distance, ended), nan),
         "ep_coverage": jnp.where(some, _masked_mean(traj.coverage, ended), nan),
-        "mean_w": _masked_mean(traj.w, traj.valid),
+        **action_metrics(traj),
         "valid_fraction": jnp.mean(traj.valid.astype(jnp.float32)),
     }
+
+
+ACTION_METRICS = {"weight": "mean_w", "scorer": "chosen_prob"}
+"""The action metric ``episode_metrics`` reports for each policy kind."""
+
+
+def action_metrics(traj: Trajectory) -> dict:
+    """``{"mean_w": ...}`` of a w-policy's rollout, ``{"chosen_prob": ...}`` of a scorer's (its
+    features are stored): means over the valid decisions."""
+    if traj.features is None:
+        return {"mean_w": _masked_mean(traj.action, traj.valid)}
+    return {"chosen_prob": _masked_mean(jnp.exp(traj.log_prob), traj.valid)}

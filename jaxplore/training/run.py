@@ -57,7 +57,7 @@ from jaxplore.training.checkpoint import (
 )
 from jaxplore.training.config import TEST_AGENT_SEEDS, TrainConfig, config_from_dict, config_to_dict
 from jaxplore.training.learner import NonFiniteError, resolve_n_steps
-from jaxplore.training.logger import RunLogger, plot_curves
+from jaxplore.training.logger import SCORER_TRAIN_FIELDS, TRAIN_FIELDS, RunLogger, plot_curves
 from jaxplore.training.rollout import Runner
 
 RESUME_OVERRIDABLE = frozenset(
@@ -66,7 +66,7 @@ RESUME_OVERRIDABLE = frozenset(
 """TrainConfig fields a resumed run may change; the others must equal the checkpoint's."""
 
 _METRIC_KEYS = (
-    "loss", "policy_loss", "value_loss", "entropy", "advantage", "mean_value", "mean_w",
+    "loss", "policy_loss", "value_loss", "entropy", "advantage", "mean_value", "mean_w", "chosen_prob",
     "grad_norm", "replay_error", "valid_fraction", "episodes", "ep_reward", "ep_distance", "ep_coverage",
 )  # fmt: skip
 
@@ -290,8 +290,12 @@ class _Session:
         row.update(_floats(m), decisions_per_s=dps, updates_per_s=ups)
         self.logger.log_train(row)
         if self.progress:
-            reward, w = row.get("ep_reward", math.nan), row.get("mean_w", math.nan)
-            self.bar.set_postfix(reward=f"{reward:.3f}", w=f"{w:.2f}", refresh=False)
+            reward = row.get("ep_reward", math.nan)
+            if "chosen_prob" in row:  # the scorer: its chosen slot's probability, not a w
+                shown = {"p": f"{row['chosen_prob']:.2f}", "entropy": f"{row.get('entropy', math.nan):.2f}"}
+            else:
+                shown = {"w": f"{row.get('mean_w', math.nan):.2f}"}
+            self.bar.set_postfix(reward=f"{reward:.3f}", **shown, refresh=False)
 
     def log_eval(self, u: int, res) -> None:
         """The test agent's episodes (an ``EvalResult`` on the host) at update ``u``."""
@@ -335,7 +339,10 @@ def _set_up(env, cfg, run_dir: Path, env_config, env_factory, resume, progress, 
     start = ck.update if ck else 0
     base_key = jax.random.PRNGKey(cfg.seed)
     ts, runner = _initial_state(env, cfg, backend, base_key, ck)
-    logger = RunLogger(run_dir, resume_update=start if ck else None) if main else _NoLogger()
+    fields = SCORER_TRAIN_FIELDS if cfg.policy.kind == "scorer" else TRAIN_FIELDS
+    logger = (
+        RunLogger(run_dir, resume_update=start if ck else None, train_fields=fields) if main else _NoLogger()
+    )
     shown = progress and main
     bar = tqdm(total=cfg.updates, initial=min(start, cfg.updates), unit="update", disable=not shown,
                dynamic_ncols=True)  # fmt: skip
