@@ -29,25 +29,28 @@ device) and its overhead (collectives, smaller per-device batches) is small.
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
 import os
-import platform
 import socket
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parents[1]
+# eval/harness.py, the set-up every eval script shares, loaded from beside this file (its docstring: why).
+_spec = importlib.util.spec_from_file_location("harness", Path(__file__).with_name("harness.py"))
+harness = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(harness)
+
+REPO = harness.REPO
 TIMEOUT_S = 900
 
 
 def _worker(args) -> None:
     """One set-up: time the updates, write ``{tag}.json`` (process 0) and ``{tag}.npz`` (params)."""
-    sys.path.insert(0, str(REPO))
     from jaxplore.training import distributed
 
     if args.coordinator:
@@ -81,19 +84,17 @@ def _worker(args) -> None:
         assert bool(m["finite"]) and bool(finite)
         return params, opt_state, runner
 
-    t = time.perf_counter()
-    ts, runner = init(jax.random.PRNGKey(cfg.seed))
-    jax.block_until_ready((ts, runner))
-    init_s = time.perf_counter() - t
-    t = time.perf_counter()
-    params, opt_state, runner = update(ts.params, ts.opt_state, runner)  # compiles
-    jax.block_until_ready(params)
-    compile_s = time.perf_counter() - t
-    cpu, t = time.process_time(), time.perf_counter()
-    for _ in range(args.updates):
-        params, opt_state, runner = update(params, opt_state, runner)
-    jax.block_until_ready((params, runner))
-    wall, cpu = time.perf_counter() - t, time.process_time() - cpu
+    (ts, runner), init_s, _ = harness.call(init, jax.random.PRNGKey(cfg.seed))
+    (params, opt_state, runner), compile_s, _ = harness.call(
+        update, ts.params, ts.opt_state, runner
+    )  # compiles
+
+    def timed_updates(params, opt_state, runner):
+        for _ in range(args.updates):
+            params, opt_state, runner = update(params, opt_state, runner)
+        return params, opt_state, runner
+
+    (params, opt_state, runner), wall, cpu = harness.call(timed_updates, params, opt_state, runner)
 
     cost = grad_step.lower(params, runner).compile().cost_analysis()  # the cached compile
     cost = cost if isinstance(cost, dict) else cost[0]
@@ -127,11 +128,8 @@ def _worker(args) -> None:
 
 def _env(n_devices: int) -> dict:
     env = {k: v for k, v in os.environ.items() if not k.startswith("JAXPLORE_")}
-    env["XLA_FLAGS"] = (
-        f"{env.get('XLA_FLAGS', '')} --xla_force_host_platform_device_count={n_devices}".strip()
-    )
+    harness.add_xla_flags(f"--xla_force_host_platform_device_count={n_devices}", env=env)
     env["JAX_PLATFORMS"] = "cpu"
-    env["PYTHONPATH"] = os.pathsep.join([str(REPO)] + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
     return env
 
 
@@ -188,15 +186,25 @@ def _run(tag: str, n_devices: int, args, tmp: Path, extra=(), processes: int = 1
     return json.loads((tmp / f"{tag}.json").read_text())
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+SETUPS = [
+    ("1 device", 1, ["--plain"], 1),
+    ("1 device, sharded", 1, [], 1),
+    ("2 devices", 2, [], 1),
+    ("4 devices", 4, [], 1),
+]
+"""(tag, devices per process, worker options, processes) of every set-up but the 2-process one."""
+TWO_PROCESSES = ("2 processes x 2 devices", 2, [], 2)
+
+
+def parse_args() -> argparse.Namespace:
+    ap = harness.parser(__doc__, whole=True)
     ap.add_argument("--config", type=Path, default=REPO / "train" / "configs" / "tiny.yaml")
     ap.add_argument("--n-envs", type=int, default=8, help="environments in total (divisible by 4)")
     ap.add_argument(
         "--updates", type=int, default=10, help="timed updates per set-up (after the compiling one)"
     )
     ap.add_argument("--no-processes", action="store_true", help="skip the 2-process set-up")
-    ap.add_argument("--out", type=Path, default=REPO / "results" / "bench_distributed.json")
+    harness.add_out_argument(ap, "bench_distributed.json")
     # worker-side
     ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--plain", action="store_true", help=argparse.SUPPRESS)
@@ -205,71 +213,69 @@ def main() -> None:
     ap.add_argument("--coordinator", help=argparse.SUPPRESS)
     ap.add_argument("--num-processes", type=int, help=argparse.SUPPRESS)
     ap.add_argument("--process-id", type=int, help=argparse.SUPPRESS)
-    args = ap.parse_args()
+    return ap.parse_args()
+
+
+def _params(path: Path) -> list[np.ndarray]:
+    """The parameter leaves a worker saved, in their order."""
+    with np.load(path) as f:
+        return [f[k] for k in sorted(f.files, key=lambda s: int(s.split("_")[1]))]
+
+
+def run_setups(args) -> list[dict]:
+    """Every set-up's row, with its largest parameter difference from the 1-device run."""
+    setups = SETUPS + ([] if args.no_processes else [TWO_PROCESSES])
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        rows = [_run(tag, n, args, tmp, extra, processes) for tag, n, extra, processes in setups]
+        ref = _params(tmp / "1 device.npz")
+        for row in rows:
+            got = _params(tmp / f"{row['setup']}.npz")
+            row["max_abs_param_diff_vs_1_device"] = float(
+                max(np.max(np.abs(a - b)) for a, b in zip(got, ref))
+            )
+    return rows
+
+
+def main() -> None:
+    args = parse_args()
     if args.worker:
         _worker(args)
         return
     if args.n_envs % 4:
         raise SystemExit(f"--n-envs must be divisible by 4 (the largest device count), got {args.n_envs}")
 
-    setups = [
-        ("1 device", 1, ["--plain"], 1),
-        ("1 device, sharded", 1, [], 1),
-        ("2 devices", 2, [], 1),
-        ("4 devices", 4, [], 1),
-    ]
-    if not args.no_processes:
-        setups.append(("2 processes x 2 devices", 2, [], 2))
-    t_start = time.perf_counter()
+    clock = harness.Clock()
     print(
         f"A2C, {args.config.name}, {args.n_envs} environments "
         f"in total, {args.updates} timed updates per set-up"
     )
-    with tempfile.TemporaryDirectory() as tmp:
-        tmp = Path(tmp)
-        rows = [_run(tag, n, args, tmp, extra, processes) for tag, n, extra, processes in setups]
-        with np.load(tmp / "1 device.npz") as f:
-            ref = [f[k] for k in sorted(f.files, key=lambda s: int(s.split("_")[1]))]
-        for row in rows:
-            with np.load(tmp / f"{row['setup']}.npz") as f:
-                got = [f[k] for k in sorted(f.files, key=lambda s: int(s.split("_")[1]))]
-            row["max_abs_param_diff_vs_1_device"] = float(
-                max(np.max(np.abs(a - b)) for a, b in zip(got, ref))
-            )
-
+    rows = run_setups(args)
     base = rows[0]
-    header = (
+    harness.print_header(
         f"{'set-up':26s} {'envs/dev':>8s} {'decisions/s':>11s} {'updates/s':>9s} {'vs 1 dev':>8s} "
         f"{'CPU s/upd':>9s} {'compile s':>9s} {'GFLOP/dev':>9s} {'max |dparam|':>12s}"
     )
-    print(header)
-    print("-" * len(header))
     for r in rows:
         r["speed_vs_1_device"] = r["updates_per_s"] / base["updates_per_s"]
         print(f"{r['setup']:26s} {r['envs_per_device']:8d} {r['decisions_per_s']:11.1f} "
               f"{r['updates_per_s']:9.2f} {r['speed_vs_1_device']:8.2f} {r['cpu_s_per_update']:9.2f} "
               f"{r['compile_s']:9.1f} {r['flops_per_device'] / 1e9:9.3f} "
               f"{r['max_abs_param_diff_vs_1_device']:12.2e}")  # fmt: skip
-    import jax
-
     result = {
         "benchmark": "bench_distributed",
         "config": str(args.config.relative_to(REPO) if args.config.is_relative_to(REPO) else args.config),
         "n_envs": args.n_envs,
         "updates_timed": args.updates,
-        "machine": {
-            "platform": platform.platform(),
-            "processor": platform.processor(),
-            "cpu_count": os.cpu_count(),
-            "load_average_at_end": os.getloadavg(),
-            "jax": jax.__version__,
-        },  # fmt: skip
-        "wall_s": time.perf_counter() - t_start,
+        "machine": harness.machine_info(
+            *("platform", "processor", "cpu_count", "load_average_at_end", "jax"),
+            load_average_at_end=harness.load_average(),
+        ),
+        "wall_s": clock.wall,
         "rows": rows,
     }
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=2))
-    print(f"wrote {args.out} ({result['wall_s']:.0f} s; load average {os.getloadavg()[0]:.1f})")
+    harness.write_json(args.out, result)
+    print(f"wrote {args.out} ({result['wall_s']:.0f} s; load average {harness.load_average()[0]:.1f})")
 
 
 if __name__ == "__main__":

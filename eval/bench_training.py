@@ -23,17 +23,18 @@ A2C.
 
 from __future__ import annotations
 
-import argparse
+import importlib.util
 import json
 import os
-import platform
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
+# eval/harness.py, the set-up every eval script shares, loaded from beside this file (its docstring: why).
+_spec = importlib.util.spec_from_file_location("harness", Path(__file__).with_name("harness.py"))
+harness = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(harness)
 
 
 def run_mode(config: Path, mode: str, updates: int, threads: int, n_envs: int | None) -> dict:
@@ -48,9 +49,9 @@ def run_mode(config: Path, mode: str, updates: int, threads: int, n_envs: int | 
             cmd += ["--threads", str(threads)]
         if n_envs is not None:
             cmd += ["--n-envs", str(n_envs)]
-        t0 = time.perf_counter()
-        done = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True)
-        wall = time.perf_counter() - t0
+        clock = harness.Clock()
+        done = subprocess.run(cmd, cwd=harness.REPO, capture_output=True, text=True)
+        wall = clock.wall
         if done.returncode != 0:
             raise RuntimeError(f"{mode} run failed ({done.returncode}):\n{done.stderr[-3000:]}")
         summary = json.loads((Path(tmp) / "summary.json").read_text())
@@ -80,15 +81,12 @@ def simulator_rate(config: Path, n_envs: int | None, steps: int) -> dict:
     keys = jax.random.split(jax.random.key(0), b)
     states = jax.jit(jax.vmap(env.reset))(keys, worlds.generate_batch(keys, env.cfg))
     step = jax.jit(jax.vmap(lambda s: env.step(s, baselines.nearest(s))))
-    t0 = time.perf_counter()
-    states, _ = jax.block_until_ready(step(states))
-    compile_s = time.perf_counter() - t0
+    (states, _), compile_s, _ = harness.call(step, states)
     active, wall, cpu = 0, 0.0, 0.0
     for _ in range(steps):
-        w0, c0 = time.perf_counter(), time.process_time()
-        nxt, _ = jax.block_until_ready(step(states))
-        wall += time.perf_counter() - w0
-        cpu += time.process_time() - c0
+        (nxt, _), w, c = harness.call(step, states)
+        wall += w
+        cpu += c
         active += int(np.sum(np.asarray(nxt.step_count - states.step_count) > 0))
         states = nxt
     return {
@@ -103,11 +101,12 @@ def simulator_rate(config: Path, n_envs: int | None, steps: int) -> dict:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(
-        description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter
-    )
+    ap = harness.parser(__doc__)
     ap.add_argument(
-        "--config", type=Path, default=REPO / "train/configs/shipped.yaml", help="training config (YAML)"
+        "--config",
+        type=Path,
+        default=harness.REPO / "train/configs/shipped.yaml",
+        help="training config (YAML)",
     )
     ap.add_argument("--updates", type=int, default=6, help="updates per mode (the first one compiles)")
     ap.add_argument("--threads", type=int, default=os.cpu_count() or 2, help="A3C actor-learner threads")
@@ -119,7 +118,7 @@ def main(argv=None) -> int:
         default=30,
         help="decisions of the bare simulator in the same setting, for comparison (0 = skip; default 30)",
     )
-    ap.add_argument("--out", type=Path, default=REPO / "results/bench_training.json")
+    harness.add_out_argument(ap, "bench_training.json")
     args = ap.parse_args(argv)
     if args.updates < 2:
         ap.error("--updates must be at least 2 (the first update compiles and is not timed)")
@@ -159,15 +158,12 @@ def main(argv=None) -> int:
                 f"  {r['mode']}: {r['decisions_per_s'] / sim['decisions_per_s']:.2f} "
                 f"of the bare simulator's rate"
             )
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    meta = {
-        "config": str(args.config),
-        "machine": platform.processor() or platform.machine(),
-        "cpus": os.cpu_count(),
-        "load_average": os.getloadavg(),
-        "python": platform.python_version(),
-    }
-    args.out.write_text(json.dumps({"meta": meta, "rows": rows, "simulator": sim}, indent=2))
+    meta = harness.machine_info(
+        *("config", "machine", "cpus", "load_average", "python"),
+        config=str(args.config),
+        machine=harness.FACTS["processor"](),
+    )
+    harness.write_json(args.out, {"meta": meta, "rows": rows, "simulator": sim})
     print(f"\nwrote {args.out}")
     return 0
 
