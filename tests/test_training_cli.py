@@ -1,5 +1,5 @@
-"""``python -m train``: help, argument errors, and runs
-killed (SIGKILL) or interrupted (SIGINT) then resumed."""
+"""``python -m train``: help, argument errors, runs killed (SIGKILL) or interrupted (SIGINT) then
+resumed, and a run of the candidate scorer (``train.policy.kind=scorer``)."""
 
 from __future__ import annotations
 
@@ -160,3 +160,20 @@ def test_the_hold_seam_reads_a_positive_update_number():
     for bad in ("0", "-2", "five", "2.5"):
         with pytest.raises(ValueError, match=HOLD_ENV):
             hold_at_update({HOLD_ENV: bad})
+
+
+def test_the_cli_trains_the_candidate_scorer(tmp_path, capsys, monkeypatch):
+    """``--set train.policy.kind=scorer`` trains the scorer through the same command: its log has
+    the chosen slot's probability in place of mean w, and the progress bar shows it."""
+    monkeypatch.chdir(REPO)
+    out = tmp_path / "scorer"
+    sets = ["--set", "train.policy.kind=scorer", "--set", "train.n_envs=4"]
+    argv = ["--config", "train/configs/toy.yaml", *sets, "--updates", "2", "--eval-every", "0"]
+    argv += ["--out", str(out), "--no-plot"]
+    assert main(argv) == 0
+    err = capsys.readouterr().err
+    assert "p=" in err and "entropy=" in err and "w=" not in err
+    rows = _rows(out / "train.csv")
+    assert [int(r["update"]) for r in rows] == [1, 2]
+    assert "mean_w" not in rows[0] and 0.0 < float(rows[0]["chosen_prob"]) <= 1.0
+    assert load_checkpoint(out).train_cfg.policy.kind == "scorer"
