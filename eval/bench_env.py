@@ -40,6 +40,30 @@ same way, on states halfway along the trajectory: path extraction (passable grid
 drive (every scan and belief update along the path), the passable grid + distance field, the
 frontier mask, ``find_candidates``, and the rest (the whole step minus the parts).
 
+Beside it, the floor table (``stages`` in the JSON, one row per stage: path extraction, drive,
+passable grid, distance field alone, frontier mask, clustering, gains, observation, and the
+policy forward, ``policy.step`` of the default CNN-LSTM on that observation, which the step
+itself does not include) puts each stage's wall time per decision next to an estimate of its
+floor on this machine, measured in the same run:
+
+* memory floor: the bytes the stage must read and write, the sizes of its input and output
+  arrays (shapes x dtypes; for a stage handed the whole state, only the fields it reads), over
+  the batch, streamed by the trivial kernel ``x + 1`` (jitted, float32, reading and writing that
+  many bytes, ``block_until_ready``, best of 20), per decision. It includes one call's fixed cost.
+* dispatch floor: the loop iterations the stage ran (``loop_trips``: the field's cycles x the
+  rows and columns its sweeps visit, per world, as ``sequential_vmap`` solves them one by one;
+  the drive's scans and the path descent's steps, to the batch's longest; for the clustering a
+  lower bound: k-means++ seeding steps plus one step per Lloyd run and labelling) x the measured
+  cost of one iteration of a trivial ``fori_loop`` with a dynamic trip count whose body updates one
+  row of a grid of the same shape ((t(20000) - t(0)) / 20000, best of 10), per decision.
+
+``floor_ms`` is the larger of the two and ``time_over_floor`` the stage's wall time over it. The
+floor ignores arithmetic (FLOPs: the policy's convolutions, the ray casts), the traffic of
+intermediate arrays and of a loop's repeated passes over its data (a sweep rereads its row), and
+the loops inside a loop's body (the ray traversal inside each scan). The memory floor bounds any
+implementation of the stage's inputs and outputs; the dispatch floor only one with the present
+loop structure (fewer iterations lower it).
+
 ``--sizes 20 40 60 80`` adds the growth of a decision's cost with the world size, at batch 1 and
 at the best batch of the main table (capped by ``--sizes-max-batch``, default 16, and timed over
 ``--sizes-repeats`` trajectories, default 1, to keep the run short; the main size reuses the main
@@ -487,7 +511,7 @@ def component_fns(env: ExplorationEnv):
 
     def drive(s, path_rc, n_path):
         active = ~s.done
-        return env._drive(s, path_rc, n_path, active, s.key)[:2]
+        return env._drive(s, path_rc, n_path, active, s.key)  # belief, pose, gain, distance
 
     def field(belief, pose):
         rc = grid.world_to_cell(pose[:2], res)
@@ -519,7 +543,17 @@ def component_fns(env: ExplorationEnv):
             belief, rc, frontiers.gain_radius_cells(fc, res, cfg.sensor.range_max_m)
         )
 
+    def passable(belief, pose):
+        return env._passable(belief, pose)
+
+    def field_alone(p, pose):
+        rc = grid.world_to_cell(pose[:2], res)
+        return planning.distance_field_with_cycles(p, rc, max_sweeps=cfg.planning.max_sweeps)
+
     fns = {
+        "passable": passable,
+        "field_alone": field_alone,
+        "observation": env.observe,
         "path": path,
         "drive": drive,
         "field": field,
@@ -543,16 +577,20 @@ def profile(env: ExplorationEnv, step, states, repeats: int) -> dict:
     """
     fns = component_fns(env)
     b = int(np.shape(states.done)[0])
-    out, sub, comp = {}, {}, {}
+    out, sub, extra, comp, moved = {}, {}, {}, {}, {}
 
-    def run(name, *args, into=out):
+    def run(name, *args, into=out, reads=None):
+        # ``reads``: the arrays a stage handed the whole state reads of it (its memory floor's input).
         c, comp[name] = harness.compiled(fns[name], *args)
         res, wall, cpu, _ = harness.timed(c, *args, repeats=repeats)
         into[name] = {"wall_ms": wall / b * 1e3, "cpu_ms": cpu / b * 1e3}
+        moved[name] = tree_bytes(args if reads is None else reads) + tree_bytes(res)
         return res
 
-    path_rc, n_path = run("path", states)
-    belief, pose = run("drive", states, path_rc, n_path)
+    s = states
+    path_rc, n_path = run("path", s, reads=(s.field, s.belief, s.pose, s.candidates))
+    drive_reads = (s.world.occupied, s.belief, s.pose, s.key, s.done, path_rc, n_path)
+    belief, pose, _, distance = run("drive", s, path_rc, n_path, reads=drive_reads)
     fld, cycles = run("field", belief, pose)
     f, _ = run("frontier_mask", belief, states.visited, fld)
     key = jax.vmap(lambda k: jax.random.split(k)[0])(states.key)
@@ -562,6 +600,11 @@ def profile(env: ExplorationEnv, step, states, repeats: int) -> dict:
     run("cand_boundaries", reach, into=sub)
     run("cand_cluster", reach, key, into=sub)
     run("cand_gain", belief, found.rc, into=sub)
+    passable = run("passable", belief, pose, into=extra)
+    run("field_alone", passable, pose, into=extra)
+    obs = run("observation", s, into=extra, reads=(s.belief, s.pose, s.candidates.rc, s.candidates.valid))
+    extra["policy"], moved["policy"] = policy_forward(obs, repeats)
+    trips = loop_trips(env.cfg, n_path, distance, cycles, passable, found)
     _, wall, cpu, _ = harness.timed(step, states, repeats=repeats)
     total = {"wall_ms": wall / b * 1e3, "cpu_ms": cpu / b * 1e3}
     out["rest"] = {
@@ -576,6 +619,129 @@ def profile(env: ExplorationEnv, step, states, repeats: int) -> dict:
         "field_cycles_mean": float(np.mean(np.asarray(cycles))),
         "frontier_cells_mean": float(np.mean(np.asarray(jnp.sum(reach, axis=(-2, -1))))),
         "valid_candidates_mean": float(np.mean(np.asarray(jnp.sum(found.valid, axis=-1)))),
+        **stage_floors(env.cfg.shape, {**out, **sub, **extra}, moved, trips, b),
+    }
+
+
+# ------------------------------------------------------------------------------ stage floors
+FLOOR_STAGES = {
+    "path": "path",
+    "drive": "drive",
+    "passable": "passable",
+    "field": "field_alone",
+    "frontier_mask": "frontier_mask",
+    "clustering": "cand_cluster",
+    "gains": "cand_gain",
+    "observation": "observation",
+    "policy": "policy",
+}
+"""The stages of the floor table and the profile timing each one is (module docstring)."""
+
+
+def tree_bytes(tree) -> int:
+    """Bytes of every array leaf of ``tree`` (shapes x dtype sizes; PRNG keys as their key data)."""
+    total = 0
+    for leaf in jax.tree.leaves(tree):
+        if jnp.issubdtype(leaf.dtype, jax.dtypes.prng_key):
+            leaf = jax.random.key_data(leaf)
+        total += int(np.prod(np.shape(leaf), dtype=np.int64)) * np.dtype(leaf.dtype).itemsize
+    return total
+
+
+def policy_forward(obs: jax.Array, repeats: int) -> tuple[dict, int]:
+    """(ms per decision, bytes in + out) of one forward step of the default CNN-LSTM policy
+    (``policy.step``: ``NetworkConfig()``, fresh parameters) on ``obs`` float32[B, 3, S, S]."""
+    from jaxplore import policy
+
+    b = int(obs.shape[0])
+    net_cfg = policy.NetworkConfig()
+    params = policy.init_params(jax.random.key(0), net_cfg, tuple(obs.shape[1:]))
+    net = policy.ActorCritic(net_cfg)
+    args = (params, policy.initial_carry(net_cfg, b), obs, jnp.zeros((b,), bool))
+    c, _ = harness.compiled(jax.jit(lambda p, carry, o, r: policy.step(net, p, carry, o, r)), *args)
+    res, wall, cpu, _ = harness.timed(c, *args, repeats=repeats)
+    return {"wall_ms": wall / b * 1e3, "cpu_ms": cpu / b * 1e3}, tree_bytes(args) + tree_bytes(res)
+
+
+def loop_trips(cfg: EnvConfig, n_path, distance, cycles, passable, found) -> dict:
+    """Loop iterations each sequential stage ran for the whole batch, counted from its outputs.
+
+    path: the descent's ``while_loop`` runs to the batch's longest path (``n_path``, capped at
+    ``max_path_cells``: a lower bound). drive: one ``while_loop`` step per scan, to the batch's
+    longest drive. field: ``sequential_vmap`` solves each world alone: per world, its cycles x
+    (one fixed-point step + two row sweeps over its passable rows' span + two column sweeps over
+    its columns' span). clustering: a lower bound: the k-means++ seeding steps (k - 1, the restarts
+    vmapped) plus one step for each Lloyd run and for the labelling (they stop at a fixed point
+    whose count the stage does not return).
+    """
+    p = np.asarray(passable)
+    span = lambda any_set: np.where(
+        any_set.any(-1), any_set.shape[-1] - 1 - np.argmax(any_set[..., ::-1], -1) - np.argmax(any_set, -1), 0
+    )
+    sweeps = 2 * (span(p.any(-1)) + span(p.any(-2)))
+    field = int(np.sum(np.asarray(cycles) * (1 + sweeps)))
+    k = int(np.max(np.sum(np.asarray(found.valid), axis=-1), initial=1))
+    lloyd_runs = 3 if cfg.frontier.kmeans_inits > 1 else 1
+    return {
+        "path": int(np.max(np.asarray(n_path), initial=0)),
+        "drive": int(np.max(scans_of(distance, cfg), initial=0)),
+        "field": field,
+        "clustering": max(k - 1, 0) * (cfg.frontier.kmeans_inits > 1) + lloyd_runs + 1,
+    }
+
+
+def best_wall(fn, *args, repeats: int = 20) -> float:
+    """Least wall seconds of ``repeats`` calls of ``fn(*args)`` (after one untimed call)."""
+    jax.block_until_ready(fn(*args))
+    return min(harness.call(fn, *args)[1] for _ in range(repeats))
+
+
+_STREAM = jax.jit(lambda x: x + 1.0)
+
+
+def stream_s(n_bytes: int) -> float:
+    """Seconds of the trivial kernel ``x + 1`` on float32 ``x`` reading and writing ``n_bytes`` in
+    all (best of 20): the memory floor of a stage that moves ``n_bytes``, one call's cost included."""
+    return best_wall(_STREAM, jnp.zeros((max(int(n_bytes) // 8, 1),), jnp.float32))
+
+
+def loop_step_s(shape: tuple[int, int], n: int = 20000) -> float:
+    """Seconds per iteration of a trivial ``fori_loop`` (a dynamic trip count, as the stages' loops
+    have) whose body updates one row of a float32 ``shape`` grid: (t(n) - t(0)) / n, best of 10."""
+    h = shape[0]
+
+    def body(i, f):
+        return jax.lax.dynamic_update_index_in_dim(f, f[i % h] + 1.0, i % h, 0)
+
+    loop = jax.jit(lambda f, m: jax.lax.fori_loop(0, m, body, f))
+    x = jnp.zeros(shape, jnp.float32)
+    t_n, t_0 = (best_wall(loop, x, jnp.int32(m), repeats=10) for m in (n, 0))
+    return max(t_n - t_0, 1e-12) / n
+
+
+def stage_floors(shape, timings: dict, moved: dict, trips: dict, b: int) -> dict:
+    """``stages``: per stage of ``FLOOR_STAGES``, its time and floor per decision (ms), from the
+    bytes it moves (``moved``, whole batch) and its loop trips (``trips``, whole batch); and
+    ``floor_kernels``: what the trivial kernels measured on this machine."""
+    step_s = loop_step_s(tuple(shape))
+    stages = {}
+    for stage, part in FLOOR_STAGES.items():
+        memory_ms = stream_s(moved[part]) / b * 1e3
+        dispatch_ms = trips.get(stage, 0) * step_s / b * 1e3
+        floor_ms = max(memory_ms, dispatch_ms)
+        stages[stage] = {
+            **timings[part],
+            "bytes_per_decision": moved[part] / b,
+            "loop_steps_per_decision": trips.get(stage, 0) / b,
+            "memory_floor_ms": memory_ms,
+            "dispatch_floor_ms": dispatch_ms,
+            "floor_ms": floor_ms,
+            "time_over_floor": timings[part]["wall_ms"] / floor_ms,
+        }
+    big = 64 << 20  # a 64 MiB stream: the bandwidth itself, call overhead negligible
+    return {
+        "stages": stages,
+        "floor_kernels": {"stream_gb_per_s": big / stream_s(big) / 1e9, "loop_step_us": step_s * 1e6},
     }
 
 
@@ -827,12 +993,34 @@ def print_profiles(main: dict) -> None:
             f"reachable frontier cells, {prof['valid_candidates_mean']:.1f} candidates; cand_cluster "
             f"includes cand_sample and cand_boundaries)"
         )
+    for prof in main["profiles"]:
+        if "stages" in prof:
+            print_floors(prof)
     npr = main["numpy"]
     if npr:
         total = sum(npr["parts_ms"].values())
         print("\nParts of a numpy decision (ms per decision, wall)")
         for name, v in npr["parts_ms"].items():
             print(f"  {name:14s} {v:9.2f}  {v / total * 100 if total else 0:5.1f} %")
+
+
+def print_floors(prof: dict) -> None:
+    """A profile's stages next to their floors (ms per decision, wall)."""
+    kern = prof["floor_kernels"]
+    print(
+        f"\nStages and their floors at batch {prof['batch']} (ms per decision, wall; stream "
+        f"{kern['stream_gb_per_s']:.1f} GB/s, loop step {kern['loop_step_us']:.2f} us)"
+    )
+    print(
+        f"  {'stage':14s} {'time':>8s} {'KiB':>8s} {'mem floor':>9s} {'steps':>8s} {'loop floor':>10s} "
+        f"{'floor':>8s} {'time/floor':>10s}"
+    )
+    for name, v in prof["stages"].items():
+        print(
+            f"  {name:14s} {v['wall_ms']:8.3f} {v['bytes_per_decision'] / 1024:8.1f} "
+            f"{v['memory_floor_ms']:9.4f} {v['loop_steps_per_decision']:8.0f} "
+            f"{v['dispatch_floor_ms']:10.4f} {v['floor_ms']:8.4f} {v['time_over_floor']:9.1f}x"
+        )
 
 
 def print_sizes(sizes: list[dict]) -> None:

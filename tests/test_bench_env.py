@@ -104,9 +104,32 @@ def test_quick_mode_writes_json(tmp_path):
     assert set(prof["parts"]) == {"path", "drive", "field", "frontier_mask", "candidates", "rest", "step"}
     assert set(prof["candidate_parts"]) == {"cand_sample", "cand_boundaries", "cand_cluster", "cand_gain"}
     assert all(v["cpu_ms"] >= 0 for v in prof["parts"].values())
+    # The floor table: every stage of the issue, its time and floors positive and finite.
+    assert list(prof["stages"]) == list(bench_env.FLOOR_STAGES)
+    assert {"path", "drive", "field", "clustering", "gains", "observation", "policy"} <= set(prof["stages"])
+    for name, stage in prof["stages"].items():
+        for col in ("wall_ms", "bytes_per_decision", "memory_floor_ms", "floor_ms", "time_over_floor"):
+            assert np.isfinite(stage[col]) and stage[col] > 0, (name, col, stage[col])
+        assert np.isfinite(stage["dispatch_floor_ms"]) and stage["dispatch_floor_ms"] >= 0
+        assert stage["floor_ms"] == max(stage["memory_floor_ms"], stage["dispatch_floor_ms"])
+        assert stage["time_over_floor"] == pytest.approx(stage["wall_ms"] / stage["floor_ms"])
+    # The sequential stages counted their loop steps (the field: at least one sweep cycle).
+    for name in ("path", "drive", "field", "clustering"):
+        stage = prof["stages"][name]
+        assert stage["loop_steps_per_decision"] >= 1 and stage["dispatch_floor_ms"] > 0
+    kernels = prof["floor_kernels"]
+    assert kernels["stream_gb_per_s"] > 0 and np.isfinite(kernels["stream_gb_per_s"])
+    assert kernels["loop_step_us"] > 0 and np.isfinite(kernels["loop_step_us"])
     assert result["sizes"][0]["size_m"] == 10 and result["sizes"][0]["batch1"]["decisions_per_s"] > 0
     assert result["machine"]["cpu_count"] >= 1 and result["machine"]["jax"]
     assert len(result["load_before"]) == 3 and len(result["load_after"]) == 3
+
+
+def test_tree_bytes_counts_shapes_times_dtype_sizes():
+    tree = {"a": jnp.zeros((3, 4), jnp.float32), "b": (jnp.zeros(5, jnp.int8), jnp.zeros((2, 2), bool))}
+    assert bench_env.tree_bytes(tree) == 3 * 4 * 4 + 5 + 4
+    key = bench_env.jax.random.key(0)  # a typed PRNG key counts as its key data (2 x uint32)
+    assert bench_env.tree_bytes(key) == bench_env.jax.random.key_data(key).nbytes
 
 
 def test_scans_run_counts_each_chunk_at_its_longest_drive():
