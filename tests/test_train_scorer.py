@@ -1,8 +1,9 @@
 """The candidate scorer trained by the w-policy's training code (``policy.kind = "scorer"``).
 
 On the toy environment (the nearest candidate is always best): the scorer learns to pick the
-nearest slot, its checkpoint round-trips and a resume continues bit for bit, A3C trains it; a
-scorer policy file gives valid candidates through ``load_chooser`` on the simulator; strict
+nearest slot, its checkpoint round-trips and a resume continues bit for bit, A3C trains it. On
+the simulator (``TINY``): it trains on the features of the simulator's state and only ever picks
+candidates; a scorer policy file gives valid candidates through ``load_chooser``; strict
 loading reads files from before ``TrainConfig.policy`` as the w-policy; data-parallel training
 refuses the scorer. One small network and one toy environment keep the compiles few and short.
 """
@@ -26,8 +27,15 @@ from jaxplore.env import ExplorationEnv
 from jaxplore.learned import default_policy_path, load_chooser
 from jaxplore.policy import NetworkConfig
 from jaxplore.training import agents, compiled, distributed
-from jaxplore.training.checkpoint import ScorerApply, load_checkpoint, load_policy, save_policy
+from jaxplore.training.checkpoint import (
+    DEFAULT_ENV_FACTORY,
+    ScorerApply,
+    load_checkpoint,
+    load_policy,
+    save_policy,
+)
 from jaxplore.training.config import PolicyConfig, TrainConfig, config_to_dict
+from jaxplore.training.rollout import init_runner, make_rollout
 from jaxplore.training.run import load_run_config, run_training
 from tiny_configs import TINY
 from toy_env import ToyConfig, ToyEnv, reward_eq6
@@ -205,6 +213,32 @@ def test_a_file_without_policy_loads_strictly_as_the_w_policy(tmp_path):
     _rewrite_train_config(path, lambda t: t.update(policy={"kind": "scorer"}))
     with pytest.raises(ValueError, match="train.policy.embed_features"):
         load_policy(path)
+
+
+def test_scorer_trains_on_the_simulator_and_picks_only_candidates(tmp_path):
+    env = ExplorationEnv(TINY)
+    cfg = TrainConfig(
+        n_envs=2, updates=2, checkpoint_every=2, eval_every=0, lr=1e-3, network=NET, policy=POLICY
+    )
+    env_config = config_to_dict(TINY)
+    result = run_training(
+        env, cfg, tmp_path, env_config=env_config, env_factory=DEFAULT_ENV_FACTORY, progress=False, plot=False
+    )
+    rows = _rows(result.files["train_csv"])
+    assert [int(r["update"]) for r in rows] == [1, 2]
+    assert all(np.isfinite(float(r["loss"])) and 0.0 < float(r["chosen_prob"]) <= 1.0 for r in rows)
+    assert max(float(r["replay_error"]) for r in rows) < 1e-3
+    # A rollout of the trained scorer: every decision of a running episode with a candidate went
+    # to a valid slot, and the stored features are the simulator state's own.
+    net = agents.network(cfg)
+    runner = init_runner(env, cfg.network, jax.random.PRNGKey(4), 2)
+    first = jax.vmap(lambda s: scorer.state_features(s, TINY.resolution_m))(runner.env_state)
+    _, traj, _, _ = jax.jit(make_rollout(env, net, 3))(result.params, runner)
+    np.testing.assert_array_equal(traj.features[0], first)
+    valid = np.asarray(scorer.features_valid(traj.features))
+    action = np.asarray(traj.action)
+    live = np.asarray(traj.valid) & valid.any(axis=-1)
+    assert live.any() and np.all(np.take_along_axis(valid, action[..., None], -1)[..., 0][live])
 
 
 def test_load_chooser_on_a_scorer_file_picks_valid_candidates(tmp_path):

@@ -1,6 +1,10 @@
 """Training the actor-critic: synchronous batched A2C and asynchronous A3C (paper section III-D).
 
-- ``config``: ``TrainConfig`` and the split of world seeds (training ``[0, 10**6)``).
+Two policies, one training code: the paper's w-policy (default) and the candidate scorer
+(``TrainConfig.policy.kind = "scorer"``, ``jaxplore.scorer``); data-parallel A2C is w-policy only.
+
+- ``config``: ``TrainConfig`` (``PolicyConfig``) and the split of world seeds (training ``[0, 10**6)``).
+- ``agents``: the two policies behind one interface (act, bootstrap value, loss replay, init).
 - ``losses``: n-step returns, advantage (eq. 5), policy / value / entropy losses (eqs. 3-4).
 - ``rollout``: auto-resetting batched environments driven by the network (``lax.scan``).
 - ``learner``: optimiser, rollout-and-gradient step, test agent (shared by both modes).
@@ -15,7 +19,7 @@
 """
 
 from jaxplore.training.checkpoint import load_checkpoint, load_policy, save_checkpoint
-from jaxplore.training.config import EVAL_SEED_START, TRAIN_SEEDS, TrainConfig, world_key
+from jaxplore.training.config import EVAL_SEED_START, TRAIN_SEEDS, PolicyConfig, TrainConfig, world_key
 from jaxplore.training.distributed import DataParallel
 from jaxplore.training.learner import NonFiniteError
 from jaxplore.training.policy_files import export_policy, migrate_policy, write_policy_sidecar
@@ -25,6 +29,7 @@ __all__ = [
     "DataParallel",
     "EVAL_SEED_START",
     "NonFiniteError",
+    "PolicyConfig",
     "TRAIN_SEEDS",
     "TrainConfig",
     "export_policy",
