@@ -10,7 +10,6 @@ refuses the scorer. One small network and one toy environment keep the compiles 
 
 from __future__ import annotations
 
-import csv
 import json
 import math
 from pathlib import Path
@@ -38,11 +37,10 @@ from jaxplore.training.config import PolicyConfig, TrainConfig, config_to_dict
 from jaxplore.training.rollout import init_runner, make_rollout
 from jaxplore.training.run import load_run_config, run_training
 from tiny_configs import TINY
-from toy_env import ToyConfig, ToyEnv, reward_eq6
+from toy_env import ToyConfig, ToyEnv, csv_column, csv_rows, reward_eq6, train_on_toy
 
 REPO = Path(__file__).resolve().parents[1]
 ENV = ToyEnv(ToyConfig())
-FACTORY = "tests.toy_env:make"
 NET = NetworkConfig(conv_features=(4, 4, 4, 4), skip_features=4, dense_features=16, lstm_features=16)
 POLICY = PolicyConfig(
     kind="scorer", embed_features=16, mlp_features=32, attention_layers=1, attention_heads=2
@@ -54,18 +52,10 @@ CFG = TrainConfig(
 
 
 def _run(cfg, path, resume=False):
-    return run_training(
-        ENV, cfg, path, env_config={}, env_factory=FACTORY, resume=resume, progress=False, plot=False
-    )
+    return train_on_toy(cfg, path, resume, env=ENV)
 
 
-def _rows(path):
-    with open(path, newline="") as f:
-        return list(csv.DictReader(f))
-
-
-def _col(rows, key):
-    return np.array([float(r[key]) if r[key] != "" else np.nan for r in rows])
+_rows, _col = csv_rows, csv_column
 
 
 @pytest.fixture(scope="module")

@@ -6,7 +6,6 @@ function compiles once for the whole file (``jaxplore.training.compiled`` caches
 
 from __future__ import annotations
 
-import csv
 import math
 import shutil
 import warnings
@@ -32,10 +31,9 @@ from jaxplore.training.config import (
 )
 from jaxplore.training.learner import NonFiniteError, monitor_world_keys
 from jaxplore.training.run import load_run_config, run_training
-from toy_env import ToyConfig, ToyEnv
+from toy_env import FACTORY, ToyConfig, ToyEnv, csv_column, csv_rows, train_on_toy
 
 ENV = ToyEnv(ToyConfig())
-FACTORY = "tests.toy_env:make"
 NET = NetworkConfig(conv_features=(4, 4, 4, 4), skip_features=4, dense_features=32, lstm_features=32)
 CFG = TrainConfig(
     n_envs=16, lr=3e-3, updates=120, checkpoint_every=60, eval_every=60, n_eval_worlds=4, network=NET
@@ -43,18 +41,10 @@ CFG = TrainConfig(
 
 
 def _run(cfg, path, resume=False):
-    return run_training(
-        ENV, cfg, path, env_config={}, env_factory=FACTORY, resume=resume, progress=False, plot=False
-    )
+    return train_on_toy(cfg, path, resume, env=ENV)
 
 
-def _rows(path):
-    with open(path, newline="") as f:
-        return list(csv.DictReader(f))
-
-
-def _col(rows, key):
-    return np.array([float(r[key]) if r[key] != "" else np.nan for r in rows])
+_rows, _col = csv_rows, csv_column
 
 
 @pytest.fixture(scope="module")

@@ -170,3 +170,32 @@ def make(config: dict | None = None) -> ToyEnv:
     if unknown:
         raise ValueError(f"unknown ToyConfig fields: {sorted(unknown)}")
     return ToyEnv(ToyConfig(**config))
+
+
+FACTORY = "tests.toy_env:make"
+"""The factory string a training run on the toy env records (and ``--env-factory`` takes)."""
+
+
+def train_on_toy(cfg, path, resume: bool = False, env: ToyEnv | None = None):
+    """``run_training`` on the toy env (default ``ToyConfig``) into ``path``, quietly, no plots."""
+    from jaxplore.training.run import run_training
+
+    env = env if env is not None else ToyEnv(ToyConfig())
+    return run_training(
+        env, cfg, path, env_config={}, env_factory=FACTORY, resume=resume, progress=False, plot=False
+    )
+
+
+def csv_rows(path) -> list[dict]:
+    """The rows of a training log (``train.csv``, ``test_agent.csv``) as dicts of strings."""
+    import csv
+
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def csv_column(rows, key):
+    """float64[N] column ``key`` of ``csv_rows`` (empty cells NaN)."""
+    import numpy as np
+
+    return np.array([float(r[key]) if r[key] != "" else np.nan for r in rows])
