@@ -22,7 +22,8 @@ jax.config.update("jax_platform_name", "cpu")
 # run outside pytest at the default level. Set before the first computation (the backend reads
 # XLA_FLAGS once); CLI subprocesses the tests start inherit it.
 if "--xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
-    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_backend_optimization_level=0").strip()
+    _flags = os.environ.get("XLA_FLAGS", "")
+    os.environ["XLA_FLAGS"] = f"{_flags} --xla_backend_optimization_level=0".strip()
 
 # One compilation cache for the whole run, shared by both xdist workers and by the CLI subprocesses
 # the tests start (they read the environment variables): many test files compile the same
