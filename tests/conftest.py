@@ -52,3 +52,32 @@ def data_dir() -> Path:
             pytest.fail(f"CI=true but the shared data folder {path} is missing")
         pytest.skip(f"shared data folder {path} not found (set JAXPLORE_SHARED_DATA)")
     return path
+
+
+# The slowest files first (measured in CI: each 1-3 minutes of compiling and training), the rest in
+# their usual order. The two xdist workers take whole files in collection order (--dist loadfile),
+# and alphabetically the training files come last, so one worker used to finish minutes after the
+# other. Longest first keeps the workers level. Only the schedule changes, never what a test does.
+SLOWEST_FILES_FIRST = (
+    "test_train_scorer.py",
+    "test_training.py",
+    "test_notebooks.py",
+    "test_headroom.py",
+    "test_evaluation.py",
+    "test_training_real_env.py",
+    "test_policy_files.py",
+    "test_training_cli.py",
+    "test_distributed.py",
+    "test_imitate.py",
+    "test_advantages.py",
+    "test_gym.py",
+    "test_bench_env.py",
+    "test_env.py",
+    "test_false_done.py",
+    "test_batching.py",
+)
+
+
+def pytest_collection_modifyitems(items):
+    rank = {name: i for i, name in enumerate(SLOWEST_FILES_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # stable: file order kept within
