@@ -506,7 +506,7 @@ def component_fns(env: ExplorationEnv):
     def path(s):
         chosen = baselines.nearest(s)
         return planning.extract_path(
-            s.field, env._passable(s.belief, s.pose), s.candidates.rc[chosen], env.max_path_cells
+            s.field, env.passable(s.belief, s.pose), s.candidates.rc[chosen], env.max_path_cells
         )
 
     def drive(s, path_rc, n_path):
@@ -516,7 +516,7 @@ def component_fns(env: ExplorationEnv):
     def field(belief, pose):
         rc = grid.world_to_cell(pose[:2], res)
         return planning.distance_field_with_cycles(
-            env._passable(belief, pose), rc, max_sweeps=cfg.planning.max_sweeps
+            env.passable(belief, pose), rc, max_sweeps=cfg.planning.max_sweeps
         )
 
     def mask(belief, visited, fld):
@@ -544,7 +544,7 @@ def component_fns(env: ExplorationEnv):
         )
 
     def passable(belief, pose):
-        return env._passable(belief, pose)
+        return env.passable(belief, pose)
 
     def field_alone(p, pose):
         rc = grid.world_to_cell(pose[:2], res)

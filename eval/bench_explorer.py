@@ -80,7 +80,7 @@ def generated_map(seed: int = 1_000_001, coverage: float = 0.5, max_decisions: i
     def path_to(state, slot):
         # The path env.step drives: the same field and passable cells (the robot's own footprint
         # included), descended from the chosen candidate.
-        passable = env._passable(state.belief, state.pose)
+        passable = env.passable(state.belief, state.pose)
         return planning.extract_path(state.field, passable, state.candidates.rc[slot], env.max_path_cells)
 
     hokuyo = SensorConfig(noise_std_m=0.01)  # all 682 beams

@@ -110,7 +110,7 @@ class DecisionState:
 
     belief: jax.Array  # int8[H, W]: -1 unknown, 0 free, 100 occupied
     pose: jax.Array  # float32[3]: (x m, y m, yaw rad)
-    passable: jax.Array  # bool[H, W]: cells the robot's centre may plan through (``_passable``)
+    passable: jax.Array  # bool[H, W]: cells the robot's centre may plan through (``ExplorationEnv.passable``)
     field: jax.Array  # float32[H, W]: distance field from the robot, cells (inf = unreachable)
     frontier: jax.Array  # bool[H, W]: observable frontier cells (not near a stop, ``visited``)
     targets: jax.Array  # bool[H, W]: reachable frontier cells, and reachable cells standing in for
@@ -262,7 +262,7 @@ class ExplorationEnv:
 
         path, n_path = planning.extract_path(
             state.field,
-            self._passable(state.belief, state.pose),
+            self.passable(state.belief, state.pose),
             state.candidates.rc[chosen],
             self.max_path_cells,
         )
@@ -356,7 +356,12 @@ class ExplorationEnv:
         )
         return belief, gain
 
-    def _passable(self, belief, pose):
+    def passable(self, belief: jax.Array, pose: jax.Array) -> jax.Array:
+        """bool[H, W] cells the robot's centre may plan through from ``pose`` in ``belief``.
+
+        ``planning.passable`` (the body rule) plus the escape rule below; what ``decision_state``
+        plans on (``DecisionState.passable``) and the drive's path descent uses.
+        """
         passable = planning.passable(belief, self.planning_inflation_cells)
         # The robot must be able to plan from where it stands. In the simulator that is always a
         # passable cell (the drive stops before its body meets an obstacle, ``_safe_arc``), but a
@@ -395,7 +400,7 @@ class ExplorationEnv:
         self._check_shape(belief.shape, "belief")
         cfg = self.cfg
         robot_rc = grid.world_to_cell(pose[:2], cfg.resolution_m)
-        passable = self._passable(belief, pose)
+        passable = self.passable(belief, pose)
         field = planning.distance_field(passable, robot_rc, max_sweeps=cfg.planning.max_sweeps)
         frontier = frontiers.frontier_mask(belief, cfg.frontier.neighbourhood)
         if visited is None:

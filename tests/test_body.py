@@ -112,7 +112,7 @@ def test_robot_keeps_its_own_cell_and_escapes_only_when_stuck():
     belief[:, 20] = grid.OCCUPIED
     plain = np.asarray(planning.passable(jnp.asarray(belief), env.planning_inflation_cells))
     stuck_pose = jnp.array([1.95, 1.05, 0.0])  # cell (10, 19), beside the wall
-    got = np.asarray(env._passable(jnp.asarray(belief), stuck_pose))
+    got = np.asarray(env.passable(jnp.asarray(belief), stuck_pose))
     assert got[10, 19] and got[10, 18] and not plain[10, 19]
     expected = plain.copy()
     for dr, dc in grid.footprint_offsets(env.planning_inflation_cells):
@@ -120,4 +120,4 @@ def test_robot_keeps_its_own_cell_and_escapes_only_when_stuck():
     np.testing.assert_array_equal(got, expected)
     assert not got[:, 20].any(), "no cell of the wall became passable"
     clear_pose = jnp.array([1.05, 1.05, 0.0])  # cell (10, 10), far from the wall
-    np.testing.assert_array_equal(np.asarray(env._passable(jnp.asarray(belief), clear_pose)), plain)
+    np.testing.assert_array_equal(np.asarray(env.passable(jnp.asarray(belief), clear_pose)), plain)

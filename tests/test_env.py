@@ -315,7 +315,7 @@ def test_robot_body_never_overlaps_a_true_obstacle(resolution):
     stops = 0
     path_of = jax.jit(
         lambda s, i: planning.extract_path(
-            s.field, env._passable(s.belief, s.pose), s.candidates.rc[i], env.max_path_cells
+            s.field, env.passable(s.belief, s.pose), s.candidates.rc[i], env.max_path_cells
         )
     )
     for seed in range(2):
@@ -332,7 +332,7 @@ def test_robot_body_never_overlaps_a_true_obstacle(resolution):
             np.testing.assert_allclose(driven[-1], np.asarray(state.pose[1::-1]) / resolution, atol=1e-3)
             assert clearance(occupied, driven).min() > radius, f"seed {seed}: the body hit an obstacle"
             r, c = np.asarray(grid.world_to_cell(state.pose[:2], cfg.resolution_m))
-            # It stands on a valid centre of its own belief: the escape rule of ``_passable`` is
+            # It stands on a valid centre of its own belief: the escape rule of ``env.passable`` is
             # never needed in the simulator.
             assert bool(np.asarray(planning.passable(state.belief, env.planning_inflation_cells))[r, c])
             stops += 1
