@@ -19,6 +19,12 @@ Architecture (sizes are ``ScorerConfig`` fields):
   encoding: the slots are a set, and permuting the candidates permutes the logits.
 - Actor: one linear logit per slot, started near 0 (orthogonal init with gain 0.01: a near-uniform
   choice among the valid candidates); invalid slots get ``MASKED_LOGIT``.
+- Prior (optional, ``ScorerConfig.prior_w``): the filter layer's own preference added to every
+  logit, ``-(w d_norm + (1 - w)(1 - g_norm)) / prior_temperature``, with the actor started at
+  exactly 0. A fresh scorer then takes the hybrid rule's candidate as its mode and samples its
+  near neighbours in cost, and learning has only to find where to leave the rule: a residual on a
+  rule that is already good, not a search from a uniform choice over ~27 slots (the run from a
+  uniform start learned nothing visible in 39 A2C updates).
 - Critic: a linear V(s) of the LSTM output and the mean encoding of the valid slots.
 
 No parameter shape depends on K, so a scorer trained with one ``FrontierConfig.k_max`` runs with
@@ -201,6 +207,11 @@ class ScorerConfig:
         mlp_features: hidden width of the candidate MLP and of each block's feed-forward.
         attention_layers: self-attention blocks over the candidates (0 = candidates scored alone).
         attention_heads: heads of each attention.
+        prior_w: the hybrid rule's w whose filter-layer cost is added as a prior to the logits
+            (see the module docstring), or None for none. In [0, 1].
+        prior_temperature: cost units per unit of logit of that prior (> 0): 0.05 puts 58 % of the
+            mass on the rule's own candidate on average over the training worlds' decisions (~27
+            valid slots), 0.02 80 %, 0.1 36 %.
     """
 
     network: policy.NetworkConfig = field(default_factory=policy.NetworkConfig)
@@ -208,6 +219,8 @@ class ScorerConfig:
     mlp_features: int = 128
     attention_layers: int = 2
     attention_heads: int = 4
+    prior_w: float | None = None
+    prior_temperature: float = 0.05
 
     def __post_init__(self):
         require(
@@ -222,6 +235,14 @@ class ScorerConfig:
             self.embed_features % self.attention_heads == 0,
             f"ScorerConfig.embed_features must be divisible by attention_heads ({self.attention_heads}), "
             f"got {self.embed_features}",
+        )
+        require(
+            self.prior_w is None or (is_finite_real(self.prior_w) and 0.0 <= self.prior_w <= 1.0),
+            f"ScorerConfig.prior_w must be None or a number in [0, 1], got {self.prior_w!r}",
+        )
+        require(
+            is_finite_real(self.prior_temperature) and self.prior_temperature > 0,
+            f"ScorerConfig.prior_temperature must be a number > 0, got {self.prior_temperature!r}",
         )
 
 
@@ -317,13 +338,25 @@ class CandidateScorer(nn.Module):
         for i in range(cfg.attention_layers):
             x = _Block(cfg, name=f"block{i}")(x, valid)
         x = nn.LayerNorm(name="norm_out")(x)
-        logits = nn.Dense(1, kernel_init=nn.initializers.orthogonal(0.01), name="actor")(x)[..., 0]
+        actor_init = nn.initializers.orthogonal(0.01) if cfg.prior_w is None else nn.initializers.zeros
+        logits = nn.Dense(1, kernel_init=actor_init, name="actor")(x)[..., 0]
+        if cfg.prior_w is not None:
+            logits = logits + prior_logits(features, cfg.prior_w, cfg.prior_temperature)
         weights = valid.astype(x.dtype)[..., None]
         pooled = jnp.sum(x * weights, axis=-2) / jnp.maximum(jnp.sum(weights, axis=-2), 1.0)
         value = nn.Dense(1, kernel_init=nn.initializers.orthogonal(1.0), name="critic")(
             jnp.concatenate([y, pooled], axis=-1)
         )[..., 0]
         return carry, Categorical(logits=jnp.where(valid, logits, MASKED_LOGIT), valid=valid), value
+
+
+def prior_logits(features: jax.Array, w: float, temperature: float) -> jax.Array:
+    """float32[..., K]: ``-(w d_norm + (1 - w)(1 - g_norm)) / temperature`` from the ``d_norm`` and
+    ``g_norm`` columns of float32[..., K, F] features: the filter layer's cost (``env.filter_costs``)
+    as a logit, so its argmax over the valid slots is ``env.select``'s candidate (ties aside)."""
+    d_norm = features[..., FEATURE_NAMES.index("d_norm")]
+    g_norm = features[..., FEATURE_NAMES.index("g_norm")]
+    return -(w * d_norm + (1.0 - w) * (1.0 - g_norm)) / temperature
 
 
 def _check_call_inputs(obs, reset, features, valid) -> None:

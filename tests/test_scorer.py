@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from jaxplore import policy, scorer
-from jaxplore.env import normalised_terms, select
+from jaxplore.env import filter_costs, normalised_terms, select
 from jaxplore.frontiers import Candidates
 
 TRUNK = policy.NetworkConfig(conv_features=(4, 4, 4, 4), skip_features=4, dense_features=16, lstm_features=8)
@@ -133,11 +133,47 @@ def test_feature_inputs_refused():
         ({"attention_layers": 1.5}, "ScorerConfig.attention_layers"),
         ({"embed_features": 10, "attention_heads": 4}, "ScorerConfig.embed_features must be divisible"),
         ({"network": {"lstm_features": 8}}, "ScorerConfig.network"),
+        ({"prior_w": 1.5}, "ScorerConfig.prior_w"),
+        ({"prior_w": float("nan")}, "ScorerConfig.prior_w"),
+        ({"prior_w": 0.5, "prior_temperature": 0.0}, "ScorerConfig.prior_temperature"),
     ],
 )
 def test_config_refuses_bad_sizes(overrides, field):
     with pytest.raises(ValueError, match=field):
         scorer.ScorerConfig(**overrides)
+
+
+def test_prior_starts_at_the_hybrid_rule():
+    # A fresh scorer with the prior is the filter layer's softmax: its mode is env.select's
+    # candidate and its probabilities softmax(-filter_costs / temperature), whatever the map shows.
+    w, tau = 0.5, 0.05
+    cfg = scorer.ScorerConfig(**{**TINY.__dict__, "prior_w": w, "prior_temperature": tau})
+    params = scorer.init_params(jax.random.PRNGKey(4), cfg)
+    step = jax.jit(functools.partial(scorer.step, scorer.CandidateScorer(cfg)))
+    rng = np.random.default_rng(5)
+    cands = []
+    for _ in range(B):
+        valid = rng.random(K) < 0.8
+        valid[1] = True
+        cands.append(
+            _candidates(
+                rng.integers(0, 40, (K, 2)) * valid[:, None],
+                valid,
+                rng.integers(1, 50, K) * valid,
+                np.where(valid, rng.uniform(0, 900, K), 0),
+                np.where(valid, rng.uniform(0.5, 30, K), np.inf),
+            )
+        )
+    feats = jnp.stack([_features(c, jnp.array([3.0, 4.0, 1.0]), jnp.int32(2), 0.25) for c in cands])
+    valid = jnp.stack([c.valid for c in cands])
+    obs = jax.random.uniform(jax.random.PRNGKey(6), (B,) + policy.OBS_SHAPE)
+    _, dist, _ = step(params, scorer.initial_carry(cfg, B), obs, jnp.ones(B, bool), feats, valid)
+    for b, c in enumerate(cands):
+        cost = np.asarray(filter_costs(c, jnp.float32(w)), np.float64)
+        expected = np.where(c.valid, np.exp(-(cost - cost[c.valid].min()) / tau), 0.0)
+        probs = np.asarray(dist.probs()[b])
+        np.testing.assert_allclose(probs, expected / expected.sum(), rtol=1e-4, atol=1e-7)
+        assert int(dist.mode()[b]) == int(select(c, jnp.float32(w)))
 
 
 def test_invalid_slots_get_nothing(net_and_params):

@@ -264,5 +264,7 @@ def test_scorer_configs_load():
     _, env40, big = load_run_config(REPO / "train" / "configs" / "scorer40.yaml")
     _, shipped_env, shipped = load_run_config(REPO / "train" / "configs" / "shipped.yaml")
     assert big.policy.kind == "scorer" and env40 == shipped_env
-    # Everything but the policy mirrors the shipped w-policy's training.
-    assert big.replace(policy=PolicyConfig()) == shipped
+    # Everything but the policy (the hybrid prior included) and the budget mirrors the shipped
+    # w-policy's training.
+    assert big.policy.prior_w == 0.5 and big.scorer.prior_w == 0.5 and big.updates >= shipped.updates
+    assert big.replace(policy=PolicyConfig(), updates=shipped.updates) == shipped

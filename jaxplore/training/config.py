@@ -63,6 +63,8 @@ class PolicyConfig:
         embed_features, mlp_features, attention_layers, attention_heads: the scorer's sizes
             (``scorer.ScorerConfig``; unused by the w-policy). Its trunk and LSTM are
             ``TrainConfig.network``.
+        prior_w, prior_temperature: the scorer's optional hybrid-rule prior on its logits
+            (``scorer.ScorerConfig``: None = none; unused by the w-policy).
     """
 
     kind: str = "weight"
@@ -70,6 +72,8 @@ class PolicyConfig:
     mlp_features: int = 128
     attention_layers: int = 2
     attention_heads: int = 4
+    prior_w: float | None = None
+    prior_temperature: float = 0.05
 
     def __post_init__(self):
         require(
@@ -86,6 +90,8 @@ class PolicyConfig:
             mlp_features=self.mlp_features,
             attention_layers=self.attention_layers,
             attention_heads=self.attention_heads,
+            prior_w=self.prior_w,
+            prior_temperature=self.prior_temperature,
         )
 
 

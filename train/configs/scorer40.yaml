@@ -3,8 +3,10 @@
 # with D_h = 1000 m, gamma 1, batched A2C with the group-relative advantage over 4 groups of 4, the
 # same seed, optimiser and budget), only the policy differs: policy.kind = scorer, whose trunk and
 # LSTM are train.network (the defaults, as the shipped policy's), then a 2-layer self-attention over
-# the candidate slots at the default sizes. Not run yet: a comparison of the two needs this run and
-# the studies. Train: python -m train --config train/configs/scorer40.yaml --out runs/scorer40
+# the candidate slots at the default sizes, with Hybrid 0.50/0.50's filter-layer cost as a prior on the
+# logits (temperature 0.05: a fresh scorer's mode is that rule's candidate; from a uniform start 39
+# updates learned nothing visible). 240 updates (about 100 min on the 2-core CPU).
+# Train: python -m train --config train/configs/scorer40.yaml --out runs/scorer40
 env:
   size_m: 40.0
   resolution_m: 0.2
@@ -21,7 +23,7 @@ train:
   n_envs: 16
   n_steps: null
   reset_at: rollout
-  updates: 168
+  updates: 240
   gamma: 1.0
   lr: 3.0e-4
   optimizer: adam
@@ -34,3 +36,5 @@ train:
   n_eval_worlds: 4
   policy:
     kind: scorer
+    prior_w: 0.5
+    prior_temperature: 0.05
