@@ -217,7 +217,8 @@ def draw_moment(ax, ep: Episode, i: int, cfg: EnvConfig, norm, cmap: str = "viri
 
     res = cfg.resolution_m
     report.show_belief_codes(ax, report.belief_codes(ep.beliefs[i]), cfg.size_m)
-    viz.plot_route(ax, driven_route(ep.driven_path, ep.n_driven, i), ep.poses[1 : i + 1])
+    route = viz.plot_route(ax, driven_route(ep.driven_path, ep.n_driven, i), ep.poses[1 : i + 1])
+    route.set_alpha(0.6)  # a long route would hide the candidates behind it
     x, y, yaw = ep.poses[i]
     ax.plot(x, y, "o", color="red", mec="white", ms=7, zorder=9, label="robot")
     ax.annotate(
@@ -234,9 +235,9 @@ def draw_moment(ax, ep: Episode, i: int, cfg: EnvConfig, norm, cmap: str = "viri
         c=ep.probs[i, slots],
         cmap=cmap,
         norm=norm,
-        s=30,
-        edgecolors="k",
-        linewidths=0.4,
+        s=36,
+        edgecolors="white",
+        linewidths=0.6,
         zorder=6,
         label="candidate (colour: probability)",
     )
@@ -278,14 +279,17 @@ def draw_moment(ax, ep: Episode, i: int, cfg: EnvConfig, norm, cmap: str = "viri
 
 
 def draw_figure(ep: Episode, moments, cfg: EnvConfig, path: Path, title: str) -> Path:
-    """One panel per decision of ``moments`` (``draw_moment``), one colour bar for them all (0 to the
-    largest probability drawn) and one legend; written to ``path`` (PNG)."""
-    from matplotlib.colors import Normalize
+    """One panel per decision of ``moments`` (``draw_moment``), one legend and one colour bar for
+    them all, logarithmic from the smallest valid probability drawn (at least 1e-3) to the largest:
+    with tens of candidates most have a few per cent, and a log scale still ranks them."""
+    from matplotlib.colors import LogNorm
     from matplotlib.figure import Figure
 
     fig = Figure(figsize=(5.0 * len(moments) + 1.2, 6.4), layout="constrained")
     axes = fig.subplots(1, len(moments), squeeze=False)[0]
-    norm = Normalize(0.0, float(ep.probs[list(moments)].max()))
+    drawn = np.concatenate([ep.probs[i][ep.valid[i]] for i in moments])
+    top = float(drawn.max())
+    norm = LogNorm(min(max(float(drawn.min()), 1e-3), 0.5 * top), top)
     for ax, i in zip(axes, moments):
         dots = draw_moment(ax, ep, i, cfg, norm)
     fig.colorbar(dots, ax=list(axes), label="scorer's probability", shrink=0.8)
