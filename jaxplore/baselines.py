@@ -9,8 +9,13 @@ compiled episode loop.
 ``registration``): a ``TechniqueSpec`` per name with its one-line description, the filter layer's
 weight where it has one, and how to build its chooser. The evaluation suite, the command line and
 the robot-side ``Explorer`` all read it; ``get_technique(name, resolution)`` builds one. The
-learned policy is registered too, but its chooser needs a policy file
-(``jaxplore.learned.load_chooser``), so its entry has no builder.
+learned techniques are registered too, but their choosers need a policy file
+(``jaxplore.learned.load_technique``), so their entries have no builder; each names its shipped
+file in ``jaxplore/policies/`` instead (``POLICY_TECHNIQUES``):
+
+- ``learned``: the paper's w-policy (``default.msgpack``).
+- ``learned_scorer``: the candidate scorer (``jaxplore.scorer``, beyond the paper), which picks the
+  candidate itself (``scorer.msgpack``; not shipped yet, so it is skipped where it is absent).
 
 - ``cost``: the nearest frontier by path distance (paper: "Cost").
 - ``utility``: the largest information gain (paper: "Utility").
@@ -135,10 +140,18 @@ class TechniqueSpec:
         weight: the filter layer's weight ``w`` on distance that the technique's choice amounts to,
             reported as its w by the robot-side ``Explorer``: the hybrids' fixed weight, 1 for
             ``cost`` (distance only), 0 for ``utility`` (gain only); None for the rules that are no
-            filter-layer weight and for ``learned`` (its w is the policy's, per decision).
+            filter-layer weight and for the learned techniques (the w-policy's w is its own, per
+            decision; the scorer has none).
         build: ``build(resolution) -> Technique`` for a belief grid of ``resolution`` metres a
-            cell; None when the chooser needs a policy file (``learned``: ``jaxplore.learned``).
+            cell; None when the chooser needs a policy file.
         paper: one of the techniques of the paper's comparison.
+        policy_file: for a technique whose chooser is a trained policy, the name of its shipped
+            policy file in ``jaxplore/policies/`` (``jaxplore.learned.default_policy_path``; the file
+            may be absent until one is trained); None for the built-in techniques.
+        policy_kind: the kind of policy its file must hold (``TrainConfig.policy.kind``: ``"weight"``
+            for the w-policy, ``"scorer"`` for the candidate scorer); None with ``policy_file``.
+
+    Exactly one of ``build`` and ``policy_file`` is given (``ValueError`` otherwise).
     """
 
     name: str
@@ -146,11 +159,19 @@ class TechniqueSpec:
     weight: Optional[float] = None
     build: Optional[Callable[[float], Technique]] = None
     paper: bool = False
+    policy_file: Optional[str] = None
+    policy_kind: Optional[str] = None
+
+    def __post_init__(self):
+        if (self.build is None) == (self.policy_file is None):
+            raise ValueError(f"technique {self.name!r}: give exactly one of build and policy_file")
+        if (self.policy_kind is None) != (self.policy_file is None):
+            raise ValueError(f"technique {self.name!r}: policy_kind goes with policy_file, and only with it")
 
     @property
     def needs_policy(self) -> bool:
-        """True when the chooser is built from a policy file rather than by ``build``."""
-        return self.build is None
+        """True when the chooser is built from a policy file (``policy_file``) rather than by ``build``."""
+        return self.policy_file is not None
 
 
 def _hybrid_spec(weight_distance: float) -> TechniqueSpec:
@@ -168,6 +189,14 @@ _REGISTRY = (
     TechniqueSpec(
         "learned",
         "the trained CNN-LSTM policy choosing w at every decision (paper: A3C); needs a policy file",
+        policy_file="default.msgpack",
+        policy_kind="weight",
+    ),
+    TechniqueSpec(
+        "learned_scorer",
+        "the candidate scorer choosing the frontier itself (beyond the paper); needs a policy file",
+        policy_file="scorer.msgpack",
+        policy_kind="scorer",
     ),
     TechniqueSpec(
         "cost",
@@ -209,7 +238,10 @@ PAPER_BASELINES = tuple(name for name, spec in TECHNIQUES.items() if spec.paper)
 """The six techniques of the paper's comparison, in its order."""
 
 BASELINES = tuple(name for name, spec in TECHNIQUES.items() if not spec.needs_policy)
-"""Every built-in technique, i.e. every one with a builder (the learned policy needs a policy file)."""
+"""Every built-in technique, i.e. every one with a builder (the learned ones need a policy file)."""
+
+POLICY_TECHNIQUES = tuple(name for name, spec in TECHNIQUES.items() if spec.needs_policy)
+"""Every technique whose chooser is a trained policy file (``TechniqueSpec.policy_file``)."""
 
 
 def technique_spec(name: str) -> TechniqueSpec:
@@ -222,8 +254,8 @@ def technique_spec(name: str) -> TechniqueSpec:
 def get_technique(name: str, resolution: float) -> Technique:
     """The built-in technique called ``name`` for a belief grid of ``resolution`` metres a cell.
 
-    ``ValueError`` for an unknown name (naming the built-in ones) and for ``learned``, whose
-    chooser needs a policy file (``jaxplore.learned.load_chooser``).
+    ``ValueError`` for an unknown name (naming the built-in ones) and for a learned technique, whose
+    chooser needs a policy file (``jaxplore.learned.load_technique``).
     """
     spec = TECHNIQUES.get(name)
     if spec is None:
@@ -231,6 +263,6 @@ def get_technique(name: str, resolution: float) -> Technique:
     if spec.needs_policy:
         raise ValueError(
             f"technique {name!r} needs a policy file: build its chooser with "
-            f"jaxplore.learned.load_chooser(path)"
+            f"jaxplore.learned.load_technique({name!r}, path)"
         )
     return spec.build(resolution)

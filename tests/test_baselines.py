@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -145,6 +146,7 @@ def test_registry_lists_every_technique_once_in_the_study_order():
     names = list(baselines.TECHNIQUES)
     assert names == [
         "learned",
+        "learned_scorer",
         "cost",
         "utility",
         "hybrid_75_25",
@@ -155,22 +157,52 @@ def test_registry_lists_every_technique_once_in_the_study_order():
         "random",
     ]
     assert all(spec.name == name for name, spec in baselines.TECHNIQUES.items())
-    assert baselines.BASELINES == tuple(names[1:])
-    assert baselines.PAPER_BASELINES == tuple(names[1:7])
+    assert baselines.POLICY_TECHNIQUES == tuple(names[:2])
+    assert baselines.BASELINES == tuple(names[2:])
+    assert baselines.PAPER_BASELINES == tuple(names[2:8])
     for spec in baselines.TECHNIQUES.values():
         assert spec.description and "\n" not in spec.description
     with pytest.raises(TypeError):
         baselines.TECHNIQUES["mine"] = baselines.TECHNIQUES["cost"]  # read-only
 
 
-def test_learned_is_registered_but_needs_a_policy_file():
-    spec = baselines.technique_spec("learned")
+@pytest.mark.parametrize(
+    "name, file, kind",
+    [("learned", "default.msgpack", "weight"), ("learned_scorer", "scorer.msgpack", "scorer")],
+)
+def test_learned_techniques_are_registered_with_their_policy_files(name, file, kind):
+    from jaxplore import learned
+
+    spec = baselines.technique_spec(name)
     assert spec.needs_policy and spec.build is None and spec.weight is None
-    assert not any(baselines.TECHNIQUES[n].needs_policy for n in baselines.BASELINES)
-    with pytest.raises(ValueError, match="'learned' needs a policy file"):
-        baselines.get_technique("learned", RES)
-    with pytest.raises(ValueError, match="unknown technique 'a3c'; choose from: learned, cost"):
+    assert (spec.policy_file, spec.policy_kind) == (file, kind)
+    assert learned.default_policy_path(name) == Path(learned.__file__).parent / "policies" / file
+    with pytest.raises(ValueError, match=f"'{name}' needs a policy file"):
+        baselines.get_technique(name, RES)
+
+
+def test_only_the_learned_techniques_have_policy_files():
+    from jaxplore import learned
+
+    assert learned.default_policy_path() == learned.default_policy_path("learned")
+    for name in baselines.BASELINES:
+        spec = baselines.TECHNIQUES[name]
+        assert not spec.needs_policy and spec.policy_file is None and spec.policy_kind is None
+        with pytest.raises(ValueError, match=f"technique '{name}' is built in and has no policy file"):
+            learned.default_policy_path(name)
+    with pytest.raises(
+        ValueError, match="unknown technique 'a3c'; choose from: learned, learned_scorer, cost"
+    ):
         baselines.technique_spec("a3c")
+    # An entry is built in or backed by a policy file, never both nor neither.
+    with pytest.raises(ValueError, match="exactly one of build and policy_file"):
+        baselines.TechniqueSpec(
+            "both", "", build=baselines.hybrid, policy_file="x.msgpack", policy_kind="weight"
+        )
+    with pytest.raises(ValueError, match="exactly one of build and policy_file"):
+        baselines.TechniqueSpec("neither", "")
+    with pytest.raises(ValueError, match="policy_kind goes with policy_file"):
+        baselines.TechniqueSpec("kindless", "", policy_file="x.msgpack")
 
 
 def test_registered_weights_are_the_filter_layer_weights_of_the_choices():
