@@ -25,6 +25,10 @@ from jaxplore.config import SENSOR_PRESETS
 
 PAPER_COVERAGE = {20.0: 0.984, 60.0: 0.981, 80.0: 0.976}
 
+POLICY_FLAGS = {"learned": "--policy", "learned_scorer": "--scorer-policy"}
+"""The flag that gives each learned technique of the registry (``baselines.POLICY_TECHNIQUES``)
+its policy file; without it the technique's shipped file (``learned.default_policy_path``)."""
+
 
 def env_config(size_m: float, resolution_m: float, decimation: int = 4, sensor: str = "hokuyo", overrides=()):
     """The evaluation config of the study commands (``run``, ``compare``, ``scale``).
@@ -68,26 +72,38 @@ def _decision_cap(args, size_m: float) -> int:
     return args.max_decisions or evaluation.decision_cap(size_m)
 
 
-def _techniques(names, cfg, policy_path, migrate_policy: bool = False):
-    """Choosers by name; ``learned`` loads the policy (shipped one by default) if it is asked for.
+def _policy_paths(args) -> dict:
+    """``{technique: path or None}``: the policy file each ``POLICY_FLAGS`` flag gave."""
+    return {name: getattr(args, flag[2:].replace("-", "_"), None) for name, flag in POLICY_FLAGS.items()}
 
-    The policy observes through an environment of the evaluation's own config, so its 3 x 64 x 64
-    input is built at the resolution it runs at. The policy file is loaded strictly (an old one
-    whose config lacks fields is refused, naming them) unless ``migrate_policy``.
+
+def _techniques(names, cfg, policy_paths, migrate_policy: bool = False):
+    """Choosers by name; every learned technique asked for loads its policy file.
+
+    ``policy_paths`` maps a learned technique to its file (``_policy_paths``; a missing or None
+    entry: the shipped file); a plain path stands for ``learned``'s. The policy observes through an
+    environment of the evaluation's own config, so its 3 x 64 x 64 input is built at the resolution
+    it runs at. A policy file is loaded strictly (an old one whose config lacks fields is refused,
+    naming them) unless ``migrate_policy``, and must hold the kind of policy its technique runs.
     """
-    from jaxplore import evaluation
+    from jaxplore import evaluation, learned
+    from jaxplore.baselines import TECHNIQUES
+    from jaxplore.env import ExplorationEnv
 
+    if not isinstance(policy_paths, dict):
+        policy_paths = {"learned": policy_paths}
     extra = {}
-    if "learned" in names:
-        from jaxplore import learned
-        from jaxplore.env import ExplorationEnv
-
-        path = Path(policy_path) if policy_path else learned.default_policy_path()
+    for name in names:
+        if name not in TECHNIQUES or not TECHNIQUES[name].needs_policy:
+            continue  # a built-in technique, or an unknown name that resolve_techniques names
+        path = learned.policy_path(name, policy_paths.get(name))
         if not path.exists():
             raise SystemExit(
-                f"error: no policy checkpoint at {path}; train one (docs/training.md) or pass --policy PATH"
+                f"error: no policy file at {path} for {name!r}; train one (docs/training.md) "
+                f"or pass {POLICY_FLAGS[name]} PATH"
             )
-        extra["learned"] = learned.load_chooser(path, env=ExplorationEnv(cfg), migrate=migrate_policy)
+        loaded = learned.load_technique(name, path, env=ExplorationEnv(cfg), migrate=migrate_policy)
+        extra[name] = loaded.chooser
     return evaluation.resolve_techniques(names, cfg.resolution_m, extra)
 
 
@@ -127,14 +143,20 @@ def _default_names(args) -> list[str]:
     if args.techniques:
         return list(args.techniques)
     # Every registered technique (imported here: the registry's module pulls in jax).
-    from jaxplore.baselines import TECHNIQUES
+    from jaxplore import learned
+    from jaxplore.baselines import POLICY_TECHNIQUES, TECHNIQUES
 
     names = list(TECHNIQUES)
-    if args.reference != "learned" and args.policy is None:
-        from jaxplore import learned
-
-        if not learned.default_policy_path().exists():
-            names.remove("learned")
+    paths = _policy_paths(args)
+    for name in POLICY_TECHNIQUES:
+        # A learned technique whose file is absent is left out, unless it was asked for by name
+        # (as the reference) or by its file.
+        if (
+            name != args.reference
+            and paths.get(name) is None
+            and not learned.default_policy_path(name).exists()
+        ):
+            names.remove(name)
     return names
 
 
@@ -166,7 +188,7 @@ def cmd_compare(args) -> int:
         cfg = _study_env(args, args.size)
         seeds = evaluation.check_eval_seeds(evaluation.default_eval_seeds(args.worlds, args.seed_start))
         world_list, world_names = None, None
-    choosers = _techniques(names, cfg, args.policy, args.migrate_policy)
+    choosers = _techniques(names, cfg, _policy_paths(args), args.migrate_policy)
     t0 = time.perf_counter()
     study = _run_study(
         args,
@@ -204,7 +226,7 @@ def cmd_run(args) -> int:
     cfg = _study_env(args, args.size)
     seed = args.seed if args.seed is not None else evaluation.EVAL_SEED_START + int(time.time()) % 1_000_000
     seeds = evaluation.check_eval_seeds([seed])
-    choosers = _techniques(names, cfg, args.policy, args.migrate_policy)
+    choosers = _techniques(names, cfg, _policy_paths(args), args.migrate_policy)
     desc = f"run (world seed {seed})"
     study = _run_study(args, cfg, choosers, reference, desc, seeds=seeds, batch_size=1, n_resamples=200)
     study.config.update(_settings(args))
@@ -249,7 +271,7 @@ def cmd_scale(args) -> int:
     rows, examples = [], []
     for size in args.sizes:
         cfg = _study_env(args, size)
-        choosers = _techniques([technique], cfg, args.policy, args.migrate_policy)
+        choosers = _techniques([technique], cfg, _policy_paths(args), args.migrate_policy)
         seeds = evaluation.default_eval_seeds(args.worlds, args.seed_start + int(size) * 10_000)
         study = _run_study(
             args,
@@ -305,14 +327,18 @@ def cmd_scale(args) -> int:
 def cmd_replay(args) -> int:
     from tqdm import tqdm
 
+    from jaxplore import learned
+    from jaxplore.baselines import technique_spec
     from jaxplore.bridge.replay import replay
 
     technique = args.technique
-    if technique == "learned" and args.policy is None:
-        from jaxplore import learned
-
-        if not learned.default_policy_path().exists():
-            print("note: no shipped policy yet; replaying with the 'cost' technique", file=sys.stderr)
+    policy = _policy_paths(args).get(technique)
+    if technique_spec(technique).needs_policy and policy is None:
+        if not learned.default_policy_path(technique).exists():
+            print(
+                f"note: no shipped policy for {technique!r} yet; replaying with the 'cost' technique",
+                file=sys.stderr,
+            )
             technique = "cost"
     bar = tqdm(desc=f"replay {Path(args.log).name}", unit="scan", dynamic_ncols=True, file=sys.stderr)
     result = replay(
@@ -320,7 +346,7 @@ def cmd_replay(args) -> int:
         args.out,
         decide_every=args.every,
         technique=technique,
-        policy_path=args.policy,
+        policy_path=policy,
         resolution_m=args.map_resolution,
         max_scans=args.max_scans,
         progress=bar.update,
@@ -378,16 +404,29 @@ def _add_common(p, *, size=True):
         "is read as YAML; recorded in the results)",
     )
     p.add_argument("--victims", type=int, default=10, help="victims placed per world (default 10)")
-    p.add_argument(
-        "--policy",
-        default=None,
-        help="policy checkpoint for the 'learned' technique (default: the shipped one)",
-    )
+    _add_policy_flags(p)
     p.add_argument(
         "--migrate-policy",
         action="store_true",
         help="load an old policy file whose config lacks fields (or has unknown ones) with today's defaults, "
         "warning what was filled; default: refuse it, naming the fields",
+    )
+
+
+def _add_policy_flags(p) -> None:
+    """``POLICY_FLAGS``: a policy file for each learned technique."""
+    p.add_argument(
+        POLICY_FLAGS["learned"],
+        default=None,
+        metavar="PATH",
+        help="policy file (or run folder) for 'learned', the w-policy (default: the shipped one)",
+    )
+    p.add_argument(
+        POLICY_FLAGS["learned_scorer"],
+        default=None,
+        metavar="PATH",
+        help="policy file (or run folder) for 'learned_scorer', the candidate scorer (default: the "
+        "shipped one, jaxplore/policies/scorer.msgpack, if present)",
     )
 
 
@@ -481,7 +520,8 @@ def _add_compare(sub) -> None:
         "--techniques",
         nargs="+",
         default=None,
-        help="technique names (default: learned if shipped + all baselines)",
+        help="technique names (default: learned and learned_scorer where their files are shipped or "
+        "given, and all baselines)",
     )
     p.add_argument("--reference", default="learned", help="technique whose distance is D_h (default learned)")
     p.add_argument("--maps", nargs="+", default=None, help="map files or folders instead of random worlds")
@@ -510,7 +550,11 @@ def _add_scale(sub) -> None:
         "--sizes", type=float, nargs="+", default=[20.0, 40.0, 60.0, 80.0], help="world sides in metres"
     )
     _add_worlds(p, 30, "worlds per size (default 30)", 2_000_000)
-    p.add_argument("--technique", default="learned", help="technique to run (default learned)")
+    p.add_argument(
+        "--technique",
+        default="learned",
+        help="technique to run: learned (default), learned_scorer or a baseline",
+    )
     _add_batch(p, 8)
     _add_out(p, "results/scale")
     p.set_defaults(func=cmd_scale)
@@ -522,9 +566,12 @@ def _add_replay(sub) -> None:
     _add_out(p, "results/replay")
     p.add_argument("--every", type=int, default=20, help="decide every N mapped scans (default 20)")
     p.add_argument(
-        "--technique", default="learned", help="learned (default, the shipped policy) or a baseline name"
+        "--technique",
+        default="learned",
+        help="learned (default, the shipped w-policy), learned_scorer (the candidate scorer) or a baseline "
+        "name; a learned one without its shipped file falls back to cost",
     )
-    p.add_argument("--policy", default=None, help="policy checkpoint for 'learned'")
+    _add_policy_flags(p)
     p.add_argument("--map-resolution", type=float, default=0.05, help="map cell in metres (default 0.05)")
     p.add_argument("--max-scans", type=int, default=None, help="stop after this many scans")
     p.set_defaults(func=cmd_replay)
