@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
-from jaxplore import grid
+from jaxplore import grid, scorer
 from jaxplore.bridge import Pose2D
 from jaxplore.bridge import explorer as explorer_module
 from jaxplore.bridge.explorer import (
@@ -22,6 +22,9 @@ from jaxplore.bridge.explorer import (
     ExplorerConfig,
     reduce_to_planning_grid,
 )
+from jaxplore.env import ExplorationEnv
+from jaxplore.training.checkpoint import load_policy
+from tiny_policies import SCORER_TRAIN, write_scorer_file
 
 RES = 0.05
 
@@ -219,7 +222,9 @@ def test_bad_input_is_named(explorer_cfg, kwargs, message):
 
 
 def test_unknown_technique():
-    with pytest.raises(ValueError, match="unknown technique 'astar'; choose from: learned, cost, utility"):
+    with pytest.raises(
+        ValueError, match="unknown technique 'astar'; choose from: learned, learned_scorer, cost"
+    ):
         Explorer(technique="astar")
 
 
@@ -234,6 +239,7 @@ def test_decision_reports_the_registered_weight(technique, weight):
     ex = Explorer(ExplorerConfig(technique=technique, bucket_cells=64, k_max=4))
     d = ex.decide(occ, RES, (0, 0, 0), Pose2D(4.0, 3.6, 1.0))
     assert d.reason == technique and len(d.cost) >= 2
+    assert math.isnan(d.chosen_prob) and math.isnan(d.entropy)  # no distribution over candidates
     if weight is None:
         assert math.isnan(d.w) and np.all(np.isnan(d.cost))
         return
@@ -298,21 +304,89 @@ def test_ros2_node_is_optional_and_converts_messages():
     assert (pose.x, pose.y) == (1.0, -2.0) and pose.theta == pytest.approx(yaw)
 
 
-def test_learned_explorer_keeps_its_memory_between_decisions():
-    # The policy's LSTM carries the exploration's history: the same map and pose after another
-    # decision gives another w than the first decision of a fresh explorer, with the very same
-    # candidates; reset() forgets it again. (Before the fix every decision restarted the LSTM.)
-    cfg = ExplorerConfig(technique="learned", bucket_cells=64, k_max=4)
-    first_map, pose = room_map(True), Pose2D(2.0, 2.5, 0.0)
+@pytest.fixture(scope="module")
+def scorer_file(tmp_path_factory):
+    """A tiny untrained scorer's policy file, its actor scaled up so its logits differ visibly."""
+    return write_scorer_file(tmp_path_factory.mktemp("scorer") / "scorer.msgpack", actor_scale=100.0)
+
+
+def _learned_config(technique: str, policy_path=None) -> ExplorerConfig:
+    return ExplorerConfig(technique=technique, policy_path=policy_path, bucket_cells=64, k_max=4)
+
+
+def _memory_decisions(cfg: ExplorerConfig):
+    """``(fresh, later, again)``: one map and pose decided by a fresh explorer, by one that decided
+    on an earlier map first, and by that one again after ``reset()``."""
+    first_map, pose = two_frontier_map(), Pose2D(2.0, 3.0, 0.0)
     second_map = first_map.copy()
-    second_map[40:60, 118:126] = grid.FREE  # the robot has seen a little past the gap
+    second_map[40:60, 118:126] = grid.FREE  # the robot has seen a little past the east gap
     fresh = Explorer(cfg).decide(second_map, RES, (0.0, 0.0, 0.0), pose)
     ex = Explorer(cfg)
     ex.decide(first_map, RES, (0.0, 0.0, 0.0), Pose2D(4.0, 2.5, 0.0))
     later = ex.decide(second_map, RES, (0.0, 0.0, 0.0), pose)
-    np.testing.assert_allclose(later.candidates_xy, fresh.candidates_xy)
-    assert abs(later.w - fresh.w) > 1e-4
     ex.reset()
-    again = ex.decide(second_map, RES, (0.0, 0.0, 0.0), pose)
+    return fresh, later, ex.decide(second_map, RES, (0.0, 0.0, 0.0), pose)
+
+
+@pytest.mark.parametrize("technique, reported", [("learned", "w"), ("learned_scorer", "chosen_prob")])
+def test_learned_explorers_keep_their_memory_between_decisions(technique, reported, request):
+    # The LSTM carries the exploration's history: the same map and pose after another decision
+    # give the w-policy another w, and the scorer another probability, than the first decision of
+    # a fresh explorer, with the very same candidates; reset() forgets it again. (Before the fix
+    # every decision restarted the LSTM.)
+    path = request.getfixturevalue("scorer_file") if technique == "learned_scorer" else None
+    fresh, later, again = _memory_decisions(_learned_config(technique, path))
+    np.testing.assert_allclose(later.candidates_xy, fresh.candidates_xy)
     np.testing.assert_allclose(again.candidates_xy, fresh.candidates_xy)
-    assert again.w == pytest.approx(fresh.w, abs=1e-6)
+    assert len(fresh.candidates_xy) == 2
+    assert abs(getattr(later, reported) - getattr(fresh, reported)) > 1e-4
+    assert getattr(again, reported) == pytest.approx(getattr(fresh, reported), abs=1e-6)
+
+
+def test_scorer_explorer_reports_the_scorers_own_choice(scorer_file):
+    # A goal of the scorer on a map with two frontiers: its slot, probability and entropy are those
+    # of the network itself on the explorer's decision state (independently: scorer.step on the
+    # state's features, fresh LSTM), and it reports no w, hence no filter-layer cost.
+    cfg = _learned_config("learned_scorer", str(scorer_file))
+    occ, pose = two_frontier_map(), Pose2D(4.0, 3.0, 0.0)
+    ex = Explorer(cfg)
+    d = ex.decide(occ, RES, (0.0, 0.0, 0.0), pose)
+    assert not d.done and d.reason == "learned scorer"
+    assert math.isnan(d.w) and np.all(np.isnan(d.cost))
+    square, offset, p = ex._planning_grid(occ, RES, (0.0, 0.0, 0.0), pose)
+    local = jnp.array([p.x - offset[0], p.y - offset[1], p.theta], jnp.float32)
+    key = jax.random.split(jax.random.PRNGKey(cfg.seed))[1]  # the explorer's first decision key
+    state = explorer_module._core(cfg.env_config(64))(jnp.asarray(square), local, key, jnp.int32(0))
+    valid = np.asarray(state.candidates.valid)
+    xy = (np.asarray(state.candidates.rc)[:, ::-1] + 0.5) * cfg.planning_resolution_m + offset
+    np.testing.assert_allclose(d.candidates_xy, xy[valid])
+    _, params, _ = load_policy(scorer_file)
+    env = ExplorationEnv(cfg.env_config(64))
+    _, dist, _ = scorer.step(
+        scorer.CandidateScorer(SCORER_TRAIN.scorer),
+        params,
+        scorer.initial_carry(SCORER_TRAIN.scorer, 1),
+        env.observe(state)[None],
+        jnp.array([True]),
+        scorer.state_features(state, cfg.planning_resolution_m)[None],
+        jnp.asarray(valid)[None],
+    )
+    probs = np.asarray(dist.probs()[0])[valid]
+    assert len(probs) == 2 and d.chosen == int(np.argmax(probs))
+    np.testing.assert_allclose([d.goal.x, d.goal.y], d.candidates_xy[d.chosen])
+    assert d.chosen_prob == pytest.approx(probs.max(), abs=1e-6) and 0.5 <= d.chosen_prob < 1.0
+    assert d.entropy == pytest.approx(-np.sum(probs * np.log(probs)), abs=1e-6)
+
+
+def test_learned_explorer_without_its_policy_file_says_so(monkeypatch, tmp_path):
+    # A learned technique's shipped file absent (here: an empty policy folder): the explorer is
+    # refused when built, naming the file, not at its first decision; the rules need none.
+    from jaxplore import learned
+
+    monkeypatch.setattr(learned, "POLICY_DIR", tmp_path)
+    for technique, name in [("learned", "default.msgpack"), ("learned_scorer", "scorer.msgpack")]:
+        with pytest.raises(
+            FileNotFoundError, match=f"no policy file at .*{name} for technique '{technique}'"
+        ):
+            Explorer(technique=technique)
+    Explorer(technique="cost")  # built without any policy file

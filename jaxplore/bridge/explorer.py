@@ -2,9 +2,9 @@
 
 ``Explorer.decide(grid, resolution, origin, pose)`` runs the simulator's own JAX core on the CPU -
 ``frontiers.frontier_mask``, ``planning.passable`` / ``distance_field``, ``frontiers.find_candidates``
-and the observation - then a technique (the shipped policy by default, or any baseline by name)
-and returns the goal in the map frame with its diagnostics. There is no second implementation of
-any of it.
+and the observation - then a technique (the shipped policy by default, the candidate scorer, or any
+baseline by name) and returns the goal in the map frame with its diagnostics. There is no second
+implementation of any of it.
 
 Choices (all ``ExplorerConfig`` fields):
 
@@ -19,7 +19,7 @@ Choices (all ``ExplorerConfig`` fields):
   multiple of ``bucket_cells``, so a growing map recompiles the core only when it crosses a bucket
   (7-13 s of compile on one loaded core), not at every scan. The ``CORE_CACHE_SIZE`` (8) most
   recently used compiled cores are kept, shared by all explorers of the process.
-- The LSTM state of the learned policy is kept across decisions (``reset()`` starts over).
+- The LSTM state of a learned technique is kept across decisions (``reset()`` starts over).
 - Goals the caller reports as unreachable (``report_failure``) are blacklisted: candidates within
   ``blacklist_radius_m`` of one are not chosen. If that leaves none while frontiers remain, the
   blacklist is cleared (the map has changed since) with a warning.
@@ -28,7 +28,10 @@ Choices (all ``ExplorerConfig`` fields):
   back to the nearest candidate not near that goal.
 - The policy's observation has 1 m regions (``ObservationConfig.region_m``) at any planning
   resolution that divides 1 m, as the policy was trained with; other resolutions are refused for
-  ``learned``.
+  the learned techniques (``learned``, ``learned_scorer``).
+- What a decision reports of the choice: the w-policy its w (and every candidate's filter-layer
+  cost at it); the candidate scorer, which has no w, the probability it gave the goal sent and the
+  entropy of its distribution over the candidates (``Decision.chosen_prob``, ``entropy``).
 - ``done`` is True only when no frontier cell is reachable from the robot.
 """
 
@@ -58,8 +61,9 @@ class ExplorerConfig:
 
     Attributes:
         technique: a name of the technique registry (``jaxplore.baselines.TECHNIQUES``): ``"learned"``
-            or a built-in baseline.
-        policy_path: policy checkpoint for ``learned`` (None = the shipped policy).
+            (the w-policy), ``"learned_scorer"`` (the candidate scorer) or a built-in baseline.
+        policy_path: policy file (or run folder) for a learned technique (None = its shipped file,
+            ``jaxplore.learned.default_policy_path``); must hold that technique's kind of policy.
         planning_resolution_m: cell of the grid the JAX core runs on, metres.
         bucket_cells: the planning grid's side is padded to a multiple of this.
         robot_radius_m: obstacles are inflated by this for planning.
@@ -90,7 +94,10 @@ class ExplorerConfig:
         require_fields(
             self, ("min_progress_m2",), "a finite area >= 0 m^2", lambda v: math.isfinite(v) and v >= 0
         )
-        if self.technique == "learned":
+        from jaxplore.baselines import TECHNIQUES
+
+        spec = TECHNIQUES.get(self.technique)  # an unknown name is refused by Explorer, naming the choices
+        if spec is not None and spec.needs_policy:
             # The policy's 1 m observation regions need a whole number of planning cells.
             ObservationConfig().cells_per_region(self.planning_resolution_m)
 
@@ -117,13 +124,18 @@ class Decision:
     distance_m: np.ndarray  # float[K] path distances
     gain: np.ndarray  # float[K] unknown cells around each candidate
     cost: np.ndarray  # float[K] filter-layer cost at w (NaN for rule-based techniques)
-    w: float
+    w: float  # the filter layer's weight on distance (NaN for the rules and the candidate scorer)
     decision_time_s: float
     planning_shape: tuple = field(default_factory=tuple)
     # Seconds per stage: "map" (checks, reduction, padding: numpy), "core" (the jitted frontier,
     # distance field and candidates, until their results are on the host), "choose" (the
     # technique; for the policy also its observation), "other" (Python bookkeeping, diagnostics).
     stage_s: dict = field(default_factory=dict)
+    # The candidate scorer's probability of the goal sent (after a repeat fallback: of the
+    # candidate sent instead) and the entropy of its distribution over the candidates, nats; NaN
+    # for every other technique (none has a distribution over candidates) and without a goal.
+    chosen_prob: float = math.nan
+    entropy: float = math.nan
 
 
 def reduce_to_planning_grid(occupancy: np.ndarray, factor: int) -> np.ndarray:
@@ -180,7 +192,13 @@ class Explorer:
         self._stages: dict = {}
         self.decisions = 0
         self._technique = None
-        if not self._spec.needs_policy:
+        self._policy_path = None
+        if self._spec.needs_policy:
+            from jaxplore.learned import require_policy_file
+
+            # Checked now rather than at the first decision: a robot learns at start-up that it lacks one.
+            self._policy_path = require_policy_file(self.config.technique, self.config.policy_path)
+        else:
             # Built once: a jitted technique compiles per function object.
             self._technique = self._spec.build(self.config.planning_resolution_m)
 
@@ -240,13 +258,13 @@ class Explorer:
 
         state = state.replace(candidates=state.candidates.replace(valid=jnp.asarray(allowed)))
         t_choose = time.perf_counter()
-        slot, w, reason = self._choose(state, key, side)
+        slot, w, reason, probs, entropy = self._choose(state, key, side)
         self._stages["choose"] = time.perf_counter() - t_choose
         slot, reason = self._unless_repeated(slot, reason, xy, allowed, state, known)
         self.decisions += 1
         heading = xy[slot] - np.array([pose.x, pose.y])
         goal = Pose2D(float(xy[slot, 0]), float(xy[slot, 1]), math.atan2(heading[1], heading[0]))
-        return report(state, goal, False, reason, slot, allowed, w)
+        return report(state, goal, False, reason, slot, allowed, w, probs=probs, entropy=entropy)
 
     def _planning_grid(self, occupancy, resolution: float, origin, pose):
         """The checked inputs of ``decide`` on the planning grid.
@@ -334,27 +352,37 @@ class Explorer:
         return (np.linalg.norm(xy[:, None, :] - pts[None, :, :], axis=-1) <= radius).any(axis=1)
 
     def _choose(self, state, key, side: int):
-        cfg = self.config
+        """``(slot, w, reason, probs, entropy)``: the technique's slot, the w it reports, why, and
+        for the candidate scorer its float32[K] probabilities and entropy (else None and NaN)."""
         if self._spec.needs_policy:
-            chooser = self._learned(side)
+            loaded = self._learned(side)
             if self._carry is None:
-                self._carry = chooser.init(key)
-            slot, self._carry, w = _run_chooser(chooser, state, self._carry, key)
-            return int(slot), float(w), "learned policy"
+                self._carry = loaded.chooser.init(key)
+            if loaded.decide is not None:
+                # The scorer's own decision (``learned.PolicyTechnique.decide``: the slot its chooser
+                # takes), with the distribution that chose it.
+                slot, self._carry, probs, entropy = _run_decide(loaded.decide, state, self._carry)
+                return int(slot), math.nan, "learned scorer", np.asarray(probs), float(entropy)
+            slot, self._carry, w = _run_chooser(loaded.chooser, state, self._carry, key)
+            return int(slot), float(w), "learned policy", None, math.nan
         slot = _run_technique(self._technique, state, key)
         weight = self._spec.weight  # the filter layer's w the technique amounts to, if any
-        return int(slot), float("nan") if weight is None else float(weight), cfg.technique
+        w = math.nan if weight is None else float(weight)
+        return int(slot), w, self.config.technique, None, math.nan
 
     def _learned(self, side: int):
+        """The learned technique (``learned.PolicyTechnique``) observing a ``side``-cell planning grid."""
         if side not in self._choosers:
             from jaxplore.env import ExplorationEnv
-            from jaxplore.learned import default_policy_path, load_chooser
+            from jaxplore.learned import load_technique
 
-            path = self.config.policy_path or default_policy_path()
-            self._choosers[side] = load_chooser(path, env=ExplorationEnv(self.config.env_config(side)))
+            env = ExplorationEnv(self.config.env_config(side))
+            self._choosers[side] = load_technique(self.config.technique, self._policy_path, env=env)
         return self._choosers[side]
 
-    def _decision(self, state, goal, done, reason, slot, valid, w, *, xy, t0, side) -> Decision:
+    def _decision(
+        self, state, goal, done, reason, slot, valid, w, *, xy, t0, side, probs=None, entropy=math.nan
+    ) -> Decision:
         from jaxplore.env import filter_costs
 
         distance = np.asarray(state.candidates.distance)
@@ -381,6 +409,8 @@ class Explorer:
             decision_time_s=total,
             planning_shape=(side, side),
             stage_s=stages,
+            chosen_prob=float(probs[slot]) if probs is not None and slot >= 0 else math.nan,
+            entropy=float(entropy),
         )
 
 
@@ -392,6 +422,11 @@ def _run_technique(technique, state, key):
 @partial(jax.jit, static_argnums=0)
 def _run_chooser(chooser, state, carry, key):
     return chooser.choose(state, carry, key)
+
+
+@partial(jax.jit, static_argnums=0)
+def _run_decide(decide, state, carry):
+    return decide(state, carry)
 
 
 # Compiled cores kept (``_CORES``): one per planning-grid side and explorer settings
