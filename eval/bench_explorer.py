@@ -5,10 +5,11 @@ median, coarser planning grids allowed.
 
 A decision is the whole ``Explorer.decide`` call a robot makes: checks, the conservative reduction
 of the 0.05 m map to the planning grid, the jitted frontier / distance-field / candidate core, the
-technique (the shipped policy: observation + CNN-LSTM forward + filter layer; or a baseline), and
-the diagnostics. Compilation is excluded from the median and reported separately: every row
-starts cold (compiled functions cleared), so its first call is what a robot pays once per
-planning-grid shape after boot. Stage medians come from ``Decision.stage_s``.
+technique (the shipped policy: observation + CNN-LSTM forward + filter layer; the candidate
+scorer, ``learned_scorer``, where its file is shipped; or a baseline), and the diagnostics.
+Compilation is excluded from the median and reported separately: every row starts cold (compiled
+functions cleared), so its first call is what a robot pays once per planning-grid shape after boot.
+Stage medians come from ``Decision.stage_s``.
 
 Maps (both 800 x 800 at 0.05 m, OccupancyGrid codes from ``LogOddsMap``):
 
@@ -53,7 +54,7 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from jaxplore import baselines, grid, lidar, planning, worlds  # noqa: E402
+from jaxplore import baselines, grid, learned, lidar, planning, worlds  # noqa: E402
 from jaxplore.bridge import BridgeWarning, LaserScan, LogOddsMap, Pose2D, read_log  # noqa: E402
 from jaxplore.bridge import explorer as explorer_module  # noqa: E402
 from jaxplore.bridge.explorer import Explorer, ExplorerConfig  # noqa: E402
@@ -228,7 +229,7 @@ def time_rows(maps: dict, args) -> list[dict]:
     """``time_decisions`` of every (map, planning resolution, technique), printed as a table."""
     rows = []
     harness.print_header(
-        f"{'map':<10} {'plan m':>6} {'grid':>9} {'technique':<9} {'median ms':>9} {'p90 ms':>7} "
+        f"{'map':<10} {'plan m':>6} {'grid':>9} {'technique':<14} {'median ms':>9} {'p90 ms':>7} "
         f"{'cpu ms':>7} {'map':>5} {'core':>6} {'choose':>6} {'other':>5} {'compile s':>9} {'cands':>5}",
         blank=True,
     )
@@ -241,11 +242,18 @@ def time_rows(maps: dict, args) -> list[dict]:
                 st = r["stage_median_ms"]
                 shape = "x".join(map(str, r["planning_shape"]))
                 print(
-                    f"{name:<10} {res:>6.2f} {shape:>9} {technique:<9} {r['median_ms']:>9.1f} "
+                    f"{name:<10} {res:>6.2f} {shape:>9} {technique:<14} {r['median_ms']:>9.1f} "
                     f"{r['p90_ms']:>7.1f} {r['cpu_median_ms']:>7.1f} {st['map']:>5.1f} {st['core']:>6.1f} "
                     f"{st['choose']:>6.1f} {st['other']:>5.1f} {r['first_call_s']:>9.1f} {r['candidates']:>5}"
                 )
     return rows
+
+
+def default_techniques() -> list[str]:
+    """The learned techniques whose shipped policy file is present (``learned.default_policy_path``),
+    then ``cost``."""
+    shipped = [n for n in baselines.POLICY_TECHNIQUES if learned.default_policy_path(n).exists()]
+    return shipped + ["cost"]
 
 
 def main(argv=None):
@@ -257,7 +265,12 @@ def main(argv=None):
         "--warmup", type=int, default=3, help="untimed decisions after the compiling one (default 3)"
     )
     parser.add_argument("--resolutions", type=float, nargs="+", default=[0.2, 0.1], help="planning cells, m")
-    parser.add_argument("--techniques", nargs="+", default=["learned", "cost"])
+    parser.add_argument(
+        "--techniques",
+        nargs="+",
+        default=default_techniques(),
+        help="techniques to time (default: every learned one whose shipped file is present, and cost)",
+    )
     parser.add_argument("--maps", nargs="+", default=["generated", "intel"], choices=["generated", "intel"])
     args = parser.parse_args(argv)
 
