@@ -1,15 +1,16 @@
 """What did the candidate scorer learn? Its choices at three moments of one exploration, beside the rules'.
 
-Runs a scorer policy file (``policy.kind = "scorer"``; default ``runs/scorer40/policy.msgpack``)
-in one world of the comparison (evaluation seed 1,000,000 by default; the policy's own env config,
-``i_max`` raised to ``--max-decisions`` as ``evaluation.compare`` does), choosing the mode of its
-Categorical at every decision until the exploration is finished. At three decisions (by default those
-at 15 %, 45 % and 75 % of its episode) one panel draws the belief, the route driven so far, the
-robot, every valid candidate coloured by the scorer's probability (the chosen one ringed) and where
-each filter-layer rule would have gone from that same state: ``env.select(candidates, w)`` for the
-hybrids' weights, cost (w = 1) and utility (w = 0). Over the whole episode it counts how often the
-scorer's choice is each rule's: a scorer that agrees with one rule nearly always has learned that
-rule; one that agrees with none learned something the filter layer cannot express.
+Runs a scorer policy file (``policy.kind = "scorer"``; default the shipped
+``jaxplore/policies/scorer.msgpack``) in one world of the comparison (evaluation seed 1,000,000 by
+default; the policy's own env config, ``i_max`` raised to ``--max-decisions`` as
+``evaluation.compare`` does), choosing the mode of its Categorical at every decision until the
+exploration is finished. At three decisions (by default those at 15 %, 45 % and 75 % of its episode)
+one panel draws the belief, the route driven so far, the robot, every valid candidate coloured by
+the scorer's probability (the chosen one ringed) and where each filter-layer rule would have gone
+from that same state: ``env.select(candidates, w)`` for the hybrids' weights, cost (w = 1) and
+utility (w = 0). Over the whole episode it counts how often the scorer's choice is each rule's: a
+scorer that agrees with one rule nearly always has learned that rule; one that agrees with none
+learned something the filter layer cannot express.
 
 Writes ``scorer_choices.png`` and ``scorer_choices.json`` (per drawn moment: the decision, the
 coverage, the valid slots with their probabilities, distances and gains, the chosen slot, each
@@ -29,7 +30,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxplore import evaluation, report, scorer
+from jaxplore import evaluation, learned, report, scorer
 from jaxplore.baselines import TECHNIQUES
 from jaxplore.config import EnvConfig
 from jaxplore.env import ExplorationEnv
@@ -42,8 +43,8 @@ _spec = importlib.util.spec_from_file_location("harness", Path(__file__).with_na
 harness = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(harness)
 
-DEFAULT_POLICY = harness.REPO / "runs" / "scorer40" / "policy.msgpack"
-"""The scorer trained by ``train/configs/scorer40.yaml`` (40 m worlds at 0.2 m)."""
+DEFAULT_POLICY = learned.default_policy_path("learned_scorer")
+"""The shipped scorer, trained by ``train/configs/scorer40.yaml`` (40 m worlds at 0.2 m)."""
 DEFAULT_AT = (0.15, 0.45, 0.75)
 """Where in the scorer's episode the panels are drawn, as fractions of its decisions."""
 RULE_STYLE = {

@@ -367,33 +367,53 @@ def test_version_falls_back_to_pyproject(monkeypatch):
 # --------------------------------------------------------------------------- the shipped policy
 
 
-def test_shipped_sidecar_is_generated_from_the_shipped_file():
-    path = learned.default_policy_path()
+SHIPPED = {
+    # technique: (the config that reproduces its shipped file, its run folder, the policy kind)
+    "learned": ("shipped.yaml", "default_run", "weight"),
+    "learned_scorer": ("scorer40.yaml", "scorer_run", "scorer"),
+}
+
+
+@pytest.mark.parametrize("technique", sorted(SHIPPED))
+def test_shipped_sidecar_is_generated_from_the_shipped_file(technique):
+    path = learned.default_policy_path(technique)
     committed = path.with_suffix(".yaml").read_text()
     assert committed == policy_files.sidecar_text(path), (
-        "jaxplore/policies/default.yaml differs from what its policy file generates: do not edit it by hand; "
-        "run `python -m train policy-sidecar jaxplore/policies/default.msgpack`"
+        f"{path.with_suffix('.yaml')} differs from what its policy file generates: do not edit it by hand; "
+        f"run `python -m train policy-sidecar {path}`"
     )
 
 
-def test_shipped_policy_loads_strictly_and_shipped_yaml_is_its_config():
-    """The shipped policy is a file of today's format (no migration), and train/configs/shipped.yaml
-    builds exactly the env and training config it records (its update count included)."""
-    lp = load_policy(learned.default_policy_path())
-    assert lp.file.migrations == []
-    shipped = yaml.safe_load((REPO / "train" / "configs" / "shipped.yaml").read_text())
+def test_every_learned_technique_ships_a_policy():
+    from jaxplore.baselines import POLICY_TECHNIQUES
+
+    assert set(POLICY_TECHNIQUES) == set(SHIPPED)
+
+
+@pytest.mark.parametrize("technique", sorted(SHIPPED))
+def test_shipped_policy_loads_strictly_and_its_config_is_committed(technique):
+    """Each shipped policy is a file of today's format (no migration) of its technique's kind, and its
+    train/configs file builds exactly the env and training config it records (its update count
+    included); its run folder ends at the same update with the same env."""
+    config_name, run_name, kind = SHIPPED[technique]
+    path = learned.default_policy_path(technique)
+    lp = load_policy(path)
+    assert lp.file.migrations == [] and lp.file.train_cfg.policy.kind == kind
+    shipped = yaml.safe_load((REPO / "train" / "configs" / config_name).read_text())
     env = config_from_dict(EnvConfig, shipped["env"], strict=True)
     assert env == lp.env_cfg
     assert config_from_dict(TrainConfig, shipped["train"], strict=True) == lp.file.train_cfg.replace(
         minutes=None, updates=lp.file.update
     )
-    run = REPO / "jaxplore" / "policies" / "default_run"
+    run = REPO / "jaxplore" / "policies" / run_name
     summary = json.loads((run / "summary.json").read_text())
     assert summary["update"] == lp.file.update == shipped["train"]["updates"]
     assert (
         yaml.safe_load((run / "config.yaml").read_text())["env"]
-        == yaml.safe_load(learned.default_policy_path().with_suffix(".yaml").read_text())["env"]
+        == yaml.safe_load(path.with_suffix(".yaml").read_text())["env"]
     )
+    rows = (run / "train.csv").read_text().splitlines()
+    assert int(rows[-1].split(",")[0]) == lp.file.update and len(rows) == lp.file.update + 1
 
 
 def _house() -> np.ndarray:
@@ -440,24 +460,25 @@ def _jaxplore(args: list[str], cache: Path) -> None:
 
 
 def test_shipped_policy_explores_in_compare_scale_and_the_explorer(tmp_path):
-    """The shipped file, loaded strictly, drives ``learned`` through ``jaxplore compare``,
-    ``jaxplore scale`` and the robot-side ``Explorer`` at a small size: it explores, and it
-    beats ``random`` on the normalised objective."""
+    """The shipped files, loaded strictly, drive ``learned`` (and ``learned_scorer``) through
+    ``jaxplore compare``, ``learned`` through ``jaxplore scale``, and both through the robot-side
+    ``Explorer`` at a small size: they explore, and they beat ``random`` on the normalised objective."""
     from jaxplore.bridge import Pose2D
     from jaxplore.bridge.explorer import Explorer, ExplorerConfig
 
     cache = tmp_path / "jax-cache"
     small = ["--resolution", "0.2", "--max-decisions", "8", "--victims", "2", "--batch", "2"]
-    _jaxplore(["compare", "--techniques", "learned", "random", "--reference", "learned", "--worlds", "2",
+    _jaxplore(["compare", "--techniques", *SHIPPED, "random", "--reference", "learned", "--worlds", "2",
                "--size", "12", "--seed-start", "1120000", "--bootstrap", "100", "--out", str(tmp_path / "c"),
                *small], cache)  # fmt: skip
     episodes = json.loads((tmp_path / "c" / "results.json").read_text())["episodes"]
-    for ep in episodes["learned"]:
-        assert ep["final_coverage"] >= ep["coverage"][0] + 0.3, ep["coverage"]
-    # Eight decisions see more than half of a 12 m building (the policy's high w makes short trips).
-    assert np.mean([ep["final_coverage"] for ep in episodes["learned"]]) >= 0.5
+    for technique in SHIPPED:
+        for ep in episodes[technique]:
+            assert ep["final_coverage"] >= ep["coverage"][0] + 0.3, (technique, ep["coverage"])
+        # Eight decisions see more than half of a 12 m building (the policies make short trips).
+        assert np.mean([ep["final_coverage"] for ep in episodes[technique]]) >= 0.5, technique
     objective = {t: np.mean([ep["normalised_objective"] for ep in eps]) for t, eps in episodes.items()}
-    assert objective["learned"] > objective["random"], objective
+    assert min(objective["learned"], objective["learned_scorer"]) > objective["random"], objective
 
     # scale on the same two worlds (its seeds are --seed-start + 10,000 x size): the same episodes.
     _jaxplore(["scale", "--sizes", "12", "--worlds", "2", "--technique", "learned", "--seed-start", "1000000",
@@ -469,19 +490,27 @@ def test_shipped_policy_explores_in_compare_scale_and_the_explorer(tmp_path):
 
     # The Explorer in a four-room house with a numpy sensor: every goal is known free floor, and
     # a few decisions see most of the house.
+    for technique in SHIPPED:
+        _explore_the_house(Explorer(ExplorerConfig(technique=technique, bucket_cells=64)), technique, Pose2D)
+
+
+def _explore_the_house(explorer, technique: str, pose_type) -> None:
     res, occ = 0.2, _house()
     known = np.zeros_like(occ)
     x, y = 1.5, 1.5
     _scan(occ, known, x, y, res)
     start = (known & ~occ).sum() / (~occ).sum()
-    explorer = Explorer(ExplorerConfig(technique="learned", bucket_cells=64))
     for _ in range(5):
         codes = np.where(known, np.where(occ, 100, 0), -1).astype(np.int8)
-        d = explorer.decide(codes, res, (0.0, 0.0, 0.0), Pose2D(x, y, 0.0))
-        assert not d.done and d.reason == "learned policy" and 0.0 < d.w < 1.0
+        d = explorer.decide(codes, res, (0.0, 0.0, 0.0), pose_type(x, y, 0.0))
+        assert not d.done, technique
+        if technique == "learned":
+            assert d.reason == "learned policy" and 0.0 < d.w < 1.0
+        else:
+            assert d.reason == "learned scorer" and 0.0 < d.chosen_prob <= 1.0 and d.entropy >= 0.0
         r, c = int(d.goal.y // res), int(d.goal.x // res)
         assert known[r, c] and not occ[r, c]
         x, y = d.goal.x, d.goal.y
         _scan(occ, known, x, y, res)
     coverage = (known & ~occ).sum() / (~occ).sum()
-    assert start < 0.3 and coverage > start + 0.4, (start, coverage)
+    assert start < 0.3 and coverage > start + 0.4, (technique, start, coverage)

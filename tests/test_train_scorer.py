@@ -266,5 +266,5 @@ def test_scorer_configs_load():
     assert big.policy.kind == "scorer" and env40 == shipped_env
     # Everything but the policy (the hybrid prior included) and the budget mirrors the shipped
     # w-policy's training.
-    assert big.policy.prior_w == 0.5 and big.scorer.prior_w == 0.5 and big.updates >= shipped.updates
+    assert big.policy.prior_w == 0.5 and big.scorer.prior_w == 0.5
     assert big.replace(policy=PolicyConfig(), updates=shipped.updates) == shipped

@@ -1,11 +1,14 @@
 # The candidate scorer (jaxplore/scorer.py, issue 15) trained exactly as the shipped w-policy was
 # (train/configs/shipped.yaml: the same 40 x 40 m worlds at 0.2 m, i_max 160, the paper's reward (6)
 # with D_h = 1000 m, gamma 1, batched A2C with the group-relative advantage over 4 groups of 4, the
-# same seed, optimiser and budget), only the policy differs: policy.kind = scorer, whose trunk and
+# same seed and optimiser), only the policy and the budget differ: policy.kind = scorer, whose trunk and
 # LSTM are train.network (the defaults, as the shipped policy's), then a 2-layer self-attention over
 # the candidate slots at the default sizes, with Hybrid 0.50/0.50's filter-layer cost as a prior on the
 # logits (temperature 0.05: a fresh scorer's mode is that rule's candidate; from a uniform start 39
-# updates learned nothing visible). 240 updates (about 100 min on the 2-core CPU).
+# updates learned nothing visible). The shipped scorer (jaxplore/policies/scorer.msgpack, run folder
+# scorer_run/) is this run: 150 updates (2,400 episodes), 83 min on the shared 2-core CPU (planned for
+# 240, stopped at the checkpoint of update 150 to leave time for the studies; --resume --updates N
+# continues it from runs/scorer40).
 # Train: python -m train --config train/configs/scorer40.yaml --out runs/scorer40
 env:
   size_m: 40.0
@@ -23,7 +26,7 @@ train:
   n_envs: 16
   n_steps: null
   reset_at: rollout
-  updates: 240
+  updates: 150
   gamma: 1.0
   lr: 3.0e-4
   optimizer: adam
