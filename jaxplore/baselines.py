@@ -15,7 +15,7 @@ file in ``jaxplore/policies/`` instead (``POLICY_TECHNIQUES``):
 
 - ``learned``: the paper's w-policy (``default.msgpack``).
 - ``learned_scorer``: the candidate scorer (``jaxplore.scorer``, beyond the paper), which picks the
-  candidate itself (``scorer.msgpack``; not shipped yet, so it is skipped where it is absent).
+  candidate itself (``scorer.msgpack``; where a technique's file is absent it is skipped).
 
 - ``cost``: the nearest frontier by path distance (paper: "Cost").
 - ``utility``: the largest information gain (paper: "Utility").

@@ -33,7 +33,7 @@ def default_policy_path(technique: str = "learned") -> Path:
     """The policy file shipped for ``technique`` (its registry ``policy_file`` in ``jaxplore/policies``).
 
     ``learned``'s is ``default.msgpack`` (trained by the command in docs/training.md);
-    ``learned_scorer``'s is ``scorer.msgpack``, which may not exist yet. A strict policy file
+    ``learned_scorer``'s is ``scorer.msgpack`` (``train/configs/scorer40.yaml``). A strict policy file
     (``jaxplore.training.checkpoint``): its metadata hold the whole env and training configs it was
     trained with; the ``.yaml`` beside it is generated from them (``python -m train export-policy``),
     never edited by hand. ``ValueError`` for an unknown technique or one without a policy file.
