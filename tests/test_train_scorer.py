@@ -10,6 +10,7 @@ refuses the scorer. One small network and one toy environment keep the compiles 
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 from pathlib import Path
@@ -239,7 +240,8 @@ def test_load_chooser_on_a_scorer_file_picks_valid_candidates(tmp_path):
     env = ExplorationEnv(TINY)
     assert isinstance(env.cfg, EnvConfig)
     choose, step = jax.jit(chooser.choose), jax.jit(env.step)
-    net = scorer.CandidateScorer(cfg.scorer)
+    # The reference compiled whole too (op by op, flax's apply compiles every primitive alone).
+    reference = jax.jit(functools.partial(scorer.step, scorer.CandidateScorer(cfg.scorer)))
     state, carry = env.reset(jax.random.PRNGKey(3)), chooser.init(jax.random.PRNGKey(0))
     ref_carry = scorer.initial_carry(cfg.scorer, 1)
     for i in range(3):
@@ -250,8 +252,8 @@ def test_load_chooser_on_a_scorer_file_picks_valid_candidates(tmp_path):
         assert valid[int(index)] and math.isnan(float(w))
         # Independently: the most probable valid slot of the network on the simulator's features.
         features = scorer.state_features(state, TINY.resolution_m)[None]
-        ref_carry, dist, _ = scorer.step(
-            net, params, ref_carry, env.observe(state)[None], jnp.array([i == 0]), features, valid[None]
+        ref_carry, dist, _ = reference(
+            params, ref_carry, env.observe(state)[None], jnp.array([i == 0]), features, valid[None]
         )
         probs = np.where(valid, np.asarray(dist.probs()[0]), -1.0)
         assert int(index) == int(np.argmax(probs))
