@@ -30,7 +30,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxplore import evaluation, learned, report, scorer
+from jaxplore import evaluation, learned, report
 from jaxplore.baselines import TECHNIQUES
 from jaxplore.config import EnvConfig
 from jaxplore.env import ExplorationEnv
@@ -92,19 +92,18 @@ def comparison_start(env: ExplorationEnv, seed: int):
     return jax.jit(env.reset)(key_reset, world)
 
 
-def make_decide(env: ExplorationEnv, apply_fn, weights):
-    """A jitted ``decide(params, carry, state) -> (carry, probs float32[K], slot int32[], entropy
-    float32[] nats, rule slots int32[R])``: the scorer on one state, called as
-    ``learned._scorer_chooser`` calls it (its mode is the slot), and ``env.select`` for each of
-    ``weights`` on the same state. ``carry`` is batched (``apply_fn.initial_carry(1)``)."""
+def make_decide(env: ExplorationEnv, apply_fn, params, weights):
+    """A jitted ``decide(carry, state) -> (carry, probs float32[K], slot int32[], entropy float32[]
+    nats, rule slots int32[R])``: the scorer's own decision on one state (``learned.scorer_decide``,
+    the very computation ``learned_scorer``'s chooser runs; its mode is the slot), and
+    ``env.select`` for each of ``weights`` on the same state. ``carry`` is unbatched, as a
+    ``Chooser``'s."""
+    scorer_step = learned.scorer_decide(apply_fn, params, env)
 
-    def decide(params, carry, state):
-        features = scorer.env_features(env, state)[None]
-        first = (state.step_count == 0)[None]
-        obs = env.observe(state)[None]
-        carry, dist, _ = apply_fn(params, carry, obs, first, features, scorer.features_valid(features))
+    def decide(carry, state):
+        slot, carry, probs, entropy = scorer_step(state, carry)
         rules = jnp.stack([env.select(state, jnp.float32(w)) for w in weights])
-        return carry, dist.probs()[0], dist.mode()[0], dist.entropy()[0], rules
+        return carry, probs, slot, entropy, rules
 
     return jax.jit(decide)
 
@@ -137,14 +136,15 @@ class Episode:
 def run_scorer_episode(env, apply_fn, params, seed: int, max_decisions: int, weights: dict) -> Episode:
     """The scorer's own episode (mode choices) in world ``seed``, decision by decision on the host,
     until it is done or ``max_decisions`` decisions were taken (as ``rollout.run_episode`` stops)."""
-    decide, step = make_decide(env, apply_fn, list(weights.values())), jax.jit(env.step)
-    state, carry = comparison_start(env, seed), apply_fn.initial_carry(1)
+    decide, step = make_decide(env, apply_fn, params, list(weights.values())), jax.jit(env.step)
+    state = comparison_start(env, seed)
+    carry = jax.tree.map(lambda x: x[0], apply_fn.initial_carry(1))
     keep = {n: [] for n in ("beliefs", "poses", "coverage", "rc", "valid", "distance", "gain")}
     keep.update({n: [] for n in ("probs", "chosen", "entropy", "rule_slots", "driven_path", "n_driven")})
     for _ in range(max_decisions):
         if bool(state.done):
             break
-        carry, probs, slot, entropy, rules = decide(params, carry, state)
+        carry, probs, slot, entropy, rules = decide(carry, state)
         here = jax.device_get((state, probs, slot, entropy, rules))
         s, c = here[0], here[0].candidates
         for name, value in zip(keep, (s.belief, s.pose, s.coverage, c.rc, c.valid, c.distance, c.gain)):

@@ -97,7 +97,7 @@ def chooser_from_apply(apply_fn, params, env) -> Chooser:
     return Chooser(init=init, choose=choose)
 
 
-def _scorer_decide(apply_fn, params, env):
+def scorer_decide(apply_fn, params, env):
     """The scorer's ``decide(state, carry) -> (slot, carry, probs, entropy)`` (``PolicyTechnique``):
     the most probable valid slot of its Categorical, and that distribution's float32[K]
     probabilities and entropy."""
@@ -118,7 +118,7 @@ def _scorer_decide(apply_fn, params, env):
 
 def _scorer_chooser(apply_fn, params, env) -> Chooser:
     """The candidate scorer's ``Chooser``: the most probable valid slot; w reported as NaN."""
-    decide = _scorer_decide(apply_fn, params, env)
+    decide = scorer_decide(apply_fn, params, env)
 
     def init(key):
         c, h = apply_fn.initial_carry(1)
@@ -170,5 +170,5 @@ def load_technique(technique: str, path=None, env=None, migrate: bool = False) -
             f"{found} holds a {kind!r} policy (train.policy.kind), but technique {technique!r} runs a "
             f"{expected!r} one"
         )
-    decide = _scorer_decide(apply_fn, params, env) if kind == "scorer" else None
+    decide = scorer_decide(apply_fn, params, env) if kind == "scorer" else None
     return PolicyTechnique(chooser_from_apply(apply_fn, params, env), kind, decide)
