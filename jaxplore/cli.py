@@ -81,7 +81,7 @@ def _techniques(names, cfg, policy_paths, migrate_policy: bool = False):
     """Choosers by name; every learned technique asked for loads its policy file.
 
     ``policy_paths`` maps a learned technique to its file (``_policy_paths``; a missing or None
-    entry: the shipped file). The policy observes through an
+    entry: the shipped file); a plain path stands for ``learned``'s. The policy observes through an
     environment of the evaluation's own config, so its 3 x 64 x 64 input is built at the resolution
     it runs at. A policy file is loaded strictly (an old one whose config lacks fields is refused,
     naming them) unless ``migrate_policy``, and must hold the kind of policy its technique runs.
@@ -90,6 +90,8 @@ def _techniques(names, cfg, policy_paths, migrate_policy: bool = False):
     from jaxplore.baselines import TECHNIQUES
     from jaxplore.env import ExplorationEnv
 
+    if not isinstance(policy_paths, dict):
+        policy_paths = {"learned": policy_paths}
     extra = {}
     for name in names:
         if name not in TECHNIQUES or not TECHNIQUES[name].needs_policy:
