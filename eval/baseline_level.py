@@ -21,9 +21,9 @@ import jax.numpy as jnp
 import numpy as np
 import yaml
 
-from jaxplore import baselines
 from jaxplore.config import EnvConfig
-from jaxplore.env import ExplorationEnv
+from jaxplore.sim.env import ExplorationEnv
+from jaxplore.study import baselines
 from jaxplore.training.config import config_from_dict
 from jaxplore.training.learner import monitor_world_keys
 

@@ -11,7 +11,7 @@ What is timed, per batch size ``B`` (``--batches``, default 1 4 16 64 256):
 
 * ``jax.jit(jax.vmap(lambda s: env.step(s, baselines.nearest(s))))``, compiled ahead of time
   (``lower().compile()``, its time reported apart), every call ended by ``block_until_ready``.
-* States come from real resets: ``B`` worlds from ``jaxplore.worlds.generate_batch`` (generated
+* States come from real resets: ``B`` worlds from ``jaxplore.sim.worlds.generate_batch`` (generated
   once for the largest batch and sliced; a vmapped ``generate`` is much slower) passed to
   ``env.reset(key, world)`` under ``vmap``.
 * A repeat is a trajectory of ``--steps`` consecutive decisions from those reset states (default
@@ -30,7 +30,7 @@ environment, written here (``NumpyExplorer``): a numpy ray march for every scan 
 a numpy belief update, a ``scipy.ndimage`` frontier mask and inflation, ``scipy.sparse.csgraph
 .dijkstra`` on the 8-connected no-corner-cutting graph (rebuilt each decision, as the belief
 changed) with its predecessors for the path, scikit-learn ``KMeans`` seeded the same way as
-``jaxplore.frontiers`` (one seed per boundary, plus k-means++ restarts), and numpy disc counts for
+``jaxplore.sim.frontiers`` (one seed per boundary, plus k-means++ restarts), and numpy disc counts for
 the information gain. It runs in the same process on the same worlds (the first ``--numpy-worlds``
 of the batch), timed per decision with each stage timed separately, and the ratio JAX / numpy is
 reported at batch 1 and at the best batch.
@@ -108,11 +108,12 @@ from scipy.sparse.csgraph import dijkstra  # noqa: E402
 from sklearn.cluster import KMeans  # noqa: E402
 from threadpoolctl import threadpool_limits  # noqa: E402
 
-from jaxplore import baselines, frontiers, grid, planning, worlds  # noqa: E402
-from jaxplore import candidates as cand  # noqa: E402
 from jaxplore.config import EnvConfig, FrontierConfig, SensorConfig  # noqa: E402
-from jaxplore.env import ExplorationEnv  # noqa: E402
-from jaxplore.planning_reference import grid_graph  # noqa: E402
+from jaxplore.sim import candidates as cand  # noqa: E402
+from jaxplore.sim import frontiers, grid, planning, worlds  # noqa: E402
+from jaxplore.sim.env import ExplorationEnv  # noqa: E402
+from jaxplore.sim.planning_reference import grid_graph  # noqa: E402
+from jaxplore.study import baselines  # noqa: E402
 
 # The default frontier rule (FrontierConfig.neighbourhood): a cell's four edge neighbours.
 FOUR_NEIGHBOURS = ndimage.generate_binary_structure(2, 1)
@@ -130,7 +131,7 @@ def disc_structure(radius_cells: float) -> np.ndarray:
 
 def footprint_structure(radius_cells: float) -> np.ndarray:
     """bool[2r+1, 2r+1]: cells, as whole squares, that a disc of ``radius_cells`` around the middle
-    cell's centre touches (the robot's body, as ``jaxplore.grid.footprint_offsets``)."""
+    cell's centre touches (the robot's body, as ``jaxplore.sim.grid.footprint_offsets``)."""
     r = int(np.ceil(radius_cells)) + 1
     gap = np.maximum(np.abs(np.arange(-r, r + 1)) - 0.5, 0.0)
     return gap[:, None] ** 2 + gap[None, :] ** 2 <= radius_cells**2 + 1e-9
@@ -274,7 +275,7 @@ class NumpyExplorer:
         self.timings["rest"] += t4 - t3
 
     def find_candidates(self, reach: np.ndarray, unknown: np.ndarray) -> dict:
-        """Boundary-seeded k-means over reachable frontier cells (as ``jaxplore.frontiers``)."""
+        """Boundary-seeded k-means over reachable frontier cells (as ``jaxplore.sim.frontiers``)."""
         fc: FrontierConfig = self.cfg.frontier
         empty = {"rc": np.zeros((0, 2), int), "gain": np.zeros(0), "distance": np.zeros(0)}
         points = np.argwhere(reach)
@@ -427,7 +428,7 @@ def scans_of(distance: np.ndarray, cfg: EnvConfig) -> np.ndarray:
 
 def scans_run(n: np.ndarray, chunk) -> int:
     """Scans a vmapped drive loop runs for drives of ``n`` scans: the longest drive's count for
-    every member of a batch, or of each chunk (``jaxplore.batching``; drives ordered by their
+    every member of a batch, or of each chunk (``jaxplore.sim.batching``; drives ordered by their
     length, as the chunks order them by path distance, so this is an estimate)."""
     n = np.sort(np.asarray(n).ravel())
     if chunk is None or n.size <= chunk:

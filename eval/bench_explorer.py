@@ -13,7 +13,7 @@ Stage medians come from ``Decision.stage_s``.
 
 Maps (both 800 x 800 at 0.05 m, OccupancyGrid codes from ``LogOddsMap``):
 
-* ``generated``: a 40 m evaluation world (``jaxplore.worlds.generate``, seed 1000001) explored by
+* ``generated``: a 40 m evaluation world (``jaxplore.sim.worlds.generate``, seed 1000001) explored by
   the simulator (0.1 m, nearest-frontier technique) until 50 % coverage; along the path it drove,
   every 0.5 m, a full 682-beam URG-04LX scan with 1 cm range noise is simulated on the ground
   truth and integrated into a fixed 40 x 40 m ``LogOddsMap`` (so the map carries the log-odds
@@ -54,12 +54,13 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from jaxplore import baselines, grid, learned, lidar, planning, worlds  # noqa: E402
 from jaxplore.bridge import BridgeWarning, LaserScan, LogOddsMap, Pose2D, read_log  # noqa: E402
 from jaxplore.bridge import explorer as explorer_module  # noqa: E402
 from jaxplore.bridge.explorer import Explorer, ExplorerConfig  # noqa: E402
 from jaxplore.config import EnvConfig, SensorConfig  # noqa: E402
-from jaxplore.env import ExplorationEnv  # noqa: E402
+from jaxplore.sim import grid, lidar, planning, worlds  # noqa: E402
+from jaxplore.sim.env import ExplorationEnv  # noqa: E402
+from jaxplore.study import baselines, learned  # noqa: E402
 
 SIDE_M = 40.0
 MAP_RES = 0.05

@@ -9,7 +9,7 @@ reachable sets must agree exactly):
 
 * ``scipy``: ``scipy.sparse.csgraph.dijkstra`` on the same 8-connected graph, one field at a
   time, graph construction included (what a numpy implementation has to do per decision).
-* ``sweeps``: ``jaxplore.planning.distance_field`` (directional Gauss-Seidel sweeps; under ``vmap``
+* ``sweeps``: ``jaxplore.sim.planning.distance_field`` (directional Gauss-Seidel sweeps; under ``vmap``
   a ``sequential_vmap``: the batch runs field by field).
 * ``sweeps-batched``: the same solver under a plain ``jax.vmap`` (all fields sweep together and the
   while loop runs until the slowest has converged), to show why ``sequential_vmap`` was chosen.
@@ -52,15 +52,15 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from jaxplore import frontiers, grid, planning, worlds  # noqa: E402
 from jaxplore.config import EnvConfig  # noqa: E402
-from jaxplore.planning_reference import dijkstra_field  # noqa: E402
+from jaxplore.sim import frontiers, grid, planning, worlds  # noqa: E402
+from jaxplore.sim.planning_reference import dijkstra_field  # noqa: E402
 
 SQRT2 = math.sqrt(2.0)
 
 
 # ---------------------------------------------------------------------------------- reference
-scipy_field = dijkstra_field  # the scipy reference (jaxplore.planning_reference)
+scipy_field = dijkstra_field  # the scipy reference (jaxplore.sim.planning_reference)
 
 
 # ------------------------------------------------------------------------------ scan-jacobi

@@ -5,11 +5,11 @@ URG-04LX, at least 20,000 scans integrated per second at the best batch size on 
 machine, and at least 20 times a plain numpy implementation of the same scan-and-integrate.
 
 What is timed, per batch size B in (1, 16, 64, 256):
-  * ``fused``: ``jaxplore.mapping.scan_and_integrate`` (scan + integrate sharing the traversal),
+  * ``fused``: ``jaxplore.sim.mapping.scan_and_integrate`` (scan + integrate sharing the traversal),
     jitted, ``vmap``-ed over B environments, each integrating ``--scans`` scans at random free
     poses per call through a ``lax.scan`` (as the environment integrates many scans per decision);
     every environment has its own world and belief;
-  * ``composed``: ``jaxplore.lidar.scan`` then ``jaxplore.mapping.integrate_scan``, same set-up.
+  * ``composed``: ``jaxplore.sim.lidar.scan`` then ``jaxplore.sim.mapping.integrate_scan``, same set-up.
 Compile time is measured separately (lower + compile); each timed call ends in
 ``block_until_ready``; the figure is the median over ``--repeats`` calls (CPU time too). The
 numpy baseline is one environment, vectorised over beams and crossings (no JAX), timed in the
@@ -34,8 +34,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxplore import EnvConfig, SensorConfig, lidar, mapping
-from jaxplore.grid import FREE, OCCUPIED, UNKNOWN
+from jaxplore import EnvConfig, SensorConfig
+from jaxplore.sim import lidar, mapping
+from jaxplore.sim.grid import FREE, OCCUPIED, UNKNOWN
 
 # eval/harness.py, the set-up every eval script shares, loaded from beside this file (its docstring: why).
 _spec = importlib.util.spec_from_file_location("harness", Path(__file__).with_name("harness.py"))
@@ -46,12 +47,12 @@ _spec.loader.exec_module(harness)
 
 
 def make_worlds(cfg: EnvConfig, count: int, seed: int) -> tuple[np.ndarray, str]:
-    """bool[count, n, n] ground truths: ``jaxplore.worlds.generate_batch``, else random boxes."""
+    """bool[count, n, n] ground truths: ``jaxplore.sim.worlds.generate_batch``, else random boxes."""
     try:
-        from jaxplore.worlds import generate_batch
+        from jaxplore.sim.worlds import generate_batch
 
         keys = jax.random.split(jax.random.key(seed), count)
-        return np.asarray(generate_batch(keys, cfg).occupied), "jaxplore.worlds.generate_batch"
+        return np.asarray(generate_batch(keys, cfg).occupied), "jaxplore.sim.worlds.generate_batch"
     except ImportError:
         rng = np.random.default_rng(seed)
         n = cfg.grid_cells
@@ -62,7 +63,7 @@ def make_worlds(cfg: EnvConfig, count: int, seed: int) -> tuple[np.ndarray, str]
                 r, c = rng.integers(0, n - 12, 2)
                 h, wd = rng.integers(2, 12, 2)
                 w[r : r + h, c : c + wd] = True
-        return occ, "random boxes (jaxplore.worlds not available)"
+        return occ, "random boxes (jaxplore.sim.worlds not available)"
 
 
 def free_poses(rng, occ: np.ndarray, count: int, res: float) -> np.ndarray:
@@ -79,7 +80,7 @@ def free_poses(rng, occ: np.ndarray, count: int, res: float) -> np.ndarray:
 def numpy_scan_integrate(occ, belief, pose, sensor: SensorConfig, res: float):
     """One scan and its belief update in plain numpy (in place); returns ``(ranges, gain)``.
 
-    The same rules as ``jaxplore.lidar`` / ``jaxplore.mapping`` (exact grid traversal; REP 117;
+    The same rules as ``jaxplore.sim.lidar`` / ``jaxplore.sim.mapping`` (exact grid traversal; REP 117;
     free before the hit, occupied at it; OCCUPIED > FREE > UNKNOWN; gain counted in the window),
     written the way one would in numpy: arrays over beams x crossings, fancy indexing.
     """

@@ -47,9 +47,10 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from jaxplore import lidar, soft_lidar, worlds  # noqa: E402
 from jaxplore.config import EnvConfig  # noqa: E402
-from jaxplore.soft_lidar import SensorParams  # noqa: E402
+from jaxplore.sim import lidar, worlds  # noqa: E402
+from jaxplore.soft import soft_lidar  # noqa: E402
+from jaxplore.soft.soft_lidar import SensorParams  # noqa: E402
 
 
 def numpy_soft_scan(sigma: np.ndarray, pose, sensor, resolution: float) -> np.ndarray:

@@ -5,7 +5,7 @@
 For each resolution, ``--episodes`` random 16 m worlds are explored with uniformly random valid
 candidates for up to ``--decisions`` decisions; at every stop the exact clearance from the robot's
 pose to every truly occupied cell (each cell its whole square) is compared with the robot radius.
-The body rule (``jaxplore.grid.footprint_offsets``) makes the count 0; before it, the same
+The body rule (``jaxplore.sim.grid.footprint_offsets``) makes the count 0; before it, the same
 measurement found 181 of 962 stops overlapping at 0.2 m and 138 at 0.1 m. Prints a table and
 writes ``body_overlap.json``.
 """
@@ -20,7 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxplore.config import EnvConfig, SensorConfig
-from jaxplore.env import ExplorationEnv
+from jaxplore.sim.env import ExplorationEnv
 
 # eval/harness.py, the set-up every eval script shares, loaded from beside this file (its docstring: why).
 _spec = importlib.util.spec_from_file_location("harness", Path(__file__).with_name("harness.py"))

@@ -4,17 +4,17 @@
 
 Reads a log with good poses (e.g. ``../shared/data/lidar/intel-corrected.log.gz``), holds back
 every ``--held-every``-th scan, builds the map from the others with the bridge mapper, fits the
-sensor parameters by Adam on the soft laser's scan likelihood (``jaxplore.calibration``) and
+sensor parameters by Adam on the soft laser's scan likelihood (``jaxplore.soft.calibration``) and
 writes, under ``DIR``:
 
 * ``<log>_sensor.json``: the fitted parameters (load them with
-  ``jaxplore.calibration.load_sensor_config(path, base=SensorConfig(...))``), the nominal sensor,
+  ``jaxplore.soft.calibration.load_sensor_config(path, base=SensorConfig(...))``), the nominal sensor,
   the settings and the residual table;
 * ``<log>_residuals.md``: the residual table (median absolute error etc., fit and held-back scans,
   before and after);
 * ``<log>_scan.png``: a held-back scan, real vs simulated before and after, and the residuals.
 
-Notes on reading the numbers are in ``jaxplore/calibration.py`` (the fitted bias of a self-built
+Notes on reading the numbers are in ``jaxplore/soft/calibration.py`` (the fitted bias of a self-built
 map is mostly the map's discretisation, about one cell).
 """
 
@@ -27,8 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
-from jaxplore import calibration
-from jaxplore.soft_lidar import SensorParams, base_beam_angles, expected_ranges
+from jaxplore.soft import calibration
+from jaxplore.soft.soft_lidar import SensorParams, base_beam_angles, expected_ranges
 
 # eval/harness.py, the set-up every eval script shares, loaded from beside this file (its docstring: why).
 _spec = importlib.util.spec_from_file_location("harness", Path(__file__).with_name("harness.py"))

@@ -90,12 +90,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxplore import baselines, evaluation, grid, learned, metrics, statistics
 from jaxplore.cli import env_config
-from jaxplore.env import EnvState, ExplorationEnv, select
-from jaxplore.evaluation import EpisodeResult
-from jaxplore.report import atomic_write_text
-from jaxplore.rollout import EpisodeLog, decision_record, from_baseline, place_victims
+from jaxplore.sim import grid, metrics
+from jaxplore.sim.env import EnvState, ExplorationEnv, select
+from jaxplore.study import baselines, evaluation, learned, statistics
+from jaxplore.study.episodes import EpisodeLog, decision_record, from_baseline, place_victims
+from jaxplore.study.evaluation import EpisodeResult
+from jaxplore.study.report import atomic_write_text
 
 # eval/harness.py, the set-up every eval script shares, loaded from beside this file (its docstring: why).
 _spec = importlib.util.spec_from_file_location("harness", Path(__file__).with_name("harness.py"))
@@ -108,7 +109,7 @@ W_GRID = tuple(round(0.1 * i, 1) for i in range(11))
 OPTION_SETS = ("w", "candidate", "base")
 """Option sets of the per-decision oracle: ``w`` (candidates some grid w selects), ``candidate``
 (every valid one), ``base`` (the base rule's choice only: the oracle loop then replays the base
-rule, a check of the loop against ``rollout.run_episode``)."""
+rule, a check of the loop against ``episodes.run_episode``)."""
 
 ORACLE_NAMES = {"w": "w_oracle", "candidate": "candidate_oracle", "base": "base_replay"}
 REFERENCES = ("learned", "hybrid_75_25", "hybrid_50_50", "cost")
@@ -227,7 +228,7 @@ class Lookahead:
 
 def make_advance(env: ExplorationEnv):
     """A jitted ``fn(states[R], slots int32[R], victims_rc int32[R, V, 2]) -> (states, record)``: one
-    decision per row, and what ``rollout.run_episode`` logs of it."""
+    decision per row, and what ``episodes.run_episode`` logs of it."""
 
     def one(state: EnvState, slot, victims_rc):
         nxt, info = env.step(state, slot)
@@ -371,7 +372,7 @@ def _w_used(by_w: np.ndarray, chosen: int, base_w: float) -> float:
 
 
 def _start_rows(env: ExplorationEnv, keys: jax.Array, worlds, n_sets: int, n_victims: int):
-    """Reset states and victims of every (option set, world) row, keyed as ``rollout.run_episode``."""
+    """Reset states and victims of every (option set, world) row, keyed as ``episodes.run_episode``."""
     row_keys = jnp.concatenate([keys] * n_sets)
     row_worlds = jax.tree.map(lambda x: jnp.concatenate([x] * n_sets), worlds)
     split = jax.vmap(lambda k: jax.random.split(k, 4))(row_keys)
@@ -381,7 +382,7 @@ def _start_rows(env: ExplorationEnv, keys: jax.Array, worlds, n_sets: int, n_vic
 
 
 def _initial_counts(states: EnvState, victims) -> tuple[np.ndarray, np.ndarray]:
-    """Per row: the coverage and the victims already seen at the reset (as ``rollout.run_episode``)."""
+    """Per row: the coverage and the victims already seen at the reset (as ``episodes.run_episode``)."""
     seen = jax.vmap(lambda s, v: jnp.sum(s.belief[v[:, 0], v[:, 1]] != grid.UNKNOWN, dtype=jnp.int32))
     return jax.device_get((states.coverage, seen(states, victims)))
 
@@ -473,7 +474,7 @@ def run_oracles(
 
 
 def _episode_log(log: dict, final: EnvState, victims, initial, n_steps, r: int) -> EpisodeLog:
-    """Row ``r``'s episode as the ``EpisodeLog`` that ``rollout.run_episode`` would have written."""
+    """Row ``r``'s episode as the ``EpisodeLog`` that ``episodes.run_episode`` would have written."""
     return EpisodeLog(
         n_steps=n_steps[r],
         initial_coverage=initial[0][r],

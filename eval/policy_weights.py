@@ -18,10 +18,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxplore import evaluation, learned
 from jaxplore.cli import env_config
-from jaxplore.env import ExplorationEnv
-from jaxplore.rollout import run_episode
+from jaxplore.sim.env import ExplorationEnv
+from jaxplore.study import evaluation, learned
+from jaxplore.study.episodes import run_episode
 
 # eval/harness.py, the set-up every eval script shares, loaded from beside this file (its docstring: why).
 _spec = importlib.util.spec_from_file_location("harness", Path(__file__).with_name("harness.py"))

@@ -30,11 +30,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxplore import evaluation, learned, report
-from jaxplore.baselines import TECHNIQUES
 from jaxplore.config import EnvConfig
-from jaxplore.env import ExplorationEnv
-from jaxplore.rollout import driven_route, episode_keys
+from jaxplore.sim.env import ExplorationEnv
+from jaxplore.study import evaluation, learned, report
+from jaxplore.study.baselines import TECHNIQUES
+from jaxplore.study.episodes import driven_route, episode_keys
 from jaxplore.training.checkpoint import load_policy
 from jaxplore.training.config import world_key
 
@@ -86,7 +86,7 @@ def load_scorer(path):
 def comparison_start(env: ExplorationEnv, seed: int):
     """The first state of world ``seed`` exactly as the comparison study starts it: episode key
     ``world_key(seed)``, the world generated from its reset key (``evaluation.run_technique``) and
-    the reset with that key (``rollout.run_episode``)."""
+    the reset with that key (``episodes.run_episode``)."""
     key_reset = episode_keys(world_key(seed))[0]
     world = jax.tree.map(lambda x: x[0], env.make_worlds(key_reset[None]))
     return jax.jit(env.reset)(key_reset, world)
@@ -135,7 +135,7 @@ class Episode:
 
 def run_scorer_episode(env, apply_fn, params, seed: int, max_decisions: int, weights: dict) -> Episode:
     """The scorer's own episode (mode choices) in world ``seed``, decision by decision on the host,
-    until it is done or ``max_decisions`` decisions were taken (as ``rollout.run_episode`` stops)."""
+    until it is done or ``max_decisions`` decisions were taken (as ``episodes.run_episode`` stops)."""
     decide, step = make_decide(env, apply_fn, params, list(weights.values())), jax.jit(env.step)
     state = comparison_start(env, seed)
     carry = jax.tree.map(lambda x: x[0], apply_fn.initial_carry(1))
@@ -214,7 +214,7 @@ def draw_moment(ax, ep: Episode, i: int, cfg: EnvConfig, norm, cmap: str = "viri
     scorer's choice ringed and each rule's choice as a hollow marker. Returns the candidates' artist."""
     from matplotlib import patheffects
 
-    from jaxplore import viz
+    from jaxplore.study import viz
 
     res = cfg.resolution_m
     report.show_belief_codes(ax, report.belief_codes(ep.beliefs[i]), cfg.size_m)

@@ -1,9 +1,10 @@
 """jaxplore: learning-based frontier exploration for search-and-rescue robots, in JAX.
 
-The package follows the pipeline (docs/design.md#pipeline); lower modules never import higher ones:
-``grid -> worlds -> lidar -> mapping -> frontiers -> planning -> env -> observation -> policy ->
-training``, with ``metrics``, ``statistics``, ``baselines`` and ``evaluation`` beside them, and
-``bridge`` for a real robot.
+The folders follow the pipeline (docs/design.md#layering), lowest first, and no module imports from a
+higher one: ``config``, ``sim`` (worlds, lidar, mapping, frontiers, planning, observation, env,
+metrics), the networks ``policy`` and ``scorer``, ``training``, ``study`` (baselines, episodes,
+evaluation, statistics, report), ``bridge`` for a real robot, ``soft`` (the differentiable simulator),
+and the front doors ``cli`` and ``gym``.
 """
 
 from jaxplore.config import (

@@ -67,7 +67,7 @@ def _settings(args) -> dict:
 
 def _decision_cap(args, size_m: float) -> int:
     """``--max-decisions``, or the area-dependent default ``evaluation.decision_cap``."""
-    from jaxplore import evaluation
+    from jaxplore.study import evaluation
 
     return args.max_decisions or evaluation.decision_cap(size_m)
 
@@ -86,9 +86,9 @@ def _techniques(names, cfg, policy_paths, migrate_policy: bool = False):
     it runs at. A policy file is loaded strictly (an old one whose config lacks fields is refused,
     naming them) unless ``migrate_policy``, and must hold the kind of policy its technique runs.
     """
-    from jaxplore import evaluation, learned
-    from jaxplore.baselines import TECHNIQUES
-    from jaxplore.env import ExplorationEnv
+    from jaxplore.sim.env import ExplorationEnv
+    from jaxplore.study import evaluation, learned
+    from jaxplore.study.baselines import TECHNIQUES
 
     if not isinstance(policy_paths, dict):
         policy_paths = {"learned": policy_paths}
@@ -120,7 +120,7 @@ def _run_study(args, cfg, choosers, reference, desc: str, *, seeds=None, worlds=
     Adds the common flags: ``--victims`` and the decision cap of a ``size_m`` world (default
     ``cfg.size_m``). ``options`` are compare's other keywords (batch size, bootstrap resamples...).
     """
-    from jaxplore import evaluation
+    from jaxplore.study import evaluation
 
     n_worlds = len(worlds) if worlds is not None else len(seeds)
     bar, update = _progress(n_worlds * len(choosers), desc)
@@ -143,8 +143,8 @@ def _default_names(args) -> list[str]:
     if args.techniques:
         return list(args.techniques)
     # Every registered technique (imported here: the registry's module pulls in jax).
-    from jaxplore import learned
-    from jaxplore.baselines import POLICY_TECHNIQUES, TECHNIQUES
+    from jaxplore.study import learned
+    from jaxplore.study.baselines import POLICY_TECHNIQUES, TECHNIQUES
 
     names = list(TECHNIQUES)
     paths = _policy_paths(args)
@@ -161,7 +161,8 @@ def _default_names(args) -> list[str]:
 
 
 def cmd_compare(args) -> int:
-    from jaxplore import evaluation, report, worlds
+    from jaxplore.sim import worlds
+    from jaxplore.study import evaluation, report
 
     names = _default_names(args)
     reference = args.reference if args.reference in names else names[0]
@@ -219,7 +220,7 @@ def cmd_compare(args) -> int:
 
 def cmd_run(args) -> int:
     """The main job: every technique in one fresh world, with a picture of the reference's run."""
-    from jaxplore import evaluation, report
+    from jaxplore.study import evaluation, report
 
     names = _default_names(args)
     reference = next((n for n in ("learned", "hybrid_75_25") if n in names), names[0])
@@ -255,9 +256,9 @@ def cmd_run(args) -> int:
 
 
 def _write_movie(args, study, cfg, world=None) -> Path:
-    """``--animate [FILE]``: the movie of the study's first world (``jaxplore.animation``), by
+    """``--animate [FILE]``: the movie of the study's first world (``jaxplore.study.animation``), by
     default ``<out>/exploration.gif``; returns its path."""
-    from jaxplore import animation
+    from jaxplore.study import animation
 
     path = Path(args.animate) if args.animate else Path(args.out) / "exploration.gif"
     print(f"replaying the first world's episodes for the movie {path} ...", file=sys.stderr)
@@ -265,7 +266,7 @@ def _write_movie(args, study, cfg, world=None) -> Path:
 
 
 def cmd_scale(args) -> int:
-    from jaxplore import evaluation, report
+    from jaxplore.study import evaluation, report
 
     technique = args.technique
     rows, examples = [], []
@@ -327,9 +328,9 @@ def cmd_scale(args) -> int:
 def cmd_replay(args) -> int:
     from tqdm import tqdm
 
-    from jaxplore import learned
-    from jaxplore.baselines import technique_spec
     from jaxplore.bridge.replay import replay
+    from jaxplore.study import learned
+    from jaxplore.study.baselines import technique_spec
 
     technique = args.technique
     policy = _policy_paths(args).get(technique)

@@ -145,7 +145,7 @@ class WorldConfig:
     Rooms come from a recursive split of the square into rectangles (binary space partition) with
     wall segments between them (some splits carve a corridor) and doorways cut into every wall;
     some walls have collapse gaps; clutter is boxes of varied size and orientation plus rubble blobs
-    (unions of discs), placed at random but never in a doorway. See ``jaxplore.worlds.generator``.
+    (unions of discs), placed at random but never in a doorway. See ``jaxplore.sim.worlds.generator``.
 
     Attributes:
         room_min_m: smallest side of a room the split may make, metres.
@@ -249,7 +249,7 @@ class FrontierConfig:
         neighbourhood: 4 = a frontier cell is a free cell with an unknown edge neighbour (default);
             8 = also a corner neighbour (the paper's 3 x 3 dilation). Under 8, wall corners whose
             unknown interior shows diagonally stay frontiers that no scan can ever clear, and the
-            end of an episode is spent visiting them (``jaxplore.frontiers.frontier_mask``).
+            end of an episode is spent visiting them (``jaxplore.sim.frontiers.frontier_mask``).
     """
 
     k_max: int = 32
@@ -310,9 +310,9 @@ class PlanningConfig:
         cell_m: planning-grid cell size in metres (a whole multiple of the belief resolution);
             ``None`` = plan exactly on the belief grid. A coarser grid is conservative: a planning
             cell is passable only if every belief cell it covers is passable, and distances are
-            upper bounds (``jaxplore.planning.distance_field_coarse``, ``plan_field``).
+            upper bounds (``jaxplore.sim.planning.distance_field_coarse``, ``plan_field``).
         inflation_m: occupied cells are inflated by this radius; ``None`` = the robot radius.
-            Unknown cells are impassable but not inflated (``jaxplore.planning.passable``).
+            Unknown cells are impassable but not inflated (``jaxplore.sim.planning.passable``).
         max_sweeps: static cap on the sweeps of the wavefront (it stops earlier when converged).
     """
 
@@ -388,7 +388,7 @@ class EnvConfig:
         horizon_factor: the reward's distance horizon D_h = horizon_factor * size_m (paper: "set by
             the environment size").
         visited_radius_m: frontier cells this close to where the robot stopped and scanned are
-            treated as unobservable (see ``jaxplore.env``).
+            treated as unobservable (see ``jaxplore.sim.env``).
         sensor, world, frontier, planning, observation: the nested configs.
     """
 

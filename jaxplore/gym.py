@@ -1,6 +1,6 @@
 """A Gymnasium interface to the exploration environment (an optional extra: ``pip install -e ".[gym]"``).
 
-A thin adapter: the simulator stays the pure-JAX ``jaxplore.env.ExplorationEnv``; this module only
+A thin adapter: the simulator stays the pure-JAX ``jaxplore.sim.env.ExplorationEnv``; this module only
 turns its states into Gymnasium observations, its choices into Gymnasium actions and its episode
 ends into ``terminated`` / ``truncated``. One Gymnasium step is one decision of the paper (choose
 a frontier, drive there, sense).
@@ -8,7 +8,7 @@ a frontier, drive there, sense).
 ``ExplorationGymEnv`` (one robot):
 
 - ``action_mode="weight"`` (the paper's): ``Box(0, 1, (1,), float32)``, the weight w on distance
-  that the filter layer (``jaxplore.env.select``, the same function the learned technique and the
+  that the filter layer (``jaxplore.sim.env.select``, the same function the learned technique and the
   hybrids use) turns into a candidate. ``action_mode="candidate"``: ``Discrete(K)``, a candidate
   slot. A slot in range whose candidate is not valid (``obs["valid"]`` is 0) is replaced by the
   nearest valid candidate, the environment's own documented rule (``info["chosen"]`` reports the
@@ -22,8 +22,8 @@ a frontier, drive there, sense).
   ``"valid"`` int8[K] (``MultiBinary(K)``).
 - ``reward="episode"``: equation (6), the environment's own reward, paid on the decision that ends
   the episode (also when it ends at ``i_max``) and 0 before; ``reward="dense"``: each decision's
-  term of objective (2), ``jaxplore.metrics.dense_term`` (the dense training reward,
-  ``training.rollout.dense_reward``). ``info`` carries both.
+  term of objective (2), ``jaxplore.sim.metrics.dense_term`` (the dense training reward,
+  ``training.trajectories.dense_reward``). ``info`` carries both.
 - ``terminated``: the episode ended because exploration is finished (coverage reached
   ``coverage_done``, or no reachable frontier is left). ``truncated``: it ended only because
   ``i_max`` decisions were taken. A step after the end changes nothing and repeats the flags with
@@ -69,11 +69,12 @@ import jax.numpy as jnp
 import numpy as np
 from matplotlib.colors import to_rgb
 
-from jaxplore import grid, metrics, viz
 from jaxplore.config import EnvConfig
-from jaxplore.env import EnvState, ExplorationEnv, _check_start, filter_costs, select
-from jaxplore.evaluation import EVAL_SEED_START
-from jaxplore.worlds import World
+from jaxplore.sim import grid, metrics
+from jaxplore.sim.env import EnvState, ExplorationEnv, _check_start, filter_costs, select
+from jaxplore.sim.worlds import World
+from jaxplore.study import viz
+from jaxplore.study.evaluation import EVAL_SEED_START
 
 ACTION_MODES = ("weight", "candidate")
 REWARDS = ("episode", "dense")
@@ -93,7 +94,7 @@ def world_reset_key(seed) -> jax.Array:
     """The reset key of world ``seed`` as ``jaxplore compare`` uses it (``seed``: an int in ``[0, 2**32)``).
 
     ``evaluation.compare`` keys episode ``seed`` with ``PRNGKey(seed)``; ``run_technique`` generates
-    its world from the first of four splits, and ``rollout.run_episode`` resets with that same key.
+    its world from the first of four splits, and ``episodes.run_episode`` resets with that same key.
     """
     return _episode_key(_seed_key(seed))
 
@@ -342,7 +343,7 @@ def _seed_key(seed) -> jax.Array:
 def _as_world(world, core: ExplorationEnv) -> World:
     """A given world as the arrays the jitted reset takes (fixed dtypes: no retrace), checked."""
     if not isinstance(world, World):
-        raise ValueError(f'options["world"] must be a jaxplore.worlds.World, got {type(world).__name__}')
+        raise ValueError(f'options["world"] must be a jaxplore.sim.worlds.World, got {type(world).__name__}')
     world = World(
         occupied=jnp.asarray(world.occupied, bool),
         start=jnp.asarray(world.start, jnp.float32),
@@ -362,7 +363,7 @@ def _check_options(options) -> dict:
     unknown = sorted(set(options) - {"world"})
     if unknown:
         raise ValueError(
-            f"unknown reset options {unknown}; the only option is 'world' (a jaxplore.worlds.World)"
+            f"unknown reset options {unknown}; the only option is 'world' (a jaxplore.sim.worlds.World)"
         )
     return options
 
@@ -602,7 +603,9 @@ class ExplorationVectorEnv(gymnasium.vector.VectorEnv):
 
     def _batched_world(self, world) -> World:
         if not isinstance(world, World):
-            raise ValueError(f'options["world"] must be a jaxplore.worlds.World, got {type(world).__name__}')
+            raise ValueError(
+                f'options["world"] must be a jaxplore.sim.worlds.World, got {type(world).__name__}'
+            )
         if np.ndim(world.occupied) == 2:
             one = _as_world(world, self.core)
             return jax.tree.map(lambda x: jnp.repeat(x[None], self.num_envs, axis=0), one)

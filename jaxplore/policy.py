@@ -8,7 +8,7 @@ to be split and merged around every jitted function to get the same result.
 
 Architecture (the paper gives the ingredients, not the sizes; sizes are ``NetworkConfig`` fields):
 
-- Input float32[..., 3, 64, 64] (channels first, as ``jaxplore.observation`` writes it).
+- Input float32[..., 3, 64, 64] (channels first, as ``jaxplore.sim.observation`` writes it).
 - Encoder: ``len(conv_features)`` convolutions (the first ``first_kernel`` x ``first_kernel``, the
   rest 3 x 3), each with stride 2 and ELU: 64 -> 32 -> 16 -> 8 -> 4.
 - Skip connections in the FCN manner (Long et al. 2015, the paper's [28]): every earlier feature map

@@ -38,17 +38,18 @@ Tier 4 of docs/design.md's layering (it builds on ``env``'s filter-layer normali
 from __future__ import annotations
 
 import functools
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
 from flax import struct
 
-from jaxplore import candidates as cand
-from jaxplore import grid, policy
-from jaxplore.env import normalised_terms
-from jaxplore.frontiers import Candidates
+from jaxplore import policy
+from jaxplore.sim import candidates as cand
+from jaxplore.sim import grid
+from jaxplore.sim.env import normalised_terms
+from jaxplore.sim.frontiers import Candidates
 from jaxplore.validation import is_finite_real, require, require_fields
 
 MASKED_LOGIT = -1e9
@@ -197,12 +198,11 @@ def state_features(state, resolution: float, near_visited_m: float = NEAR_VISITE
 
 
 @dataclass(frozen=True)
-class ScorerConfig:
-    """Sizes of the candidate scorer.
+class ScorerSizes:
+    """The candidate scorer's own sizes and prior, without its trunk: ``ScorerConfig`` adds the
+    trunk, and a training config carries these in ``training.config.PolicyConfig``.
 
     Attributes:
-        network: the map trunk and LSTM (``NetworkConfig``; only its trunk fields and
-            ``lstm_features`` are used, the w-policy's actor and critic are not built).
         embed_features: width of a candidate's encoding (divisible by ``attention_heads``).
         mlp_features: hidden width of the candidate MLP and of each block's feed-forward.
         attention_layers: self-attention blocks over the candidates (0 = candidates scored alone).
@@ -214,7 +214,6 @@ class ScorerConfig:
             valid slots), 0.02 80 %, 0.1 36 %.
     """
 
-    network: policy.NetworkConfig = field(default_factory=policy.NetworkConfig)
     embed_features: int = 64
     mlp_features: int = 128
     attention_layers: int = 2
@@ -223,27 +222,48 @@ class ScorerConfig:
     prior_temperature: float = 0.05
 
     def __post_init__(self):
-        require(
-            isinstance(self.network, policy.NetworkConfig),
-            f"ScorerConfig.network must be a NetworkConfig, got {type(self.network).__name__}",
-        )
+        name = type(self).__name__
         positive = ("embed_features", "mlp_features", "attention_heads")
         require_fields(self, positive + ("attention_layers",), "an int", lambda v: isinstance(v, int))
         require_fields(self, positive, ">= 1", lambda v: v >= 1)
         require_fields(self, ("attention_layers",), ">= 0", lambda v: v >= 0)
         require(
             self.embed_features % self.attention_heads == 0,
-            f"ScorerConfig.embed_features must be divisible by attention_heads ({self.attention_heads}), "
+            f"{name}.embed_features must be divisible by attention_heads ({self.attention_heads}), "
             f"got {self.embed_features}",
         )
         require(
             self.prior_w is None or (is_finite_real(self.prior_w) and 0.0 <= self.prior_w <= 1.0),
-            f"ScorerConfig.prior_w must be None or a number in [0, 1], got {self.prior_w!r}",
+            f"{name}.prior_w must be None or a number in [0, 1], got {self.prior_w!r}",
         )
         require(
             is_finite_real(self.prior_temperature) and self.prior_temperature > 0,
-            f"ScorerConfig.prior_temperature must be a number > 0, got {self.prior_temperature!r}",
+            f"{name}.prior_temperature must be a number > 0, got {self.prior_temperature!r}",
         )
+
+    def sizes(self) -> dict:
+        """These fields by name (what ``ScorerConfig(network=..., **sizes)`` takes)."""
+        return {f.name: getattr(self, f.name) for f in fields(ScorerSizes)}
+
+
+@dataclass(frozen=True)
+class ScorerConfig(ScorerSizes):
+    """Sizes of the candidate scorer: ``ScorerSizes`` on a trunk.
+
+    Attributes:
+        network: the map trunk and LSTM (``NetworkConfig``; only its trunk fields and
+            ``lstm_features`` are used, the w-policy's actor and critic are not built).
+        (the rest): ``ScorerSizes``.
+    """
+
+    network: policy.NetworkConfig = field(default_factory=policy.NetworkConfig)
+
+    def __post_init__(self):
+        require(
+            isinstance(self.network, policy.NetworkConfig),
+            f"ScorerConfig.network must be a NetworkConfig, got {type(self.network).__name__}",
+        )
+        super().__post_init__()
 
 
 @struct.dataclass

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from jaxplore.grid import FREE, OCCUPIED, UNKNOWN
+from jaxplore.sim.grid import FREE, OCCUPIED, UNKNOWN
 
 RAY_STEP = 0.05
 """Distance between sample points along a line of sight, cells."""

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from jaxplore import lidar
+from jaxplore.sim import lidar
 
 
 def random_free_pose(rng, occ, res: float) -> np.ndarray:

@@ -21,7 +21,7 @@ from jaxplore import policy
 from jaxplore.policy import NetworkConfig
 from jaxplore.training import compiled, learner, losses
 from jaxplore.training.config import TrainConfig, config_from_dict, config_to_dict
-from jaxplore.training.rollout import draw_world_keys, group_any, init_runner, make_rollout
+from jaxplore.training.trajectories import draw_world_keys, group_any, init_runner, make_rollout
 from toy_env import ToyConfig, ToyEnv
 
 ENV = ToyEnv(ToyConfig())  # i_max = 5 decisions per episode

@@ -1,4 +1,4 @@
-"""jaxplore.animation: a tiny world's movie has one frame per decision (plus the first), and frame k
+"""jaxplore.study.animation: a tiny world's movie has one frame per decision (plus the first), and frame k
 shows the belief after decision k of the same episode run through ``ExplorationEnv`` directly."""
 
 from __future__ import annotations
@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from jaxplore import animation, evaluation, report
-from jaxplore.env import ExplorationEnv
+from jaxplore.sim.env import ExplorationEnv
+from jaxplore.study import animation, evaluation, report
 from tiny_configs import TINY
 
 T = 20
@@ -46,7 +46,7 @@ def frames(study):
 def direct():
     """Each technique's episode driven through ExplorationEnv from Python: beliefs after every decision.
 
-    Keys as ``rollout.run_episode`` draws them, the world as ``evaluation.run_technique`` does."""
+    Keys as ``episodes.run_episode`` draws them, the world as ``evaluation.run_technique`` does."""
     env = ExplorationEnv(EVAL)
     reset, step = jax.jit(env.reset), jax.jit(env.step)
     choosers = evaluation.resolve_techniques(TECHNIQUES, TINY.resolution_m)

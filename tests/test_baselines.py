@@ -10,10 +10,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxplore import baselines
-from jaxplore.env import EnvState, select
-from jaxplore.frontiers import Candidates
-from jaxplore.worlds import World
+from jaxplore.sim.env import EnvState, select
+from jaxplore.sim.frontiers import Candidates
+from jaxplore.sim.worlds import World
+from jaxplore.study import baselines
 
 RES = 0.1
 
@@ -171,7 +171,7 @@ def test_registry_lists_every_technique_once_in_the_study_order():
     [("learned", "default.msgpack", "weight"), ("learned_scorer", "scorer.msgpack", "scorer")],
 )
 def test_learned_techniques_are_registered_with_their_policy_files(name, file, kind):
-    from jaxplore import learned
+    from jaxplore.study import learned
 
     spec = baselines.technique_spec(name)
     assert spec.needs_policy and spec.build is None and spec.weight is None
@@ -182,7 +182,7 @@ def test_learned_techniques_are_registered_with_their_policy_files(name, file, k
 
 
 def test_only_the_learned_techniques_have_policy_files():
-    from jaxplore import learned
+    from jaxplore.study import learned
 
     assert learned.default_policy_path() == learned.default_policy_path("learned")
     for name in baselines.BASELINES:

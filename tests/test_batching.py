@@ -1,13 +1,14 @@
-"""Chunked batches (jaxplore.batching) and the environment's use of them."""
+"""Chunked batches (jaxplore.sim.batching) and the environment's use of them."""
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxplore import baselines, batching, worlds
 from jaxplore.config import EnvConfig
-from jaxplore.env import ExplorationEnv
+from jaxplore.sim import batching, worlds
+from jaxplore.sim.env import ExplorationEnv
+from jaxplore.study import baselines
 from tiny_configs import SMALL
 
 

@@ -11,8 +11,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxplore import frontiers, grid, planning
 from jaxplore.config import EnvConfig, FrontierConfig, SensorConfig
+from jaxplore.sim import frontiers, grid, planning
 
 REPO = Path(__file__).resolve().parents[1]
 _spec = importlib.util.spec_from_file_location("bench_env", REPO / "eval" / "bench_env.py")

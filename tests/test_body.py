@@ -13,8 +13,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxplore import grid, planning
-from jaxplore.worlds import explorable
+from jaxplore.sim import grid, planning
+from jaxplore.sim.worlds import explorable
 from reference_body import centre_clearance, centre_clearance_edt, reachable, valid_centres
 
 RADIUS_M = 0.18  # Turtlebot 2
@@ -99,7 +99,7 @@ def test_robot_keeps_its_own_cell_and_escapes_only_when_stuck():
     """Beside a wall the real robot's own cell (not a valid centre) and the free cells under its
     body become passable; a robot on a valid centre gets nothing extra."""
     from jaxplore.config import EnvConfig, FrontierConfig, SensorConfig
-    from jaxplore.env import ExplorationEnv
+    from jaxplore.sim.env import ExplorationEnv
 
     cfg = EnvConfig(
         size_m=4.0,

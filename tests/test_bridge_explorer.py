@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
-from jaxplore import grid, scorer
+from jaxplore import scorer
 from jaxplore.bridge import Pose2D
 from jaxplore.bridge import explorer as explorer_module
 from jaxplore.bridge.explorer import (
@@ -22,7 +22,8 @@ from jaxplore.bridge.explorer import (
     ExplorerConfig,
     reduce_to_planning_grid,
 )
-from jaxplore.env import ExplorationEnv
+from jaxplore.sim import grid
+from jaxplore.sim.env import ExplorationEnv
 from jaxplore.training.checkpoint import load_policy
 from tiny_policies import SCORER_TRAIN, write_scorer_file
 
@@ -260,7 +261,7 @@ def test_replay_real_hokuyo_log(data_dir, tmp_path):
         assert path.exists() and path.stat().st_size > 0
     summary = json.loads(result.paths["json"].read_text())
     assert summary["decisions"] == result.decisions and summary["latency_s"]["median"] > 0
-    from jaxplore.worlds.maps import read_map
+    from jaxplore.sim.worlds.maps import read_map
 
     back = read_map(result.paths["yaml"])
     assert back.occupied.shape[0] > 10
@@ -381,7 +382,7 @@ def test_scorer_explorer_reports_the_scorers_own_choice(scorer_file):
 def test_learned_explorer_without_its_policy_file_says_so(monkeypatch, tmp_path):
     # A learned technique's shipped file absent (here: an empty policy folder): the explorer is
     # refused when built, naming the file, not at its first decision; the rules need none.
-    from jaxplore import learned
+    from jaxplore.study import learned
 
     monkeypatch.setattr(learned, "POLICY_DIR", tmp_path)
     for technique, name in [("learned", "default.msgpack"), ("learned_scorer", "scorer.msgpack")]:

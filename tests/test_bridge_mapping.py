@@ -20,7 +20,7 @@ from jaxplore.bridge import (
     save_map_server,
 )
 from jaxplore.bridge.mapfile import save_png
-from jaxplore.grid import FREE, OCCUPIED, UNKNOWN
+from jaxplore.sim.grid import FREE, OCCUPIED, UNKNOWN
 
 RES = 0.05
 
@@ -300,8 +300,8 @@ def room_scans(width=6.0, height=4.0, n_beams=360):
 
 
 def test_world_loader_reads_the_export(tmp_path):
-    """Our map_server export read back by the project's own world loader (jaxplore.worlds)."""
-    maps = pytest.importorskip("jaxplore.worlds.maps")
+    """Our map_server export read back by the project's own world loader (jaxplore.sim.worlds)."""
+    maps = pytest.importorskip("jaxplore.sim.worlds.maps")
     m = LogOddsMap()
     for _ in range(4):  # enough misses to make the room free
         for scan, pose in room_scans():

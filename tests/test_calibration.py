@@ -10,9 +10,10 @@ import jax
 import numpy as np
 import pytest
 
-from jaxplore import calibration, lidar
 from jaxplore.config import SensorConfig
-from jaxplore.soft_lidar import SensorParams
+from jaxplore.sim import lidar
+from jaxplore.soft import calibration
+from jaxplore.soft.soft_lidar import SensorParams
 from test_soft_lidar import RES, random_map, random_poses
 
 TRUE = dict(range_bias_m=0.03, range_scale=1.015, angle_offset_rad=0.02, noise_std_m=0.01)

@@ -9,9 +9,9 @@ from hypothesis import strategies as st
 from scipy import ndimage
 from sklearn.cluster import KMeans
 
-from jaxplore import candidates as cand
-from jaxplore import frontiers, grid
 from jaxplore.config import FrontierConfig
+from jaxplore.sim import candidates as cand
+from jaxplore.sim import frontiers, grid
 from test_frontiers import building, explored_belief, reachable_frontier
 
 # -------------------------------------------------------------------------------------- labels

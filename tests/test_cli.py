@@ -11,10 +11,11 @@ import jax
 import numpy as np
 import pytest
 
-from jaxplore import cli, learned
-from jaxplore.baselines import BASELINES, POLICY_TECHNIQUES
+from jaxplore import cli
 from jaxplore.bridge import replay as replay_module
-from jaxplore.env import ExplorationEnv
+from jaxplore.sim.env import ExplorationEnv
+from jaxplore.study import learned
+from jaxplore.study.baselines import BASELINES, POLICY_TECHNIQUES
 from tiny_configs import TINY
 from tiny_policies import write_scorer_file
 

@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 from matplotlib.figure import Figure
 
-from jaxplore import evaluation, report
 from jaxplore.config import FrontierConfig
-from jaxplore.env import ExplorationEnv, driven_path
-from jaxplore.rollout import driven_route
+from jaxplore.sim.env import ExplorationEnv, driven_path
+from jaxplore.study import evaluation, report
+from jaxplore.study.episodes import driven_route
 from tiny_configs import SMALL
 
 # Small worlds with a short scan cap (6 scans of 0.5 m = 3 m a decision), so that long trips are cut

@@ -12,11 +12,11 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
-from jaxplore import grid, metrics, planning
 from jaxplore.config import EnvConfig, FrontierConfig, SensorConfig, WorldConfig
-from jaxplore.env import ExplorationEnv, filter_costs, select
-from jaxplore.frontiers import Candidates
-from jaxplore.worlds import World, explorable_mask
+from jaxplore.sim import grid, metrics, planning
+from jaxplore.sim.env import ExplorationEnv, filter_costs, select
+from jaxplore.sim.frontiers import Candidates
+from jaxplore.sim.worlds import World, explorable_mask
 from reference_body import clearance, valid_centres
 from tiny_configs import SMALL
 

@@ -18,7 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxplore.env import ExplorationEnv
+from jaxplore.sim.env import ExplorationEnv
 from jaxplore.training.environment import Environment, require_environment
 from tiny_configs import SMALL
 from toy_env import ToyConfig, ToyEnv

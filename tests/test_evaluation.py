@@ -7,7 +7,8 @@ import json
 import numpy as np
 import pytest
 
-from jaxplore import evaluation, metrics, report
+from jaxplore.sim import metrics
+from jaxplore.study import evaluation, report
 from tiny_configs import TINY
 
 

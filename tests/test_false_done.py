@@ -26,8 +26,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxplore import SensorConfig, lidar, mapping
-from jaxplore.grid import FREE, OCCUPIED, UNKNOWN, unknown_belief
+from jaxplore import SensorConfig
+from jaxplore.sim import lidar, mapping
+from jaxplore.sim.grid import FREE, OCCUPIED, UNKNOWN, unknown_belief
 
 RES = 0.2
 RING = SensorConfig.lidar_360(n_beams=360, range_max_m=3.0)  # one beam a degree: exact 45-degree beams
@@ -85,10 +86,10 @@ def test_a_truly_free_cell_is_never_marked_occupied(seed):
 
 # ---------------------------------------------------------------- the done rule on hand-made maps
 
-from jaxplore import baselines  # noqa: E402
 from jaxplore.config import EnvConfig  # noqa: E402
-from jaxplore.env import ExplorationEnv  # noqa: E402
-from jaxplore.worlds import World  # noqa: E402
+from jaxplore.sim.env import ExplorationEnv  # noqa: E402
+from jaxplore.sim.worlds import World  # noqa: E402
+from jaxplore.study import baselines  # noqa: E402
 from reference_observability import observable_frontier  # noqa: E402
 
 SMALL_CELLS = 32
@@ -331,7 +332,7 @@ def test_the_reported_dungeon_episode(data_dir, coverage_done):
     """dungeon/img_13 at 64 m and 0.2 m, the 360-degree 8 m laser, evaluation seed 1000004 (the
     CLI's seed for the fifth map): it ended "no frontier" at 69.8 % after 98 m. Now it reaches the
     coverage target, and run on to the end the reference finds nothing observable left."""
-    from jaxplore.worlds import maps
+    from jaxplore.sim.worlds import maps
 
     cfg = EnvConfig(
         size_m=64.0,

@@ -9,8 +9,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy import ndimage
 
-from jaxplore import frontiers, grid, planning
 from jaxplore.config import FrontierConfig
+from jaxplore.sim import frontiers, grid, planning
 
 RES = 0.1
 RANGE_M = 2.0  # a short laser keeps the gain windows small in tests

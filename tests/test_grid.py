@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
-from jaxplore import grid
+from jaxplore.sim import grid
 
 
 def bfs_fill(passable: np.ndarray, seeds: np.ndarray) -> np.ndarray:

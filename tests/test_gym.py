@@ -18,11 +18,12 @@ import pytest
 gymnasium = pytest.importorskip("gymnasium")
 from gymnasium.utils.env_checker import check_env  # noqa: E402
 
-from jaxplore import evaluation, metrics, viz  # noqa: E402
 from jaxplore import gym as jgym  # noqa: E402
 from jaxplore.config import EnvConfig, FrontierConfig, SensorConfig, WorldConfig  # noqa: E402
-from jaxplore.env import ExplorationEnv, select  # noqa: E402
-from jaxplore.worlds import World, explorable_mask  # noqa: E402
+from jaxplore.sim import metrics  # noqa: E402
+from jaxplore.sim.env import ExplorationEnv, select  # noqa: E402
+from jaxplore.sim.worlds import World, explorable_mask  # noqa: E402
+from jaxplore.study import evaluation, viz  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -514,7 +515,7 @@ def test_gymnasium_is_optional():
     """The core package imports without gymnasium; ``jaxplore.gym`` then says how to install it."""
     code = (
         "import sys; sys.modules['gymnasium'] = None\n"
-        "import jaxplore, jaxplore.env, jaxplore.evaluation, jaxplore.cli, jaxplore.training\n"
+        "import jaxplore, jaxplore.sim.env, jaxplore.study.evaluation, jaxplore.cli, jaxplore.training\n"
         "try:\n    import jaxplore.gym\nexcept ImportError as e:\n    print('ERROR:', e)\n"
     )
     out = subprocess.run(

@@ -1,4 +1,4 @@
-"""eval/headroom.py: the window score by hand, the oracle loop against ``rollout.run_episode``, the
+"""eval/headroom.py: the window score by hand, the oracle loop against ``episodes.run_episode``, the
 look-ahead against a plain host loop of ``env.step``, and a ``--quick`` run of the script."""
 
 from __future__ import annotations
@@ -14,10 +14,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxplore import baselines, evaluation
 from jaxplore.config import EnvConfig, FrontierConfig, SensorConfig, WorldConfig
-from jaxplore.env import ExplorationEnv
-from jaxplore.rollout import from_baseline
+from jaxplore.sim.env import ExplorationEnv
+from jaxplore.study import baselines, evaluation
+from jaxplore.study.episodes import from_baseline
 
 REPO = Path(__file__).resolve().parents[1]
 _spec = importlib.util.spec_from_file_location("headroom", REPO / "eval" / "headroom.py")

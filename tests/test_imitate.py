@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from jaxplore.env import ExplorationEnv
 from jaxplore.policy import ActorCritic, Beta, NetworkConfig, init_params
+from jaxplore.sim.env import ExplorationEnv
 from tiny_configs import TINY
 
 REPO = Path(__file__).resolve().parents[1]

@@ -13,7 +13,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import reference_rays
-from jaxplore import SensorConfig, lidar
+from jaxplore import SensorConfig
+from jaxplore.sim import lidar
 
 RES = 0.1
 HOKUYO = SensorConfig.hokuyo_urg04lx(decimation=4)  # 171 beams, 240 degrees, 5.6 m

@@ -13,8 +13,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import reference_rays
-from jaxplore import SensorConfig, lidar, mapping
-from jaxplore.grid import FREE, OCCUPIED, UNKNOWN, unknown_belief
+from jaxplore import SensorConfig
+from jaxplore.sim import lidar, mapping
+from jaxplore.sim.grid import FREE, OCCUPIED, UNKNOWN, unknown_belief
 
 RES = 0.1
 SHORT = SensorConfig.hokuyo_urg04lx(decimation=4, range_max_m=3.0)  # 171 beams; window 63 cells

@@ -13,8 +13,8 @@ from hypothesis import strategies as st
 from PIL import Image
 
 from jaxplore import EnvConfig
-from jaxplore.worlds import DUNGEON, IPA, MapEncoding, explorable_mask, load_map, read_map, resample
-from jaxplore.worlds.maps import pad_to_square
+from jaxplore.sim.worlds import DUNGEON, IPA, MapEncoding, explorable_mask, load_map, read_map, resample
+from jaxplore.sim.worlds.maps import pad_to_square
 
 DUNGEON_OBSTACLE = (127, 127, 127)
 DUNGEON_FREE = (195, 195, 194)
@@ -470,7 +470,7 @@ def test_every_shared_map_loads(data_dir):
 
 
 def test_find_maps_and_load_map_for(tmp_path):
-    from jaxplore.worlds import find_maps, load_map_for
+    from jaxplore.sim.worlds import find_maps, load_map_for
 
     folder = tmp_path / "maps"
     (folder / "sub").mkdir(parents=True)

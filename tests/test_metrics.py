@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from jaxplore import metrics
+from jaxplore.sim import metrics
 
 
 def objective_loops(g, d, horizon):

@@ -8,9 +8,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxplore import observation as O
 from jaxplore.config import ObservationConfig
-from jaxplore.grid import FREE, OCCUPIED, UNKNOWN
+from jaxplore.sim import observation as O
+from jaxplore.sim.grid import FREE, OCCUPIED, UNKNOWN
 
 CFG = ObservationConfig()
 RES = 0.1  # belief cells of 0.1 m: the default 1 m regions are the paper's 10 x 10 cells

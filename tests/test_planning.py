@@ -11,15 +11,15 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy import ndimage
 
-from jaxplore import grid, planning
-from jaxplore.planning_reference import dijkstra_field
+from jaxplore.sim import grid, planning
+from jaxplore.sim.planning_reference import dijkstra_field
 from reference_body import footprint_structure
 
 SQRT2 = math.sqrt(2.0)
 
 
 # ------------------------------------------------------------------------------------ reference
-reference_field = dijkstra_field  # scipy Dijkstra on the same graph (jaxplore.planning_reference)
+reference_field = dijkstra_field  # scipy Dijkstra on the same graph (jaxplore.sim.planning_reference)
 
 
 def assert_fields_equal(field, expected):

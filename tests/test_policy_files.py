@@ -20,9 +20,10 @@ import yaml
 from flax import serialization
 
 import jaxplore.config
-from jaxplore import learned, policy
+from jaxplore import policy
 from jaxplore.config import EnvConfig, FrontierConfig, SensorConfig
 from jaxplore.policy import NetworkConfig
+from jaxplore.study import learned
 from jaxplore.training import checkpoint, policy_files
 from jaxplore.training.checkpoint import (
     PolicyMigrationWarning,
@@ -115,6 +116,29 @@ def test_policy_round_trip_keeps_params_configs_and_metadata(policy_file, params
     raw = serialization.msgpack_restore(policy_file.read_bytes())
     assert json.loads(raw["env_config"]) == json.loads(json.dumps(config_to_dict(ENV)))
     assert json.loads(raw["train_config"])["network"]["lstm_features"] == 16
+
+
+def test_a_file_naming_the_environment_by_its_old_module_loads_and_builds_it(tmp_path, params):
+    """Files written before the package was grouped (the shipped ones among them) name the default
+    environment ``jaxplore.env:ExplorationEnv``: they load strictly, resume, and build today's env."""
+    from jaxplore.sim.env import ExplorationEnv
+    from jaxplore.training.run import check_resume_compatible, make_env
+
+    legacy = "jaxplore.env:ExplorationEnv"
+    assert checkpoint.DEFAULT_ENV_FACTORY == "jaxplore.sim.env:ExplorationEnv"
+    env = {"size_m": 12.0, "resolution_m": 0.2}  # partial: filled from EnvConfig, as the default's is
+    opt_state = optax.adam(1e-3).init(params)
+    path = save_checkpoint(tmp_path, params=params, opt_state=opt_state, update=3, key=jax.random.PRNGKey(0),
+                           train_cfg=TRAIN, env_config=env, env_factory=legacy)  # fmt: skip
+    assert checkpoint.read_metadata(path)["env_factory"] == legacy  # the file is shown as it is
+    ck = load_checkpoint(tmp_path)
+    assert ck.env_factory == checkpoint.DEFAULT_ENV_FACTORY
+    assert ck.env_config == config_to_dict(EnvConfig(size_m=12.0, resolution_m=0.2))
+    check_resume_compatible(ck, ck.train_cfg, ck.env_config, legacy)
+    built = make_env(legacy, ck.env_config)
+    assert isinstance(built, ExplorationEnv) and built.cfg == EnvConfig(size_m=12.0, resolution_m=0.2)
+    shipped = [checkpoint.read_metadata(learned.default_policy_path(t))["env_factory"] for t in SHIPPED]
+    assert set(shipped) <= {legacy, checkpoint.DEFAULT_ENV_FACTORY}
 
 
 def test_checkpoint_round_trip_carries_the_same_metadata(tmp_path, params):
@@ -385,7 +409,7 @@ def test_shipped_sidecar_is_generated_from_the_shipped_file(technique):
 
 
 def test_every_learned_technique_ships_a_policy():
-    from jaxplore.baselines import POLICY_TECHNIQUES
+    from jaxplore.study.baselines import POLICY_TECHNIQUES
 
     assert set(POLICY_TECHNIQUES) == set(SHIPPED)
 
@@ -432,7 +456,7 @@ def _scan(occ: np.ndarray, known: np.ndarray, x: float, y: float, res: float, ra
     """Mark known (in place) every cell within ``range_m`` of (x, y) m whose centre the robot sees
     (no occupied cell other than itself on the straight line, 80 samples) and the first obstacle
     cell on every line that is blocked. A plain numpy sensor,
-    independent of ``jaxplore.lidar``."""
+    independent of ``jaxplore.sim.lidar``."""
     rows, cols = np.mgrid[0 : occ.shape[0], 0 : occ.shape[1]]
     cx, cy = (cols + 0.5) * res, (rows + 0.5) * res
     near = np.nonzero(np.hypot(cx - x, cy - y) <= range_m)

@@ -12,8 +12,8 @@ import json
 import numpy as np
 import pytest
 
-from jaxplore import grid
-from jaxplore.worlds import maps
+from jaxplore.sim import grid
+from jaxplore.sim.worlds import maps
 
 # Enough of the log to map the start of the corridor (a few metres explored).
 SCANS = 240
@@ -31,7 +31,7 @@ def replayed(data_dir, tmp_path_factory):
 
 
 def bridge_grid(result):
-    """The mapper's own int8 grid and origin, read from its PGM independently of ``jaxplore.worlds``."""
+    """The mapper's own int8 grid and origin, read from its PGM independently of ``jaxplore.sim.worlds``."""
     from PIL import Image
 
     image = np.asarray(Image.open(result.paths["pgm"]))

@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 from scipy.optimize import linear_sum_assignment
 
-from jaxplore import frontiers, grid, planning
-from jaxplore import observation as O
 from jaxplore.config import EnvConfig, FrontierConfig, ObservationConfig
+from jaxplore.sim import frontiers, grid, planning
+from jaxplore.sim import observation as O
 
 RANGE_M = 2.0  # gain radius: a short laser keeps the gain windows small
 

@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from jaxplore import policy, scorer
-from jaxplore.env import filter_costs, normalised_terms, select
-from jaxplore.frontiers import Candidates
+from jaxplore.sim.env import filter_costs, normalised_terms, select
+from jaxplore.sim.frontiers import Candidates
 
 TRUNK = policy.NetworkConfig(conv_features=(4, 4, 4, 4), skip_features=4, dense_features=16, lstm_features=8)
 TINY = scorer.ScorerConfig(

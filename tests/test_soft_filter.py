@@ -10,8 +10,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from jaxplore import env, soft_filter
-from jaxplore.frontiers import Candidates
+from jaxplore.sim import env
+from jaxplore.sim.frontiers import Candidates
+from jaxplore.soft import soft_filter
 
 # Jitted once for the many small calls below (eager dispatch of tiny ops dominates otherwise).
 soft_choice = jax.jit(soft_filter.soft_choice)

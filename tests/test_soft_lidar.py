@@ -13,9 +13,10 @@ import pytest
 import scipy.ndimage as ndi
 from jax.test_util import check_grads
 
-from jaxplore import lidar, soft_lidar
 from jaxplore.config import SensorConfig
-from jaxplore.soft_lidar import SensorParams
+from jaxplore.sim import lidar
+from jaxplore.soft import soft_lidar
+from jaxplore.soft.soft_lidar import SensorParams
 
 RES = 0.1
 

@@ -10,11 +10,12 @@ import numpy as np
 import pytest
 from jax.test_util import check_grads
 
-from jaxplore import lidar, mapping, soft_mapping
 from jaxplore.config import SensorConfig
-from jaxplore.grid import FREE, OCCUPIED, UNKNOWN, unknown_belief
-from jaxplore.soft_lidar import SensorParams
-from jaxplore.soft_mapping import SoftMapConfig, expected_update_unchecked, unknown_soft_belief
+from jaxplore.sim import lidar, mapping
+from jaxplore.sim.grid import FREE, OCCUPIED, UNKNOWN, unknown_belief
+from jaxplore.soft import soft_mapping
+from jaxplore.soft.soft_lidar import SensorParams
+from jaxplore.soft.soft_mapping import SoftMapConfig, expected_update_unchecked, unknown_soft_belief
 from test_soft_lidar import RES, enable_x64, random_map, random_poses
 
 HOKUYO = SensorConfig.hokuyo_urg04lx(decimation=4)

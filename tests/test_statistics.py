@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy import stats as sps
 
-from jaxplore import statistics as S
+from jaxplore.study import statistics as S
 
 
 def two_sided_p(z):

@@ -23,9 +23,9 @@ from flax import serialization
 
 from jaxplore import scorer
 from jaxplore.config import EnvConfig
-from jaxplore.env import ExplorationEnv
-from jaxplore.learned import default_policy_path, load_chooser
 from jaxplore.policy import NetworkConfig
+from jaxplore.sim.env import ExplorationEnv
+from jaxplore.study.learned import default_policy_path, load_chooser
 from jaxplore.training import agents, compiled, distributed
 from jaxplore.training.checkpoint import (
     DEFAULT_ENV_FACTORY,
@@ -35,8 +35,8 @@ from jaxplore.training.checkpoint import (
     save_policy,
 )
 from jaxplore.training.config import PolicyConfig, TrainConfig, config_to_dict
-from jaxplore.training.rollout import init_runner, make_rollout
 from jaxplore.training.run import load_run_config, run_training
+from jaxplore.training.trajectories import init_runner, make_rollout
 from tiny_configs import TINY
 from toy_env import ToyConfig, ToyEnv, csv_column, csv_rows, reward_eq6, train_on_toy
 

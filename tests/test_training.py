@@ -107,7 +107,7 @@ def test_actor_critic_loss_by_hand():
 def test_rollout_resets_and_masks(reset_at):
     # i_max = 5 decisions per episode, rollouts of 7: the episode ends at step 4 of the first.
     from jaxplore import policy
-    from jaxplore.training.rollout import init_runner, make_rollout
+    from jaxplore.training.trajectories import init_runner, make_rollout
 
     env = ToyEnv(ToyConfig())
     net = policy.ActorCritic(NET)
@@ -134,10 +134,11 @@ def test_rollout_resets_and_masks(reset_at):
 
 def test_dense_reward_sums_to_the_area_normalised_objective():
     # On the real environment: one rollout covering whole episodes; the dense rewards of an
-    # episode add up to objective (2) / (D_h x explorable cells), computed by jaxplore.metrics.
-    from jaxplore import metrics, policy
-    from jaxplore.env import ExplorationEnv
-    from jaxplore.training.rollout import dense_reward, init_runner, make_rollout
+    # episode add up to objective (2) / (D_h x explorable cells), computed by jaxplore.sim.metrics.
+    from jaxplore import policy
+    from jaxplore.sim import metrics
+    from jaxplore.sim.env import ExplorationEnv
+    from jaxplore.training.trajectories import dense_reward, init_runner, make_rollout
 
     env = ExplorationEnv(EnvConfig(size_m=8.0, resolution_m=0.25, i_max=4))
     runner = init_runner(env, NET, jax.random.PRNGKey(3), 2)

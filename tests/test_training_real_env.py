@@ -32,7 +32,7 @@ CFG = TrainConfig(
 
 @pytest.fixture(scope="module")
 def env():
-    from jaxplore.env import ExplorationEnv
+    from jaxplore.sim.env import ExplorationEnv
 
     return ExplorationEnv(ENV_CFG)
 

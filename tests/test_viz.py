@@ -8,8 +8,9 @@ import pytest
 from matplotlib.figure import Figure
 from PIL import Image
 
-from jaxplore import grid, viz
-from jaxplore.worlds import World
+from jaxplore.sim import grid
+from jaxplore.sim.worlds import World
+from jaxplore.study import viz
 
 
 def small_world() -> World:

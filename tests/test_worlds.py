@@ -20,8 +20,9 @@ from scipy import ndimage
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from jaxplore import EnvConfig, WorldConfig, grid
-from jaxplore.worlds import (
+from jaxplore import EnvConfig, WorldConfig
+from jaxplore.sim import grid
+from jaxplore.sim.worlds import (
     World,
     coverage,
     explorable_mask,

@@ -1,4 +1,4 @@
-"""A tiny decision-level environment with the interface of ``jaxplore.env.ExplorationEnv``.
+"""A tiny decision-level environment with the interface of ``jaxplore.sim.env.ExplorationEnv``.
 
 The trainer is tested against it, so that the learning core is tested on its own (and quickly). It
 satisfies the training ``Environment`` protocol (``jaxplore.training.environment``) but for the
@@ -11,7 +11,7 @@ gains ``gain_per_step`` cells, so the displayed ``g`` is a distractor and the ne
 always the best choice: the best weight is ``w = 1`` (cost = d_norm only). The episode lasts
 ``i_max`` decisions; the reward is 0 except at the last step, where it is the paper's eq. 6,
 computed here from the recorded ``d_i`` and ``g_i`` (written out again, independently of
-``jaxplore.metrics``).
+``jaxplore.sim.metrics``).
 
 The observation (float32[3, 64, 64]) encodes the candidates: channel 0 a border "wall", channel 1
 each candidate ``j`` as a pixel at angle ``2 pi j / k`` around the centre and at a radius growing

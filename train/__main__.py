@@ -126,7 +126,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--env-factory",
         metavar="MODULE:FUNC",
         help="build the environment with FUNC(env_dict) instead of "
-        "jaxplore.env.ExplorationEnv(EnvConfig(**env)) (e.g. tests.toy_env:make)",
+        "jaxplore.sim.env.ExplorationEnv(EnvConfig(**env)) (e.g. tests.toy_env:make)",
     )
     g = p.add_argument_group(
         "several machines (jax.distributed; A2C, the batch split across every process's devices)"

@@ -49,9 +49,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxplore import evaluation, learned, statistics
-from jaxplore.env import ExplorationEnv, select
 from jaxplore.policy import ActorCritic, initial_carry
+from jaxplore.sim.env import ExplorationEnv, select
+from jaxplore.study import evaluation, learned, statistics
 from jaxplore.training.config import TRAIN_SEEDS
 
 REPO = Path(__file__).resolve().parents[1]
@@ -549,7 +549,7 @@ def cmd_labels(args) -> int:
 
 
 def _write_json(path: Path, payload) -> None:
-    from jaxplore.report import atomic_write_text
+    from jaxplore.study.report import atomic_write_text
 
     atomic_write_text(path, json.dumps(payload, indent=1))
 
@@ -613,9 +613,9 @@ def cmd_clone(args) -> int:
 
 
 def cmd_evaluate(args) -> int:
-    from jaxplore import baselines
     from jaxplore.cli import env_config
-    from jaxplore.rollout import from_baseline
+    from jaxplore.study import baselines
+    from jaxplore.study.episodes import from_baseline
 
     cfg = env_config(40.0, 0.2, 4)
     seeds = evaluation.check_eval_seeds(evaluation.default_eval_seeds(args.worlds, args.seed_start))

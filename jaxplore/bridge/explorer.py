@@ -49,9 +49,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxplore import grid
 from jaxplore.bridge.messages import BridgeWarning, Pose2D
 from jaxplore.config import EnvConfig, FrontierConfig, ObservationConfig, SensorConfig
+from jaxplore.sim import grid
 from jaxplore.validation import require_fields
 
 
@@ -60,10 +60,10 @@ class ExplorerConfig:
     """How the explorer decides (see the module docstring).
 
     Attributes:
-        technique: a name of the technique registry (``jaxplore.baselines.TECHNIQUES``): ``"learned"``
+        technique: a name of the technique registry (``jaxplore.study.baselines.TECHNIQUES``): ``"learned"``
             (the w-policy), ``"learned_scorer"`` (the candidate scorer) or a built-in baseline.
         policy_path: policy file (or run folder) for a learned technique (None = its shipped file,
-            ``jaxplore.learned.default_policy_path``); must hold that technique's kind of policy.
+            ``jaxplore.study.learned.default_policy_path``); must hold that technique's kind of policy.
         planning_resolution_m: cell of the grid the JAX core runs on, metres.
         bucket_cells: the planning grid's side is padded to a multiple of this.
         robot_radius_m: obstacles are inflated by this for planning.
@@ -94,7 +94,7 @@ class ExplorerConfig:
         require_fields(
             self, ("min_progress_m2",), "a finite area >= 0 m^2", lambda v: math.isfinite(v) and v >= 0
         )
-        from jaxplore.baselines import TECHNIQUES
+        from jaxplore.study.baselines import TECHNIQUES
 
         spec = TECHNIQUES.get(self.technique)  # an unknown name is refused by Explorer, naming the choices
         if spec is not None and spec.needs_policy:
@@ -179,7 +179,7 @@ class Explorer:
 
     def __init__(self, config: ExplorerConfig | None = None, **overrides):
         self.config = config if config is not None else ExplorerConfig(**overrides)
-        from jaxplore.baselines import technique_spec
+        from jaxplore.study.baselines import technique_spec
 
         # The registry entry: its name check, its builder and the weight the decision reports.
         self._spec = technique_spec(self.config.technique)
@@ -194,7 +194,7 @@ class Explorer:
         self._technique = None
         self._policy_path = None
         if self._spec.needs_policy:
-            from jaxplore.learned import require_policy_file
+            from jaxplore.study.learned import require_policy_file
 
             # Checked now rather than at the first decision: a robot learns at start-up that it lacks one.
             self._policy_path = require_policy_file(self.config.technique, self.config.policy_path)
@@ -373,8 +373,8 @@ class Explorer:
     def _learned(self, side: int):
         """The learned technique (``learned.PolicyTechnique``) observing a ``side``-cell planning grid."""
         if side not in self._choosers:
-            from jaxplore.env import ExplorationEnv
-            from jaxplore.learned import load_technique
+            from jaxplore.sim.env import ExplorationEnv
+            from jaxplore.study.learned import load_technique
 
             env = ExplorationEnv(self.config.env_config(side))
             self._choosers[side] = load_technique(self.config.technique, self._policy_path, env=env)
@@ -383,7 +383,7 @@ class Explorer:
     def _decision(
         self, state, goal, done, reason, slot, valid, w, *, xy, t0, side, probs=None, entropy=math.nan
     ) -> Decision:
-        from jaxplore.env import filter_costs
+        from jaxplore.sim.env import filter_costs
 
         distance = np.asarray(state.candidates.distance)
         cost = (
@@ -478,7 +478,7 @@ def _core(env_cfg: EnvConfig):
 def _build_core(env_cfg: EnvConfig):
     """``core(belief int8[S, S], pose float32[3], key, step_count int32[]) -> DecisionState``, jitted:
     the simulator's ``ExplorationEnv.decision_state`` on the planning grid."""
-    from jaxplore.env import ExplorationEnv
+    from jaxplore.sim.env import ExplorationEnv
 
     env = ExplorationEnv(env_cfg)
 

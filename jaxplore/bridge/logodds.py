@@ -34,7 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from jaxplore.bridge.messages import BridgeWarning, LaserScan, Pose2D, ScanRecord
-from jaxplore.grid import FREE, OCCUPIED, UNKNOWN
+from jaxplore.sim.grid import FREE, OCCUPIED, UNKNOWN
 from jaxplore.validation import is_finite_real, require, require_fields
 
 

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from jaxplore.grid import FREE, OCCUPIED, UNKNOWN
+from jaxplore.sim.grid import FREE, OCCUPIED, UNKNOWN
 
 PGM_OCCUPIED = 0
 PGM_FREE = 254

@@ -12,7 +12,7 @@ own: pair it with a localiser by publishing corrected odometry, or remap ``/odom
 current goal.
 
 Parameters: ``technique`` (default ``learned``, the shipped w-policy; ``learned_scorer``, the
-candidate scorer; or a baseline name, ``jaxplore.baselines.TECHNIQUES``), ``policy_path`` (the policy
+candidate scorer; or a baseline name, ``jaxplore.study.baselines.TECHNIQUES``), ``policy_path`` (the policy
 file for a learned technique; default: that technique's shipped file),
 ``map_resolution_m`` (0.05), ``decide_period_s`` (2.0), ``frame_id`` (``odom``), ``laser_x_m`` and
 ``laser_yaw_rad`` (the laser's mounting on the base, default 0).

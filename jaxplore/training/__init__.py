@@ -6,7 +6,7 @@ Two policies, one training code: the paper's w-policy (default) and the candidat
 - ``config``: ``TrainConfig`` (``PolicyConfig``) and the split of world seeds (training ``[0, 10**6)``).
 - ``agents``: the two policies behind one interface (act, bootstrap value, loss replay, init).
 - ``losses``: n-step returns, advantage (eq. 5), policy / value / entropy losses (eqs. 3-4).
-- ``rollout``: auto-resetting batched environments driven by the network (``lax.scan``).
+- ``trajectories``: auto-resetting batched environments driven by the network (``lax.scan``).
 - ``learner``: optimiser, rollout-and-gradient step, test agent (shared by both modes).
 - ``a2c``: ``make_train(env, cfg) -> train(key)`` (jitted whole) and ``make_update``.
 - ``a3c``: actor-learner threads on shared parameters, plus the test agent thread.

@@ -20,7 +20,7 @@ from flax import struct
 from jaxplore.training.agents import agent_for, network
 from jaxplore.training.config import TrainConfig
 from jaxplore.training.learner import make_apply, make_grad_step, make_optimizer
-from jaxplore.training.rollout import Runner, init_runner
+from jaxplore.training.trajectories import Runner, init_runner
 
 
 @struct.dataclass

@@ -76,8 +76,17 @@ are checked all the same)."""
 CHECKPOINT = "checkpoint.msgpack"
 PREVIOUS = "checkpoint.prev.msgpack"
 POLICY = "policy.msgpack"
-DEFAULT_ENV_FACTORY = "jaxplore.env:ExplorationEnv"
+DEFAULT_ENV_FACTORY = "jaxplore.sim.env:ExplorationEnv"
+# The default environment's name before the package was grouped into sim/, study/ and soft/
+# (jaxplore 0.2): files written then, the shipped policies among them, still load and resume.
+LEGACY_ENV_FACTORIES = {"jaxplore.env:ExplorationEnv": DEFAULT_ENV_FACTORY}
 _JSON_KEYS = ("env_config", "train_config", "versions", "provenance", "migrations")
+
+
+def canonical_env_factory(env_factory: str) -> str:
+    """Today's name of an env factory (``"module:attr"``): a legacy name of the default environment
+    becomes ``DEFAULT_ENV_FACTORY``; any other name is returned as it is."""
+    return LEGACY_ENV_FACTORIES.get(env_factory, env_factory)
 
 
 class PolicyMigrationWarning(UserWarning):
@@ -144,7 +153,7 @@ def write_atomic(path: Path, data: bytes) -> None:
 def _env_schema(env_factory: str):
     """The config class of the environment's dict (``EnvConfig``), or None for a custom factory
     (whose dict has no schema here: it is stored and returned as it is)."""
-    if env_factory != DEFAULT_ENV_FACTORY:
+    if canonical_env_factory(env_factory) != DEFAULT_ENV_FACTORY:
         return None
     from jaxplore.config import EnvConfig
 
@@ -398,7 +407,7 @@ def _configs(
     raw: dict, path: Path, migrate: bool, overrides: dict | None
 ) -> tuple[TrainConfig, dict, list[str]]:
     """``(train_cfg, env_config, notes)`` of a parsed file, strictly or through the migration."""
-    factory = raw.get("env_factory", DEFAULT_ENV_FACTORY)
+    factory = canonical_env_factory(raw.get("env_factory", DEFAULT_ENV_FACTORY))
     sections = {"env": json.loads(raw["env_config"]), "train": json.loads(raw["train_config"])}
     if isinstance(sections["train"], dict):
         sections["train"] = _implied(sections["train"])
@@ -457,7 +466,7 @@ def _checkpoint(raw: dict, path: Path, migrate: bool = False, overrides: dict | 
         params=jax.tree.map(jnp.asarray, raw["params"]),
         train_cfg=train_cfg,
         env_config=env_config,
-        env_factory=raw.get("env_factory", DEFAULT_ENV_FACTORY),
+        env_factory=canonical_env_factory(raw.get("env_factory", DEFAULT_ENV_FACTORY)),
         raw=raw,
         format=raw["format"],
         kind=_kind(raw),

@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 import jax
 
 from jaxplore.policy import NetworkConfig
-from jaxplore.scorer import ScorerConfig
+from jaxplore.scorer import ScorerConfig, ScorerSizes
 from jaxplore.validation import require, require_fields
 
 TRAIN_SEEDS = (0, 1_000_000)
@@ -54,45 +54,28 @@ POLICY_KINDS = ("weight", "scorer")
 
 
 @dataclass(frozen=True)
-class PolicyConfig:
+class PolicyConfig(ScorerSizes):
     """Which policy training builds, and the scorer's own sizes.
 
     Attributes:
         kind: ``"weight"`` (default: the paper's CNN-LSTM choosing w for the filter layer) or
             ``"scorer"`` (``jaxplore.scorer.CandidateScorer``, choosing the candidate slot itself).
-        embed_features, mlp_features, attention_layers, attention_heads: the scorer's sizes
-            (``scorer.ScorerConfig``; unused by the w-policy). Its trunk and LSTM are
-            ``TrainConfig.network``.
-        prior_w, prior_temperature: the scorer's optional hybrid-rule prior on its logits
-            (``scorer.ScorerConfig``: None = none; unused by the w-policy).
+        (the rest): the scorer's sizes and its optional hybrid-rule prior (``scorer.ScorerSizes``;
+            unused by the w-policy). Its trunk and LSTM are ``TrainConfig.network``.
     """
 
     kind: str = "weight"
-    embed_features: int = 64
-    mlp_features: int = 128
-    attention_layers: int = 2
-    attention_heads: int = 4
-    prior_w: float | None = None
-    prior_temperature: float = 0.05
 
     def __post_init__(self):
         require(
             self.kind in POLICY_KINDS,
             f"PolicyConfig.kind must be one of {', '.join(map(repr, POLICY_KINDS))}, got {self.kind!r}",
         )
-        self.scorer_config(NetworkConfig())  # its ValueError names a bad size
+        super().__post_init__()
 
     def scorer_config(self, network: NetworkConfig) -> ScorerConfig:
         """The ``ScorerConfig`` of these sizes on the trunk ``network``."""
-        return ScorerConfig(
-            network=network,
-            embed_features=self.embed_features,
-            mlp_features=self.mlp_features,
-            attention_layers=self.attention_layers,
-            attention_heads=self.attention_heads,
-            prior_w=self.prior_w,
-            prior_temperature=self.prior_temperature,
-        )
+        return ScorerConfig(network=network, **self.sizes())
 
 
 IMPLIED_WHEN_ABSENT = {"policy": {"kind": "weight"}}
@@ -123,11 +106,11 @@ class TrainConfig:
         reset_at: when finished episodes restart: ``"rollout"`` (default; finished environments
             wait frozen, left out of the loss, and all restart when the rollout ends: one costly
             reset per rollout) or ``"step"`` (auto-reset at every decision). See
-            ``rollout.make_rollout``.
+            ``trajectories.make_rollout``.
         reward: what the learner is paid: ``"episode"`` (the paper: eq. 6 on the last decision of
             an episode) or ``"dense"`` (each decision's own term of objective (2), normalised by
             D_h and the world's explorable cells; the same objective with immediate credit, see
-            ``rollout.dense_reward``). Logs always show eq. 6.
+            ``trajectories.dense_reward``). Logs always show eq. 6.
         advantage: what multiplies the policy's log-probability (``losses``): ``"critic"``
             (default: the n-step return minus the learned V, eq. 5), ``"gae"`` (the generalised
             advantage estimate with ``gae_lambda``; value target advantage + V) or ``"group"``

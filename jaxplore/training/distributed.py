@@ -73,7 +73,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from jaxplore import policy
 from jaxplore.training import a2c, compiled, learner
 from jaxplore.training.config import TrainConfig
-from jaxplore.training.rollout import Runner
+from jaxplore.training.trajectories import Runner
 
 try:  # jax >= 0.7
     from jax import shard_map as _shard_map

@@ -1,7 +1,7 @@
 """What training needs from an environment: the ``Environment`` protocol.
 
 ``jaxplore.training`` reaches an environment only through these members, so any object that has
-them can be trained on: the simulator (``jaxplore.env.ExplorationEnv``), the tests' toy environment
+them can be trained on: the simulator (``jaxplore.sim.env.ExplorationEnv``), the tests' toy environment
 (``tests/toy_env.py``) and the per-device wrapper of data-parallel training
 (``training.distributed.PerDeviceEnv``). ``tests/test_env_contract.py`` checks the first two
 against it. The protocol is structural: an environment does not import or subclass it, so the

@@ -17,7 +17,7 @@ from flax import struct
 from jaxplore.training import losses
 from jaxplore.training.agents import agent_for
 from jaxplore.training.config import TEST_AGENT_SEEDS, TrainConfig, world_key
-from jaxplore.training.rollout import Runner, episode_metrics, make_rollout
+from jaxplore.training.trajectories import Runner, episode_metrics, make_rollout
 
 
 class NonFiniteError(RuntimeError):
@@ -80,7 +80,7 @@ def make_grad_step(env, net, cfg: TrainConfig):
     """``grad_step(params, runner) -> (grads, runner, metrics)``: one rollout and its gradient.
 
     The policy term uses ``cfg.advantage`` (``policy_advantage``); the environments of a group
-    share their worlds (``cfg.group_size``, ``rollout.make_rollout``)."""
+    share their worlds (``cfg.group_size``, ``trajectories.make_rollout``)."""
     check_group_rollout(env, cfg)
     rollout = make_rollout(env, net, resolve_n_steps(env, cfg), cfg.reset_at, cfg.reward, cfg.group_size)
     agent = agent_for(net)

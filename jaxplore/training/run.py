@@ -52,13 +52,14 @@ from jaxplore.training.checkpoint import (
     CHECKPOINT,
     DEFAULT_ENV_FACTORY,
     POLICY,
+    canonical_env_factory,
     load_checkpoint,
     save_checkpoint,
 )
 from jaxplore.training.config import TEST_AGENT_SEEDS, TrainConfig, config_from_dict, config_to_dict
 from jaxplore.training.learner import NonFiniteError, resolve_n_steps
 from jaxplore.training.logger import SCORER_TRAIN_FIELDS, TRAIN_FIELDS, RunLogger, plot_curves
-from jaxplore.training.rollout import Runner
+from jaxplore.training.trajectories import Runner
 
 RESUME_OVERRIDABLE = frozenset(
     {"updates", "minutes", "log_every", "checkpoint_every", "eval_every", "n_threads"}
@@ -76,6 +77,7 @@ _METRIC_KEYS = (
 
 def make_env(env_factory: str, env_config: dict):
     """Build the environment: ``"module:attr"``; the default factory gets an ``EnvConfig``."""
+    env_factory = canonical_env_factory(env_factory)
     module, _, attr = env_factory.partition(":")
     if not module or not attr:
         raise ValueError(f"env factory must look like 'module:function', got {env_factory!r}")
@@ -92,7 +94,7 @@ def make_env(env_factory: str, env_config: dict):
 
 def normalise_env_config(env_factory: str, env_config: dict | None) -> dict:
     """The full ``EnvConfig`` dict (every field, defaults filled) for the default environment."""
-    if env_factory == DEFAULT_ENV_FACTORY:
+    if canonical_env_factory(env_factory) == DEFAULT_ENV_FACTORY:
         from jaxplore.config import EnvConfig
 
         return config_to_dict(config_from_dict(EnvConfig, env_config))
@@ -113,7 +115,7 @@ def load_run_config(path) -> tuple[str, dict, TrainConfig]:
         raise ValueError(
             f"{path}: unknown top-level keys {sorted(unknown)} (expected env, train, env_factory)"
         )
-    factory = data.get("env_factory") or DEFAULT_ENV_FACTORY
+    factory = canonical_env_factory(data.get("env_factory") or DEFAULT_ENV_FACTORY)
     try:
         train_cfg = config_from_dict(TrainConfig, data.get("train"))
         env_config = normalise_env_config(factory, data.get("env"))
@@ -135,7 +137,7 @@ def check_resume_compatible(ck, cfg: TrainConfig, env_config: dict, env_factory:
     old, new = config_to_dict(ck.train_cfg), config_to_dict(cfg)
     diff = sorted(k for k in new if k not in RESUME_OVERRIDABLE and old.get(k) != new[k])
     problems = [f"train.{k}: checkpoint {old.get(k)!r}, now {new[k]!r}" for k in diff]
-    if ck.env_factory != env_factory:
+    if ck.env_factory != canonical_env_factory(env_factory):
         problems.append(f"env_factory: checkpoint {ck.env_factory!r}, now {env_factory!r}")
     if json.loads(json.dumps(ck.env_config)) != json.loads(json.dumps(env_config)):
         problems.append("env config differs from the checkpoint's")

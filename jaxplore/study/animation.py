@@ -3,7 +3,7 @@
 The compiled rollout keeps only each episode's final belief (T beliefs of H x W cells per episode
 would dwarf everything else it logs). To draw the belief growing, ``replay`` runs a kept example
 episode again on the host, decision by decision, through ``ExplorationEnv.reset`` / ``step``: the
-same episode key and world as the rollout (``rollout.episode_keys``), and at each decision the
+same episode key and world as the rollout (``episodes.episode_keys``), and at each decision the
 candidate the rollout chose (its recorded cell ``goals_rc``), so the technique itself is not needed
 and the replay is the rollout's episode. ``write_movie`` draws the replays side by side:
 
@@ -36,9 +36,9 @@ import jax
 import numpy as np
 from matplotlib.figure import Figure
 
-from jaxplore.env import ExplorationEnv
-from jaxplore.rollout import driven_route, episode_keys
-from jaxplore.worlds import World
+from jaxplore.sim.env import ExplorationEnv
+from jaxplore.sim.worlds import World
+from jaxplore.study.episodes import driven_route, episode_keys
 
 ROUTE_COLOURS = (
     "tab:blue",
@@ -109,7 +109,7 @@ def replay(
 
     Args:
         env: the environment the episode ran in (the study's, ``i_max`` raised to its decision cap).
-        key: the episode key given to ``rollout.run_episode`` (``PRNGKey(seed)`` in a study).
+        key: the episode key given to ``episodes.run_episode`` (``PRNGKey(seed)`` in a study).
         world: the episode's world (None: ``env``'s world source draws it from the reset key, as
             ``evaluation.run_technique`` does).
         goals_rc: int[n, 2], the candidate cell each decision chose (``EpisodeLog.goal_rc[:n]``).
@@ -219,7 +219,7 @@ class MovieFigure:
     def __init__(
         self, frames: Sequence[EpisodeFrames], size_m: float, panel_in: float = 3.0, cols_max: int = 4
     ):
-        from jaxplore.report import show_belief_codes
+        from jaxplore.study.report import show_belief_codes
 
         if not frames:
             raise ValueError("a movie needs at least one technique's frames")
@@ -274,7 +274,7 @@ class MovieFigure:
 
     def draw(self, k: int) -> None:
         """Show frame ``k`` (a technique with fewer frames shows its last one)."""
-        from jaxplore.report import belief_codes
+        from jaxplore.study.report import belief_codes
 
         for ep, image, art, (trace, dot) in zip(self.frames, self.images, self._artists, self._traces):
             j = min(k, ep.n_frames - 1)

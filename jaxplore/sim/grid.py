@@ -220,7 +220,7 @@ def flood_fill(passable: jax.Array, seeds: jax.Array, max_iters: int = 10_000) -
     """bool[H, W]: the passable cells 8-connected to a seed, with no corner cutting.
 
     A diagonal step from a cell is allowed only when both orthogonal neighbours it passes are
-    passable (the same move set as ``jaxplore.planning``). Each iteration sweeps reachability along
+    passable (the same move set as ``jaxplore.sim.planning``). Each iteration sweeps reachability along
     whole rows and columns at once and then takes one diagonal step, so it converges in about as
     many iterations as a path has turns, not as many as it has cells.
 

@@ -1,8 +1,8 @@
 """The decision-level exploration environment: one step = choose a frontier, drive there, sense.
 
 A step takes the index of a candidate frontier location. The robot follows the planner's path to
-it (``jaxplore.planning``), scanning every ``EnvConfig.scan_spacing_m`` metres of travel and on
-arrival (``jaxplore.lidar`` + ``jaxplore.mapping``), then the frontiers, the distance field and the
+it (``jaxplore.sim.planning``), scanning every ``EnvConfig.scan_spacing_m`` metres of travel and on
+arrival (``jaxplore.sim.lidar`` + ``jaxplore.sim.mapping``), then the frontiers, the distance field and the
 candidates are recomputed for the next decision. Everything is a pure function of typed pytrees
 with static shapes: ``reset`` and ``step`` jit once per config and vmap over a batch of robots.
 What a decision is made from (passable cells, distance field, frontiers, candidates) depends on the
@@ -46,11 +46,11 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from jaxplore import batching, frontiers, grid, mapping, metrics, observation, planning, worlds
 from jaxplore.config import EnvConfig
-from jaxplore.frontiers import Candidates
+from jaxplore.sim import batching, frontiers, grid, mapping, metrics, observation, planning, worlds
+from jaxplore.sim.frontiers import Candidates
+from jaxplore.sim.worlds import World
 from jaxplore.validation import is_traced
-from jaxplore.worlds import World
 
 
 @struct.dataclass
@@ -152,7 +152,7 @@ def normalised_terms(candidates: Candidates) -> tuple[jax.Array, jax.Array]:
 
     ``d_norm = d / max valid d`` and ``g_norm = g / max valid g`` over this decision's valid
     candidates; a largest value of 0 leaves the term at 0, and invalid slots are 0. The one place
-    of this normalisation: ``filter_costs`` and the soft filter (``jaxplore.soft_filter``) both
+    of this normalisation: ``filter_costs`` and the soft filter (``jaxplore.soft.soft_filter``) both
     build on it. Differentiable in ``distance`` and ``gain`` (the divisions never see a 0).
 
     Args:
@@ -170,11 +170,11 @@ def normalised_terms(candidates: Candidates) -> tuple[jax.Array, jax.Array]:
 class ExplorationEnv:
     """The decision-level environment for one ``EnvConfig`` (static: one compile per config).
 
-    ``world_fn(key) -> World`` supplies worlds (default: ``jaxplore.worlds.generate`` with this
+    ``world_fn(key) -> World`` supplies worlds (default: ``jaxplore.sim.worlds.generate`` with this
     config), so tests and the evaluation suite inject fixed or loaded maps. Methods are pure; wrap
     them in ``jax.jit`` / ``jax.vmap`` (``batched_reset`` / ``batched_step`` do it for you).
 
-    ``chunk``: how ``vmap`` of ``step`` runs a batch (``jaxplore.batching``): in chunks of this many
+    ``chunk``: how ``vmap`` of ``step`` runs a batch (``jaxplore.sim.batching``): in chunks of this many
     environments, ordered by the length of the drive each is about to make; ``"auto"`` (default)
     chooses by backend (chunks on a CPU, one batch on an accelerator), ``None`` plain ``vmap``.
     Results are the same bit for bit whatever the choice; only the speed differs.
@@ -289,7 +289,7 @@ class ExplorationEnv:
         next_state = next_state.replace(done=state.done | next_state.done)
 
         horizon = jnp.float32(cfg.horizon_m)
-        # Equations (2) and (6) from the running sums (``jaxplore.metrics``, their one source); the
+        # Equations (2) and (6) from the running sums (``jaxplore.sim.metrics``, their one source); the
         # reward is paid on the step that ends the episode, 0 for an episode without gain.
         objective = metrics.objective_from_sums(
             next_state.weighted_gain, next_state.travelled_m, next_state.total_gain, horizon
@@ -327,7 +327,7 @@ class ExplorationEnv:
         return select(state.candidates, w)
 
     def observe(self, state: DecisionInputs) -> jax.Array:
-        """float32[3, S, S]: the network input (``jaxplore.observation.observe``) of a state's
+        """float32[3, S, S]: the network input (``jaxplore.sim.observation.observe``) of a state's
         belief, pose and candidates."""
         robot_rc = grid.world_to_cell(state.pose[:2], self.cfg.resolution_m)
         return observation.observe(

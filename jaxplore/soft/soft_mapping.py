@@ -1,8 +1,8 @@
 """The probabilistic belief update, whose expected information gain is differentiable in the pose.
 
-``jaxplore.mapping.integrate_scan`` marks cells FREE / OCCUPIED and counts the cells that became
+``jaxplore.sim.mapping.integrate_scan`` marks cells FREE / OCCUPIED and counts the cells that became
 known: an integer, piecewise constant in the pose. Here the same update is taken in expectation
-over the soft laser of ``jaxplore.soft_lidar`` (a world of occupancy probabilities, each beam a
+over the soft laser of ``jaxplore.soft.soft_lidar`` (a world of occupancy probabilities, each beam a
 distribution over where it stops), so the expected number of newly known cells is a smooth
 function of the pose (and of the world's probabilities and the sensor parameters).
 
@@ -44,8 +44,8 @@ import numpy as np
 from flax import struct
 
 from jaxplore.config import SensorConfig
-from jaxplore.grid import FREE, OCCUPIED, UNKNOWN
-from jaxplore.soft_lidar import (
+from jaxplore.sim.grid import FREE, OCCUPIED, UNKNOWN
+from jaxplore.soft.soft_lidar import (
     SensorParams,
     extinction,
     stop_distribution_from_extinction,

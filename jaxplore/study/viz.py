@@ -19,8 +19,8 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
-from jaxplore import grid
-from jaxplore.worlds.world import World
+from jaxplore.sim import grid
+from jaxplore.sim.worlds.world import World
 
 _FREE = (1.0, 1.0, 1.0)
 _OCCUPIED = (0.08, 0.08, 0.08)
@@ -103,7 +103,7 @@ def plot_route(
     """Draw the path a robot drove, ``float[P, 2]`` (x, y) metres, with its stops marked on it.
 
     Args:
-        route: float[P, 2] (x, y) metres (``rollout.driven_route``); when None or empty, the stops
+        route: float[P, 2] (x, y) metres (``episodes.driven_route``); when None or empty, the stops
             are joined by straight lines instead (a log without driven paths).
         stops: float[N, 2 or 3] where each decision ended (poses work too), drawn as white-edged dots.
     Returns:

@@ -1,6 +1,6 @@
 """Fit the simulated laser to a real one: sensor calibration by gradient descent on real scans.
 
-The practical use of the soft laser (``jaxplore.soft_lidar``). Given a log with good poses (the
+The practical use of the soft laser (``jaxplore.soft.soft_lidar``). Given a log with good poses (the
 SLAM-corrected Intel and ACES CARMEN logs, say) and a map built from it, find the sensor
 parameters (range bias and scale, angular offset, mounting offset, noise) under which the soft
 laser, cast through the map from the logged poses, best explains the measured ranges. The fitted
@@ -58,7 +58,7 @@ import numpy as np
 import optax
 
 from jaxplore.config import SensorConfig
-from jaxplore.soft_lidar import PARAM_FIELDS, SensorParams, extinction, soft_scan_from_extinction
+from jaxplore.soft.soft_lidar import PARAM_FIELDS, SensorParams, extinction, soft_scan_from_extinction
 
 FIT_FIELDS = PARAM_FIELDS
 """Every parameter ``fit`` can fit (all by default)."""

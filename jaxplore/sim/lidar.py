@@ -32,7 +32,7 @@ Conventions and choices (docs/design.md#conventions, REP 117):
 API: ``scan`` (checked at the edge, jit/vmap-able), ``scan_unchecked`` (for your own jitted code),
 ``true_ranges`` (exact distances before the sensor model), ``validate_scan_inputs``,
 ``sensor_origin``; ``beam_geometry`` / ``beam_crossings`` are the traversal that
-``jaxplore.mapping`` shares. Everything takes any leading batch shape or works under ``vmap``.
+``jaxplore.sim.mapping`` shares. Everything takes any leading batch shape or works under ``vmap``.
 
 Speed notes (XLA on CPU): per-beam values are ``materialise``-d before being broadcast over the
 crossings (otherwise XLA recomputes them, cosines included, for every crossing), and grid lookups
@@ -48,7 +48,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxplore.config import SensorConfig
-from jaxplore.grid import require_positive_resolution, require_square_grid
+from jaxplore.sim.grid import require_positive_resolution, require_square_grid
 from jaxplore.validation import is_traced
 
 ORIGIN_NUDGE = 0.02

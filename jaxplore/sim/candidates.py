@@ -1,7 +1,7 @@
 """The machinery behind frontier candidates: frontier blocks, boundary labels, a weighted k-means,
 disc counts.
 
-``jaxplore.frontiers.find_candidates`` strings these together; they are public so tests and
+``jaxplore.sim.frontiers.find_candidates`` strings these together; they are public so tests and
 notebooks can look inside. Everything has static shapes (masks and weights instead of variable
 lengths) and is jit- and vmap-able.
 
@@ -26,7 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from jaxplore import grid
+from jaxplore.sim import grid
 
 
 # --------------------------------------------------------------------------------- boundaries

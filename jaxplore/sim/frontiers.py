@@ -47,9 +47,9 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from jaxplore import candidates as cand
-from jaxplore import grid
 from jaxplore.config import FrontierConfig
+from jaxplore.sim import candidates as cand
+from jaxplore.sim import grid
 
 _SEED_POINTS = 256  # points the k-means++ restarts draw their seeds from
 
@@ -67,7 +67,7 @@ def frontier_mask(belief: jax.Array, neighbourhood: int = 4) -> jax.Array:
     cells are not both occupied is an edge neighbour of one of them (or of this cell).
 
     Args:
-        belief: int8[H, W] with the codes of ``jaxplore.grid``.
+        belief: int8[H, W] with the codes of ``jaxplore.sim.grid``.
         neighbourhood: 4 or 8 (static).
     """
     if neighbourhood not in (4, 8):

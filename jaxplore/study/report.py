@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
-from jaxplore import statistics
+from jaxplore.study import statistics
 
 
 def _subplots(figsize, rows: int = 1, cols: int = 1, squeeze: bool = True):
@@ -269,7 +269,7 @@ def show_belief_codes(ax, codes, size_m: float):
 def _draw_episode(ax, ep, size_m: float, resolution_m: float, title: str) -> None:
     """One kept episode on ``ax``: its final belief, the path the robot drove with its stops
     (``viz.plot_route``), the chosen frontiers (red dots) and the start (star)."""
-    from jaxplore import viz
+    from jaxplore.study import viz
 
     show_belief_codes(ax, belief_codes(ep.example["belief"]), size_m)
     poses = ep.example["poses"]

@@ -14,8 +14,8 @@ episode is penalised for the distance beyond the horizon rather than truncated a
 
 This module is the one source of both formulas. Besides the per-step forms (``objective``, ``episode_reward``)
 it has the running-sum forms the environment accumulates decision by decision (``objective_from_sums``,
-``reward_from_sums`` / ``reward_from_objective``: ``jaxplore.env`` uses them) and the per-decision term of (2)
-that the dense training reward pays (``dense_term``: ``training.rollout.dense_reward``).
+``reward_from_sums`` / ``reward_from_objective``: ``sim.env`` uses them) and the per-decision term of (2)
+that the dense training reward pays (``dense_term``: ``training.trajectories.dense_reward``).
 
 Every function here is pure ``jax.numpy``: jit- and vmap-able, and it also accepts numpy arrays and
 Python scalars. Fixed-length (padded) episodes pass ``mask`` (True = a real step); a masked-out
@@ -61,7 +61,7 @@ def objective(gains, distances, horizon, mask=None) -> jax.Array:
 def objective_from_sums(weighted_gain, travelled, total_gain, horizon) -> jax.Array:
     """Equation (2) from an episode's running sums: ``weighted_gain + (D_h - travelled) * total_gain``.
 
-    The form ``jaxplore.env`` keeps up decision by decision: after each step ``travelled += d_i``,
+    The form ``jaxplore.sim.env`` keeps up decision by decision: after each step ``travelled += d_i``,
     ``total_gain += g_i`` and ``weighted_gain += G_i d_i`` (with the updated ``total_gain = G_i``).
 
     Args:

@@ -2,7 +2,7 @@
 
 Every technique runs in the same worlds from the same start poses (one key per world), each
 episode until exploration is finished or a cap on decisions. Episodes of one technique run as one
-vmapped, jitted program (``jaxplore.rollout.run_episode``); this module turns the logs into the
+vmapped, jitted program (``jaxplore.study.episodes.run_episode``); this module turns the logs into the
 paper's numbers and more:
 
 - objective (2) with ``D_h`` = the reference technique's travelled distance in that world;
@@ -10,7 +10,7 @@ paper's numbers and more:
   horizon; and the area-normalised objective / (D_h * explorable cells), whose denominator is the
   same for every technique in a world;
 - coverage vs distance, distance to 90 / 95 / 99 % coverage, final coverage, decisions;
-- victims (``rollout`` module): distance until half and until all are found;
+- victims (``episodes`` module): distance until half and until all are found;
 - Friedman, Wilcoxon signed-rank against the reference with Bonferroni correction, bootstrap CIs.
 
 Seeds: training draws worlds from seeds below ``EVAL_SEED_START``; evaluation seeds must be at or
@@ -29,12 +29,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxplore import metrics, statistics
-from jaxplore.baselines import BASELINES, TECHNIQUES
 from jaxplore.config import EnvConfig
-from jaxplore.env import ExplorationEnv
-from jaxplore.rollout import Chooser, EpisodeLog, driven_route, from_baseline, run_episode
-from jaxplore.worlds import World
+from jaxplore.sim import metrics
+from jaxplore.sim.env import ExplorationEnv
+from jaxplore.sim.worlds import World
+from jaxplore.study import statistics
+from jaxplore.study.baselines import BASELINES, TECHNIQUES
+from jaxplore.study.episodes import Chooser, EpisodeLog, driven_route, from_baseline, run_episode
 
 EVAL_SEED_START = 1_000_000
 """Evaluation worlds come from seeds >= this; training uses seeds below it."""
@@ -104,7 +105,7 @@ class EpisodeResult:
     area_normalised_objective: float = float("nan")
     # Kept for figures only (not written to JSON): final belief int8[H, W], poses float[n + 1, 3]
     # (the start and every stop), goals_rc int[n, 2], victims_rc int[V, 2], and route float[P, 2]:
-    # the path the robot drove, (x, y) metres (``rollout.driven_route``; None for a log without it).
+    # the path the robot drove, (x, y) metres (``episodes.driven_route``; None for a log without it).
     example: Optional[dict] = None
 
     def to_dict(self) -> dict:
@@ -351,7 +352,7 @@ def resolve_techniques(
     names: Sequence[str], resolution: float, extra: Optional[dict] = None
 ) -> dict[str, Chooser]:
     """Choosers for technique names: ``extra`` name -> Chooser first (e.g. the learned policy, built
-    from its policy file by ``jaxplore.learned.load_chooser``), then the registry's built-ins
+    from its policy file by ``jaxplore.study.learned.load_chooser``), then the registry's built-ins
     (``baselines.TECHNIQUES``). ``ValueError`` for an unknown name, and for a registered one whose
     chooser needs a policy file when ``extra`` does not hold it."""
     extra = extra or {}
@@ -365,7 +366,7 @@ def resolve_techniques(
         elif spec is not None:
             raise ValueError(
                 f"technique {name!r} needs a policy file: pass its chooser in extra "
-                f"(jaxplore.learned.load_chooser)"
+                f"(jaxplore.study.learned.load_chooser)"
             )
         else:
             known = list(BASELINES) + sorted(extra)

@@ -2,7 +2,7 @@
 
 A technique here is a ``Chooser``: ``init(key) -> carry`` and ``choose(state, carry, key) -> (slot,
 carry, w)``. The carry holds recurrent state (the learned policy's LSTM); the built-in baselines
-carry nothing. ``from_baseline`` wraps a ``jaxplore.baselines`` function.
+carry nothing. ``from_baseline`` wraps a ``jaxplore.study.baselines`` function.
 
 ``run_episode`` keeps deciding until the episode is done or ``max_decisions`` is reached, with a
 ``while_loop`` (a batch under ``vmap`` stops when its last episode does), and writes each decision
@@ -23,9 +23,9 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from jaxplore import grid
-from jaxplore.env import DecisionInputs, ExplorationEnv
-from jaxplore.worlds import World
+from jaxplore.sim import grid
+from jaxplore.sim.env import DecisionInputs, ExplorationEnv
+from jaxplore.sim.worlds import World
 
 
 class Chooser(NamedTuple):

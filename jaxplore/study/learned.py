@@ -23,10 +23,10 @@ import jax
 import jax.numpy as jnp
 
 from jaxplore import scorer
-from jaxplore.baselines import technique_spec
-from jaxplore.rollout import Chooser
+from jaxplore.study.baselines import technique_spec
+from jaxplore.study.episodes import Chooser
 
-POLICY_DIR = Path(__file__).resolve().parent / "policies"
+POLICY_DIR = Path(__file__).resolve().parents[1] / "policies"
 
 
 def default_policy_path(technique: str = "learned") -> Path:
@@ -134,7 +134,7 @@ def _scorer_chooser(apply_fn, params, env) -> Chooser:
 
 def _load(path, env, migrate: bool):
     """``(apply_fn, params, env)`` of the policy at ``path``; ``env`` defaults to the policy's own."""
-    from jaxplore.env import ExplorationEnv
+    from jaxplore.sim.env import ExplorationEnv
     from jaxplore.training.checkpoint import load_policy
 
     apply_fn, params, env_cfg = load_policy(path, migrate=migrate)

@@ -8,9 +8,9 @@
 * ``explorable_mask`` and ``coverage``: the area that coverage is measured against (``explorable``).
 """
 
-from jaxplore.worlds.explorable import coverage, explorable_mask, sample_start
-from jaxplore.worlds.generator import generate, generate_batch
-from jaxplore.worlds.maps import (
+from jaxplore.sim.worlds.explorable import coverage, explorable_mask, sample_start
+from jaxplore.sim.worlds.generator import generate, generate_batch
+from jaxplore.sim.worlds.maps import (
     DUNGEON,
     ENCODINGS,
     IPA,
@@ -22,7 +22,7 @@ from jaxplore.worlds.maps import (
     read_map,
     resample,
 )
-from jaxplore.worlds.world import World
+from jaxplore.sim.worlds.world import World
 
 __all__ = [
     "DUNGEON",

@@ -46,9 +46,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxplore.config import EnvConfig
-from jaxplore.worlds import explorable as _explorable
-from jaxplore.worlds import raster
-from jaxplore.worlds.world import World
+from jaxplore.sim.worlds import explorable as _explorable
+from jaxplore.sim.worlds import raster
+from jaxplore.sim.worlds.world import World
 
 # Blob area relative to its main disc (two satellites of 0.4-0.8 R at 0.3-1 R overlap it).
 _RUBBLE_AREA_FACTOR = 1.5

@@ -9,7 +9,7 @@ Rule (docs/design.md#conventions, REP 117), for each beam of a scan:
   ``range_max_m`` become FREE, nothing becomes occupied;
 - an invalid beam (``NaN``, ``-inf``, ``< range_min_m``) changes nothing.
 
-"Passes through" is the exact grid traversal of ``jaxplore.lidar`` (every cell the half-line
+"Passes through" is the exact grid traversal of ``jaxplore.sim.lidar`` (every cell the half-line
 enters, found in closed form, not a sampled approximation), with float32 guards: free marking
 stops ``REACH_EPS`` cells before the end of a beam, and a cell entered within ``CORNER_EPS`` cells of
 a grid corner is not marked by that beam (which cell the beam enters there is a matter of
@@ -22,13 +22,13 @@ containing the sensor is free as soon as any beam is valid.
 
 Precedence: OCCUPIED > FREE > UNKNOWN, within a scan and across scans (the update is
 ``max(old, mark)``): once a cell is seen occupied it stays occupied, which keeps planning
-conservative under noise. With a noise-free ideal sensor (``jaxplore.lidar.scan`` with no noise,
+conservative under noise. With a noise-free ideal sensor (``jaxplore.sim.lidar.scan`` with no noise,
 ``range_scale = 1``, ``range_bias_m = 0``) a cell that is occupied in ground truth is never marked
 free: every cell marked free was examined by the same traversal before the beam's hit; and a free
 cell is never marked occupied: the cell a hit marks is the one the traversal found occupied.
 
 API: ``integrate_scan`` (checked at the edge), ``integrate_scan_unchecked``, ``scan_and_integrate``
-(``jaxplore.lidar.scan`` then ``integrate_scan`` in one pass over the shared traversal: the fast path
+(``jaxplore.sim.lidar.scan`` then ``integrate_scan`` in one pass over the shared traversal: the fast path
 for simulation), ``known_mask``, ``count_known``, ``validate_integrate_inputs``.
 
 Speed: only a window of ``2 ceil(range_max / resolution) + 3`` cells around the sensor is read and
@@ -48,8 +48,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxplore.config import SensorConfig
-from jaxplore.grid import FREE, OCCUPIED, UNKNOWN
-from jaxplore.lidar import (
+from jaxplore.sim.grid import FREE, OCCUPIED, UNKNOWN
+from jaxplore.sim.lidar import (
     _axis_terms,
     apply_sensor_model,
     beam_crossings,
@@ -148,7 +148,7 @@ def window_marks(geom: dict, cross: dict, ranges: jax.Array, shape, sensor: Sens
     """What a batch of scans says about the cells of each scan's window.
 
     Args:
-        geom, cross: ``jaxplore.lidar.beam_geometry`` / ``beam_crossings`` with one leading batch
+        geom, cross: ``jaxplore.sim.lidar.beam_geometry`` / ``beam_crossings`` with one leading batch
             axis ``B``.
         ranges: float32[B, num_beams].
 
@@ -357,13 +357,13 @@ def integrate_scan(belief, pose, ranges, sensor: SensorConfig, resolution: float
 
 
 def scan_and_integrate(occupied, belief, pose, sensor: SensorConfig, resolution: float, key=None):
-    """``jaxplore.lidar.scan`` then ``integrate_scan``, sharing the ray traversal (unchecked).
+    """``jaxplore.sim.lidar.scan`` then ``integrate_scan``, sharing the ray traversal (unchecked).
 
     Args: ``occupied`` bool[H, W] ground truth, ``belief`` int8[H, W], ``pose`` float32[3], the
     static ``sensor`` and ``resolution``, and an optional ``key`` for noise and dropout. Same result
     as the two calls; under ``vmap`` the ground truth may be shared or per environment. Returns
     ``(belief int8[H, W], gain int32[], ranges float32[num_beams])``. Not differentiable (it is
-    batched by a custom rule): for gradients of ranges use ``jaxplore.lidar`` or ``soft_lidar``.
+    batched by a custom rule): for gradients of ranges use ``jaxplore.sim.lidar`` or ``soft_lidar``.
     """
     fn = _scan_integrate_fn(sensor, float(resolution), key is not None)
     dummy = jnp.zeros((), jnp.uint32) if key is None else key

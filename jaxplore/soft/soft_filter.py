@@ -1,6 +1,6 @@
 """A temperature-controlled soft filter layer and a one-decision surrogate objective for analysis.
 
-The paper's filter layer (``jaxplore.env.select``) turns the actor's weight ``w`` into a frontier:
+The paper's filter layer (``jaxplore.sim.env.select``) turns the actor's weight ``w`` into a frontier:
 ``argmin_k  c_k(w) = w d_norm_k + (1 - w)(1 - g_norm_k)`` over the valid candidates. As a function
 of ``w`` that choice is piecewise constant: its derivative is 0 almost everywhere and undefined
 where the argmin switches, so nothing downstream of it can be differentiated with respect to ``w``.
@@ -51,8 +51,8 @@ import numpy as np
 
 # The filter layer's normalisation lives in ``env`` (one place for the hard and the soft filter);
 # ``soft_filter.normalised_terms`` is the same function.
-from jaxplore.env import filter_costs, normalised_terms
-from jaxplore.frontiers import Candidates
+from jaxplore.sim.env import filter_costs, normalised_terms
+from jaxplore.sim.frontiers import Candidates
 from jaxplore.validation import is_traced
 
 _NEG = -1e30  # logit of an invalid slot (finite, so no inf - inf)

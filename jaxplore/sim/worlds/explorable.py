@@ -25,7 +25,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxplore import grid
+from jaxplore.sim import grid
 
 
 def radius_cells(radius_m: float, resolution: float) -> float:

@@ -42,7 +42,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxplore import grid
+from jaxplore.sim import grid
 
 SQRT2 = math.sqrt(2.0)
 _INF = np.float32(np.inf)
@@ -64,11 +64,11 @@ def passable(belief: jax.Array, inflation_cells: float) -> jax.Array:
     Unknown cells are impassable (the robot never enters a cell it has not seen) but they are
     *not* inflated: frontier cells border unknown space by definition, so inflating unknown cells
     would make every frontier unreachable and end exploration at once. The robot only ever drives
-    to a free frontier cell and senses again before it goes further (``jaxplore.env`` stops it
+    to a free frontier cell and senses again before it goes further (``jaxplore.sim.env`` stops it
     before an obstacle it had not seen).
 
     Args:
-        belief: int8[H, W] with the codes of ``jaxplore.grid``.
+        belief: int8[H, W] with the codes of ``jaxplore.sim.grid``.
         inflation_cells: obstacle inflation radius in cells (a Python number, static; 0 = the
             obstacle cells alone).
     """
@@ -206,7 +206,7 @@ def distance_field(passable: jax.Array, start_rc: jax.Array, max_sweeps: int = 4
     8-connected moves: 1 for a straight step, sqrt(2) for a diagonal one, which needs both orthogonal
     neighbours passable (no corner cutting). ``inf`` where a cell cannot be reached, on every
     impassable cell, and everywhere when the start itself is impassable or outside the grid (the
-    robot cannot plan from a cell it may not occupy; ``jaxplore.env`` keeps the robot's own cell
+    robot cannot plan from a cell it may not occupy; ``jaxplore.sim.env`` keeps the robot's own cell
     passable for that reason). Equal to Dijkstra on the same graph up to float32 rounding.
 
     Args:

@@ -37,7 +37,7 @@ into a ``World`` for the simulator:
 Poses in the returned ``World`` are metres from the grid corner; add ``MapData.origin[:2]`` for the
 map frame of a ``map_server`` YAML. The start and explorable area of a loaded map are computed on
 the host with scipy (each map has its own shape, and a compile per shape would cost seconds); the
-definition is the one of ``jaxplore.worlds.explorable``, with which the tests check it agrees.
+definition is the one of ``jaxplore.sim.worlds.explorable``, with which the tests check it agrees.
 """
 
 from __future__ import annotations
@@ -53,8 +53,8 @@ import yaml
 from PIL import Image, UnidentifiedImageError
 from scipy import ndimage
 
-from jaxplore import grid
-from jaxplore.worlds.world import World
+from jaxplore.sim import grid
+from jaxplore.sim.worlds.world import World
 
 DEFAULT_TARGET_RESOLUTION_M = 0.1
 """The simulator's default cell size (``EnvConfig.resolution_m``); ``load_map`` resamples to it."""

@@ -10,7 +10,7 @@ compiled episode loop.
 weight where it has one, and how to build its chooser. The evaluation suite, the command line and
 the robot-side ``Explorer`` all read it; ``get_technique(name, resolution)`` builds one. The
 learned techniques are registered too, but their choosers need a policy file
-(``jaxplore.learned.load_technique``), so their entries have no builder; each names its shipped
+(``jaxplore.study.learned.load_technique``), so their entries have no builder; each names its shipped
 file in ``jaxplore/policies/`` instead (``POLICY_TECHNIQUES``):
 
 - ``learned``: the paper's w-policy (``default.msgpack``).
@@ -43,8 +43,8 @@ from typing import Callable, Mapping, Optional
 import jax
 import jax.numpy as jnp
 
-from jaxplore import grid
-from jaxplore.env import DecisionInputs, select
+from jaxplore.sim import grid
+from jaxplore.sim.env import DecisionInputs, select
 
 Technique = Callable[[DecisionInputs, jax.Array], jax.Array]
 
@@ -146,7 +146,7 @@ class TechniqueSpec:
             cell; None when the chooser needs a policy file.
         paper: one of the techniques of the paper's comparison.
         policy_file: for a technique whose chooser is a trained policy, the name of its shipped
-            policy file in ``jaxplore/policies/`` (``jaxplore.learned.default_policy_path``; the file
+            policy file in ``jaxplore/policies/`` (``jaxplore.study.learned.default_policy_path``; the file
             may be absent until one is trained); None for the built-in techniques.
         policy_kind: the kind of policy its file must hold (``TrainConfig.policy.kind``: ``"weight"``
             for the w-policy, ``"scorer"`` for the candidate scorer); None with ``policy_file``.
@@ -255,7 +255,7 @@ def get_technique(name: str, resolution: float) -> Technique:
     """The built-in technique called ``name`` for a belief grid of ``resolution`` metres a cell.
 
     ``ValueError`` for an unknown name (naming the built-in ones) and for a learned technique, whose
-    chooser needs a policy file (``jaxplore.learned.load_technique``).
+    chooser needs a policy file (``jaxplore.study.learned.load_technique``).
     """
     spec = TECHNIQUES.get(name)
     if spec is None:
@@ -263,6 +263,6 @@ def get_technique(name: str, resolution: float) -> Technique:
     if spec.needs_policy:
         raise ValueError(
             f"technique {name!r} needs a policy file: build its chooser with "
-            f"jaxplore.learned.load_technique({name!r}, path)"
+            f"jaxplore.study.learned.load_technique({name!r}, path)"
         )
     return spec.build(resolution)

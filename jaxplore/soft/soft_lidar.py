@@ -1,6 +1,6 @@
 """The differentiable laser: expected ranges over an occupancy-probability grid.
 
-``jaxplore.lidar.scan`` casts beams through a 0/1 grid: its ranges have no derivative with respect
+``jaxplore.sim.lidar.scan`` casts beams through a 0/1 grid: its ranges have no derivative with respect
 to the map, and a beam that grazes a corner flips between two walls. This module is its soft
 counterpart: the world is a grid of occupancy *probabilities*, each beam is a distribution over
 where it stops, and the expected reading is differentiable with respect to the probabilities, the
@@ -75,7 +75,7 @@ import numpy as np
 from flax import struct
 
 from jaxplore.config import SensorConfig
-from jaxplore.grid import require_positive_resolution
+from jaxplore.sim.grid import require_positive_resolution
 from jaxplore.validation import is_traced
 
 SIGMA_MAX = 27.6

@@ -17,7 +17,8 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from jaxplore import metrics, policy
+from jaxplore import policy
+from jaxplore.sim import metrics
 from jaxplore.training.agents import agent_for
 from jaxplore.training.config import LEARNER_SEEDS, world_key
 from jaxplore.training.environment import Environment, require_environment

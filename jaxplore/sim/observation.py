@@ -51,7 +51,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxplore.config import ObservationConfig
-from jaxplore.grid import FREE, OCCUPIED, UNKNOWN
+from jaxplore.sim.grid import FREE, OCCUPIED, UNKNOWN
 
 # Class order of the vote; argmax returns the first maximum, so this order is the tie-break.
 _VOTE_CODES = (OCCUPIED, FREE, UNKNOWN)
