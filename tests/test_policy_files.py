@@ -5,10 +5,7 @@ from __future__ import annotations
 
 import importlib.metadata
 import json
-import os
 import re
-import subprocess
-import sys
 import warnings
 from pathlib import Path
 
@@ -473,14 +470,12 @@ def _scan(occ: np.ndarray, known: np.ndarray, x: float, y: float, res: float, ra
     known[pr[hit, first[hit]], pc[hit, first[hit]]] = True
 
 
-def _jaxplore(args: list[str], cache: Path) -> None:
-    """Run the ``jaxplore`` command line in a child process that shares a persistent JAX
-    compilation cache with the other calls of the test (so ``scale`` reuses ``compare``'s
-    compiled episode of ``learned``: about 20 s less on 2 cores; the results are the same)."""
-    env = {**os.environ, "JAX_PLATFORMS": "cpu", "JAX_COMPILATION_CACHE_DIR": str(cache)}
-    done = subprocess.run([sys.executable, "-m", "jaxplore", *args], cwd=REPO, env=env, capture_output=True,
-                          text=True, timeout=600)  # fmt: skip
-    assert done.returncode == 0, done.stderr[-3000:]
+def _jaxplore(args: list[str]) -> None:
+    """Run the ``jaxplore`` command line in this process (the same ``cli.main`` the console script
+    calls), so ``scale`` reuses ``compare``'s compiled episode of ``learned``."""
+    from jaxplore import cli
+
+    assert cli.main(args) == 0
 
 
 def test_shipped_policy_explores_in_compare_scale_and_the_explorer(tmp_path):
@@ -490,11 +485,10 @@ def test_shipped_policy_explores_in_compare_scale_and_the_explorer(tmp_path):
     from jaxplore.bridge import Pose2D
     from jaxplore.bridge.explorer import Explorer, ExplorerConfig
 
-    cache = tmp_path / "jax-cache"
     small = ["--resolution", "0.2", "--max-decisions", "8", "--victims", "2", "--batch", "2"]
     _jaxplore(["compare", "--techniques", *SHIPPED, "random", "--reference", "learned", "--worlds", "2",
                "--size", "12", "--seed-start", "1120000", "--bootstrap", "100", "--out", str(tmp_path / "c"),
-               *small], cache)  # fmt: skip
+               *small])  # fmt: skip
     episodes = json.loads((tmp_path / "c" / "results.json").read_text())["episodes"]
     for technique in SHIPPED:
         for ep in episodes[technique]:
@@ -506,7 +500,7 @@ def test_shipped_policy_explores_in_compare_scale_and_the_explorer(tmp_path):
 
     # scale on the same two worlds (its seeds are --seed-start + 10,000 x size): the same episodes.
     _jaxplore(["scale", "--sizes", "12", "--worlds", "2", "--technique", "learned", "--seed-start", "1000000",
-               "--out", str(tmp_path / "s"), *small], cache)  # fmt: skip
+               "--out", str(tmp_path / "s"), *small])  # fmt: skip
     [row] = json.loads((tmp_path / "s" / "scale.json").read_text())["rows"]
     assert row["final_coverage"] == pytest.approx(
         np.mean([ep["final_coverage"] for ep in episodes["learned"]]), abs=1e-6
