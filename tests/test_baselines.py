@@ -176,7 +176,9 @@ def test_learned_techniques_are_registered_with_their_policy_files(name, file, k
     spec = baselines.technique_spec(name)
     assert spec.needs_policy and spec.build is None and spec.weight is None
     assert (spec.policy_file, spec.policy_kind) == (file, kind)
-    assert learned.default_policy_path(name) == Path(learned.__file__).parent / "policies" / file
+    # The package's policies folder (jaxplore/policies), beside study/ where ``learned`` lives.
+    assert learned.default_policy_path(name) == Path(learned.__file__).parents[1] / "policies" / file
+    assert learned.default_policy_path(name).is_file()
     with pytest.raises(ValueError, match=f"'{name}' needs a policy file"):
         baselines.get_technique(name, RES)
 
