@@ -1,5 +1,6 @@
-"""The package's layering (docs/design.md#layering): a module imports only from its own tier or a
-lower one, function-level imports included. Read from the source with ``ast``, nothing imported."""
+"""The package's shape, read from the source with ``ast`` (nothing imported): its layering
+(docs/design.md#layering: a module imports only from its own tier or a lower one, function-level
+imports included) and functions short enough to read in one sitting."""
 
 import ast
 from pathlib import Path
@@ -78,3 +79,19 @@ def test_the_checker_sees_an_upward_import():
     targets = [t for _, t in jaxplore_imports(ast.parse(src))]
     assert sorted(targets) == ["sim", "study"]
     assert max(tier(t) for t in targets) > tier("sim.env")
+
+
+MAX_FUNCTION_LINES = 80
+
+
+def test_no_function_is_longer_than_a_screen():
+    """Every function and method in jaxplore/ fits in 80 lines (docstring included), so each can be
+    read in one sitting."""
+    long = []
+    for path in SOURCES + [PACKAGE / "__init__.py"]:
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                n = node.end_lineno - node.lineno + 1
+                if n > MAX_FUNCTION_LINES:
+                    long.append(f"{path.relative_to(PACKAGE.parent)}:{node.lineno} {node.name} ({n} lines)")
+    assert not long, long
