@@ -71,11 +71,12 @@ def simulator_rate(config: Path, n_envs: int | None, steps: int) -> dict:
     from jaxplore.sim import worlds
     from jaxplore.sim.env import ExplorationEnv
     from jaxplore.study import baselines
+    from jaxplore.training.checkpoint import DEFAULT_ENV_FACTORY
     from jaxplore.training.config import config_from_dict
     from jaxplore.training.run import load_run_config
 
-    factory, env_dict, train_cfg = load_run_config(config)
-    if factory != "jaxplore.sim.env:ExplorationEnv":
+    factory, env_dict, train_cfg = load_run_config(config)  # the factory's name is today's
+    if factory != DEFAULT_ENV_FACTORY:
         raise SystemExit(f"--simulator needs the default environment, {config} has {factory}")
     env = ExplorationEnv(config_from_dict(EnvConfig, env_dict))
     b = int(n_envs or train_cfg.n_envs)

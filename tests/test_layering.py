@@ -25,7 +25,7 @@ TIER_OF = {name: i for i, names in enumerate(TIERS) for name in names}
 
 
 def tier(dotted: str) -> int:
-    """The tier of ``jaxplore.<dotted>``; the package itself (``jaxplore``) is the top."""
+    """The tier of module ``jaxplore.<dotted>``; KeyError for a module no tier lists."""
     parts = dotted.split(".")
     for n in range(len(parts), 0, -1):
         if ".".join(parts[:n]) in TIER_OF:
