@@ -22,7 +22,7 @@ from jaxplore.policy import NetworkConfig
 from jaxplore.training import compiled, learner, losses
 from jaxplore.training.config import TrainConfig, config_from_dict, config_to_dict
 from jaxplore.training.trajectories import draw_world_keys, group_any, init_runner, make_rollout
-from toy_env import ToyConfig, ToyEnv
+from toy_env import ToyConfig, ToyEnv, optimised_training
 
 ENV = ToyEnv(ToyConfig())  # i_max = 5 decisions per episode
 NET = NetworkConfig(conv_features=(4, 4, 4, 4), skip_features=4, dense_features=32, lstm_features=32)
@@ -253,8 +253,9 @@ def test_group_a2c_learns_the_known_best_weight():
     # The toy's nearest frontier is always best (w -> 1). Members of a group see the same
     # candidates, so their returns differ only through w: the baseline removes the rest.
     cfg = TrainConfig(n_envs=16, lr=3e-3, advantage="group", group_size=4, network=NET)
-    ts, runner = compiled.init_a2c(ENV, cfg)(jax.random.PRNGKey(0))
-    update = compiled.update(ENV, cfg)
+    with optimised_training():  # 60 updates: worth compiling at LLVM level 2
+        ts, runner = compiled.init_a2c(ENV, cfg)(jax.random.PRNGKey(0))
+        update = compiled.update(ENV, cfg)
     rows = []
     for _ in range(60):
         ts, runner, m = update(ts, runner)

@@ -26,15 +26,19 @@ observation draws it at), and the decision index; the columns the toy has no not
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
+import os
 from dataclasses import dataclass
+from unittest import mock
 
 import jax
 import jax.numpy as jnp
 from flax import struct
 
 from jaxplore import scorer
+from jaxplore.training.compile_options import OPT_LEVEL_VARIABLE
 
 
 @dataclass(frozen=True)
@@ -176,14 +180,30 @@ FACTORY = "tests.toy_env:make"
 """The factory string a training run on the toy env records (and ``--env-factory`` takes)."""
 
 
+@contextlib.contextmanager
+def optimised_training():
+    """Compile the training programs built inside at LLVM level 2 (``JAXPLORE_TRAINING_OPT_LEVEL``).
+
+    The suite compiles at level 0 (``conftest.py``), where compiling dominates. A toy-env training
+    program is the exception: cheap to compile at any level, it then runs for 60 to 120 updates,
+    which take several times longer at level 0 (120 updates and their test agent: 39 s at level 0,
+    17 s with the training programs at level 2). Programs with the real simulator inside stay at
+    level 0: they run a few updates, and compiling them at level 2 costs more than it saves.
+    """
+    with mock.patch.dict(os.environ, {OPT_LEVEL_VARIABLE: "2"}):
+        yield
+
+
 def train_on_toy(cfg, path, resume: bool = False, env: ToyEnv | None = None):
-    """``run_training`` on the toy env (default ``ToyConfig``) into ``path``, quietly, no plots."""
+    """``run_training`` on the toy env (default ``ToyConfig``) into ``path``, quietly, no plots,
+    its training programs compiled as ``optimised_training`` says."""
     from jaxplore.training.run import run_training
 
     env = env if env is not None else ToyEnv(ToyConfig())
-    return run_training(
-        env, cfg, path, env_config={}, env_factory=FACTORY, resume=resume, progress=False, plot=False
-    )
+    with optimised_training():
+        return run_training(
+            env, cfg, path, env_config={}, env_factory=FACTORY, resume=resume, progress=False, plot=False
+        )
 
 
 def csv_rows(path) -> list[dict]:

@@ -52,6 +52,7 @@ import numpy as np
 from jaxplore.policy import ActorCritic, initial_carry
 from jaxplore.sim.env import ExplorationEnv, select
 from jaxplore.study import evaluation, learned, statistics
+from jaxplore.training.compile_options import training_jit
 from jaxplore.training.config import TRAIN_SEEDS
 
 REPO = Path(__file__).resolve().parents[1]
@@ -393,7 +394,7 @@ def make_bc_step(net: ActorCritic, optimiser):
         updates, opt_state = optimiser.update(grads, opt_state, params)
         return optax.apply_updates(params, updates), opt_state, loss
 
-    return jax.jit(update)
+    return training_jit(update)
 
 
 def selects(cands: Cands, w: jax.Array) -> jax.Array:

@@ -18,6 +18,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from jaxplore.training.agents import agent_for, network
+from jaxplore.training.compile_options import training_jit
 from jaxplore.training.config import TrainConfig
 from jaxplore.training.learner import make_apply, make_grad_step, make_optimizer
 from jaxplore.training.trajectories import Runner, init_runner
@@ -59,7 +60,7 @@ def make_train(env, cfg: TrainConfig):
     """``train(key) -> (train_state, runner, metrics)``, jitted whole; metrics float32[updates]."""
     update = make_update(env, cfg)
 
-    @jax.jit
+    @training_jit
     def train(key):
         ts, runner = init(env, cfg, key)
 

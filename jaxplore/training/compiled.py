@@ -9,9 +9,8 @@ from __future__ import annotations
 
 import functools
 
-import jax
-
 from jaxplore.training import a2c, agents, learner
+from jaxplore.training.compile_options import training_jit, training_opt_level
 from jaxplore.training.config import TrainConfig
 
 
@@ -24,12 +23,14 @@ def compute_config(cfg: TrainConfig) -> TrainConfig:
 
 
 def _cached(builder):
-    cache = functools.lru_cache(maxsize=32)(builder)
+    # The optimisation level is part of the key: a program built at one level is not returned to a
+    # caller who has since asked for another (``JAXPLORE_TRAINING_OPT_LEVEL``).
+    cache = functools.lru_cache(maxsize=32)(lambda _level, *args: builder(*args))
 
     @functools.wraps(builder)
     def get(*args):
         try:
-            return cache(*args)
+            return cache(training_opt_level(), *args)
         except TypeError:  # an unhashable environment: build without caching
             return builder(*args)
 
@@ -39,28 +40,28 @@ def _cached(builder):
 
 @_cached
 def _update(env, cfg):
-    return jax.jit(a2c.make_update(env, cfg))
+    return training_jit(a2c.make_update(env, cfg))
 
 
 @_cached
 def _grad_step(env, cfg):
-    return jax.jit(learner.make_grad_step(env, agents.network(cfg), cfg))
+    return training_jit(learner.make_grad_step(env, agents.network(cfg), cfg))
 
 
 @_cached
 def _apply(cfg):
-    return jax.jit(learner.make_apply(learner.make_optimizer(cfg)))
+    return training_jit(learner.make_apply(learner.make_optimizer(cfg)))
 
 
 @_cached
 def _init_a2c(env, cfg):
-    return jax.jit(lambda key: a2c.init(env, cfg, key))
+    return training_jit(lambda key: a2c.init(env, cfg, key))
 
 
 @_cached
 def _evaluate(env, network, policy, max_steps):
     net = agents.network(TrainConfig(network=network, policy=policy))
-    return jax.jit(learner.make_evaluate(env, net, max_steps))
+    return training_jit(learner.make_evaluate(env, net, max_steps))
 
 
 def update(env, cfg: TrainConfig):

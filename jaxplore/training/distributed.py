@@ -72,6 +72,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from jaxplore import policy
 from jaxplore.training import a2c, compiled, learner
+from jaxplore.training.compile_options import training_jit
 from jaxplore.training.config import TrainConfig
 from jaxplore.training.trajectories import Runner
 
@@ -414,7 +415,7 @@ class DataParallel:
             if isinstance(x, jax.Array) and x.sharding == s:
                 return x
             if isinstance(x, jax.Array) and not x.is_fully_addressable:
-                return jax.jit(lambda y: y, out_shardings=s)(x)  # a collective reshard
+                return training_jit(lambda y: y, out_shardings=s)(x)  # a collective reshard
             host = np.asarray(x)
             return jax.make_array_from_callback(host.shape, s, lambda index: host[index])
 
@@ -562,7 +563,7 @@ def _init(env, cfg, devices):
     dp = DataParallel(devices)
     ts_sh, runner_sh = _shardings(dp, env, cfg)
     local_env = PerDeviceEnv(env, dp.mesh)
-    return jax.jit(
+    return training_jit(
         lambda key: a2c.init(local_env, cfg, key),
         in_shardings=dp.replicated,
         out_shardings=(ts_sh, runner_sh),
@@ -576,7 +577,7 @@ def _grad_step(env, cfg, devices):
     step = learner.make_grad_step(
         PerDeviceEnv(env, dp.mesh), PerEnvNet(policy.ActorCritic(cfg.network), dp), cfg
     )
-    return jax.jit(
+    return training_jit(
         step, in_shardings=(ts_sh.params, runner_sh), out_shardings=(ts_sh.params, runner_sh, dp.replicated)
     )
 
@@ -584,4 +585,4 @@ def _grad_step(env, cfg, devices):
 @compiled._cached
 def _apply(cfg, devices):
     dp = DataParallel(devices)
-    return jax.jit(learner.make_apply(learner.make_optimizer(cfg)), out_shardings=dp.replicated)
+    return training_jit(learner.make_apply(learner.make_optimizer(cfg)), out_shardings=dp.replicated)
