@@ -415,7 +415,7 @@ class DataParallel:
             if isinstance(x, jax.Array) and x.sharding == s:
                 return x
             if isinstance(x, jax.Array) and not x.is_fully_addressable:
-                return training_jit(lambda y: y, out_shardings=s)(x)  # a collective reshard
+                return jax.jit(lambda y: y, out_shardings=s)(x)  # a collective reshard
             host = np.asarray(x)
             return jax.make_array_from_callback(host.shape, s, lambda index: host[index])
 
