@@ -52,7 +52,7 @@ def test_scorer_policy_flag_loads_that_file_for_learned_scorer(scorer_file, noth
     assert set(choosers) == {"learned_scorer", "cost"}
     env = ExplorationEnv(TINY)
     key = jax.random.PRNGKey(3)
-    state, chooser = env.reset(key), choosers["learned_scorer"]
+    state, chooser = jax.jit(env.reset)(key), choosers["learned_scorer"]
     slot, _, w = jax.jit(chooser.choose)(state, chooser.init(key), key)
     # The scorer's choice: a valid candidate and no w (a w-policy's w is a number in (0, 1)).
     assert np.asarray(state.candidates.valid)[int(slot)] and math.isnan(float(w))

@@ -270,7 +270,7 @@ def test_robot_stops_before_an_obstacle_it_had_not_seen():
         explorable=explorable_mask(jnp.asarray(occupied), start, cfg.resolution_m, cfg.robot_radius_m),
     )
     env = ExplorationEnv(cfg, world_fn=lambda key: world)
-    state = env.reset(jax.random.PRNGKey(0))
+    state = jax.jit(env.reset)(jax.random.PRNGKey(0))
     state = state.replace(
         belief=state.belief.at[31, 40].set(grid.UNKNOWN)
     )  # not seen when the path was planned

@@ -36,7 +36,7 @@ from jaxplore.training.checkpoint import (
 )
 from jaxplore.training.config import PolicyConfig, TrainConfig, config_to_dict
 from jaxplore.training.run import load_run_config, run_training
-from jaxplore.training.trajectories import init_runner, make_rollout
+from jaxplore.training.trajectories import make_rollout
 from tiny_configs import TINY
 from toy_env import ToyConfig, ToyEnv, csv_column, csv_rows, reward_eq6, train_on_toy
 
@@ -221,8 +221,10 @@ def test_scorer_trains_on_the_simulator_and_picks_only_candidates(tmp_path):
     assert max(float(r["replay_error"]) for r in rows) < 1e-3
     # A rollout of the trained scorer: every decision of a running episode with a candidate went
     # to a valid slot, and the stored features are the simulator state's own.
+    # Fresh environments from the run's own jitted init (compiled once for the run): built op by op,
+    # the resets alone would cost 10 s of compiling every primitive on its own.
     net = agents.network(cfg)
-    runner = init_runner(env, cfg.network, jax.random.PRNGKey(4), 2)
+    _, runner = compiled.init_a2c(env, cfg)(jax.random.PRNGKey(4))
     first = jax.vmap(lambda s: scorer.state_features(s, TINY.resolution_m))(runner.env_state)
     _, traj, _, _ = jax.jit(make_rollout(env, net, 3))(result.params, runner)
     np.testing.assert_array_equal(traj.features[0], first)
@@ -239,10 +241,10 @@ def test_load_chooser_on_a_scorer_file_picks_valid_candidates(tmp_path):
     chooser = load_chooser(path)
     env = ExplorationEnv(TINY)
     assert isinstance(env.cfg, EnvConfig)
-    choose, step = jax.jit(chooser.choose), jax.jit(env.step)
+    choose, step, observe = jax.jit(chooser.choose), jax.jit(env.step), jax.jit(env.observe)
     # The reference compiled whole too (op by op, flax's apply compiles every primitive alone).
     reference = jax.jit(functools.partial(scorer.step, scorer.CandidateScorer(cfg.scorer)))
-    state, carry = env.reset(jax.random.PRNGKey(3)), chooser.init(jax.random.PRNGKey(0))
+    state, carry = jax.jit(env.reset)(jax.random.PRNGKey(3)), chooser.init(jax.random.PRNGKey(0))
     ref_carry = scorer.initial_carry(cfg.scorer, 1)
     for i in range(3):
         valid = np.asarray(state.candidates.valid)
@@ -253,7 +255,7 @@ def test_load_chooser_on_a_scorer_file_picks_valid_candidates(tmp_path):
         # Independently: the most probable valid slot of the network on the simulator's features.
         features = scorer.state_features(state, TINY.resolution_m)[None]
         ref_carry, dist, _ = reference(
-            params, ref_carry, env.observe(state)[None], jnp.array([i == 0]), features, valid[None]
+            params, ref_carry, observe(state)[None], jnp.array([i == 0]), features, valid[None]
         )
         probs = np.where(valid, np.asarray(dist.probs()[0]), -1.0)
         assert int(index) == int(np.argmax(probs))

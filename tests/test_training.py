@@ -141,7 +141,8 @@ def test_dense_reward_sums_to_the_area_normalised_objective():
     from jaxplore.training.trajectories import dense_reward, init_runner, make_rollout
 
     env = ExplorationEnv(EnvConfig(size_m=8.0, resolution_m=0.25, i_max=4))
-    runner = init_runner(env, NET, jax.random.PRNGKey(3), 2)
+    # Jitted: op by op, the resets would compile every primitive on its own (slower than one program).
+    runner = jax.jit(lambda key: init_runner(env, NET, key, 2))(jax.random.PRNGKey(3))
     explorable = np.asarray(jnp.sum(runner.env_state.world.explorable, axis=(-2, -1)), np.float64)
     params = policy.init_params(jax.random.PRNGKey(1), NET)
     _, traj, _, _ = jax.jit(make_rollout(env, policy.ActorCritic(NET), 4, "rollout", "dense"))(params, runner)

@@ -56,9 +56,9 @@ def test_trains_on_the_real_environment(env, mode, tmp_path):
         assert len(list(csv.DictReader(f))) >= CFG.n_eval_worlds
     apply_fn, params, env_cfg = load_policy(tmp_path)
     assert env_cfg == ENV_CFG
-    state = env.reset(jax.random.PRNGKey(10**6))
+    state = jax.jit(env.reset)(jax.random.PRNGKey(10**6))  # jitted: op by op costs more compiling
     carry, dist, value = jax.jit(apply_fn)(
-        params, apply_fn.initial_carry(1), env.observe(state)[None], np.ones((1,), bool)
+        params, apply_fn.initial_carry(1), jax.jit(env.observe)(state)[None], np.ones((1,), bool)
     )
     w = float(dist.mean()[0])
     assert 0.0 < w < 1.0 and 0 <= int(env.select(state, w)) < ENV_CFG.frontier.k_max
