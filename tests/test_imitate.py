@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
+from jaxplore import scorer
 from jaxplore.policy import ActorCritic, Beta, NetworkConfig, init_params
 from jaxplore.sim.env import ExplorationEnv
 from tiny_configs import TINY
@@ -124,7 +125,18 @@ def labelled(tmp_path_factory):
     first = imitate.label_worlds(
         env, [3, 4], out, oc, max_decisions=5, batch=2, n_victims=2, log=lambda m: None
     )
-    return dict(env=env, oc=oc, out=out, first=first)
+    candidate_out = tmp_path_factory.mktemp("candidate_labels")
+    imitate.label_worlds(
+        env, [3], candidate_out, oc, max_decisions=5, n_victims=2, option_set="candidate", log=lambda m: None
+    )
+    return dict(env=env, oc=oc, out=out, first=first, candidate_out=candidate_out)
+
+
+def reset_state(env, seed: int):
+    """The state of the first decision in world ``seed`` (the same key split as the oracle)."""
+    reset_key = jax.random.split(jax.random.PRNGKey(seed), 4)[0]
+    world = jax.tree.map(lambda x: x[0], env.make_worlds(reset_key[None]))
+    return jax.jit(env.reset)(reset_key, world)
 
 
 def test_labels_agree_with_the_filter_layer_and_observe(labelled):
@@ -138,11 +150,31 @@ def test_labels_agree_with_the_filter_layer_and_observe(labelled):
     np.testing.assert_array_equal(f["selected_by"], by_w == f["chosen"][:, None])
     assert np.all(f["selected_by"].any(axis=1))  # the w-oracle only picks what some grid w selects
     np.testing.assert_array_equal(f["n_options"], [len(set(row)) for row in by_w])
-    # The first observation is env.observe of the reset state (same key split as the oracle).
-    reset_key = jax.random.split(jax.random.PRNGKey(3), 4)[0]
-    world = jax.tree.map(lambda x: x[0], env.make_worlds(reset_key[None]))
-    state = env.reset(reset_key, world)
+    # The first observation and scorer features are those of the reset state.
+    state = reset_state(env, 3)
     np.testing.assert_array_equal(np.asarray(imitate.decode_obs(f["obs"][0])), np.asarray(env.observe(state)))
+    features = jax.jit(scorer.state_features, static_argnums=1)(state, env.cfg.resolution_m)
+    np.testing.assert_array_equal(f["features"][0], np.asarray(features))
+    assert str(f["oracle"]) == "w"
+
+
+def test_candidate_oracle_labels(labelled):
+    env = labelled["env"]
+    f = dict(np.load(imitate.world_path(labelled["candidate_out"], 3)))
+    n = int(f["n_steps"])
+    assert str(f["oracle"]) == "candidate" and n >= 2
+    rows = np.arange(n)
+    # Every valid candidate is an option; the chosen one is valid and never scores below the base rule.
+    np.testing.assert_array_equal(f["n_options"], f["valid"].sum(axis=1))
+    assert np.all(f["valid"][rows, f["chosen"]]) and np.all(f["score"] >= f["base_score"])
+    np.testing.assert_array_equal(f["features"][..., 0] > 0.5, f["valid"])
+    # The same world and start as the w-oracle's labels: the same first decision state.
+    w_labels = dict(np.load(imitate.world_path(labelled["out"], 3)))
+    np.testing.assert_array_equal(f["features"][0], w_labels["features"][0])
+    data = imitate.load_dataset([imitate.world_path(labelled["candidate_out"], 3)])
+    np.testing.assert_allclose(data.gain_over_base[0, :n], f["score"] - f["base_score"])
+    np.testing.assert_array_equal(data.base[0, :n], f["base"])
+    assert data.features.shape == (1, n, env.cfg.frontier.k_max, scorer.NUM_FEATURES)
 
 
 def test_label_generation_resumes(labelled):
@@ -163,6 +195,15 @@ def test_label_generation_resumes(labelled):
     data = imitate.load_dataset(sorted(labelled["out"].glob("seed_*.npz")))
     assert data.seeds.tolist() == [3, 4, 5] and data.obs.dtype == np.uint8
     assert np.all(data.lo[data.step] <= data.hi[data.step])
+
+
+def test_label_files_of_two_formats_are_not_mixed(labelled, tmp_path):
+    # A file written before the labels carried the scorer's features loads for the w-policy alone.
+    old = {k: v for k, v in np.load(imitate.world_path(labelled["out"], 3)).items() if k != "features"}
+    np.savez(tmp_path / "seed_0000003.npz", **old)
+    assert imitate.load_dataset([tmp_path / "seed_0000003.npz"]).features is None
+    with pytest.raises(ValueError, match="mix"):
+        imitate.load_dataset([tmp_path / "seed_0000003.npz", imitate.world_path(labelled["out"], 4)])
 
 
 def test_evaluate_bc_agreement_by_hand():

@@ -49,6 +49,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxplore import scorer
 from jaxplore.policy import ActorCritic, initial_carry
 from jaxplore.sim.env import ExplorationEnv, select
 from jaxplore.study import evaluation, learned, statistics
@@ -166,18 +167,29 @@ class Recorder:
         self.valid = np.zeros((n_rows, max_decisions, k), bool)
         self.distance = np.zeros((n_rows, max_decisions, k), np.float32)
         self.gain = np.zeros((n_rows, max_decisions, k), np.float32)
+        self.features = np.zeros((n_rows, max_decisions, k, scorer.NUM_FEATURES), np.float32)
+        res = env.cfg.resolution_m
         self._fn = jax.jit(
-            jax.vmap(lambda s: (env.observe(s), s.candidates.valid, s.candidates.distance, s.candidates.gain))
+            jax.vmap(
+                lambda s: (
+                    env.observe(s),
+                    s.candidates.valid,
+                    s.candidates.distance,
+                    s.candidates.gain,
+                    scorer.state_features(s, res),
+                )
+            )
         )
 
     def __call__(self, t: int, states, active: np.ndarray) -> None:
-        obs, valid, distance, gain = jax.device_get(self._fn(states))
+        obs, valid, distance, gain, features = jax.device_get(self._fn(states))
         self.obs[active, t] = encode_obs(obs[active])
         self.valid[active, t], self.distance[active, t], self.gain[active, t] = (
             valid[active],
             distance[active],
             gain[active],
         )
+        self.features[active, t] = features[active]
 
 
 def world_path(out: Path, seed: int) -> Path:
@@ -213,9 +225,11 @@ def label_worlds(
     max_decisions: int,
     batch: int = 2,
     n_victims: int = 10,
+    option_set: str = "w",
     log=print,
 ) -> dict:
-    """Run the w-oracle in the worlds of ``seeds`` (``batch`` together) and write one npz per world.
+    """Run an oracle (``option_set``: ``"w"``, the w-oracle, or ``"candidate"``, the candidate oracle
+    of ``eval/headroom.py``) in the worlds of ``seeds`` (``batch`` together) and write one npz per world.
 
     Worlds whose file exists are skipped (resume). Returns ``{"labelled": [...], "skipped": [...],
     "wall_s": ..., "per_world_s": ...}``.
@@ -234,7 +248,7 @@ def label_worlds(
         rec = Recorder(env, len(group), max_decisions)
         results, logs, _ = hr.run_oracles(
             env,
-            ("w",),
+            (option_set,),
             keys,
             worlds,
             [f"seed_{s}" for s in group],
@@ -243,7 +257,8 @@ def label_worlds(
             n_victims=n_victims,
             on_decision=rec,
         )
-        d, eps = logs["w_oracle"], results["w_oracle"]
+        name = hr.ORACLE_NAMES[option_set]
+        d, eps = logs[name], results[name]
         wall = time.perf_counter() - t_batch
         for r, seed in enumerate(group):
             n = int(d["n_steps"][r])
@@ -256,6 +271,8 @@ def label_worlds(
                     valid=rec.valid[r, :n],
                     distance=rec.distance[r, :n],
                     gain=rec.gain[r, :n],
+                    features=rec.features[r, :n],
+                    oracle=option_set,
                     chosen=d["chosen"][r, :n],
                     base=d["base"][r, :n],
                     selected_by=d["selected_by"][r, :n],
@@ -280,8 +297,10 @@ def label_worlds(
 @dataclasses.dataclass
 class Dataset:
     """Episodes padded to T decisions: obs uint8[N, T, 3, S, S], step (a real decision) bool[N, T],
-    informative bool[N, T], lo / hi float32[N, T] (the label interval), chosen int32[N, T],
-    cands (``Cands`` of [N, T, K]), seeds int[N]."""
+    informative bool[N, T], lo / hi float32[N, T] (the label interval), chosen int32[N, T] (the
+    oracle's slot), cands (``Cands`` of [N, T, K]), seeds int[N]; base int32[N, T] (the base rule's
+    slot), gain_over_base float32[N, T] (the oracle's windowed score minus the base rule's, cells *
+    m), features float32[N, T, K, F] (``scorer.state_features``; None for label files without them)."""
 
     obs: np.ndarray
     step: np.ndarray
@@ -291,35 +310,40 @@ class Dataset:
     chosen: np.ndarray
     cands: Cands
     seeds: np.ndarray
+    base: np.ndarray | None = None
+    gain_over_base: np.ndarray | None = None
+    features: np.ndarray | None = None
 
     def take(self, idx) -> "Dataset":
-        return Dataset(
-            self.obs[idx],
-            self.step[idx],
-            self.informative[idx],
-            self.lo[idx],
-            self.hi[idx],
-            self.chosen[idx],
-            Cands(*(c[idx] for c in self.cands)),
-            self.seeds[idx],
-        )
+        arrays = {
+            f.name: None if getattr(self, f.name) is None else getattr(self, f.name)[idx]
+            for f in dataclasses.fields(self)
+            if f.name != "cands"
+        }
+        return Dataset(**arrays, cands=Cands(*(c[idx] for c in self.cands)))
 
 
 def load_dataset(paths: Sequence[Path]) -> Dataset:
-    """The label files of ``paths`` as one padded ``Dataset`` (``ValueError`` if there are none)."""
+    """The label files of ``paths`` as one padded ``Dataset`` (``ValueError`` if there are none, or
+    if they mix files with and without scorer features)."""
     if not paths:
         raise ValueError("no label files (seed_*.npz) to load")
     files = [dict(np.load(p)) for p in paths]
+    with_features = {"features" in f for f in files}
+    if len(with_features) > 1:
+        raise ValueError("label files mix ones with scorer features and ones without: label them again")
     n, t = len(files), max(int(f["n_steps"]) for f in files)
     k = files[0]["valid"].shape[-1]
     obs = np.zeros((n, t) + files[0]["obs"].shape[1:], np.uint8)
     step, informative = np.zeros((n, t), bool), np.zeros((n, t), bool)
     lo, hi, chosen = np.zeros((n, t), np.float32), np.ones((n, t), np.float32), np.zeros((n, t), np.int32)
+    base, gain_over_base = np.zeros((n, t), np.int32), np.zeros((n, t), np.float32)
     valid, distance, gain = (
         np.zeros((n, t, k), bool),
         np.zeros((n, t, k), np.float32),
         np.zeros((n, t, k), np.float32),
     )
+    features = np.zeros((n, t, k, scorer.NUM_FEATURES), np.float32) if with_features == {True} else None
     for i, f in enumerate(files):
         m = int(f["n_steps"])
         obs[i, :m], step[i, :m], informative[i, :m] = f["obs"], True, f["n_options"] > 1
@@ -331,6 +355,9 @@ def load_dataset(paths: Sequence[Path]) -> Dataset:
             f["distance"],
             f["gain"],
         )
+        base[i, :m], gain_over_base[i, :m] = f["base"], f["score"] - f["base_score"]
+        if features is not None:
+            features[i, :m] = f["features"]
     return Dataset(
         obs,
         step,
@@ -340,6 +367,9 @@ def load_dataset(paths: Sequence[Path]) -> Dataset:
         chosen,
         Cands(valid, distance, gain),
         np.array([int(f["seed"]) for f in files]),
+        base,
+        gain_over_base,
+        features,
     )
 
 
@@ -385,16 +415,22 @@ def bc_loss(net: ActorCritic, params, obs_codes, lo, hi, weight) -> jax.Array:
     return jnp.sum(nll * weight) / jnp.maximum(jnp.sum(weight), 1.0)
 
 
-def make_bc_step(net: ActorCritic, optimiser):
-    """A jitted ``(params, opt_state, obs, lo, hi, weight) -> (params, opt_state, loss)``."""
+def make_update(loss_fn, optimiser):
+    """A jitted ``(params, opt_state, *inputs) -> (params, opt_state, loss)``: one optimiser step on
+    ``loss_fn(params, *inputs)``."""
     import optax
 
-    def update(params, opt_state, obs, lo, hi, weight):
-        loss, grads = jax.value_and_grad(lambda p: bc_loss(net, p, obs, lo, hi, weight))(params)
+    def update(params, opt_state, *inputs):
+        loss, grads = jax.value_and_grad(loss_fn)(params, *inputs)
         updates, opt_state = optimiser.update(grads, opt_state, params)
         return optax.apply_updates(params, updates), opt_state, loss
 
     return training_jit(update)
+
+
+def make_bc_step(net: ActorCritic, optimiser):
+    """A jitted ``(params, opt_state, obs, lo, hi, weight) -> (params, opt_state, loss)``."""
+    return make_update(lambda p, obs, lo, hi, weight: bc_loss(net, p, obs, lo, hi, weight), optimiser)
 
 
 def selects(cands: Cands, w: jax.Array) -> jax.Array:
@@ -445,8 +481,27 @@ def evaluate_bc(
     }
 
 
+class Cloning(NamedTuple):
+    """What behaviour cloning of one kind of policy needs: ``update`` from an optimiser (as
+    ``make_update``), ``inputs(part) -> tuple`` of a ``Dataset``'s arrays for it, and
+    ``evaluate(params, data) -> dict`` with at least ``loss`` (lower is better)."""
+
+    update: object
+    inputs: object
+    evaluate: object
+
+
+def weight_cloning(net: ActorCritic) -> Cloning:
+    """Cloning of the w-policy: ``bc_loss`` (the Beta mass of the label interval)."""
+    return Cloning(
+        update=lambda optimiser: make_bc_step(net, optimiser),
+        inputs=lambda part: tuple(map(jnp.asarray, (part.obs, part.lo, part.hi, _weight(part)))),
+        evaluate=lambda params, data: evaluate_bc(net, params, data),
+    )
+
+
 def clone(
-    net: ActorCritic,
+    net_or_cloning,
     params,
     train: Dataset,
     val: Dataset,
@@ -458,34 +513,27 @@ def clone(
     seed: int = 0,
     log=print,
 ):
-    """Behaviour cloning from ``params``: Adam (gradient norm clipped at 0.5) on ``bc_loss`` over
-    shuffled batches of whole episodes, validated after every epoch; returns ``(best params by
-    validation loss, history)``."""
+    """Behaviour cloning from ``params``: Adam (gradient norm clipped at 0.5) on the cloning loss
+    (an ``ActorCritic`` for the w-policy's ``bc_loss``, or any ``Cloning``) over shuffled batches of
+    whole episodes, validated after every epoch; returns ``(best params by validation loss, history)``."""
     import optax
 
+    how = net_or_cloning if isinstance(net_or_cloning, Cloning) else weight_cloning(net_or_cloning)
     optimiser = optax.chain(optax.clip_by_global_norm(0.5), optax.adam(lr))
-    opt_state, step = optimiser.init(params), make_bc_step(net, optimiser)
-    rng, weight = np.random.default_rng(seed), _weight(train)
-    history = [{"epoch": 0, "val": evaluate_bc(net, params, val)}]
+    opt_state, step = optimiser.init(params), how.update(optimiser)
+    rng = np.random.default_rng(seed)
+    history = [{"epoch": 0, "val": how.evaluate(params, val)}]
     best, best_loss, t0 = params, history[0]["val"]["loss"], time.perf_counter()
     log(f"epoch 0: val {history[0]['val']}")
     for epoch in range(1, max_epochs + 1):
         losses = []
         for idx in np.array_split(rng.permutation(len(train.seeds)), max(1, len(train.seeds) // batch)):
-            part = train.take(np.sort(idx))
-            params, opt_state, loss = step(
-                params,
-                opt_state,
-                jnp.asarray(part.obs),
-                jnp.asarray(part.lo),
-                jnp.asarray(part.hi),
-                jnp.asarray(weight[np.sort(idx)]),
-            )
+            params, opt_state, loss = step(params, opt_state, *how.inputs(train.take(np.sort(idx))))
             losses.append(float(loss))
         row = {
             "epoch": epoch,
             "train_loss": float(np.mean(losses)),
-            "val": evaluate_bc(net, params, val),
+            "val": how.evaluate(params, val),
             "wall_s": time.perf_counter() - t0,
         }
         history.append(row)
@@ -495,6 +543,22 @@ def clone(
         if time.perf_counter() - t0 > 60 * minutes:
             break
     return best, history
+
+
+def clone_with_args(how, params, train: Dataset, val: Dataset, args):
+    """``clone`` with the options of ``add_clone_arguments``, logging to stdout."""
+    return clone(
+        how,
+        params,
+        train,
+        val,
+        lr=args.lr,
+        batch=args.batch,
+        minutes=args.minutes,
+        max_epochs=args.epochs,
+        seed=args.split_seed,
+        log=lambda m: print(m, flush=True),
+    )
 
 
 # ------------------------------------------------------------------------------------ CLI
@@ -523,7 +587,7 @@ def cmd_labels(args) -> int:
     seeds = check_train_seeds(range(args.seed_start, args.seed_start + args.worlds))
     env = ExplorationEnv(cfg)
     print(
-        f"labels: {len(seeds)} training worlds from seed {args.seed_start}, "
+        f"labels ({args.oracle} oracle): {len(seeds)} training worlds from seed {args.seed_start}, "
         f"{cfg.size_m:.0f} m at {cfg.resolution_m} m, <= {max_decisions} "
         f"decisions, window {oc.window_m:g} m, cap {oc.cap}, base w {oc.base_w}",
         flush=True,
@@ -541,6 +605,7 @@ def cmd_labels(args) -> int:
             oc,
             max_decisions=max_decisions,
             batch=args.batch,
+            option_set=args.oracle,
             log=lambda m: print(m, flush=True),
         )
         done["labelled"] += part["labelled"]
@@ -556,7 +621,7 @@ def _write_json(path: Path, payload) -> None:
 
 
 def cmd_clone(args) -> int:
-    from jaxplore.training.checkpoint import load_policy, save_policy
+    from jaxplore.training.checkpoint import load_policy
 
     shipped = load_policy(learned.default_policy_path())
     paths = sorted(Path(args.labels).glob("seed_*.npz"))
@@ -570,22 +635,22 @@ def cmd_clone(args) -> int:
     )
     net = ActorCritic(shipped.apply_fn.network)
     params = jax.tree.map(jnp.asarray, shipped.params)
-    best, history = clone(
-        net,
-        params,
-        train,
-        val,
-        lr=args.lr,
-        batch=args.batch,
-        minutes=args.minutes,
-        max_epochs=args.epochs,
-        seed=args.split_seed,
-        log=lambda m: print(m, flush=True),
-    )
+    best, history = clone_with_args(net, params, train, val, args)
+    final = evaluate_bc(net, best, val)
+    write_clone(args, "python train/imitate.py", shipped, best, data, (train_idx, val_idx), history, final)
+    return 0
+
+
+def write_clone(args, script: str, shipped, best, data: Dataset, split, history, final) -> None:
+    """The cloned ``policy.msgpack`` (``shipped``'s configs, ``best`` parameters, the provenance:
+    command, start, labels, worlds) and ``clone.json`` (the settings, the split, the history, the
+    final validation) in ``args.out``; both written atomically."""
+    from jaxplore.training.checkpoint import save_policy
+
     out = Path(args.out)
     provenance = {
-        "command": " ".join(["python train/imitate.py"] + sys.argv[2:]),
-        "cloned_from": str(learned.default_policy_path()),
+        "command": " ".join([script] + sys.argv[1:]),
+        "cloned_from": str(shipped.file.path),
         "labels": str(args.labels),
         "worlds": [int(s) for s in data.seeds],
     }
@@ -598,7 +663,7 @@ def cmd_clone(args) -> int:
         update=shipped.file.update,
         provenance=provenance,
     )
-    final = evaluate_bc(net, best, val)
+    train_idx, val_idx = split
     _write_json(
         out / "clone.json",
         {
@@ -610,7 +675,6 @@ def cmd_clone(args) -> int:
         },
     )
     print(f"best validation: {final}\nwrote {out / 'policy.msgpack'} and {out / 'clone.json'}", flush=True)
-    return 0
 
 
 def cmd_evaluate(args) -> int:
@@ -659,12 +723,46 @@ def cmd_evaluate(args) -> int:
     return 0
 
 
+def add_clone_arguments(p: argparse.ArgumentParser, runs: str, minutes: float) -> None:
+    """The ``clone`` options: labels from ``runs``/labels, the policy to ``runs``/bc."""
+    p.add_argument("--labels", default=f"{runs}/labels")
+    p.add_argument("--out", default=f"{runs}/bc")
+    p.add_argument("--val-fraction", type=float, default=0.15)
+    p.add_argument("--split-seed", type=int, default=0)
+    p.add_argument("--lr", type=float, default=1e-4)
+    p.add_argument("--batch", type=int, default=8, help="episodes per update (default 8)")
+    p.add_argument("--epochs", type=int, default=100)
+    p.add_argument(
+        "--minutes",
+        type=float,
+        default=minutes,
+        help=f"stop after the epoch that passes this (default {minutes:g})",
+    )
+
+
+def add_evaluate_arguments(p: argparse.ArgumentParser, runs: str, batch: int) -> None:
+    """The ``evaluate`` options: comparison worlds, the report to ``runs``/eval."""
+    p.add_argument("--policy", required=True)
+    p.add_argument("--worlds", type=int, default=8)
+    p.add_argument("--seed-start", type=int, default=evaluation.EVAL_SEED_START)
+    p.add_argument("--max-decisions", type=int, default=300, help="as eval/headroom.py (default 300)")
+    p.add_argument("--batch", type=int, default=batch, help=f"worlds run together (default {batch})")
+    p.add_argument("--bootstrap", type=int, default=10_000)
+    p.add_argument("--out", default=f"{runs}/eval")
+
+
 def parse_args(argv=None) -> argparse.Namespace:
     p = argparse.ArgumentParser(
         description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter
     )
     sub = p.add_subparsers(dest="command", required=True)
-    lab = sub.add_parser("labels", help="w-oracle labels in training worlds")
+    lab = sub.add_parser("labels", help="oracle labels in training worlds")
+    lab.add_argument(
+        "--oracle",
+        choices=("w", "candidate"),
+        default="w",
+        help="w: the w-oracle (labels for the w-policy); candidate: the candidate oracle (for the scorer)",
+    )
     lab.add_argument("--worlds", type=int, default=100)
     lab.add_argument("--seed-start", type=int, default=0, help="first training seed (default 0)")
     lab.add_argument(
@@ -679,27 +777,12 @@ def parse_args(argv=None) -> argparse.Namespace:
     lab.add_argument("--out", default="runs/imitate/labels")
     lab.set_defaults(fn=cmd_labels)
     cl = sub.add_parser("clone", help="behaviour cloning of the shipped network on the labels")
-    cl.add_argument("--labels", default="runs/imitate/labels")
-    cl.add_argument("--out", default="runs/imitate/bc")
-    cl.add_argument("--val-fraction", type=float, default=0.15)
-    cl.add_argument("--split-seed", type=int, default=0)
-    cl.add_argument("--lr", type=float, default=1e-4)
-    cl.add_argument("--batch", type=int, default=8, help="episodes per update (default 8)")
-    cl.add_argument("--epochs", type=int, default=100)
-    cl.add_argument(
-        "--minutes", type=float, default=10.0, help="stop after the epoch that passes this (default 10)"
-    )
+    add_clone_arguments(cl, "runs/imitate", minutes=10.0)
     cl.set_defaults(fn=cmd_clone)
     ev = sub.add_parser(
         "evaluate", help="the cloned policy against learned, H50 and w = 0.6 on comparison worlds"
     )
-    ev.add_argument("--policy", required=True)
-    ev.add_argument("--worlds", type=int, default=8)
-    ev.add_argument("--seed-start", type=int, default=evaluation.EVAL_SEED_START)
-    ev.add_argument("--max-decisions", type=int, default=300, help="as eval/headroom.py (default 300)")
-    ev.add_argument("--batch", type=int, default=8)
-    ev.add_argument("--bootstrap", type=int, default=10_000)
-    ev.add_argument("--out", default="runs/imitate/eval")
+    add_evaluate_arguments(ev, "runs/imitate", batch=8)
     ev.set_defaults(fn=cmd_evaluate)
     return p.parse_args(argv)
 

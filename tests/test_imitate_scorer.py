@@ -1,0 +1,111 @@
+"""train/imitate_scorer.py: the scorer's cloning loss learns a labelled slot, the decision weights by
+hand, and the agreement report on hand-worked candidates (a fresh scorer's mode is its prior's rule)."""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+from pathlib import Path
+from types import SimpleNamespace
+
+import jax
+import numpy as np
+import pytest
+
+from jaxplore import policy, scorer
+
+REPO = Path(__file__).resolve().parents[1]
+_spec = importlib.util.spec_from_file_location("imitate_scorer", REPO / "train" / "imitate_scorer.py")
+imitate_scorer = importlib.util.module_from_spec(_spec)
+sys.modules["imitate_scorer"] = imitate_scorer
+_spec.loader.exec_module(imitate_scorer)
+imitate = imitate_scorer.load_imitate()
+
+TRUNK = policy.NetworkConfig(conv_features=(4, 4, 4, 4), skip_features=4, dense_features=16, lstm_features=8)
+CFG = scorer.ScorerConfig(
+    network=TRUNK, embed_features=8, mlp_features=16, attention_layers=1, attention_heads=2, prior_w=0.5
+)
+N, T, K = 2, 2, 4
+
+# The hand-worked candidates of test_imitate: (d_n, g_n) = A (1, 1), B (0.2, 0.2), C (0.6, 0.85),
+# slot 3 empty. Hybrid 0.50/0.50's costs: A 0.5, B 0.5, C 0.375, so the prior's mode is C (slot 2).
+HAND_FEATURES = np.zeros((K, scorer.NUM_FEATURES), np.float32)
+for _slot, (_d, _g) in enumerate([(1.0, 1.0), (0.2, 0.2), (0.6, 0.85)]):
+    HAND_FEATURES[_slot, [0, 1, 2]] = 1.0, _d, _g
+
+
+def hand_data(chosen, base) -> "imitate.Dataset":
+    valid = HAND_FEATURES[:, 0] > 0
+    tile = lambda a: np.broadcast_to(a, (N, T) + a.shape).copy()
+    return imitate.Dataset(
+        obs=np.ones((N, T, 3, 64, 64), np.uint8),
+        step=np.ones((N, T), bool),
+        informative=np.ones((N, T), bool),
+        lo=np.zeros((N, T), np.float32),
+        hi=np.ones((N, T), np.float32),
+        chosen=np.asarray(chosen, np.int32),
+        cands=imitate.Cands(tile(valid), tile(np.ones(K, np.float32)), tile(np.ones(K, np.float32))),
+        seeds=np.arange(N),
+        base=np.asarray(base, np.int32),
+        gain_over_base=np.zeros((N, T), np.float32),
+        features=tile(HAND_FEATURES),
+    )
+
+
+@pytest.fixture(scope="module")
+def fresh():
+    params = scorer.init_params(jax.random.PRNGKey(0), CFG)
+    return scorer.CandidateScorer(CFG), params
+
+
+def test_fresh_scorer_agreement_by_hand(fresh):
+    net, params = fresh
+    # The oracle chose C three times and A once; the base rule chose C each time (its prior's mode).
+    data = hand_data(chosen=[[2, 2], [2, 0]], base=[[2, 2], [2, 2]])
+    r = imitate_scorer.evaluate_scorer(net, params, data, batch=1)
+    assert r["decisions"] == 4 and r["agree"] == 0.75 and r["agree_base"] == 0.75
+    assert r["mode_is_base"] == 1.0
+    # Probabilities of the prior alone: softmax(-cost / 0.05) over A, B, C = exp(-10), exp(-10), exp(-7.5).
+    logits = np.array([-10.0, -10.0, -7.5])
+    p = np.exp(logits - logits.max()) / np.exp(logits - logits.max()).sum()
+    assert r["loss"] == pytest.approx(-(3 * np.log(p[2]) + np.log(p[0])) / 4, rel=1e-4)
+    assert r["entropy"] == pytest.approx(-(p * np.log(p)).sum(), rel=1e-4)
+
+
+def test_cloning_loss_learns_the_labelled_slot(fresh):
+    import optax
+
+    net, params = fresh
+    # Labels that leave the prior: B (slot 1) everywhere; one decision does not count.
+    data = hand_data(chosen=np.ones((N, T)), base=np.full((N, T), 2))
+    data.informative[1, 1] = False
+    how = imitate_scorer.scorer_cloning(net)
+    optimiser = optax.adam(3e-2)
+    step, opt_state = how.update(optimiser), optimiser.init(params)
+    inputs = how.inputs(data)
+    first = float(imitate_scorer.scorer_loss(net, params, *inputs))
+    for _ in range(25):
+        params, opt_state, _ = step(params, opt_state, *inputs)
+    assert float(imitate_scorer.scorer_loss(net, params, *inputs)) < 0.25 * first
+    r = imitate_scorer.evaluate_scorer(net, params, data)
+    assert r["decisions"] == 3 and r["agree"] == 1.0 and r["mode_is_base"] == 0.0
+
+
+def test_decision_weights_by_hand():
+    data = SimpleNamespace(
+        step=np.array([[True, True, True, False]]),
+        informative=np.array([[True, True, False, True]]),
+        gain_over_base=np.array([[0.0, 4.0, 8.0, 2.0]], np.float32),
+    )
+    np.testing.assert_array_equal(imitate_scorer.decision_weights(data), [[1, 1, 0, 0]])
+    # gap: 1 + gap / (mean of the counted positive gaps, 4): only decision 1 has one.
+    np.testing.assert_allclose(imitate_scorer.decision_weights(data, "gap"), [[1, 2, 0, 0]])
+    with pytest.raises(ValueError, match="weighting"):
+        imitate_scorer.decision_weights(data, "square")
+
+
+def test_labels_without_features_are_refused():
+    data = hand_data(chosen=np.zeros((N, T)), base=np.zeros((N, T)))
+    data.features = None
+    with pytest.raises(ValueError, match="--oracle candidate"):
+        imitate_scorer.evaluate_scorer(None, None, data)

@@ -1,0 +1,250 @@
+"""Imitation of the candidate oracle by the candidate scorer: behaviour cloning on per-decision labels.
+
+Why: the w-policy cloned from the w-oracle tied (``train/imitate.py``; docs/results.md), and one
+reason given there is that it sees the candidates only as pixels. The scorer sees each candidate's
+features (``scorer.candidate_features``: its normalised and raw distance and gain, where it lies,
+its cluster's size, ...), and it can choose any candidate, not only those on the filter layer's
+trade-off line; the candidate oracle of ``eval/headroom.py`` (every valid candidate tried with a
+30 m true-world look-ahead, then Hybrid 0.50/0.50) gains +5.0 % over the best fixed w there.
+
+``train/imitate.py labels --oracle candidate`` writes the labels (the oracle's slot, the base
+rule's slot, the windowed score of both, and the scorer's own inputs at every decision) in
+training worlds. Here:
+
+``clone``: from the shipped scorer (its prior included), minimise the cross-entropy of the
+oracle's slot, ``-log p(chosen)``, over the informative decisions (two or more valid candidates),
+the LSTM unrolled over each episode from a zero state as the evaluation runs it. ``--weighting
+gap`` weighs a decision by ``1 + (oracle score - base score) / mean positive difference``: the
+decisions where leaving the rule paid most count most, those where the oracle kept the rule
+count once. Reported per epoch on held-out worlds: the loss, how often the scorer's mode is the
+oracle's slot (``agree``) against how often the base rule's is (``agree_base``, what cloning must
+beat), how often the mode is the base rule's slot, the mean entropy.
+
+``evaluate``: the cloned scorer beside the shipped scorer, the shipped w-policy (``learned``,
+whose distance is D_h as in the comparison) and Hybrid 0.50/0.50 in comparison worlds.
+
+    python train/imitate.py labels --oracle candidate --worlds 160 --out runs/imitate_cand/labels
+    python train/imitate_scorer.py clone --labels runs/imitate_cand/labels --out runs/imitate_cand/bc
+    python train/imitate_scorer.py evaluate --policy runs/imitate_cand/bc/policy.msgpack --worlds 50
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import os
+import sys
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxplore import scorer
+from jaxplore.study import evaluation, learned, statistics
+
+WEIGHTINGS = ("uniform", "gap")
+
+
+def load_imitate():
+    """``train/imitate.py`` as a module (labels, the dataset, the cloning loop, the CLI helpers)."""
+    if "imitate" not in sys.modules:
+        spec = importlib.util.spec_from_file_location("imitate", Path(__file__).with_name("imitate.py"))
+        module = importlib.util.module_from_spec(spec)
+        sys.modules["imitate"] = module
+        spec.loader.exec_module(module)
+    return sys.modules["imitate"]
+
+
+def unroll(net: scorer.CandidateScorer, params, obs_codes: jax.Array, features: jax.Array):
+    """The scorer over whole episodes from a zero LSTM state: obs uint8[B, T, 3, 64, 64] and
+    features float32[B, T, K, F] -> ``Categorical`` with [B, T, K] logits."""
+    b, t = obs_codes.shape[:2]
+    obs = jnp.swapaxes(load_imitate().decode_obs(obs_codes), 0, 1)  # [T, B, ...]
+    feats = jnp.swapaxes(features, 0, 1)
+    reset = jnp.zeros((t, b), bool).at[0].set(True)
+    _, dist, _ = net.apply(
+        {"params": params}, scorer.initial_carry(net.cfg, b), obs, reset, feats, scorer.features_valid(feats)
+    )
+    return jax.tree.map(lambda a: jnp.swapaxes(a, 0, 1), dist)
+
+
+def scorer_loss(net, params, obs_codes, features, chosen, weight) -> jax.Array:
+    """Weighted mean of ``-log p(chosen)`` (chosen int32[B, T], weight float32[B, T], 0 where a
+    decision does not count)."""
+    nll = -unroll(net, params, obs_codes, features).log_prob(chosen)
+    return jnp.sum(nll * weight) / jnp.maximum(jnp.sum(weight), 1e-6)
+
+
+def decision_weights(data, weighting: str = "uniform") -> np.ndarray:
+    """float32[N, T]: each decision's weight in the loss (see the module docstring); 0 on padding
+    and on decisions with one option."""
+    if weighting not in WEIGHTINGS:
+        raise ValueError(f"weighting must be one of {WEIGHTINGS}, got {weighting!r}")
+    counts = (data.step & data.informative).astype(np.float32)
+    if weighting == "uniform":
+        return counts
+    gap = np.where(counts > 0, np.maximum(data.gain_over_base, 0.0), 0.0)
+    positive = gap[gap > 0]
+    scale = positive.mean() if positive.size else 1.0
+    return (counts * (1.0 + gap / scale)).astype(np.float32)
+
+
+def require_features(data, what: str) -> None:
+    if data.features is None:
+        raise ValueError(
+            f"{what}: these label files have no scorer features; write them with "
+            "'python train/imitate.py labels --oracle candidate'"
+        )
+
+
+def evaluate_scorer(net, params, data, batch: int = 8) -> dict:
+    """On ``data``'s informative decisions: ``loss`` (mean NLL of the oracle's slot), ``agree``
+    (the scorer's mode is the oracle's slot), ``agree_base`` (the base rule's slot is: what cloning
+    must beat), ``mode_is_base``, ``entropy`` (nats, mean) and ``decisions``."""
+    require_features(data, "evaluate_scorer")
+    fwd = jax.jit(lambda p, o, f: unroll(net, p, o, f))
+    nll, mode, entropy = [], [], []
+    for lo in range(0, len(data.seeds), batch):
+        part = data.take(slice(lo, lo + batch))
+        dist = fwd(params, jnp.asarray(part.obs), jnp.asarray(part.features))
+        nll.append(np.asarray(-dist.log_prob(jnp.asarray(part.chosen))))
+        mode.append(np.asarray(dist.mode()))
+        entropy.append(np.asarray(dist.entropy()))
+    nll, mode, entropy = np.concatenate(nll), np.concatenate(mode), np.concatenate(entropy)
+    m = data.step & data.informative
+    return {
+        "decisions": int(m.sum()),
+        "loss": float(nll[m].mean()),
+        "agree": float((mode == data.chosen)[m].mean()),
+        "agree_base": float((data.base == data.chosen)[m].mean()),
+        "mode_is_base": float((mode == data.base)[m].mean()),
+        "entropy": float(entropy[m].mean()),
+    }
+
+
+def scorer_cloning(net: scorer.CandidateScorer, weighting: str = "uniform"):
+    """The ``imitate.Cloning`` of the scorer: ``scorer_loss`` with ``decision_weights``."""
+    im = load_imitate()
+
+    def inputs(part):
+        require_features(part, "clone")
+        arrays = (part.obs, part.features, part.chosen, decision_weights(part, weighting))
+        return tuple(map(jnp.asarray, arrays))
+
+    return im.Cloning(
+        update=lambda optimiser: im.make_update(
+            lambda p, obs, feats, chosen, weight: scorer_loss(net, p, obs, feats, chosen, weight), optimiser
+        ),
+        inputs=inputs,
+        evaluate=lambda params, data: evaluate_scorer(net, params, data),
+    )
+
+
+# ------------------------------------------------------------------------------------ CLI
+def cmd_clone(args) -> int:
+    from jaxplore.training.checkpoint import load_policy
+
+    im = load_imitate()
+    shipped = load_policy(learned.default_policy_path("learned_scorer"))
+    paths = sorted(Path(args.labels).glob("seed_*.npz"))
+    data = im.load_dataset(paths)
+    require_features(data, "clone")
+    train_idx, val_idx = im.split_worlds(len(paths), args.val_fraction, args.split_seed)
+    train, val = data.take(train_idx), data.take(val_idx)
+    count = lambda d: int((d.step & d.informative).sum())
+    print(
+        f"clone (scorer, {args.weighting} weights): {len(train_idx)} training worlds "
+        f"({count(train)} informative decisions), {len(val_idx)} validation worlds ({count(val)})",
+        flush=True,
+    )
+    net = scorer.CandidateScorer(shipped.apply_fn.cfg)
+    best, history = im.clone_with_args(
+        scorer_cloning(net, args.weighting), jax.tree.map(jnp.asarray, shipped.params), train, val, args
+    )
+    final = evaluate_scorer(net, best, val)
+    im.write_clone(
+        args, "python train/imitate_scorer.py", shipped, best, data, (train_idx, val_idx), history, final
+    )
+    return 0
+
+
+def cmd_evaluate(args) -> int:
+    from jaxplore.cli import env_config
+    from jaxplore.sim.env import ExplorationEnv
+    from jaxplore.study import baselines
+    from jaxplore.study.episodes import from_baseline
+
+    im = load_imitate()
+    cfg = env_config(40.0, 0.2, 4)
+    seeds = evaluation.check_eval_seeds(evaluation.default_eval_seeds(args.worlds, args.seed_start))
+    env = ExplorationEnv(cfg)
+    imitation = learned.load_technique("learned_scorer", args.policy, env=env)
+    techniques = {
+        "learned": learned.load_chooser(learned.default_policy_path(), env=env),
+        "learned_scorer": learned.load_technique("learned_scorer", env=env).chooser,
+        "imitation": imitation.chooser,
+        "hybrid_50_50": from_baseline(baselines.hybrid(0.5)),
+    }
+    t0 = time.perf_counter()
+    study = im.load_headroom().compare_in_worlds(
+        cfg, techniques, seeds, args.max_decisions, args.batch, args.bootstrap
+    )
+    wall = time.perf_counter() - t0
+    names = list(techniques)
+    scores = study.scores()
+    table = statistics.comparison_table(scores, names, "imitation", n_resamples=args.bootstrap)
+    print(f"{len(seeds)} comparison worlds, D_h = learned's distance, {wall:.0f} s, load {os.getloadavg()}")
+    # comparison_table's mean_difference is reference - technique: here imitation minus each row.
+    header = ("technique", "mean", "95% CI", "imitation - it", "better/worse", "p")
+    print("{:<15} {:>7} {:>17} {:>15} {:>13} {:>9}".format(*header))
+    mine = scores[:, names.index("imitation")]
+    for r in table:
+        p = "" if r["p"] is None else statistics.format_p(r["p"])
+        diff = "" if r["mean_difference"] is None else f"{r['mean_difference']:+.4f}"
+        column = scores[:, names.index(r["technique"])]
+        wins = f"{int((mine > column).sum())}/{int((mine < column).sum())}"
+        print(
+            f"{r['technique']:<15} {r['mean']:7.4f} [{r['ci_low']:6.3f}, {r['ci_high']:6.3f}] "
+            f"{diff:>15} {wins:>13} {p:>9}"
+        )
+    im._write_json(
+        Path(args.out) / "evaluate.json",
+        {
+            "seeds": seeds,
+            "table": table,
+            "per_world": {n: scores[:, i].tolist() for i, n in enumerate(names)},
+            "wall_s": wall,
+            "load_average": list(os.getloadavg()),
+            "policy": str(args.policy),
+        },
+    )
+    return 0
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    sub = p.add_subparsers(dest="command", required=True)
+    im = load_imitate()
+    cl = sub.add_parser("clone", help="behaviour cloning of the shipped scorer on candidate-oracle labels")
+    im.add_clone_arguments(cl, "runs/imitate_cand", minutes=15.0)
+    cl.add_argument(
+        "--weighting", choices=WEIGHTINGS, default="uniform", help="decision weights (default uniform)"
+    )
+    cl.set_defaults(fn=cmd_clone)
+    ev = sub.add_parser("evaluate", help="the cloned scorer against the shipped policies and H50")
+    im.add_evaluate_arguments(ev, "runs/imitate_cand", batch=10)
+    ev.set_defaults(fn=cmd_evaluate)
+    return p.parse_args(argv)
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    return load_imitate().eval_module("harness").run_command(args.fn, args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
