@@ -331,6 +331,7 @@ def _choose(mask, base, distance, rows_active, ev, decisions, t):
         best_i = base_i if sc[base_i] == sc.max() else int(np.argmax(sc))
         chosen[r] = s[best_i]
         decisions["score"][r, t], decisions["base_score"][r, t] = sc[best_i], sc[base_i]
+        decisions["option_score"][r, t, s] = sc
         decisions["first_gain"][r, t] = first_gain[lo + best_i]
         decisions["capped"][r, t] = capped[lo : lo + s.size].mean()
         decisions["base_steps"][r, t] = steps[lo : lo + s.size].mean()
@@ -338,7 +339,7 @@ def _choose(mask, base, distance, rows_active, ev, decisions, t):
     return chosen
 
 
-def _buffers(n_rows: int, t: int, n_w: int) -> tuple[dict, dict]:
+def _buffers(n_rows: int, t: int, n_w: int, k: int) -> tuple[dict, dict]:
     log = dict(
         gain=np.zeros((n_rows, t), np.float32),
         distance=np.zeros((n_rows, t), np.float32),
@@ -355,6 +356,8 @@ def _buffers(n_rows: int, t: int, n_w: int) -> tuple[dict, dict]:
         n_options=np.zeros((n_rows, t), np.int32),
         score=nan(),
         base_score=nan(),
+        # Every option's windowed score (NaN where a slot was no option, or at one-option decisions).
+        option_score=np.full((n_rows, t, k), np.nan, np.float32),
         first_gain=nan(),
         capped=nan(),
         base_steps=nan(),
@@ -432,7 +435,7 @@ def run_oracles(
     lookahead = Lookahead(env, oc.base_w, oc.window_m, oc.cap)
     t0 = time.perf_counter()
     initial = _initial_counts(states, victims)
-    log, decisions = _buffers(n_sets * n_worlds, max_decisions, len(W_GRID))
+    log, decisions = _buffers(n_sets * n_worlds, max_decisions, len(W_GRID), env.cfg.frontier.k_max)
     n_steps = np.zeros(n_sets * n_worlds, np.int32)
     with ThreadPoolExecutor(max_workers=oc.workers) as pool:
         for t in range(max_decisions):

@@ -168,6 +168,12 @@ def test_candidate_oracle_labels(labelled):
     np.testing.assert_array_equal(f["n_options"], f["valid"].sum(axis=1))
     assert np.all(f["valid"][rows, f["chosen"]]) and np.all(f["score"] >= f["base_score"])
     np.testing.assert_array_equal(f["features"][..., 0] > 0.5, f["valid"])
+    # Every option's windowed score: finite exactly in the valid slots, the chosen one's the best.
+    looked = f["n_options"] > 1
+    np.testing.assert_array_equal(np.isfinite(f["option_score"][looked]), f["valid"][looked])
+    np.testing.assert_array_equal(f["option_score"][rows, f["chosen"]][looked], f["score"][looked])
+    np.testing.assert_array_equal(f["option_score"][rows, f["base"]][looked], f["base_score"][looked])
+    assert np.all(np.nanmax(f["option_score"][looked], axis=1) == f["score"][looked])
     # The same world and start as the w-oracle's labels: the same first decision state.
     w_labels = dict(np.load(imitate.world_path(labelled["out"], 3)))
     np.testing.assert_array_equal(f["features"][0], w_labels["features"][0])

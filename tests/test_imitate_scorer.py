@@ -34,7 +34,7 @@ for _slot, (_d, _g) in enumerate([(1.0, 1.0), (0.2, 0.2), (0.6, 0.85)]):
     HAND_FEATURES[_slot, [0, 1, 2]] = 1.0, _d, _g
 
 
-def hand_data(chosen, base) -> "imitate.Dataset":
+def hand_data(chosen, base, option_score=None) -> "imitate.Dataset":
     valid = HAND_FEATURES[:, 0] > 0
     tile = lambda a: np.broadcast_to(a, (N, T) + a.shape).copy()
     return imitate.Dataset(
@@ -49,6 +49,7 @@ def hand_data(chosen, base) -> "imitate.Dataset":
         base=np.asarray(base, np.int32),
         gain_over_base=np.zeros((N, T), np.float32),
         features=tile(HAND_FEATURES),
+        option_score=option_score,
     )
 
 
@@ -70,6 +71,46 @@ def test_fresh_scorer_agreement_by_hand(fresh):
     p = np.exp(logits - logits.max()) / np.exp(logits - logits.max()).sum()
     assert r["loss"] == pytest.approx(-(3 * np.log(p[2]) + np.log(p[0])) / 4, rel=1e-4)
     assert r["entropy"] == pytest.approx(-(p * np.log(p)).sum(), rel=1e-4)
+    assert "value_gain" not in r
+
+
+def test_value_gain_by_hand(fresh):
+    net, params = fresh
+    # Windowed scores of A, B, C (slot 3 no option). The scorer's mode is C everywhere (its prior).
+    scores = np.array(
+        [
+            [[100.0, 50.0, 80.0, np.nan], [10.0, 20.0, 40.0, np.nan]],
+            [[60.0, 60.0, 60.0, np.nan], [0] * 3 + [np.nan]],
+        ],
+        np.float32,
+    )
+    data = hand_data(chosen=[[0, 2], [2, 2]], base=[[1, 1], [0, 2]], option_score=scores)
+    data.informative[1, 1] = False
+    r = imitate_scorer.evaluate_scorer(net, params, data)
+    # Three decisions: (C - base) / best = (80 - 50) / 100, (40 - 20) / 40, (60 - 60) / 60;
+    # the oracle's own (best - base) / best = 0.5, 0.5, 0.
+    assert r["value_gain"] == pytest.approx((0.3 + 0.5 + 0.0) / 3)
+    assert r["oracle_gain"] == pytest.approx((0.5 + 0.5 + 0.0) / 3)
+
+
+def test_soft_targets_by_hand():
+    scores = np.full((N, T, K), np.nan, np.float32)
+    scores[0, 0, :3] = 100.0, 95.0, 50.0
+    data = hand_data(chosen=[[0, 1], [2, 0]], base=np.zeros((N, T)), option_score=scores)
+    q = imitate_scorer.targets(data, "soft", temperature=0.05)
+    # exp((s - 100) / 5): 1, e^-1, e^-10, normalised; the other decisions have no scores: one-hot.
+    e = np.exp([0.0, -1.0, -10.0])
+    np.testing.assert_allclose(q[0, 0], np.append(e / e.sum(), 0.0), rtol=1e-6)
+    np.testing.assert_array_equal(q[0, 1], [0, 1, 0, 0])
+    np.testing.assert_array_equal(q[1, 0], [0, 0, 1, 0])
+    np.testing.assert_array_equal(imitate_scorer.targets(data, "oracle")[0, 0], [1, 0, 0, 0])
+    with pytest.raises(ValueError, match="temperature"):
+        imitate_scorer.targets(data, "soft", temperature=0.0)
+    with pytest.raises(ValueError, match="target"):
+        imitate_scorer.targets(data, "best")
+    data.option_score = None
+    with pytest.raises(ValueError, match="option scores"):
+        imitate_scorer.targets(data, "soft")
 
 
 def test_cloning_loss_learns_the_labelled_slot(fresh):
@@ -79,7 +120,7 @@ def test_cloning_loss_learns_the_labelled_slot(fresh):
     # Labels that leave the prior: B (slot 1) everywhere; one decision does not count.
     data = hand_data(chosen=np.ones((N, T)), base=np.full((N, T), 2))
     data.informative[1, 1] = False
-    how = imitate_scorer.scorer_cloning(net)
+    how = imitate_scorer.scorer_cloning(net, select="value")
     optimiser = optax.adam(3e-2)
     step, opt_state = how.update(optimiser), optimiser.init(params)
     inputs = how.inputs(data)
@@ -109,3 +150,8 @@ def test_labels_without_features_are_refused():
     data.features = None
     with pytest.raises(ValueError, match="--oracle candidate"):
         imitate_scorer.evaluate_scorer(None, None, data)
+    with pytest.raises(ValueError, match="select"):
+        imitate_scorer.scorer_cloning(None, select="agree")
+    value = imitate_scorer.scorer_cloning(None, select="value")
+    with pytest.raises(ValueError, match="option scores"):
+        value.criterion({"loss": 1.0})

@@ -279,6 +279,7 @@ def label_worlds(
                     n_options=d["n_options"][r, :n],
                     score=d["score"][r, :n],
                     base_score=d["base_score"][r, :n],
+                    option_score=d["option_score"][r, :n],
                     step_gain=np.asarray(eps[r].gains, np.float32),
                     step_distance=np.asarray(eps[r].distances, np.float32),
                     final_coverage=eps[r].final_coverage,
@@ -300,7 +301,9 @@ class Dataset:
     informative bool[N, T], lo / hi float32[N, T] (the label interval), chosen int32[N, T] (the
     oracle's slot), cands (``Cands`` of [N, T, K]), seeds int[N]; base int32[N, T] (the base rule's
     slot), gain_over_base float32[N, T] (the oracle's windowed score minus the base rule's, cells *
-    m), features float32[N, T, K, F] (``scorer.state_features``; None for label files without them)."""
+    m; 0 at one-option decisions), features float32[N, T, K, F] (``scorer.state_features``) and
+    option_score float32[N, T, K] (every option's windowed score, NaN in slots that were no option
+    and at one-option decisions); each None for label files without it."""
 
     obs: np.ndarray
     step: np.ndarray
@@ -313,6 +316,7 @@ class Dataset:
     base: np.ndarray | None = None
     gain_over_base: np.ndarray | None = None
     features: np.ndarray | None = None
+    option_score: np.ndarray | None = None
 
     def take(self, idx) -> "Dataset":
         arrays = {
@@ -330,8 +334,11 @@ def load_dataset(paths: Sequence[Path]) -> Dataset:
         raise ValueError("no label files (seed_*.npz) to load")
     files = [dict(np.load(p)) for p in paths]
     with_features = {"features" in f for f in files}
-    if len(with_features) > 1:
-        raise ValueError("label files mix ones with scorer features and ones without: label them again")
+    with_scores = {"option_score" in f for f in files}
+    if len(with_features) > 1 or len(with_scores) > 1:
+        raise ValueError(
+            "label files mix ones with scorer features or option scores and ones without: label them again"
+        )
     n, t = len(files), max(int(f["n_steps"]) for f in files)
     k = files[0]["valid"].shape[-1]
     obs = np.zeros((n, t) + files[0]["obs"].shape[1:], np.uint8)
@@ -344,6 +351,7 @@ def load_dataset(paths: Sequence[Path]) -> Dataset:
         np.zeros((n, t, k), np.float32),
     )
     features = np.zeros((n, t, k, scorer.NUM_FEATURES), np.float32) if with_features == {True} else None
+    option_score = np.full((n, t, k), np.nan, np.float32) if with_scores == {True} else None
     for i, f in enumerate(files):
         m = int(f["n_steps"])
         obs[i, :m], step[i, :m], informative[i, :m] = f["obs"], True, f["n_options"] > 1
@@ -355,9 +363,11 @@ def load_dataset(paths: Sequence[Path]) -> Dataset:
             f["distance"],
             f["gain"],
         )
-        base[i, :m], gain_over_base[i, :m] = f["base"], f["score"] - f["base_score"]
+        base[i, :m], gain_over_base[i, :m] = f["base"], np.nan_to_num(f["score"] - f["base_score"])
         if features is not None:
             features[i, :m] = f["features"]
+        if option_score is not None:
+            option_score[i, :m] = f["option_score"]
     return Dataset(
         obs,
         step,
@@ -370,6 +380,7 @@ def load_dataset(paths: Sequence[Path]) -> Dataset:
         base,
         gain_over_base,
         features,
+        option_score,
     )
 
 
@@ -484,11 +495,13 @@ def evaluate_bc(
 class Cloning(NamedTuple):
     """What behaviour cloning of one kind of policy needs: ``update`` from an optimiser (as
     ``make_update``), ``inputs(part) -> tuple`` of a ``Dataset``'s arrays for it, and
-    ``evaluate(params, data) -> dict`` with at least ``loss`` (lower is better)."""
+    ``evaluate(params, data) -> dict``, and ``criterion(report) -> float`` of that dict, the lower
+    the better (by default its ``loss``): the best epoch is kept."""
 
     update: object
     inputs: object
     evaluate: object
+    criterion: object = lambda report: report["loss"]
 
 
 def weight_cloning(net: ActorCritic) -> Cloning:
@@ -515,7 +528,8 @@ def clone(
 ):
     """Behaviour cloning from ``params``: Adam (gradient norm clipped at 0.5) on the cloning loss
     (an ``ActorCritic`` for the w-policy's ``bc_loss``, or any ``Cloning``) over shuffled batches of
-    whole episodes, validated after every epoch; returns ``(best params by validation loss, history)``."""
+    whole episodes, validated after every epoch; returns ``(best params by the validation
+    criterion, history)``."""
     import optax
 
     how = net_or_cloning if isinstance(net_or_cloning, Cloning) else weight_cloning(net_or_cloning)
@@ -523,7 +537,7 @@ def clone(
     opt_state, step = optimiser.init(params), how.update(optimiser)
     rng = np.random.default_rng(seed)
     history = [{"epoch": 0, "val": how.evaluate(params, val)}]
-    best, best_loss, t0 = params, history[0]["val"]["loss"], time.perf_counter()
+    best, best_loss, t0 = params, how.criterion(history[0]["val"]), time.perf_counter()
     log(f"epoch 0: val {history[0]['val']}")
     for epoch in range(1, max_epochs + 1):
         losses = []
@@ -538,8 +552,8 @@ def clone(
         }
         history.append(row)
         log(f"epoch {epoch}: train {row['train_loss']:.4f} val {row['val']} ({row['wall_s']:.0f} s)")
-        if row["val"]["loss"] < best_loss:
-            best, best_loss = params, row["val"]["loss"]
+        if how.criterion(row["val"]) < best_loss:
+            best, best_loss = params, how.criterion(row["val"])
         if time.perf_counter() - t0 > 60 * minutes:
             break
     return best, history

@@ -45,6 +45,7 @@ from jaxplore import scorer
 from jaxplore.study import evaluation, learned, statistics
 
 WEIGHTINGS = ("uniform", "gap")
+TARGETS = ("oracle", "soft")
 
 
 def load_imitate():
@@ -70,11 +71,43 @@ def unroll(net: scorer.CandidateScorer, params, obs_codes: jax.Array, features: 
     return jax.tree.map(lambda a: jnp.swapaxes(a, 0, 1), dist)
 
 
-def scorer_loss(net, params, obs_codes, features, chosen, weight) -> jax.Array:
-    """Weighted mean of ``-log p(chosen)`` (chosen int32[B, T], weight float32[B, T], 0 where a
-    decision does not count)."""
-    nll = -unroll(net, params, obs_codes, features).log_prob(chosen)
+def scorer_loss(net, params, obs_codes, features, target, weight) -> jax.Array:
+    """Weighted mean cross-entropy ``-sum_k target_k log p_k`` (target float32[B, T, K], a
+    distribution over the slots; weight float32[B, T], 0 where a decision does not count)."""
+    log_p = unroll(net, params, obs_codes, features).log_probs()
+    nll = -jnp.sum(target * log_p, axis=-1)
     return jnp.sum(nll * weight) / jnp.maximum(jnp.sum(weight), 1e-6)
+
+
+def targets(data, kind: str = "oracle", temperature: float = 0.05) -> np.ndarray:
+    """float32[N, T, K]: what the scorer is taught at each decision.
+
+    ``oracle``: all mass on the oracle's slot. ``soft``: a softmax over the options of their
+    windowed scores, ``exp((s_k - max s) / (temperature * max s))``: an option within a fraction
+    ``temperature`` of the best score keeps a share of the mass, so near-ties between options (which
+    the oracle's argmax breaks arbitrarily) do not become confident labels. Decisions without option
+    scores (one option, padding) get the oracle's slot.
+    """
+    if kind not in TARGETS:
+        raise ValueError(f"target must be one of {TARGETS}, got {kind!r}")
+    k = data.cands.valid.shape[-1]
+    one_hot = np.eye(k, dtype=np.float32)[data.chosen]
+    if kind == "oracle":
+        return one_hot
+    if data.option_score is None:
+        raise ValueError(
+            "soft targets need option scores: write the labels with this version of train/imitate.py"
+        )
+    if not temperature > 0:
+        raise ValueError(f"the soft targets' temperature must be > 0, got {temperature}")
+    s = data.option_score.astype(np.float64)
+    scored = np.isfinite(s).any(axis=-1)
+    best = np.where(scored, np.nanmax(np.where(np.isfinite(s), s, -np.inf), axis=-1), 0.0)
+    scale = temperature * np.maximum(np.abs(best), 1.0)
+    z = np.where(np.isfinite(s), (s - best[..., None]) / scale[..., None], -np.inf)
+    q = np.exp(z)
+    q = q / np.where(scored, q.sum(axis=-1), 1.0)[..., None]
+    return np.where(scored[..., None], q, one_hot).astype(np.float32)
 
 
 def decision_weights(data, weighting: str = "uniform") -> np.ndarray:
@@ -102,7 +135,10 @@ def require_features(data, what: str) -> None:
 def evaluate_scorer(net, params, data, batch: int = 8) -> dict:
     """On ``data``'s informative decisions: ``loss`` (mean NLL of the oracle's slot), ``agree``
     (the scorer's mode is the oracle's slot), ``agree_base`` (the base rule's slot is: what cloning
-    must beat), ``mode_is_base``, ``entropy`` (nats, mean) and ``decisions``."""
+    must beat), ``mode_is_base``, ``entropy`` (nats, mean) and ``decisions``. With option scores
+    also ``value_gain``: the mean over those decisions of (the windowed score of the scorer's mode
+    minus the base rule's) / the best option's, against the oracle's own ``oracle_gain`` (its
+    ceiling); a mode that was no option (its score unknown) counts as the base rule's."""
     require_features(data, "evaluate_scorer")
     fwd = jax.jit(lambda p, o, f: unroll(net, p, o, f))
     nll, mode, entropy = [], [], []
@@ -114,7 +150,7 @@ def evaluate_scorer(net, params, data, batch: int = 8) -> dict:
         entropy.append(np.asarray(dist.entropy()))
     nll, mode, entropy = np.concatenate(nll), np.concatenate(mode), np.concatenate(entropy)
     m = data.step & data.informative
-    return {
+    report = {
         "decisions": int(m.sum()),
         "loss": float(nll[m].mean()),
         "agree": float((mode == data.chosen)[m].mean()),
@@ -122,23 +158,54 @@ def evaluate_scorer(net, params, data, batch: int = 8) -> dict:
         "mode_is_base": float((mode == data.base)[m].mean()),
         "entropy": float(entropy[m].mean()),
     }
+    if data.option_score is not None:
+        s = data.option_score
+        pick = lambda slots: np.take_along_axis(s, slots[..., None], axis=-1)[..., 0]
+        base, best, mine = pick(data.base), pick(data.chosen), pick(mode)
+        scored = m & np.isfinite(base) & np.isfinite(best)
+        mine = np.where(np.isfinite(mine), mine, base)
+        denominator = np.maximum(np.abs(best), 1.0)
+        report["value_gain"] = float(((mine - base) / denominator)[scored].mean())
+        report["oracle_gain"] = float(((best - base) / denominator)[scored].mean())
+    return report
 
 
-def scorer_cloning(net: scorer.CandidateScorer, weighting: str = "uniform"):
-    """The ``imitate.Cloning`` of the scorer: ``scorer_loss`` with ``decision_weights``."""
+def _loss_criterion(report: dict) -> float:
+    return report["loss"]
+
+
+def _value_criterion(report: dict) -> float:
+    if "value_gain" not in report:
+        raise ValueError("--select value needs option scores in the label files (labels of this version)")
+    return -report["value_gain"]
+
+
+def scorer_cloning(
+    net: scorer.CandidateScorer,
+    weighting: str = "uniform",
+    target: str = "oracle",
+    temperature: float = 0.05,
+    select: str = "loss",
+):
+    """The ``imitate.Cloning`` of the scorer: ``scorer_loss`` on ``targets`` with ``decision_weights``;
+    the best epoch is the one with the lowest validation ``loss`` or (``select="value"``) the
+    highest ``value_gain``."""
+    if select not in ("loss", "value"):
+        raise ValueError(f"select must be 'loss' or 'value', got {select!r}")
     im = load_imitate()
 
     def inputs(part):
         require_features(part, "clone")
-        arrays = (part.obs, part.features, part.chosen, decision_weights(part, weighting))
-        return tuple(map(jnp.asarray, arrays))
+        q = targets(part, target, temperature)
+        return tuple(map(jnp.asarray, (part.obs, part.features, q, decision_weights(part, weighting))))
 
     return im.Cloning(
         update=lambda optimiser: im.make_update(
-            lambda p, obs, feats, chosen, weight: scorer_loss(net, p, obs, feats, chosen, weight), optimiser
+            lambda p, obs, feats, q, weight: scorer_loss(net, p, obs, feats, q, weight), optimiser
         ),
         inputs=inputs,
         evaluate=lambda params, data: evaluate_scorer(net, params, data),
+        criterion=_loss_criterion if select == "loss" else _value_criterion,
     )
 
 
@@ -155,13 +222,17 @@ def cmd_clone(args) -> int:
     train, val = data.take(train_idx), data.take(val_idx)
     count = lambda d: int((d.step & d.informative).sum())
     print(
-        f"clone (scorer, {args.weighting} weights): {len(train_idx)} training worlds "
+        f"clone (scorer, {args.target} targets, {args.weighting} weights): {len(train_idx)} training worlds "
         f"({count(train)} informative decisions), {len(val_idx)} validation worlds ({count(val)})",
         flush=True,
     )
     net = scorer.CandidateScorer(shipped.apply_fn.cfg)
     best, history = im.clone_with_args(
-        scorer_cloning(net, args.weighting), jax.tree.map(jnp.asarray, shipped.params), train, val, args
+        scorer_cloning(net, args.weighting, args.target, args.temperature, args.select),
+        jax.tree.map(jnp.asarray, shipped.params),
+        train,
+        val,
+        args,
     )
     final = evaluate_scorer(net, best, val)
     im.write_clone(
@@ -233,6 +304,16 @@ def parse_args(argv=None) -> argparse.Namespace:
     im.add_clone_arguments(cl, "runs/imitate_cand", minutes=15.0)
     cl.add_argument(
         "--weighting", choices=WEIGHTINGS, default="uniform", help="decision weights (default uniform)"
+    )
+    cl.add_argument("--target", choices=TARGETS, default="oracle", help="what is taught (default oracle)")
+    cl.add_argument(
+        "--temperature",
+        type=float,
+        default=0.05,
+        help="soft targets: fraction of the best score (default 0.05)",
+    )
+    cl.add_argument(
+        "--select", choices=("loss", "value"), default="loss", help="which epoch is kept (default loss)"
     )
     cl.set_defaults(fn=cmd_clone)
     ev = sub.add_parser("evaluate", help="the cloned scorer against the shipped policies and H50")
