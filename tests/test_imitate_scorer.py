@@ -155,3 +155,20 @@ def test_labels_without_features_are_refused():
     value = imitate_scorer.scorer_cloning(None, select="value")
     with pytest.raises(ValueError, match="option scores"):
         value.criterion({"loss": 1.0})
+
+
+def test_label_summary_by_hand(tmp_path):
+    # Three decisions, two informative: the oracle kept the base rule once (gain 0) and once left it
+    # for a score of 80 against 60 ((80 - 60) / 80 = 0.25).
+    np.savez(
+        tmp_path / "seed_0000007.npz",
+        seed=7,
+        n_steps=3,
+        n_options=np.array([1, 5, 5]),
+        score=np.array([np.nan, 50.0, 80.0]),
+        base_score=np.array([np.nan, 50.0, 60.0]),
+        chosen=np.array([0, 2, 3]),
+        base=np.array([0, 2, 1]),
+    )
+    csv = imitate_scorer.label_summary([tmp_path / "seed_0000007.npz"])
+    assert csv == "seed,decisions,informative,oracle_is_base,oracle_gain\n7,3,2,0.5000,0.1250\n"

@@ -24,6 +24,7 @@ beat), how often the mode is the base rule's slot, the mean entropy.
 whose distance is D_h as in the comparison) and Hybrid 0.50/0.50 in comparison worlds.
 
     python train/imitate.py labels --oracle candidate --worlds 160 --out runs/imitate_cand/labels
+    python train/imitate_scorer.py summarise --labels runs/imitate_cand/labels --out labels.csv
     python train/imitate_scorer.py clone --labels runs/imitate_cand/labels --out runs/imitate_cand/bc
     python train/imitate_scorer.py evaluate --policy runs/imitate_cand/bc/policy.msgpack --worlds 50
 """
@@ -209,7 +210,37 @@ def scorer_cloning(
     )
 
 
+def label_summary(paths) -> str:
+    """CSV, a row per label file: seed, decisions, informative decisions, how often the oracle kept
+    the base rule's slot there, and the mean relative windowed gain of its choice over the base
+    rule's ((best - base) / best, over the informative decisions)."""
+    rows = ["seed,decisions,informative,oracle_is_base,oracle_gain"]
+    for path in paths:
+        f = np.load(path)
+        looked = f["n_options"] > 1
+        gain = (f["score"] - f["base_score"])[looked] / np.maximum(np.abs(f["score"][looked]), 1.0)
+        same = (f["chosen"] == f["base"])[looked].astype(float)
+        mean = lambda a: a.mean() if a.size else float("nan")
+        rows.append(
+            f"{int(f['seed'])},{int(f['n_steps'])},{int(looked.sum())},{mean(same):.4f},{mean(gain):.4f}"
+        )
+    return "\n".join(rows) + "\n"
+
+
 # ------------------------------------------------------------------------------------ CLI
+def cmd_summarise(args) -> int:
+    from jaxplore.study.report import atomic_write_text
+
+    paths = sorted(Path(args.labels).glob("seed_*.npz"))
+    if not paths:
+        raise ValueError(f"no label files (seed_*.npz) in {args.labels}")
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(out, label_summary(paths))
+    print(f"wrote {out} ({len(paths)} worlds)")
+    return 0
+
+
 def cmd_clone(args) -> int:
     from jaxplore.training.checkpoint import load_policy
 
@@ -316,6 +347,10 @@ def parse_args(argv=None) -> argparse.Namespace:
         "--select", choices=("loss", "value"), default="loss", help="which epoch is kept (default loss)"
     )
     cl.set_defaults(fn=cmd_clone)
+    su = sub.add_parser("summarise", help="a CSV row per label file (the oracle's choices, its gain)")
+    su.add_argument("--labels", default="runs/imitate_cand/labels")
+    su.add_argument("--out", default="runs/imitate_cand/labels.csv")
+    su.set_defaults(fn=cmd_summarise)
     ev = sub.add_parser("evaluate", help="the cloned scorer against the shipped policies and H50")
     im.add_evaluate_arguments(ev, "runs/imitate_cand", batch=10)
     ev.set_defaults(fn=cmd_evaluate)
