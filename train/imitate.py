@@ -6,6 +6,10 @@ Why: whole-episode RL gives one scalar advantage for 100+ decisions, so a policy
 rule Hybrid 0.50/0.50, 30 m window, cap 6) gains +3.7 % over the best fixed w in the comparison
 worlds, and it gives a label at every decision.
 
+(``--oracle candidate`` labels with the candidate oracle instead, for the candidate scorer: every
+label file also keeps the scorer's own features at each decision, the base rule's slot and every
+option's windowed score; ``train/imitate_scorer.py`` clones the scorer on them.)
+
 ``labels``: the w-oracle (``headroom.run_oracles`` with the option set ``w``, unchanged) in
 *training* worlds (seeds below ``evaluation.EVAL_SEED_START``) in the shipped policy's own env
 config (40 m, 0.2 m, decimation 4, i_max 160). At every decision the hook ``on_decision`` records

@@ -23,10 +23,14 @@ beat), how often the mode is the base rule's slot, the mean entropy.
 ``evaluate``: the cloned scorer beside the shipped scorer, the shipped w-policy (``learned``,
 whose distance is D_h as in the comparison) and Hybrid 0.50/0.50 in comparison worlds.
 
-    python train/imitate.py labels --oracle candidate --worlds 160 --out runs/imitate_cand/labels
+    python train/imitate.py labels --oracle candidate --worlds 160 --seed-start 20 \\
+        --out runs/imitate_cand/labels
     python train/imitate_scorer.py summarise --labels runs/imitate_cand/labels --out labels.csv
-    python train/imitate_scorer.py clone --labels runs/imitate_cand/labels --out runs/imitate_cand/bc
-    python train/imitate_scorer.py evaluate --policy runs/imitate_cand/bc/policy.msgpack --worlds 50
+    python train/imitate_scorer.py clone --labels runs/imitate_cand/labels --out runs/imitate_cand/bc_gap \\
+        --target oracle --weighting gap --lr 3e-4 --select value --minutes 11
+    python train/imitate_scorer.py evaluate --policy runs/imitate_cand/bc_gap/policy.msgpack --worlds 50
+
+(the runs and their results: docs/results.md#imitating-the-candidate-oracle-with-the-scorer).
 """
 
 from __future__ import annotations
