@@ -412,14 +412,28 @@ def interval_log_mass(dist, lo: jax.Array, hi: jax.Array) -> jax.Array:
     return jax.nn.logsumexp(log_pdf + jnp.log(half * GL_WEIGHTS), axis=-1)
 
 
+def episodes_time_major(obs_codes: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Stored episodes as a recurrent network takes them: obs uint8[B, T, 3, S, S] -> float32
+    observations [T, B, 3, S, S] and reset bool[T, B] (True at the first decision only: padding
+    steps after an episode's end only follow it, they never precede a real one)."""
+    b, t = obs_codes.shape[:2]
+    return jnp.swapaxes(decode_obs(obs_codes), 0, 1), jnp.zeros((t, b), bool).at[0].set(True)
+
+
+def batch_major(tree):
+    """Every [T, B, ...] leaf of ``tree`` as [B, T, ...]."""
+    return jax.tree.map(lambda a: jnp.swapaxes(a, 0, 1), tree)
+
+
 def unroll(net: ActorCritic, params, obs_codes: jax.Array):
     """The policy over whole episodes from a zero LSTM state: obs uint8[B, T, 3, 64, 64] ->
-    ``Beta`` [B, T] (padding steps after an episode's end only follow it, they never precede a real one)."""
-    b, t = obs_codes.shape[:2]
-    obs = jnp.swapaxes(decode_obs(obs_codes), 0, 1)  # [T, B, ...]
-    reset = jnp.zeros((t, b), bool).at[0].set(True)
-    _, dist, _ = net.apply({"params": params}, initial_carry(net.cfg, b), obs, reset)
-    return jax.tree.map(lambda a: jnp.swapaxes(a, 0, 1), dist)
+    ``Beta`` [B, T]."""
+    obs, reset = episodes_time_major(obs_codes)
+    _, dist, _ = net.apply({"params": params}, initial_carry(net.cfg, obs.shape[1]), obs, reset)
+    return batch_major(dist)
+
+
+_unroll_jit = jax.jit(unroll, static_argnums=0)
 
 
 def bc_loss(net: ActorCritic, params, obs_codes, lo, hi, weight) -> jax.Array:
@@ -468,11 +482,11 @@ def evaluate_bc(
     mean w selects the oracle's candidate), ``agree_fixed`` per w of ``fixed_ws``, the best fixed w
     in 0.3..0.9 (``best_fixed_w``, ``agree_best_fixed``: in-sample), ``mean_w``/``std_w``."""
     weight = _weight(data)
-    fwd = jax.jit(lambda p, o: unroll(net, p, o))
     nll, hit, ws = [], [], []
     for lo in range(0, len(data.seeds), batch):
         part = data.take(slice(lo, lo + batch))
-        dist = fwd(params, jnp.asarray(part.obs))
+        # Compiled once per network and batch shape, not once per validation.
+        dist = _unroll_jit(net, params, jnp.asarray(part.obs))
         nll.append(np.asarray(-interval_log_mass(dist, jnp.asarray(part.lo), jnp.asarray(part.hi))))
         hit.append(np.asarray(selects(jax.tree.map(jnp.asarray, part.cands), dist.mean())) == part.chosen)
         ws.append(np.asarray(dist.mean()))
@@ -518,7 +532,7 @@ def weight_cloning(net: ActorCritic) -> Cloning:
 
 
 def clone(
-    net_or_cloning,
+    how: Cloning,
     params,
     train: Dataset,
     val: Dataset,
@@ -530,13 +544,11 @@ def clone(
     seed: int = 0,
     log=print,
 ):
-    """Behaviour cloning from ``params``: Adam (gradient norm clipped at 0.5) on the cloning loss
-    (an ``ActorCritic`` for the w-policy's ``bc_loss``, or any ``Cloning``) over shuffled batches of
-    whole episodes, validated after every epoch; returns ``(best params by the validation
-    criterion, history)``."""
+    """Behaviour cloning from ``params``: Adam (gradient norm clipped at 0.5) on the loss of ``how``
+    (``weight_cloning`` for the w-policy) over shuffled batches of whole episodes, validated after
+    every epoch; returns ``(best params by the validation criterion, history)``."""
     import optax
 
-    how = net_or_cloning if isinstance(net_or_cloning, Cloning) else weight_cloning(net_or_cloning)
     optimiser = optax.chain(optax.clip_by_global_norm(0.5), optax.adam(lr))
     opt_state, step = optimiser.init(params), how.update(optimiser)
     rng = np.random.default_rng(seed)
@@ -563,7 +575,7 @@ def clone(
     return best, history
 
 
-def clone_with_args(how, params, train: Dataset, val: Dataset, args):
+def clone_with_args(how: Cloning, params, train: Dataset, val: Dataset, args):
     """``clone`` with the options of ``add_clone_arguments``, logging to stdout."""
     return clone(
         how,
@@ -632,7 +644,7 @@ def cmd_labels(args) -> int:
     return 0
 
 
-def _write_json(path: Path, payload) -> None:
+def write_json(path: Path, payload) -> None:
     from jaxplore.study.report import atomic_write_text
 
     atomic_write_text(path, json.dumps(payload, indent=1))
@@ -653,7 +665,7 @@ def cmd_clone(args) -> int:
     )
     net = ActorCritic(shipped.apply_fn.network)
     params = jax.tree.map(jnp.asarray, shipped.params)
-    best, history = clone_with_args(net, params, train, val, args)
+    best, history = clone_with_args(weight_cloning(net), params, train, val, args)
     final = evaluate_bc(net, best, val)
     write_clone(args, "python train/imitate.py", shipped, best, data, (train_idx, val_idx), history, final)
     return 0
@@ -682,7 +694,7 @@ def write_clone(args, script: str, shipped, best, data: Dataset, split, history,
         provenance=provenance,
     )
     train_idx, val_idx = split
-    _write_json(
+    write_json(
         out / "clone.json",
         {
             "config": vars(args) | {"fn": None},
@@ -695,50 +707,65 @@ def write_clone(args, script: str, shipped, best, data: Dataset, split, history,
     print(f"best validation: {final}\nwrote {out / 'policy.msgpack'} and {out / 'clone.json'}", flush=True)
 
 
-def cmd_evaluate(args) -> int:
+def evaluate_in_comparison_worlds(args, techniques_for) -> int:
+    """Run ``techniques_for(env)`` (a dict of choosers with ``learned``, whose distance is D_h, and
+    ``imitation`` among them) in ``args.worlds`` comparison worlds as ``eval/headroom.py`` does
+    (40 m, 0.2 m, decimation 4); print each technique's mean, CI, difference from ``imitation``,
+    better/worse counts and Wilcoxon p, and write ``evaluate.json`` (the table and per-world values)
+    to ``args.out``."""
     from jaxplore.cli import env_config
-    from jaxplore.study import baselines
-    from jaxplore.study.episodes import from_baseline
 
     cfg = env_config(40.0, 0.2, 4)
     seeds = evaluation.check_eval_seeds(evaluation.default_eval_seeds(args.worlds, args.seed_start))
-    env = ExplorationEnv(cfg)
-    techniques = {
-        "learned": learned.load_chooser(learned.default_policy_path(), env=env),
-        "imitation": learned.load_chooser(args.policy, env=env),
-        "hybrid_50_50": from_baseline(baselines.hybrid(0.5)),
-        "w=0.6": from_baseline(baselines.hybrid(0.6)),
-    }
+    techniques = techniques_for(ExplorationEnv(cfg))
     t0 = time.perf_counter()
     study = load_headroom().compare_in_worlds(
         cfg, techniques, seeds, args.max_decisions, args.batch, args.bootstrap
     )
     wall = time.perf_counter() - t0
-    names = list(techniques)
-    table = statistics.comparison_table(study.scores(), names, "imitation", n_resamples=args.bootstrap)
+    names, scores = list(techniques), study.scores()
+    table = statistics.comparison_table(scores, names, "imitation", n_resamples=args.bootstrap)
     print(f"{len(seeds)} comparison worlds, D_h = learned's distance, {wall:.0f} s, load {os.getloadavg()}")
     # comparison_table's mean_difference is reference - technique: here imitation minus each row.
-    print(f"{'technique':<14} {'mean':>7} {'95% CI':>17} {'imitation - it':>15} {'p (Wilcoxon)':>12}")
+    header = ("technique", "mean", "95% CI", "imitation - it", "better/worse", "p")
+    print("{:<15} {:>7} {:>17} {:>15} {:>13} {:>9}".format(*header))
+    mine = scores[:, names.index("imitation")]
     for r in table:
         p = "" if r["p"] is None else statistics.format_p(r["p"])
         diff = "" if r["mean_difference"] is None else f"{r['mean_difference']:+.4f}"
+        column = scores[:, names.index(r["technique"])]
+        wins = f"{int((mine > column).sum())}/{int((mine < column).sum())}"
         print(
-            f"{r['technique']:<14} {r['mean']:7.4f} [{r['ci_low']:6.3f}, "
-            f"{r['ci_high']:6.3f}] {diff:>15} {p:>12}"
+            f"{r['technique']:<15} {r['mean']:7.4f} [{r['ci_low']:6.3f}, {r['ci_high']:6.3f}] "
+            f"{diff:>15} {wins:>13} {p:>9}"
         )
-    per_world = {n: study.scores()[:, i].tolist() for i, n in enumerate(names)}
-    _write_json(
+    write_json(
         Path(args.out) / "evaluate.json",
         {
             "seeds": seeds,
             "table": table,
-            "per_world": per_world,
+            "per_world": {n: scores[:, i].tolist() for i, n in enumerate(names)},
             "wall_s": wall,
             "load_average": list(os.getloadavg()),
             "policy": str(args.policy),
         },
     )
     return 0
+
+
+def cmd_evaluate(args) -> int:
+    from jaxplore.study import baselines
+    from jaxplore.study.episodes import from_baseline
+
+    return evaluate_in_comparison_worlds(
+        args,
+        lambda env: {
+            "learned": learned.load_chooser(learned.default_policy_path(), env=env),
+            "imitation": learned.load_chooser(args.policy, env=env),
+            "hybrid_50_50": from_baseline(baselines.hybrid(0.5)),
+            "w=0.6": from_baseline(baselines.hybrid(0.6)),
+        },
+    )
 
 
 def add_clone_arguments(p: argparse.ArgumentParser, runs: str, minutes: float) -> None:

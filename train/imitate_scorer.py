@@ -37,9 +37,7 @@ from __future__ import annotations
 
 import argparse
 import importlib.util
-import os
 import sys
-import time
 from pathlib import Path
 
 import jax
@@ -47,7 +45,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxplore import scorer
-from jaxplore.study import evaluation, learned, statistics
+from jaxplore.study import learned
 
 WEIGHTINGS = ("uniform", "gap")
 TARGETS = ("oracle", "soft")
@@ -66,14 +64,15 @@ def load_imitate():
 def unroll(net: scorer.CandidateScorer, params, obs_codes: jax.Array, features: jax.Array):
     """The scorer over whole episodes from a zero LSTM state: obs uint8[B, T, 3, 64, 64] and
     features float32[B, T, K, F] -> ``Categorical`` with [B, T, K] logits."""
-    b, t = obs_codes.shape[:2]
-    obs = jnp.swapaxes(load_imitate().decode_obs(obs_codes), 0, 1)  # [T, B, ...]
+    im = load_imitate()
+    obs, reset = im.episodes_time_major(obs_codes)
     feats = jnp.swapaxes(features, 0, 1)
-    reset = jnp.zeros((t, b), bool).at[0].set(True)
-    _, dist, _ = net.apply(
-        {"params": params}, scorer.initial_carry(net.cfg, b), obs, reset, feats, scorer.features_valid(feats)
-    )
-    return jax.tree.map(lambda a: jnp.swapaxes(a, 0, 1), dist)
+    carry = scorer.initial_carry(net.cfg, obs.shape[1])
+    _, dist, _ = net.apply({"params": params}, carry, obs, reset, feats, scorer.features_valid(feats))
+    return im.batch_major(dist)
+
+
+_unroll_jit = jax.jit(unroll, static_argnums=0)
 
 
 def scorer_loss(net, params, obs_codes, features, target, weight) -> jax.Array:
@@ -107,7 +106,7 @@ def targets(data, kind: str = "oracle", temperature: float = 0.05) -> np.ndarray
         raise ValueError(f"the soft targets' temperature must be > 0, got {temperature}")
     s = data.option_score.astype(np.float64)
     scored = np.isfinite(s).any(axis=-1)
-    best = np.where(scored, np.nanmax(np.where(np.isfinite(s), s, -np.inf), axis=-1), 0.0)
+    best = np.where(scored, np.where(np.isfinite(s), s, -np.inf).max(axis=-1), 0.0)
     scale = temperature * np.maximum(np.abs(best), 1.0)
     z = np.where(np.isfinite(s), (s - best[..., None]) / scale[..., None], -np.inf)
     q = np.exp(z)
@@ -145,11 +144,11 @@ def evaluate_scorer(net, params, data, batch: int = 8) -> dict:
     minus the base rule's) / the best option's, against the oracle's own ``oracle_gain`` (its
     ceiling); a mode that was no option (its score unknown) counts as the base rule's."""
     require_features(data, "evaluate_scorer")
-    fwd = jax.jit(lambda p, o, f: unroll(net, p, o, f))
     nll, mode, entropy = [], [], []
     for lo in range(0, len(data.seeds), batch):
         part = data.take(slice(lo, lo + batch))
-        dist = fwd(params, jnp.asarray(part.obs), jnp.asarray(part.features))
+        # Compiled once per network and batch shape, not once per validation.
+        dist = _unroll_jit(net, params, jnp.asarray(part.obs), jnp.asarray(part.features))
         nll.append(np.asarray(-dist.log_prob(jnp.asarray(part.chosen))))
         mode.append(np.asarray(dist.mode()))
         entropy.append(np.asarray(dist.entropy()))
@@ -277,56 +276,18 @@ def cmd_clone(args) -> int:
 
 
 def cmd_evaluate(args) -> int:
-    from jaxplore.cli import env_config
-    from jaxplore.sim.env import ExplorationEnv
     from jaxplore.study import baselines
     from jaxplore.study.episodes import from_baseline
 
-    im = load_imitate()
-    cfg = env_config(40.0, 0.2, 4)
-    seeds = evaluation.check_eval_seeds(evaluation.default_eval_seeds(args.worlds, args.seed_start))
-    env = ExplorationEnv(cfg)
-    imitation = learned.load_technique("learned_scorer", args.policy, env=env)
-    techniques = {
-        "learned": learned.load_chooser(learned.default_policy_path(), env=env),
-        "learned_scorer": learned.load_technique("learned_scorer", env=env).chooser,
-        "imitation": imitation.chooser,
-        "hybrid_50_50": from_baseline(baselines.hybrid(0.5)),
-    }
-    t0 = time.perf_counter()
-    study = im.load_headroom().compare_in_worlds(
-        cfg, techniques, seeds, args.max_decisions, args.batch, args.bootstrap
-    )
-    wall = time.perf_counter() - t0
-    names = list(techniques)
-    scores = study.scores()
-    table = statistics.comparison_table(scores, names, "imitation", n_resamples=args.bootstrap)
-    print(f"{len(seeds)} comparison worlds, D_h = learned's distance, {wall:.0f} s, load {os.getloadavg()}")
-    # comparison_table's mean_difference is reference - technique: here imitation minus each row.
-    header = ("technique", "mean", "95% CI", "imitation - it", "better/worse", "p")
-    print("{:<15} {:>7} {:>17} {:>15} {:>13} {:>9}".format(*header))
-    mine = scores[:, names.index("imitation")]
-    for r in table:
-        p = "" if r["p"] is None else statistics.format_p(r["p"])
-        diff = "" if r["mean_difference"] is None else f"{r['mean_difference']:+.4f}"
-        column = scores[:, names.index(r["technique"])]
-        wins = f"{int((mine > column).sum())}/{int((mine < column).sum())}"
-        print(
-            f"{r['technique']:<15} {r['mean']:7.4f} [{r['ci_low']:6.3f}, {r['ci_high']:6.3f}] "
-            f"{diff:>15} {wins:>13} {p:>9}"
-        )
-    im._write_json(
-        Path(args.out) / "evaluate.json",
-        {
-            "seeds": seeds,
-            "table": table,
-            "per_world": {n: scores[:, i].tolist() for i, n in enumerate(names)},
-            "wall_s": wall,
-            "load_average": list(os.getloadavg()),
-            "policy": str(args.policy),
+    return load_imitate().evaluate_in_comparison_worlds(
+        args,
+        lambda env: {
+            "learned": learned.load_chooser(learned.default_policy_path(), env=env),
+            "learned_scorer": learned.load_technique("learned_scorer", env=env).chooser,
+            "imitation": learned.load_technique("learned_scorer", args.policy, env=env).chooser,
+            "hybrid_50_50": from_baseline(baselines.hybrid(0.5)),
         },
     )
-    return 0
 
 
 def parse_args(argv=None) -> argparse.Namespace:
