@@ -362,6 +362,8 @@ def _buffers(n_rows: int, t: int, n_w: int, k: int) -> tuple[dict, dict]:
         capped=nan(),
         base_steps=nan(),
         chosen=np.zeros((n_rows, t), np.int32),
+        # The slot driven to: the oracle's choice, or a follower's (``run_oracles``'s ``follow``).
+        executed=np.zeros((n_rows, t), np.int32),
         base=np.zeros((n_rows, t), np.int32),
         selected_by=np.zeros((n_rows, t, n_w), bool),
     )
@@ -390,15 +392,18 @@ def _initial_counts(states: EnvState, victims) -> tuple[np.ndarray, np.ndarray]:
     return jax.device_get((states.coverage, seen(states, victims)))
 
 
-def _log_decision(log, decisions, t: int, active, record, chosen, base, by_w, w_rows, base_w: float) -> None:
+def _log_decision(
+    log, decisions, t: int, active, record, chosen, executed, base, by_w, w_rows, base_w: float
+) -> None:
     """Decision ``t`` of every ``active`` row into the episode log and the oracle's decision log;
     ``w_rows`` bool[R]: rows of the ``w`` option set (their log gets the grid w that was followed)."""
     for r in active:
         for name in record:
             log[name][r, t] = record[name][r]
         if w_rows[r]:
-            log["w"][r, t] = _w_used(by_w[r], chosen[r], base_w)
+            log["w"][r, t] = _w_used(by_w[r], executed[r], base_w)
         decisions["chosen"][r, t], decisions["base"][r, t] = chosen[r], base[r]
+        decisions["executed"][r, t] = executed[r]
         decisions["selected_by"][r, t] = by_w[r] == chosen[r]
 
 
@@ -414,6 +419,7 @@ def run_oracles(
     n_victims: int = 10,
     log_every: int = 0,
     on_decision=None,
+    follow=None,
 ):
     """Episodes of the per-decision oracles (``OPTION_SETS``) in every world, all in one host loop.
 
@@ -422,6 +428,10 @@ def run_oracles(
     ``on_decision(t, states, active)``, if given, is called before decision ``t`` is executed with
     the batched ``EnvState`` it is taken in and the int rows still running (e.g. to record the
     policy's observation for imitation, ``train/imitate.py``); it does not change the run.
+    ``follow(t, states, active, chosen) -> int[R]``, if given, returns the slots driven to instead of
+    the oracle's ``chosen`` (DAgger: a learner drives, the oracle labels the states it reaches); the
+    decision logs keep the oracle's choice as ``chosen`` and the driven slot as ``executed``, and the
+    episode results are then the follower's episodes.
 
     Returns:
         ``({oracle name: [EpisodeResult per world]}, {oracle name: decision logs [n_worlds, T]}, run)``;
@@ -447,9 +457,20 @@ def run_oracles(
             chosen = _choose(mask, base, distance, active, ev, decisions, t)
             if on_decision is not None:
                 on_decision(t, states, active)
-            states, record = advance(states, jnp.asarray(chosen, jnp.int32), victims)
+            executed = chosen if follow is None else np.asarray(follow(t, states, active, chosen), np.int32)
+            states, record = advance(states, jnp.asarray(executed, jnp.int32), victims)
             _log_decision(
-                log, decisions, t, active, jax.device_get(record), chosen, base, by_w, w_rows, oc.base_w
+                log,
+                decisions,
+                t,
+                active,
+                jax.device_get(record),
+                chosen,
+                executed,
+                base,
+                by_w,
+                w_rows,
+                oc.base_w,
             )
             n_steps[active] += 1
             if log_every and t % log_every == 0:

@@ -83,11 +83,12 @@ def tiny():
     return dict(env=env, keys=keys, worlds=worlds, names=names, oracles=oracles, logs=logs, run=run)
 
 
-def test_base_replay_is_the_base_rule_episode(tiny):
-    """With the base rule's choice as the only option, the oracle loop replays run_episode's episode."""
+@pytest.fixture(scope="module")
+def h50_episodes(tiny):
+    """Hybrid 0.50/0.50's episodes in the tiny worlds, run by the evaluation (the reference)."""
     env = tiny["env"]
     runner = evaluation.make_episode_runner(env, [from_baseline(baselines.hybrid(0.5))], T, 3)
-    reference = evaluation.run_technique(
+    return evaluation.run_technique(
         env,
         runner,
         0,
@@ -99,14 +100,56 @@ def test_base_replay_is_the_base_rule_episode(tiny):
         n_victims=3,
         batch_size=2,
     )
-    for got, want in zip(tiny["oracles"]["base_replay"], reference):
+
+
+def assert_same_episodes(got_episodes, reference) -> None:
+    for got, want in zip(got_episodes, reference):
         assert got.world == want.world and got.n_steps == want.n_steps > 0
         np.testing.assert_allclose(got.gains, want.gains, rtol=1e-6)
         np.testing.assert_allclose(got.distances, want.distances, rtol=1e-5, atol=1e-5)
         np.testing.assert_allclose(got.coverage, want.coverage, rtol=1e-6)
         assert got.victims_found == want.victims_found
         assert got.explorable_cells == want.explorable_cells
+
+
+def test_base_replay_is_the_base_rule_episode(tiny, h50_episodes):
+    """With the base rule's choice as the only option, the oracle loop replays run_episode's episode."""
+    assert_same_episodes(tiny["oracles"]["base_replay"], h50_episodes)
     assert np.all(tiny["logs"]["base_replay"]["n_options"] <= 1)
+
+
+def test_a_follower_drives_while_the_oracle_labels(tiny, h50_episodes):
+    """DAgger's loop: Hybrid 0.50/0.50 drives (``follow``), the candidate oracle labels every state it
+    reaches. The episodes are then Hybrid 0.50/0.50's own, and the labels the oracle's choices there."""
+    env, rule = tiny["env"], jax.jit(jax.vmap(baselines.hybrid(0.5)))
+    followed = []
+
+    def follow(t, states, active, chosen):
+        followed.append(t)
+        return rule(states)
+
+    oc = headroom.OracleConfig(window_m=WINDOW, cap=CAP, chunk=4, workers=2)
+    # The option sets of ``tiny``: the same shapes, so its compiled programs are reused.
+    oracles, logs, _ = headroom.run_oracles(
+        env,
+        ("base", "candidate"),
+        tiny["keys"],
+        tiny["worlds"],
+        tiny["names"],
+        oc,
+        max_decisions=T,
+        n_victims=3,
+        follow=follow,
+    )
+    assert_same_episodes(oracles["candidate_oracle"], h50_episodes)
+    d = logs["candidate_oracle"]
+    real = np.arange(T)[None, :] < d["n_steps"][:, None]
+    assert followed == list(range(max(d["n_steps"])))
+    # Driven: the rule's slot; labelled: the oracle's best option, which differs somewhere.
+    np.testing.assert_array_equal(d["executed"][real], d["base"][real])
+    looked = real & (d["n_options"] > 1)
+    assert np.all(d["score"][looked] >= d["base_score"][looked])
+    assert np.any(d["chosen"][real] != d["executed"][real])
 
 
 def test_candidate_oracle_executes_the_best_option_it_scored(tiny):

@@ -5,6 +5,7 @@ layer, its observations against ``env.observe``, its resume)."""
 from __future__ import annotations
 
 import importlib.util
+import json
 import sys
 from pathlib import Path
 
@@ -18,12 +19,22 @@ from jaxplore import scorer
 from jaxplore.policy import ActorCritic, Beta, NetworkConfig, init_params
 from jaxplore.sim.env import ExplorationEnv
 from tiny_configs import TINY
+from tiny_policies import write_scorer_file
 
 REPO = Path(__file__).resolve().parents[1]
 _spec = importlib.util.spec_from_file_location("imitate", REPO / "train" / "imitate.py")
 imitate = importlib.util.module_from_spec(_spec)
 sys.modules["imitate"] = imitate
 _spec.loader.exec_module(imitate)
+
+
+def load_scorer_imitation():
+    """``train/imitate_scorer.py`` (it shares this ``imitate`` module)."""
+    spec = importlib.util.spec_from_file_location("imitate_scorer", REPO / "train" / "imitate_scorer.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
 
 W_GRID = tuple(round(0.1 * i, 1) for i in range(11))
 
@@ -129,7 +140,29 @@ def labelled(tmp_path_factory):
     imitate.label_worlds(
         env, [3], candidate_out, oc, max_decisions=5, n_victims=2, option_set="candidate", log=lambda m: None
     )
-    return dict(env=env, oc=oc, out=out, first=first, candidate_out=candidate_out)
+    # DAgger: a scorer (untrained, its actor scaled so its choices differ from the rule's) drives.
+    follower = write_scorer_file(tmp_path_factory.mktemp("follower") / "scorer.msgpack", actor_scale=30.0)
+    dagger_out = tmp_path_factory.mktemp("dagger_labels")
+    imitate.label_worlds(
+        env,
+        [3],
+        dagger_out,
+        oc,
+        max_decisions=5,
+        n_victims=2,
+        option_set="candidate",
+        follow=follower,
+        log=lambda m: None,
+    )
+    return dict(
+        env=env,
+        oc=oc,
+        out=out,
+        first=first,
+        candidate_out=candidate_out,
+        follower=follower,
+        dagger_out=dagger_out,
+    )
 
 
 def reset_state(env, seed: int):
@@ -181,6 +214,74 @@ def test_candidate_oracle_labels(labelled):
     np.testing.assert_allclose(data.gain_over_base[0, :n], f["score"] - f["base_score"])
     np.testing.assert_array_equal(data.base[0, :n], f["base"])
     assert data.features.shape == (1, n, env.cfg.frontier.k_max, scorer.NUM_FEATURES)
+
+
+def test_dagger_labels_are_the_oracles_choices_where_the_learner_drove(labelled):
+    from jaxplore.training.checkpoint import load_policy
+
+    f = dict(np.load(imitate.world_path(labelled["dagger_out"], 3)))
+    n = int(f["n_steps"])
+    assert n >= 2 and str(f["follow"]) == str(labelled["follower"]) and float(f["follow_beta"]) == 0.0
+    # What drove is the scorer's mode, replayed on the recorded inputs as the cloning unrolls it.
+    pol = load_policy(labelled["follower"])
+    scorer_module = load_scorer_imitation()
+    dist = scorer_module.unroll(
+        scorer.CandidateScorer(pol.apply_fn.cfg), pol.params, jnp.asarray(f["obs"][None]), f["features"][None]
+    )
+    np.testing.assert_array_equal(f["executed"], np.asarray(dist.mode())[0])
+    assert np.all(f["valid"][np.arange(n), f["executed"]])
+    # The labels are still the oracle's best option at each state reached, here not always driven.
+    looked = f["n_options"] > 1
+    assert np.all(f["score"][looked] >= f["base_score"][looked])
+    assert np.any(f["chosen"] != f["executed"])
+    # The same world and start: the first decision is the plain oracle's first decision.
+    plain = dict(np.load(imitate.world_path(labelled["candidate_out"], 3)))
+    np.testing.assert_array_equal(f["features"][0], plain["features"][0])
+    assert f["chosen"][0] == plain["chosen"][0]
+
+
+def test_dagger_round_clones_from_the_follower_on_both_label_folders(labelled, tmp_path):
+    """``imitate_scorer.py clone --init`` the follower, on the plain and the DAgger labels together."""
+    from jaxplore.training.checkpoint import load_policy
+
+    folders = [str(labelled["candidate_out"]), str(labelled["dagger_out"])]
+    assert [p.parent for p in imitate.label_paths(folders)] == [Path(f) for f in folders]
+    with pytest.raises(ValueError, match="no label files"):
+        imitate.label_paths([tmp_path])
+    scorer_module = load_scorer_imitation()
+    args = ["clone", "--labels", *folders, "--init", str(labelled["follower"]), "--out", str(tmp_path / "bc")]
+    assert scorer_module.main(args + ["--epochs", "1", "--val-fraction", "0.5", "--batch", "1"]) == 0
+    cloned = load_policy(tmp_path / "bc" / "policy.msgpack")
+    assert cloned.file.provenance["cloned_from"] == str(labelled["follower"])
+    assert cloned.file.provenance["labels"] == folders
+    record = json.loads((tmp_path / "bc" / "clone.json").read_text())
+    assert len(record["history"]) == 2 and record["best_val"]["decisions"] > 0
+    # Cloning starts from a scorer only.
+    w_policy = REPO / "jaxplore" / "policies" / "default.msgpack"
+    refused = scorer_module.parse_args(["clone", "--labels", *folders, "--init", str(w_policy)])
+    with pytest.raises(ValueError, match="w-policy"):
+        scorer_module.cmd_clone(refused)
+
+
+def test_follower_mixes_by_beta():
+    # A stand-in chooser: slot 3 always; the carry counts its calls.
+    choose = jax.jit(jax.vmap(lambda state, carry, key: (jnp.int32(3), carry + 1, jnp.float32(0.0))))
+    init = lambda key: jnp.int32(0)
+    states, active, oracle = jnp.zeros(4), np.arange(4), np.array([0, 1, 2, 0], np.int32)
+    learner = imitate.Follower(init, choose, 4, beta=0.0)
+    np.testing.assert_array_equal(learner(0, states, active, oracle), [3, 3, 3, 3])
+    np.testing.assert_array_equal(learner(1, states, active[:2], oracle), [3, 3, 3, 3])
+    assert learner.n_driven == 6 and learner.n_oracle == 0 and np.all(np.asarray(learner.carry) == 2)
+    np.testing.assert_array_equal(
+        imitate.Follower(init, choose, 4, beta=1.0)(0, states, active, oracle), oracle
+    )
+    mixed = imitate.Follower(init, choose, 4, beta=0.5, seed=1)
+    for t in range(50):
+        got = mixed(t, states, active, oracle)
+        assert np.all((got == 3) | (got == oracle))
+    assert 60 < mixed.n_oracle < 140 and mixed.n_driven == 200
+    with pytest.raises(ValueError, match="beta"):
+        imitate.Follower(init, choose, 4, beta=1.5)
 
 
 def test_label_generation_resumes(labelled):

@@ -8,7 +8,9 @@ worlds, and it gives a label at every decision.
 
 (``--oracle candidate`` labels with the candidate oracle instead, for the candidate scorer: every
 label file also keeps the scorer's own features at each decision, the base rule's slot and every
-option's windowed score; ``train/imitate_scorer.py`` clones the scorer on them.)
+option's windowed score; ``train/imitate_scorer.py`` clones the scorer on them. ``--follow POLICY``
+makes the labels DAgger's: that policy drives, the oracle labels every state it reaches, so a
+clone is taught where it goes itself rather than only where the oracle went.)
 
 ``labels``: the w-oracle (``headroom.run_oracles`` with the option set ``w``, unchanged) in
 *training* worlds (seeds below ``evaluation.EVAL_SEED_START``) in the shipped policy's own env
@@ -41,6 +43,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
 import importlib.util
 import json
 import os
@@ -196,6 +199,53 @@ class Recorder:
         self.features[active, t] = features[active]
 
 
+class Follower:
+    """``follow`` hook of ``headroom.run_oracles`` (DAgger): a learned policy drives and the oracle
+    only labels the states it reaches, so the labels cover where the learner goes, not only where
+    the oracle goes.
+
+    At each decision every row runs the ``Chooser``'s ``choose`` (``vmapped_choose``: its jitted,
+    vmapped form; each row its own LSTM state, reset by the episode's first step as in an
+    evaluation); with probability ``beta`` a row drives to the oracle's slot instead (``beta = 0``:
+    the learner always drives). ``n_driven`` / ``n_oracle`` count the decisions.
+    """
+
+    def __init__(self, init, vmapped_choose, n_rows: int, beta: float = 0.0, seed: int = 0):
+        if not 0.0 <= beta <= 1.0:
+            raise ValueError(f"the follower's beta (oracle share) must be in [0, 1], got {beta}")
+        keys = jax.random.split(jax.random.PRNGKey(seed), n_rows)
+        self.carry = jax.vmap(init)(keys)
+        self._keys, self.beta, self._choose = keys, float(beta), vmapped_choose
+        self._rng = np.random.default_rng(seed)
+        self.n_driven = self.n_oracle = 0
+
+    def __call__(self, t: int, states, active: np.ndarray, chosen: np.ndarray) -> np.ndarray:
+        slot, self.carry, _ = self._choose(states, self.carry, self._keys)
+        slot = np.asarray(slot, np.int32)
+        oracle = self._rng.random(slot.shape[0]) < self.beta
+        executed = np.where(oracle, chosen, slot).astype(np.int32)
+        self.n_driven += int(active.size)
+        self.n_oracle += int(oracle[active].sum())
+        return executed
+
+
+@functools.lru_cache(maxsize=2)
+def follow_program(path: str, env: ExplorationEnv):
+    """``(init, vmapped choose)`` of the policy at ``path`` in ``env``, loaded and jitted once for
+    every batch of worlds a labelling run makes."""
+    chooser = learned.load_chooser(path, env=env)
+    return chooser.init, jax.jit(jax.vmap(chooser.choose))
+
+
+def label_paths(folders: Sequence) -> list[Path]:
+    """The label files (``seed_*.npz``) of every folder in ``folders`` (e.g. a first round's labels
+    and DAgger's), in order; ``ValueError`` naming the folders if there are none."""
+    paths = [p for folder in folders for p in sorted(Path(folder).glob("seed_*.npz"))]
+    if not paths:
+        raise ValueError(f"no label files (seed_*.npz) in {', '.join(map(str, folders))}")
+    return paths
+
+
 def world_path(out: Path, seed: int) -> Path:
     return Path(out) / f"seed_{seed:07d}.npz"
 
@@ -230,10 +280,16 @@ def label_worlds(
     batch: int = 2,
     n_victims: int = 10,
     option_set: str = "w",
+    follow=None,
+    follow_beta: float = 0.0,
     log=print,
 ) -> dict:
     """Run an oracle (``option_set``: ``"w"``, the w-oracle, or ``"candidate"``, the candidate oracle
     of ``eval/headroom.py``) in the worlds of ``seeds`` (``batch`` together) and write one npz per world.
+
+    ``follow`` (a policy file's path): DAgger labels, the policy drives (``Follower``, the oracle's
+    slot with probability ``follow_beta``) and the oracle labels every state it reaches; each file
+    then keeps the driven slots as ``executed`` and the policy's path as ``follow``.
 
     Worlds whose file exists are skipped (resume). Returns ``{"labelled": [...], "skipped": [...],
     "wall_s": ..., "per_world_s": ...}``.
@@ -250,6 +306,9 @@ def label_worlds(
         # The worlds exactly as evaluation.run_technique (and headroom) draw them for these keys.
         worlds = env.make_worlds(jax.vmap(lambda k: jax.random.split(k, 4)[0])(keys))
         rec = Recorder(env, len(group), max_decisions)
+        follower = None
+        if follow is not None:
+            follower = Follower(*follow_program(str(follow), env), len(group), follow_beta, seed=group[0])
         results, logs, _ = hr.run_oracles(
             env,
             (option_set,),
@@ -260,6 +319,7 @@ def label_worlds(
             max_decisions=max_decisions,
             n_victims=n_victims,
             on_decision=rec,
+            follow=follower,
         )
         name = hr.ORACLE_NAMES[option_set]
         d, eps = logs[name], results[name]
@@ -278,6 +338,9 @@ def label_worlds(
                     features=rec.features[r, :n],
                     oracle=option_set,
                     chosen=d["chosen"][r, :n],
+                    executed=d["executed"][r, :n],
+                    follow="" if follow is None else str(follow),
+                    follow_beta=follow_beta,
                     base=d["base"][r, :n],
                     selected_by=d["selected_by"][r, :n],
                     n_options=d["n_options"][r, :n],
@@ -619,7 +682,8 @@ def cmd_labels(args) -> int:
     print(
         f"labels ({args.oracle} oracle): {len(seeds)} training worlds from seed {args.seed_start}, "
         f"{cfg.size_m:.0f} m at {cfg.resolution_m} m, <= {max_decisions} "
-        f"decisions, window {oc.window_m:g} m, cap {oc.cap}, base w {oc.base_w}",
+        f"decisions, window {oc.window_m:g} m, cap {oc.cap}, base w {oc.base_w}"
+        + (f"; {args.follow} drives (oracle share {args.follow_beta:g})" if args.follow else ""),
         flush=True,
     )
     deadline = time.time() + 60 * args.minutes if args.minutes else None
@@ -636,6 +700,8 @@ def cmd_labels(args) -> int:
             max_decisions=max_decisions,
             batch=args.batch,
             option_set=args.oracle,
+            follow=args.follow,
+            follow_beta=args.follow_beta,
             log=lambda m: print(m, flush=True),
         )
         done["labelled"] += part["labelled"]
@@ -654,7 +720,7 @@ def cmd_clone(args) -> int:
     from jaxplore.training.checkpoint import load_policy
 
     shipped = load_policy(learned.default_policy_path())
-    paths = sorted(Path(args.labels).glob("seed_*.npz"))
+    paths = label_paths(args.labels)
     data = load_dataset(paths)
     train_idx, val_idx = split_worlds(len(paths), args.val_fraction, args.split_seed)
     train, val = data.take(train_idx), data.take(val_idx)
@@ -681,7 +747,7 @@ def write_clone(args, script: str, shipped, best, data: Dataset, split, history,
     provenance = {
         "command": " ".join([script] + sys.argv[1:]),
         "cloned_from": str(shipped.file.path),
-        "labels": str(args.labels),
+        "labels": [str(folder) for folder in args.labels],
         "worlds": [int(s) for s in data.seeds],
     }
     save_policy(
@@ -770,7 +836,12 @@ def cmd_evaluate(args) -> int:
 
 def add_clone_arguments(p: argparse.ArgumentParser, runs: str, minutes: float) -> None:
     """The ``clone`` options: labels from ``runs``/labels, the policy to ``runs``/bc."""
-    p.add_argument("--labels", default=f"{runs}/labels")
+    p.add_argument(
+        "--labels",
+        nargs="+",
+        default=[f"{runs}/labels"],
+        help=f"label folders, their files taken together (default {runs}/labels)",
+    )
     p.add_argument("--out", default=f"{runs}/bc")
     p.add_argument("--val-fraction", type=float, default=0.15)
     p.add_argument("--split-seed", type=int, default=0)
@@ -819,6 +890,18 @@ def parse_args(argv=None) -> argparse.Namespace:
     )
     lab.add_argument("--batch", type=int, default=2, help="worlds run together (default 2)")
     lab.add_argument("--minutes", type=float, default=None, help="stop starting new batches after this long")
+    lab.add_argument(
+        "--follow",
+        default=None,
+        metavar="POLICY",
+        help="DAgger: this policy file drives and the oracle labels the states it reaches",
+    )
+    lab.add_argument(
+        "--follow-beta",
+        type=float,
+        default=0.0,
+        help="with --follow: the share of decisions driven by the oracle instead (default 0)",
+    )
     lab.add_argument("--out", default="runs/imitate/labels")
     lab.set_defaults(fn=cmd_labels)
     cl = sub.add_parser("clone", help="behaviour cloning of the shipped network on the labels")

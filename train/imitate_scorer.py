@@ -20,6 +20,10 @@ count once. Reported per epoch on held-out worlds: the loss, how often the score
 oracle's slot (``agree``) against how often the base rule's is (``agree_base``, what cloning must
 beat), how often the mode is the base rule's slot, the mean entropy.
 
+DAgger (the clone drifts from the states the oracle labelled): label again with the clone driving
+(``imitate.py labels --oracle candidate --follow CLONE``), then ``clone --init CLONE --labels
+FOLDER...`` continues from it on the new labels (and any earlier ones, folders taken together).
+
 ``evaluate``: the cloned scorer beside the shipped scorer, the shipped w-policy (``learned``,
 whose distance is D_h as in the comparison) and Hybrid 0.50/0.50 in comparison worlds.
 
@@ -234,9 +238,7 @@ def label_summary(paths) -> str:
 def cmd_summarise(args) -> int:
     from jaxplore.study.report import atomic_write_text
 
-    paths = sorted(Path(args.labels).glob("seed_*.npz"))
-    if not paths:
-        raise ValueError(f"no label files (seed_*.npz) in {args.labels}")
+    paths = load_imitate().label_paths([args.labels])
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out, label_summary(paths))
@@ -248,8 +250,10 @@ def cmd_clone(args) -> int:
     from jaxplore.training.checkpoint import load_policy
 
     im = load_imitate()
-    shipped = load_policy(learned.default_policy_path("learned_scorer"))
-    paths = sorted(Path(args.labels).glob("seed_*.npz"))
+    shipped = load_policy(args.init or learned.default_policy_path("learned_scorer"))
+    if getattr(shipped.apply_fn, "kind", "weight") != "scorer":
+        raise ValueError(f"--init {args.init} holds a w-policy, not a candidate scorer")
+    paths = im.label_paths(args.labels)
     data = im.load_dataset(paths)
     require_features(data, "clone")
     train_idx, val_idx = im.split_worlds(len(paths), args.val_fraction, args.split_seed)
@@ -310,6 +314,12 @@ def parse_args(argv=None) -> argparse.Namespace:
     )
     cl.add_argument(
         "--select", choices=("loss", "value"), default="loss", help="which epoch is kept (default loss)"
+    )
+    cl.add_argument(
+        "--init",
+        default=None,
+        metavar="POLICY",
+        help="the scorer file cloning starts from (default: the shipped scorer), e.g. an earlier clone",
     )
     cl.set_defaults(fn=cmd_clone)
     su = sub.add_parser("summarise", help="a CSV row per label file (the oracle's choices, its gain)")
