@@ -263,6 +263,14 @@ def test_dagger_round_clones_from_the_follower_on_both_label_folders(labelled, t
         scorer_module.cmd_clone(refused)
 
 
+def test_labels_refuse_a_follower_share_without_a_follower(tmp_path):
+    with pytest.raises(ValueError, match="needs --follow"):
+        imitate.cmd_labels(imitate.parse_args(["labels", "--follow-beta", "0.5", "--out", str(tmp_path)]))
+    with pytest.raises(ValueError, match="no such policy"):
+        imitate.cmd_labels(imitate.parse_args(["labels", "--follow", str(tmp_path / "none.msgpack")]))
+    assert not list(tmp_path.iterdir())  # refused before anything was written
+
+
 def test_follower_mixes_by_beta():
     # A stand-in chooser: slot 3 always; the carry counts its calls.
     choose = jax.jit(jax.vmap(lambda state, carry, key: (jnp.int32(3), carry + 1, jnp.float32(0.0))))

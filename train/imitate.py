@@ -670,6 +670,10 @@ def enable_compile_cache(path: Path) -> None:
 
 
 def cmd_labels(args) -> int:
+    if args.follow is None and args.follow_beta != 0.0:
+        raise ValueError("--follow-beta needs --follow POLICY (the policy that drives the rest of the time)")
+    if args.follow is not None and not Path(args.follow).exists():
+        raise ValueError(f"--follow {args.follow}: no such policy file or run folder")
     hr = load_headroom()
     cfg = shipped_env_config()
     max_decisions = args.max_decisions or cfg.i_max
