@@ -26,15 +26,10 @@ _spec = importlib.util.spec_from_file_location("imitate", REPO / "train" / "imit
 imitate = importlib.util.module_from_spec(_spec)
 sys.modules["imitate"] = imitate
 _spec.loader.exec_module(imitate)
-
-
-def load_scorer_imitation():
-    """``train/imitate_scorer.py`` (it shares this ``imitate`` module)."""
-    spec = importlib.util.spec_from_file_location("imitate_scorer", REPO / "train" / "imitate_scorer.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
+# ``train/imitate_scorer.py``, loaded once; it shares this ``imitate`` module.
+_spec = importlib.util.spec_from_file_location("imitate_scorer", REPO / "train" / "imitate_scorer.py")
+imitate_scorer = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(imitate_scorer)
 
 W_GRID = tuple(round(0.1 * i, 1) for i in range(11))
 
@@ -224,8 +219,7 @@ def test_dagger_labels_are_the_oracles_choices_where_the_learner_drove(labelled)
     assert n >= 2 and str(f["follow"]) == str(labelled["follower"]) and float(f["follow_beta"]) == 0.0
     # What drove is the scorer's mode, replayed on the recorded inputs as the cloning unrolls it.
     pol = load_policy(labelled["follower"])
-    scorer_module = load_scorer_imitation()
-    dist = scorer_module.unroll(
+    dist = imitate_scorer.unroll(
         scorer.CandidateScorer(pol.apply_fn.cfg), pol.params, jnp.asarray(f["obs"][None]), f["features"][None]
     )
     np.testing.assert_array_equal(f["executed"], np.asarray(dist.mode())[0])
@@ -248,9 +242,8 @@ def test_dagger_round_clones_from_the_follower_on_both_label_folders(labelled, t
     assert [p.parent for p in imitate.label_paths(folders)] == [Path(f) for f in folders]
     with pytest.raises(ValueError, match="no label files"):
         imitate.label_paths([tmp_path])
-    scorer_module = load_scorer_imitation()
     args = ["clone", "--labels", *folders, "--init", str(labelled["follower"]), "--out", str(tmp_path / "bc")]
-    assert scorer_module.main(args + ["--epochs", "1", "--val-fraction", "0.5", "--batch", "1"]) == 0
+    assert imitate_scorer.main(args + ["--epochs", "1", "--val-fraction", "0.5", "--batch", "1"]) == 0
     cloned = load_policy(tmp_path / "bc" / "policy.msgpack")
     assert cloned.file.provenance["cloned_from"] == str(labelled["follower"])
     assert cloned.file.provenance["labels"] == folders
@@ -258,9 +251,9 @@ def test_dagger_round_clones_from_the_follower_on_both_label_folders(labelled, t
     assert len(record["history"]) == 2 and record["best_val"]["decisions"] > 0
     # Cloning starts from a scorer only.
     w_policy = REPO / "jaxplore" / "policies" / "default.msgpack"
-    refused = scorer_module.parse_args(["clone", "--labels", *folders, "--init", str(w_policy)])
+    refused = imitate_scorer.parse_args(["clone", "--labels", *folders, "--init", str(w_policy)])
     with pytest.raises(ValueError, match="w-policy"):
-        scorer_module.cmd_clone(refused)
+        imitate_scorer.cmd_clone(refused)
 
 
 def test_labels_refuse_a_follower_share_without_a_follower(tmp_path):

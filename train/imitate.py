@@ -353,9 +353,10 @@ def label_worlds(
                     wall_s=wall / len(group),
                 ),
             )
+        driven = "" if follower is None else f", the oracle drove {follower.n_oracle} of {follower.n_driven}"
         log(
             f"labelled {group}: {wall:.0f} s ({wall / len(group):.0f} s a world), "
-            f"{int(d['n_steps'].sum())} decisions, load {os.getloadavg()[0]:.1f}"
+            f"{int(d['n_steps'].sum())} decisions{driven}, load {os.getloadavg()[0]:.1f}"
         )
     wall = time.perf_counter() - t0
     return {"labelled": todo, "skipped": skipped, "wall_s": wall, "per_world_s": wall / max(len(todo), 1)}
