@@ -13,6 +13,12 @@ import numpy as np
 import pytest
 
 from jaxplore import policy, scorer
+from jaxplore.sim.env import ExplorationEnv
+from jaxplore.study import baselines, learned
+from jaxplore.study.episodes import from_baseline
+from jaxplore.training.checkpoint import load_policy
+from tiny_configs import TINY
+from tiny_policies import write_scorer_file
 
 REPO = Path(__file__).resolve().parents[1]
 _spec = importlib.util.spec_from_file_location("imitate_scorer", REPO / "train" / "imitate_scorer.py")
@@ -172,3 +178,83 @@ def test_label_summary_by_hand(tmp_path):
     )
     csv = imitate_scorer.label_summary([tmp_path / "seed_0000007.npz"])
     assert csv == "seed,decisions,informative,oracle_is_base,oracle_gain\n7,3,2,0.5000,0.1250\n"
+
+
+# ------------------------------------------------------------------ tune-prior: the prior's temperature
+@pytest.fixture(scope="module")
+def prior_file(tmp_path_factory):
+    path = tmp_path_factory.mktemp("prior") / "scorer.msgpack"
+    path = write_scorer_file(path, actor_scale=30.0, prior_w=0.5)
+    return path, load_policy(path)
+
+
+def test_a_prior_temperature_changes_only_the_prior(prior_file):
+    """logits(T1) - logits(T2) = -cost (1 / T1 - 1 / T2) on the valid slots, cost = the filter
+    layer's 0.5 d_n + 0.5 (1 - g_n) (worked in numpy): the learned part and the file's other
+    settings stay as they were."""
+    _, loaded = prior_file
+    cfg_a, apply_a = imitate_scorer.with_prior_temperature(loaded, 0.02)
+    cfg_b, apply_b = imitate_scorer.with_prior_temperature(loaded, 0.2)
+    assert cfg_a.policy.prior_temperature == 0.02 and cfg_b.policy.prior_temperature == 0.2
+    assert cfg_a.replace(policy=loaded.file.train_cfg.policy) == loaded.file.train_cfg
+    params = jax.tree.map(np.asarray, loaded.params)
+    rng = np.random.default_rng(3)
+    k = 4
+    features = np.zeros((1, k, scorer.NUM_FEATURES), np.float32)
+    features[0, :, 3:] = rng.uniform(0, 1, (k, scorer.NUM_FEATURES - 3))
+    features[0, :3, 0] = 1.0
+    features[0, :3, 1:3] = [(1.0, 1.0), (0.2, 0.2), (0.6, 0.85)]
+    valid = features[..., 0] > 0
+    obs = rng.uniform(0, 1, (1, 3, 64, 64)).astype(np.float32)
+    logits = []
+    for apply in (apply_a, apply_b):
+        _, dist, _ = apply(params, apply.initial_carry(1), obs, np.ones(1, bool), features, valid)
+        logits.append(np.asarray(dist.logits)[0, :3])
+    cost = 0.5 * features[0, :3, 1] + 0.5 * (1.0 - features[0, :3, 2])
+    np.testing.assert_allclose(logits[0] - logits[1], -cost * (1 / 0.02 - 1 / 0.2), rtol=1e-4)
+
+
+def test_tuning_refuses_comparison_worlds_and_scorers_without_a_prior(prior_file, tmp_path):
+    assert imitate_scorer.tuning_seeds(3, 900_000) == [900_000, 900_001, 900_002]
+    with pytest.raises(ValueError, match="training worlds"):
+        imitate_scorer.tuning_seeds(3, 999_999)
+    with pytest.raises(ValueError, match="--worlds"):
+        imitate_scorer.tuning_seeds(1, 0)
+    no_prior = load_policy(write_scorer_file(tmp_path / "plain.msgpack"))
+    with pytest.raises(ValueError, match="no hybrid-rule prior"):
+        imitate_scorer.with_prior_temperature(no_prior, 0.05)
+    with pytest.raises(ValueError, match="w-policy"):
+        imitate_scorer.with_prior_temperature(load_policy(learned.default_policy_path()), 0.05)
+    path, loaded = prior_file
+    with pytest.raises(ValueError, match="temperatures"):
+        imitate_scorer.tune_prior_temperature(loaded, [0.05, 0.0], None, [0, 1], {"x": None})
+    # The command line refuses before any episode runs or anything is written.
+    out = tmp_path / "tuned"
+    with pytest.raises(ValueError, match="training worlds"):
+        imitate_scorer.cmd_tune_prior(
+            imitate_scorer.parse_args(
+                ["tune-prior", "--policy", str(path), "--seed-start", "1000000", "--out", str(out)]
+            )
+        )
+    assert not out.exists()
+
+
+def test_a_prior_near_zero_temperature_is_the_rule(prior_file):
+    """At a temperature near 0 the prior outweighs any learned logit: the scorer's episodes are
+    Hybrid 0.50/0.50's, world by world (the filter layer's reference run beside it)."""
+    _, loaded = prior_file
+    env = ExplorationEnv(TINY.replace(i_max=6))
+    per_world, best = imitate_scorer.tune_prior_temperature(
+        loaded,
+        [1e-5, 100.0],
+        env,
+        [5, 6],
+        {"hybrid_50_50": from_baseline(baselines.hybrid(0.5))},
+        max_decisions=6,
+        batch=2,
+    )
+    assert set(per_world) == {"hybrid_50_50", "T=1e-05", "T=100"}
+    assert per_world["T=1e-05"] == per_world["hybrid_50_50"]
+    assert all(len(v) == 2 for v in per_world.values())
+    means = {t: np.mean(per_world[imitate_scorer.temperature_name(t)]) for t in (1e-5, 100.0)}
+    assert best == max(means, key=means.get)

@@ -7,6 +7,7 @@ a test of it checks plumbing and the scorer's own arithmetic, never exploration 
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import jax
@@ -25,12 +26,17 @@ SCORER_TRAIN = TrainConfig(
 )
 
 
-def write_scorer_file(path, env_cfg=TINY, seed: int = 1, actor_scale: float = 1.0) -> Path:
+def write_scorer_file(
+    path, env_cfg=TINY, seed: int = 1, actor_scale: float = 1.0, prior_w: float | None = None
+) -> Path:
     """A scorer policy file at ``path`` for ``env_cfg``, with ``scorer.init_params(PRNGKey(seed))``.
 
     ``actor_scale`` multiplies the actor's kernel: a fresh actor starts near 0 (a near-uniform
     choice), so a scaled one lets a test see the logits move with the inputs and the LSTM memory.
+    ``prior_w``: the file's scorer adds Hybrid ``prior_w``'s preference to those logits (the actor
+    is still the no-prior initialisation, so the learned part is not zero).
     """
     params = scorer.init_params(jax.random.PRNGKey(seed), SCORER_TRAIN.scorer)
     actor = {**params["actor"], "kernel": params["actor"]["kernel"] * actor_scale}
-    return save_policy(Path(path), {**params, "actor": actor}, SCORER_TRAIN, config_to_dict(env_cfg))
+    train = SCORER_TRAIN.replace(policy=dataclasses.replace(SCORER_TRAIN.policy, prior_w=prior_w))
+    return save_policy(Path(path), {**params, "actor": actor}, train, config_to_dict(env_cfg))

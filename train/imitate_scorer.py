@@ -24,6 +24,12 @@ DAgger (the clone drifts from the states the oracle labelled): label again with 
 (``imitate.py labels --oracle candidate --follow CLONE``), then ``clone --init CLONE --labels
 FOLDER...`` continues from it on the new labels (and any earlier ones, folders taken together).
 
+``tune-prior``: the scorer's prior (``PolicyConfig.prior_temperature``: how strongly the filter
+layer's own preference counts against the learned logits; lower is closer to the rule) chosen by
+episodes in training worlds, never the comparison worlds: each temperature's episodes beside the
+shipped w-policy's (D_h) and Hybrid 0.50/0.50's; writes the file with the best mean normalised
+objective (the same parameters, only the temperature changed) and ``tune.json``.
+
 ``evaluate``: the cloned scorer beside the shipped scorer, the shipped w-policy (``learned``,
 whose distance is D_h as in the comparison) and Hybrid 0.50/0.50 in comparison worlds.
 
@@ -32,6 +38,8 @@ whose distance is D_h as in the comparison) and Hybrid 0.50/0.50 in comparison w
     python train/imitate_scorer.py summarise --labels runs/imitate_cand/labels --out labels.csv
     python train/imitate_scorer.py clone --labels runs/imitate_cand/labels --out runs/imitate_cand/bc_gap \\
         --target oracle --weighting gap --lr 3e-4 --select value --minutes 11
+    python train/imitate_scorer.py tune-prior --policy runs/imitate_cand/bc_gap/policy.msgpack --worlds 40 \
+        --temperatures 0.025 0.035 0.05 0.07 0.1 --out runs/imitate_cand/tuned
     python train/imitate_scorer.py evaluate --policy runs/imitate_cand/bc_gap/policy.msgpack --worlds 50
 
 (the runs and their results: docs/results.md#imitating-the-candidate-oracle-with-the-scorer).
@@ -40,8 +48,11 @@ whose distance is D_h as in the comparison) and Hybrid 0.50/0.50 in comparison w
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import importlib.util
+import os
 import sys
+import time
 from pathlib import Path
 
 import jax
@@ -49,7 +60,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxplore import scorer
-from jaxplore.study import learned
+from jaxplore.study import evaluation, learned
 
 WEIGHTINGS = ("uniform", "gap")
 TARGETS = ("oracle", "soft")
@@ -234,7 +245,150 @@ def label_summary(paths) -> str:
     return "\n".join(rows) + "\n"
 
 
+# ------------------------------------------------------------------------- the prior's temperature
+def with_prior_temperature(loaded, temperature: float):
+    """``(train_cfg, apply_fn)`` of the scorer ``loaded`` (``load_policy``'s result) with its prior's
+    temperature replaced by ``temperature`` (> 0); the parameters are unchanged. ``ValueError`` for
+    a w-policy or a scorer without a prior (``policy.prior_w`` None)."""
+    from jaxplore.training.checkpoint import apply_of
+
+    if getattr(loaded.apply_fn, "kind", "weight") != "scorer":
+        raise ValueError(f"{loaded.file.path} holds a w-policy, not a candidate scorer")
+    policy = loaded.file.train_cfg.policy
+    if policy.prior_w is None:
+        raise ValueError(
+            f"{loaded.file.path} has no hybrid-rule prior (policy.prior_w is None): no temperature to tune"
+        )
+    train_cfg = loaded.file.train_cfg.replace(
+        policy=dataclasses.replace(policy, prior_temperature=float(temperature))
+    )
+    return train_cfg, apply_of(train_cfg)
+
+
+def tuning_seeds(n: int, start: int) -> list[int]:
+    """``n`` training-world seeds from ``start``; ``ValueError`` unless all lie in the training range
+    (the comparison worlds, seeds >= ``evaluation.EVAL_SEED_START``, are kept for the final check)."""
+    if n < 2:
+        raise ValueError(f"--worlds must be >= 2 to compare temperatures, got {n}")
+    seeds = list(range(int(start), int(start) + int(n)))
+    if seeds[0] < 0 or seeds[-1] >= evaluation.EVAL_SEED_START:
+        raise ValueError(
+            f"tuning worlds must be training worlds, seeds 0 to {evaluation.EVAL_SEED_START - 1} (the "
+            f"comparison worlds are for the final evaluation only); got seeds {seeds[0]} to {seeds[-1]}"
+        )
+    return seeds
+
+
+def temperature_name(t: float) -> str:
+    return f"T={t:g}"
+
+
+def tune_prior_temperature(
+    loaded, temperatures, env, seeds, references: dict, max_decisions=300, batch=10, workers=2
+):
+    """Episodes of the scorer ``loaded`` at each prior temperature beside the ``references``
+    (``{name: Chooser}``; the first one's distance is D_h: the CLI passes the shipped w-policy, as
+    the comparison, and Hybrid 0.50/0.50) in the training worlds of ``seeds`` (drawn from their keys
+    as ``evaluation.compare`` draws its worlds).
+
+    Returns ``(per_world, best)``: ``{technique: [normalised objective per world]}`` and the
+    temperature of the highest mean (the first of the best, in the order given)."""
+    temperatures = [float(t) for t in temperatures]
+    if not temperatures or min(temperatures) <= 0 or len(set(temperatures)) != len(temperatures):
+        raise ValueError(f"temperatures must be distinct numbers > 0, got {temperatures}")
+    if not references:
+        raise ValueError("tune_prior_temperature needs a reference technique (its distance is D_h)")
+    params = jax.tree.map(jnp.asarray, loaded.params)
+    techniques = dict(references)
+    for t in temperatures:
+        techniques[temperature_name(t)] = learned.chooser_from_apply(
+            with_prior_temperature(loaded, t)[1], params, env
+        )
+    keys = jnp.stack([jax.random.PRNGKey(s) for s in seeds])
+    results = evaluation.run_techniques(
+        env,
+        techniques,
+        keys,
+        [f"seed_{s}" for s in seeds],
+        None,
+        workers=workers,
+        max_decisions=max_decisions,
+        n_victims=10,
+        batch_size=min(batch, len(seeds)),
+        keep_examples=0,
+    )
+    evaluation.score_against_reference(results, next(iter(references)))
+    per_world = {n: [float(ep.normalised_objective) for ep in eps] for n, eps in results.items()}
+    best = max(temperatures, key=lambda t: np.mean(per_world[temperature_name(t)]))
+    return per_world, best
+
+
 # ------------------------------------------------------------------------------------ CLI
+def cmd_tune_prior(args) -> int:
+    from jaxplore.cli import env_config
+    from jaxplore.sim.env import ExplorationEnv
+    from jaxplore.study import baselines
+    from jaxplore.study.episodes import from_baseline
+    from jaxplore.training.checkpoint import load_policy, save_policy
+
+    im = load_imitate()
+    seeds = tuning_seeds(args.worlds, args.seed_start)
+    loaded = load_policy(args.policy)
+    with_prior_temperature(loaded, loaded.file.train_cfg.policy.prior_temperature)  # refuses early
+    cfg = env_config(40.0, 0.2, 4)
+    env = ExplorationEnv(cfg.replace(i_max=max(cfg.i_max, args.max_decisions)))
+    t0 = time.perf_counter()
+    references = {
+        "learned": learned.load_chooser(learned.default_policy_path(), env=env),
+        "hybrid_50_50": from_baseline(baselines.hybrid(0.5)),
+    }
+    per_world, best = tune_prior_temperature(
+        loaded, args.temperatures, env, seeds, references, args.max_decisions, args.batch, args.workers
+    )
+    wall = time.perf_counter() - t0
+    print(f"{len(seeds)} training worlds (seeds {seeds[0]}-{seeds[-1]}), {wall:.0f} s")
+    base = np.asarray(per_world["hybrid_50_50"])
+    for name, values in per_world.items():
+        v = np.asarray(values)
+        print(f"{name:<14} {v.mean():.4f}   minus hybrid_50_50 {np.mean(v - base):+.4f}")
+    trained_with = loaded.file.train_cfg.policy.prior_temperature
+    print(f"best prior temperature: {best:g} (trained with {trained_with:g})")
+    out = Path(args.out)
+    train_cfg, _ = with_prior_temperature(loaded, best)
+    provenance = dict(loaded.file.provenance) | {
+        "prior_temperature": {
+            "command": " ".join(["python train/imitate_scorer.py"] + sys.argv[1:]),
+            "from": str(loaded.file.path),
+            "trained_with": loaded.file.train_cfg.policy.prior_temperature,
+            "chosen": best,
+            "tuning_seeds": seeds,
+        }
+    }
+    save_policy(
+        out / "policy.msgpack",
+        loaded.params,
+        train_cfg,
+        loaded.file.env_config,
+        loaded.file.env_factory,
+        update=loaded.file.update,
+        provenance=provenance,
+    )
+    im.write_json(
+        out / "tune.json",
+        {
+            "policy": str(args.policy),
+            "seeds": seeds,
+            "temperatures": [float(t) for t in args.temperatures],
+            "best": best,
+            "per_world": per_world,
+            "wall_s": wall,
+            "load_average": list(os.getloadavg()),
+        },
+    )
+    print(f"wrote {out / 'policy.msgpack'} and {out / 'tune.json'}")
+    return 0
+
+
 def cmd_summarise(args) -> int:
     from jaxplore.study.report import atomic_write_text
 
@@ -326,6 +480,18 @@ def parse_args(argv=None) -> argparse.Namespace:
     su.add_argument("--labels", default="runs/imitate_cand/labels")
     su.add_argument("--out", default="runs/imitate_cand/labels.csv")
     su.set_defaults(fn=cmd_summarise)
+    tu = sub.add_parser("tune-prior", help="the prior's temperature chosen by episodes in training worlds")
+    tu.add_argument("--policy", required=True, help="a candidate scorer file with a prior (e.g. a clone)")
+    tu.add_argument(
+        "--temperatures", type=float, nargs="+", default=[0.03, 0.05, 0.08], help="(default 0.03 0.05 0.08)"
+    )
+    tu.add_argument("--worlds", type=int, default=20, help="training worlds (default 20)")
+    tu.add_argument("--seed-start", type=int, default=900_000, help="first training seed (default 900000)")
+    tu.add_argument("--max-decisions", type=int, default=300, help="as evaluate (default 300)")
+    tu.add_argument("--batch", type=int, default=10, help="worlds run together (default 10)")
+    tu.add_argument("--workers", type=int, default=2, help="techniques run at once (default 2)")
+    tu.add_argument("--out", default="runs/imitate_cand/tuned")
+    tu.set_defaults(fn=cmd_tune_prior)
     ev = sub.add_parser("evaluate", help="the cloned scorer against the shipped policies and H50")
     im.add_evaluate_arguments(ev, "runs/imitate_cand", batch=10)
     ev.set_defaults(fn=cmd_evaluate)

@@ -388,11 +388,15 @@ def _study_worlds(seeds, worlds, world_names):
     return seeds, None, [f"seed_{s}" for s in seeds]
 
 
-def _run_techniques(
+def run_techniques(
     env, techniques, keys, names, stacked, *, workers: int, max_decisions: int, n_victims: int, **options
 ):
     """``{name: [EpisodeResult per world]}`` in the order of ``techniques``: every technique's
-    episodes (``run_technique`` with the caps and ``options``), ``workers`` techniques at once."""
+    episodes (``run_technique`` with the caps and ``options``), ``workers`` techniques at once.
+
+    ``compare``'s episodes without its seed check and analysis: ``keys`` int32[N, 2] (one per world),
+    ``stacked`` a batched ``World`` or ``None`` (worlds drawn from the keys, as ``run_technique``).
+    For runs in training worlds (e.g. tuning a technique's knob before it meets the comparison)."""
     tasks = []
     for group in group_techniques(techniques):
         runner = make_episode_runner(env, [techniques[n] for n in group], max_decisions, n_victims)
@@ -447,7 +451,7 @@ def compare(
     seeds = check_eval_seeds(seeds)
     env = ExplorationEnv(cfg.replace(i_max=max(cfg.i_max, max_decisions)))
     keys = jnp.stack([jax.random.PRNGKey(s) for s in seeds])
-    results = _run_techniques(
+    results = run_techniques(
         env,
         techniques,
         keys,
