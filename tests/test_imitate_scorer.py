@@ -237,6 +237,13 @@ def test_tuning_refuses_comparison_worlds_and_scorers_without_a_prior(prior_file
             )
         )
     assert not out.exists()
+    # Nor may it write over the file it tunes.
+    before = path.read_bytes()
+    with pytest.raises(ValueError, match="overwrite the policy being tuned"):
+        imitate_scorer.cmd_tune_prior(
+            imitate_scorer.parse_args(["tune-prior", "--policy", str(path), "--out", str(path.parent)])
+        )
+    assert path.read_bytes() == before
 
 
 def test_a_prior_near_zero_temperature_is_the_rule(prior_file):

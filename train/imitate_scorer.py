@@ -38,7 +38,7 @@ whose distance is D_h as in the comparison) and Hybrid 0.50/0.50 in comparison w
     python train/imitate_scorer.py summarise --labels runs/imitate_cand/labels --out labels.csv
     python train/imitate_scorer.py clone --labels runs/imitate_cand/labels --out runs/imitate_cand/bc_gap \\
         --target oracle --weighting gap --lr 3e-4 --select value --minutes 11
-    python train/imitate_scorer.py tune-prior --policy runs/imitate_cand/bc_gap/policy.msgpack --worlds 40 \
+    python train/imitate_scorer.py tune-prior --policy runs/imitate_cand/bc_gap/policy.msgpack --worlds 40 \\
         --temperatures 0.025 0.035 0.05 0.07 0.1 --out runs/imitate_cand/tuned
     python train/imitate_scorer.py evaluate --policy runs/imitate_cand/bc_gap/policy.msgpack --worlds 50
 
@@ -329,10 +329,13 @@ def cmd_tune_prior(args) -> int:
     from jaxplore.sim.env import ExplorationEnv
     from jaxplore.study import baselines
     from jaxplore.study.episodes import from_baseline
-    from jaxplore.training.checkpoint import load_policy, save_policy
+    from jaxplore.training.checkpoint import load_policy, policy_file_path, save_policy
 
     im = load_imitate()
     seeds = tuning_seeds(args.worlds, args.seed_start)
+    out = Path(args.out)
+    if (out / "policy.msgpack").resolve() == policy_file_path(args.policy).resolve():
+        raise ValueError(f"--out {out} would overwrite the policy being tuned, {args.policy}: choose another")
     loaded = load_policy(args.policy)
     with_prior_temperature(loaded, loaded.file.train_cfg.policy.prior_temperature)  # refuses early
     cfg = env_config(40.0, 0.2, 4)
@@ -353,7 +356,6 @@ def cmd_tune_prior(args) -> int:
         print(f"{name:<14} {v.mean():.4f}   minus hybrid_50_50 {np.mean(v - base):+.4f}")
     trained_with = loaded.file.train_cfg.policy.prior_temperature
     print(f"best prior temperature: {best:g} (trained with {trained_with:g})")
-    out = Path(args.out)
     train_cfg, _ = with_prior_temperature(loaded, best)
     provenance = dict(loaded.file.provenance) | {
         "prior_temperature": {
