@@ -237,13 +237,22 @@ def test_tuning_refuses_comparison_worlds_and_scorers_without_a_prior(prior_file
             )
         )
     assert not out.exists()
-    # Nor may it write over the file it tunes.
-    before = path.read_bytes()
-    with pytest.raises(ValueError, match="overwrite the policy being tuned"):
-        imitate_scorer.cmd_tune_prior(
-            imitate_scorer.parse_args(["tune-prior", "--policy", str(path), "--out", str(path.parent)])
-        )
-    assert path.read_bytes() == before
+    # Nor may it write over the file it tunes (a run folder's policy.msgpack, given as the file or
+    # as the folder). A tiny run settles it quickly should the refusal ever fail.
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "policy.msgpack").write_bytes(path.read_bytes())
+    before = (run / "policy.msgpack").read_bytes()
+    for given in (run / "policy.msgpack", run):
+        with pytest.raises(ValueError, match="overwrite the policy being tuned"):
+            imitate_scorer.cmd_tune_prior(
+                imitate_scorer.parse_args(
+                    ["tune-prior", "--policy", str(given), "--out", str(run), "--worlds", "2"]
+                    + ["--max-decisions", "1", "--temperatures", "0.05"]
+                )
+            )
+    assert (run / "policy.msgpack").read_bytes() == before
+    assert sorted(run.iterdir()) == [run / "policy.msgpack"]
 
 
 def test_a_prior_near_zero_temperature_is_the_rule(prior_file):
