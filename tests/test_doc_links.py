@@ -24,7 +24,8 @@ def anchors(path: Path) -> set[str]:
     for match in re.finditer(r"^#{1,6}\s+(.+)$", FENCE.sub("", path.read_text()), re.M):
         s = slug(match.group(1))
         seen[s] = seen.get(s, -1) + 1
-    return {s if n == 0 else f"{s}-{i}" for s, n in seen.items() for i in range(n + 1)}
+    # The first of a repeated heading keeps the plain slug, the later ones get -1, -2, ...
+    return {s if i == 0 else f"{s}-{i}" for s, n in seen.items() for i in range(n + 1)}
 
 
 def links(path: Path) -> list[str]:

@@ -778,15 +778,21 @@ def write_clone(args, script: str, shipped, best, data: Dataset, split, history,
     print(f"best validation: {final}\nwrote {out / 'policy.msgpack'} and {out / 'clone.json'}", flush=True)
 
 
+def comparison_env_config():
+    """The ``EnvConfig`` episodes are scored in here, as ``eval/headroom.py`` and the comparison
+    study run them: 40 m worlds at 0.2 m, the Hokuyo laser decimated by 4."""
+    from jaxplore.cli import env_config
+
+    return env_config(40.0, 0.2, 4)
+
+
 def evaluate_in_comparison_worlds(args, techniques_for) -> int:
     """Run ``techniques_for(env)`` (a dict of choosers with ``learned``, whose distance is D_h, and
     ``imitation`` among them) in ``args.worlds`` comparison worlds as ``eval/headroom.py`` does
     (40 m, 0.2 m, decimation 4); print each technique's mean, CI, difference from ``imitation``,
     better/worse counts and Wilcoxon p, and write ``evaluate.json`` (the table and per-world values)
     to ``args.out``."""
-    from jaxplore.cli import env_config
-
-    cfg = env_config(40.0, 0.2, 4)
+    cfg = comparison_env_config()
     seeds = evaluation.check_eval_seeds(evaluation.default_eval_seeds(args.worlds, args.seed_start))
     techniques = techniques_for(ExplorationEnv(cfg))
     t0 = time.perf_counter()

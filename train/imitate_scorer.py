@@ -325,7 +325,6 @@ def tune_prior_temperature(
 
 # ------------------------------------------------------------------------------------ CLI
 def cmd_tune_prior(args) -> int:
-    from jaxplore.cli import env_config
     from jaxplore.sim.env import ExplorationEnv
     from jaxplore.study import baselines
     from jaxplore.study.episodes import from_baseline
@@ -338,7 +337,7 @@ def cmd_tune_prior(args) -> int:
         raise ValueError(f"--out {out} would overwrite the policy being tuned, {args.policy}: choose another")
     loaded = load_policy(args.policy)
     with_prior_temperature(loaded, loaded.file.train_cfg.policy.prior_temperature)  # refuses early
-    cfg = env_config(40.0, 0.2, 4)
+    cfg = im.comparison_env_config()
     env = ExplorationEnv(cfg.replace(i_max=max(cfg.i_max, args.max_decisions)))
     t0 = time.perf_counter()
     references = {
@@ -361,7 +360,7 @@ def cmd_tune_prior(args) -> int:
         "prior_temperature": {
             "command": " ".join(["python train/imitate_scorer.py"] + sys.argv[1:]),
             "from": str(loaded.file.path),
-            "trained_with": loaded.file.train_cfg.policy.prior_temperature,
+            "trained_with": trained_with,
             "chosen": best,
             "tuning_seeds": seeds,
         }
