@@ -55,6 +55,32 @@ def test_chunked_inside_scan_and_unbatched_is_fn():
     np.testing.assert_array_equal(np.asarray(out[0]), np.asarray(want))
 
 
+def test_fn_is_traced_once_per_shape_inside_a_vmapped_loop():
+    """A vmapped ``while_loop`` around ``chunked(fn)`` calls the batching rule on every pass of its
+    fixed point (here a carry that starts unbatched); ``fn`` itself is traced once unbatched and
+    once batched, however many passes there are, and the loop still equals plain ``vmap``."""
+    calls = []
+
+    def fn(n, scale):
+        calls.append(1)
+        return _collatz(n, scale)
+
+    f = batching.chunked(fn, 4)
+
+    def episode(n):
+        def body(c):
+            i, total = c
+            return i + 1, total + f(n + i, jnp.float32(1.0))["steps"]
+
+        return jax.lax.while_loop(lambda c: c[0] < 3, body, (jnp.int32(0), jnp.int32(0)))[1]
+
+    ns = jnp.asarray([5, 9, 27], jnp.int32)
+    got = jax.jit(jax.vmap(episode))(ns)
+    assert len(calls) == 2, f"fn traced {len(calls)} times"
+    want = [sum(int(_collatz(n + i, 1.0)["steps"]) for i in range(3)) for n in (5, 9, 27)]
+    np.testing.assert_array_equal(np.asarray(got), want)
+
+
 def test_bad_chunk_and_defaults():
     with pytest.raises(ValueError, match="chunk must be >= 1"):
         batching.chunked(_collatz, 0)

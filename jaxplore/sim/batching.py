@@ -72,15 +72,23 @@ def chunked(fn: Callable, chunk: Optional[int], order_by: Optional[Callable] = N
     if chunk < 1:
         raise ValueError(f"chunked: chunk must be >= 1 or None, got {chunk}")
 
+    # ``fn`` and its batch traced once per argument shape: a ``vmap``-ed ``while_loop`` or ``scan``
+    # around this function (an episode, a rollout) calls the rule below on every pass of its
+    # batching fixed point, and without the cache each pass traced ``fn`` in Python again (four
+    # traces of a step per vmapped episode). XLA inlines the nested calls: the same operations
+    # (checked on an episode program's optimised HLO). The chunked path keeps the plain ``fn``: a
+    # nested call there let XLA reshape a loop's carry, a program that is no longer the same.
+    traced, traced_batch = jax.jit(fn), jax.jit(jax.vmap(fn))
+
     @jax.custom_batching.custom_vmap
     def one(*args):
-        return fn(*args)
+        return traced(*args)
 
     @one.def_vmap
     def batched(axis_size, in_batched, *args):
         args = _broadcast(args, in_batched, axis_size)
         if axis_size <= chunk:
-            out = jax.vmap(fn)(*args)
+            out = traced_batch(*args)
         else:
             if order_by is not None:
                 order = jnp.argsort(jax.vmap(order_by)(*args), stable=True)
