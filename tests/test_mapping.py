@@ -274,6 +274,43 @@ def _batch(rng, b):
 _vmapped_integrate = jax.jit(jax.vmap(lambda b, p, r: mapping.integrate_scan(b, p, r, SHORT, RES)))
 
 
+def test_a_vmapped_loop_traces_the_batched_scan_once(monkeypatch):
+    """A vmapped ``while_loop`` of scans (as a drive inside a vmapped episode) calls the hand-batched
+    rule on every pass of its batching fixed point; the batch is traced once, not once a pass, and
+    the loop's beliefs equal a Python loop of single scans."""
+    calls = []
+    real = mapping._scan_integrate_chunk
+
+    def counting(*args, **kwargs):
+        calls.append(1)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(mapping, "_scan_integrate_chunk", counting)
+    sensor = SensorConfig.lidar_360(n_beams=17, range_max_m=1.3)  # a shape no other test traces
+    rng = np.random.default_rng(11)
+    occ = jnp.asarray(random_map(rng, n=24, boxes=2))
+    poses = jnp.asarray([random_free_pose(rng, np.asarray(occ)) for _ in range(3)], jnp.float32)
+
+    def drive(pose):
+        def body(c):
+            i, belief = c
+            moved = pose + jnp.stack([0.05 * i, 0.0, 0.0])
+            belief, _, _ = mapping.scan_and_integrate(occ, belief, moved, sensor, RES)
+            return i + 1, belief
+
+        return jax.lax.while_loop(lambda c: c[0] < 3, body, (jnp.float32(0), unknown_belief((24, 24))))[1]
+
+    got = jax.jit(jax.vmap(drive))(poses)
+    assert len(calls) == 2, f"the scan batch was traced {len(calls)} times"  # one scan, one batch
+    for pose, belief in zip(poses, got):
+        want = unknown_belief((24, 24))
+        for i in range(3):
+            want, _, _ = mapping.scan_and_integrate(
+                occ, want, pose + jnp.asarray([0.05 * i, 0.0, 0.0]), sensor, RES
+            )
+        np.testing.assert_array_equal(np.asarray(belief), np.asarray(want))
+
+
 def test_vmap_equals_a_loop():
     rng = np.random.default_rng(5)
     occs, poses, beliefs = _batch(rng, 9)  # not a multiple of the chunk size
