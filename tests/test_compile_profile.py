@@ -32,8 +32,10 @@ def test_each_compile_is_recorded_under_its_test(tmp_path):
     (tmp_path / "test_probe.py").write_text(PROBE)
     (tmp_path / "pytest.ini").write_text("[pytest]\n")  # not the project's options (no xdist)
     out = tmp_path / "profile"
+    # Not this run's xdist worker name or options: the probe is a plain single-process run.
+    inherited = {k: v for k, v in os.environ.items() if not k.startswith(("PYTEST_XDIST", "PYTEST_ADDOPTS"))}
     env = {
-        **os.environ,
+        **inherited,
         "PYTHONPATH": os.pathsep.join([str(TESTS), os.environ.get("PYTHONPATH", "")]),
         "JAXPLORE_COMPILE_PROFILE": str(out),
         "JAX_ENABLE_COMPILATION_CACHE": "false",  # every compile is a real one
