@@ -40,7 +40,6 @@ def _install() -> None:
     """Wrap jax's compile entry point and listen to its stage durations (private API: profiling only)."""
     import jax
     from jax._src import compiler
-    from jax._src.interpreters import pxla
 
     original = compiler.compile_or_get_cached
 
@@ -52,7 +51,7 @@ def _install() -> None:
         _compiles.append([_current["test"], name, _fingerprint(module), seconds])
         return out
 
-    compiler.compile_or_get_cached = pxla.compiler.compile_or_get_cached = timed
+    compiler.compile_or_get_cached = timed  # looked up on the module at every call (pxla)
 
     def listen(event, duration, **_):
         if event in STAGES:

@@ -244,6 +244,10 @@ def _scan_integrate_chunk(
     return beliefs, gains, ranges
 
 
+# Jitted so that it is traced once per shape: the batching rules below run on every pass of the
+# batching fixed point of a vmapped loop around them (a drive inside a vmapped episode traced the
+# batch seven times).
+@functools.partial(jax.jit, static_argnums=(5, 6))
 def _run_batch(occupied, beliefs, poses, ranges, keys, sensor: SensorConfig, resolution: float):
     """All of a batch (leading axis ``B`` on every argument but a shared ``occupied``), chunk by chunk.
 
@@ -274,26 +278,19 @@ def _broadcast(args, in_batched, axis_size):
     )
 
 
-# ``_run_batch`` traced once per shape: the rules below run on every pass of the batching fixed point
-# of a vmapped loop around them (a drive inside a vmapped episode traced the batch seven times).
-_run_batch_traced = jax.jit(_run_batch, static_argnums=(5, 6))
-
-
 @functools.lru_cache(maxsize=None)
 def _integrate_fn(sensor: SensorConfig, resolution: float):
     """``(belief, pose, ranges) -> (belief, gain)`` for one scan, batched by hand under ``vmap``."""
 
     @jax.custom_batching.custom_vmap
     def integrate(belief, pose, ranges):
-        beliefs, gains, _ = _run_batch_traced(
-            None, belief[None], pose[None], ranges[None], None, sensor, resolution
-        )
+        beliefs, gains, _ = _run_batch(None, belief[None], pose[None], ranges[None], None, sensor, resolution)
         return beliefs[0], gains[0]
 
     @integrate.def_vmap
     def integrate_batched(axis_size, in_batched, belief, pose, ranges):
         belief, pose, ranges = _broadcast((belief, pose, ranges), in_batched, axis_size)
-        beliefs, gains, _ = _run_batch_traced(None, belief, pose, ranges, None, sensor, resolution)
+        beliefs, gains, _ = _run_batch(None, belief, pose, ranges, None, sensor, resolution)
         return (beliefs, gains), (True, True)
 
     return integrate
@@ -306,13 +303,13 @@ def _scan_integrate_fn(sensor: SensorConfig, resolution: float, with_key: bool):
     @jax.custom_batching.custom_vmap
     def fused(occupied, belief, pose, key):
         keys = key[None] if with_key else None
-        out = _run_batch_traced(occupied, belief[None], pose[None], None, keys, sensor, resolution)
+        out = _run_batch(occupied, belief[None], pose[None], None, keys, sensor, resolution)
         return tuple(x[0] for x in out)
 
     @fused.def_vmap
     def fused_batched(axis_size, in_batched, occupied, belief, pose, key):
         belief, pose, key = _broadcast((belief, pose, key), in_batched[1:], axis_size)
-        out = _run_batch_traced(occupied, belief, pose, None, key if with_key else None, sensor, resolution)
+        out = _run_batch(occupied, belief, pose, None, key if with_key else None, sensor, resolution)
         return out, (True, True, True)
 
     return fused
