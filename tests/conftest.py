@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import os
+import platform
+import subprocess
+import sys
 from pathlib import Path
 
 import jax
@@ -24,6 +27,30 @@ jax.config.update("jax_platform_name", "cpu")
 if "--xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
     _flags = os.environ.get("XLA_FLAGS", "")
     os.environ["XLA_FLAGS"] = f"{_flags} --xla_backend_optimization_level=0".strip()
+
+
+def _xla_accepts(flags: str) -> bool:
+    """Whether this jaxlib's XLA takes ``flags`` (an unknown flag in ``XLA_FLAGS`` aborts the process,
+    so a short child process compiles one small program with them first)."""
+    env = dict(os.environ, XLA_FLAGS=f"{os.environ.get('XLA_FLAGS', '')} {flags}".strip())
+    probe = "import jax; jax.jit(lambda x: x * 2)(jax.numpy.ones(8)).block_until_ready()"
+    return subprocess.run([sys.executable, "-c", probe], env=env, capture_output=True).returncode == 0
+
+
+# XLA's newer CPU fusion emitters (MLIR) spend about a third of a program's compile time at level 0;
+# its older LLVM emitters compile the same fusions in about 30 % less time (a tiny vmapped episode:
+# 6.4 -> 4.5 s of XLA compiling). Left to use AVX2, the older emitters' vector code rounds apart
+# from their scalar code, so a batched program and the same program unbatched differ by an ulp and
+# the simulator's batch-equals-loop checks fail; capped at SSE4.2 they give, bit for bit, what the
+# newer emitters give at level 0 (every array of a vmapped SMALL episode batch of two techniques).
+# x86-64 only (the cap names an x86 instruction set); skipped where this XLA does not know the flags.
+FAST_COMPILE_FLAGS = "--xla_cpu_use_fusion_emitters=false --xla_cpu_max_isa=SSE4_2"
+if (
+    platform.machine().lower() in {"x86_64", "amd64"}
+    and "--xla_cpu_use_fusion_emitters" not in os.environ.get("XLA_FLAGS", "")
+    and _xla_accepts(FAST_COMPILE_FLAGS)
+):
+    os.environ["XLA_FLAGS"] = f"{os.environ['XLA_FLAGS']} {FAST_COMPILE_FLAGS}"
 
 # One compilation cache for the whole run, shared by both xdist workers and by the CLI subprocesses
 # the tests start (they read the environment variables): many test files compile the same
