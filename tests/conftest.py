@@ -81,26 +81,33 @@ def data_dir() -> Path:
     return path
 
 
-# The slowest files first (measured in CI: each 1-3 minutes of compiling and training), the rest in
-# their usual order. The two xdist workers take whole files in collection order (--dist loadfile),
-# and alphabetically the training files come last, so one worker used to finish minutes after the
-# other. Longest first keeps the workers level. Only the schedule changes, never what a test does.
+# The slowest files first (measured on the 2-core machine with the fast-compile flags above: 15 s
+# to 2 minutes of compiling and training each), the rest in their usual order. The two xdist workers
+# take whole files in collection order (--dist loadfile), and alphabetically the training files come
+# last, so one worker used to finish minutes after the other. Longest first keeps the workers level.
+# Only the schedule changes, never what a test does.
 SLOWEST_FILES_FIRST = (
-    "test_train_scorer.py",
-    "test_training.py",
     "test_notebooks.py",
+    "test_training.py",
+    "test_train_scorer.py",
     "test_headroom.py",
-    "test_evaluation.py",
-    "test_training_real_env.py",
-    "test_policy_files.py",
-    "test_training_cli.py",
-    "test_distributed.py",
     "test_imitate.py",
-    "test_advantages.py",
+    "test_evaluation.py",
+    "test_training_cli.py",
     "test_gym.py",
-    "test_bench_env.py",
+    "test_distributed.py",
+    "test_policy_files.py",
+    "test_advantages.py",
     "test_env.py",
+    "test_training_real_env.py",
+    "test_bench_env.py",
+    "test_readme_commands.py",
     "test_false_done.py",
+    "test_imitate_scorer.py",
+    "test_compile_flags.py",
+    "test_soft_lidar.py",
+    "test_animation.py",
+    "test_bridge_explorer.py",
     "test_batching.py",
 )
 
