@@ -34,16 +34,21 @@ def _xla_accepts(flags: str) -> bool:
     so a short child process compiles one small program with them first)."""
     env = dict(os.environ, XLA_FLAGS=f"{os.environ.get('XLA_FLAGS', '')} {flags}".strip())
     probe = "import jax; jax.jit(lambda x: x * 2)(jax.numpy.ones(8)).block_until_ready()"
-    return subprocess.run([sys.executable, "-c", probe], env=env, capture_output=True).returncode == 0
+    try:
+        child = subprocess.run([sys.executable, "-c", probe], env=env, capture_output=True, timeout=120)
+    except subprocess.TimeoutExpired:
+        return False
+    return child.returncode == 0
 
 
-# XLA's newer CPU fusion emitters (MLIR) spend about a third of a program's compile time at level 0;
-# its older LLVM emitters compile the same fusions in about 30 % less time (a tiny vmapped episode:
-# 6.4 -> 4.5 s of XLA compiling). Left to use AVX2, the older emitters' vector code rounds apart
-# from their scalar code, so a batched program and the same program unbatched differ by an ulp and
-# the simulator's batch-equals-loop checks fail; capped at SSE4.2 they give, bit for bit, what the
-# newer emitters give at level 0 (every array of a vmapped SMALL episode batch of two techniques).
-# x86-64 only (the cap names an x86 instruction set); skipped where this XLA does not know the flags.
+# XLA's newer CPU fusion emitters (MLIR) take about a third of a program's compile time at level 0;
+# its older LLVM emitters compile the same fusions in less (a tiny vmapped episode: 6.4 -> 4.5 s of
+# XLA compiling; the whole suite 19 -> 12 minutes). Left to use AVX2, the older emitters' vector code
+# rounds apart from their scalar code, so a batched program and the same program unbatched differ by
+# an ulp and the simulator's batch-equals-loop checks fail; capped at SSE4.2 they give, bit for bit,
+# what the newer emitters give at level 0. tests/test_compile_flags.py checks that on every run
+# against a child process without these flags. x86-64 only (the cap names an x86 instruction set);
+# left out where this XLA does not know the flags, and where XLA_FLAGS already chooses the emitters.
 FAST_COMPILE_FLAGS = "--xla_cpu_use_fusion_emitters=false --xla_cpu_max_isa=SSE4_2"
 if (
     platform.machine().lower() in {"x86_64", "amd64"}
