@@ -45,9 +45,10 @@ def _xla_accepts(flags: str) -> bool:
 # its older LLVM emitters compile the same fusions in less (a tiny vmapped episode: 6.4 -> 4.5 s of
 # XLA compiling; the whole suite 19 -> 12 minutes). Left to use AVX2, the older emitters' vector code
 # rounds apart from their scalar code, so a batched program and the same program unbatched differ by
-# an ulp and the simulator's batch-equals-loop checks fail; capped at SSE4.2 they give, bit for bit,
-# what the newer emitters give at level 0. tests/test_compile_flags.py checks that on every run
-# against a child process without these flags. x86-64 only (the cap names an x86 instruction set);
+# an ulp and the simulator's batch-equals-loop checks fail; capped at SSE4.2 they give the simulator's
+# arrays bit for bit as the newer emitters do at level 0 (a policy network's tanh or sigmoid may come
+# out an ulp apart). tests/test_compile_flags.py checks both on every run against a child process
+# without these flags. x86-64 only (the cap names an x86 instruction set);
 # left out where this XLA does not know the flags, and where XLA_FLAGS already chooses the emitters.
 FAST_COMPILE_FLAGS = "--xla_cpu_use_fusion_emitters=false --xla_cpu_max_isa=SSE4_2"
 if (
@@ -100,6 +101,7 @@ SLOWEST_FILES_FIRST = (
     "test_evaluation.py",
     "test_training_cli.py",
     "test_gym.py",
+    "test_compile_flags.py",
     "test_distributed.py",
     "test_policy_files.py",
     "test_advantages.py",
@@ -109,7 +111,6 @@ SLOWEST_FILES_FIRST = (
     "test_readme_commands.py",
     "test_false_done.py",
     "test_imitate_scorer.py",
-    "test_compile_flags.py",
     "test_soft_lidar.py",
     "test_animation.py",
     "test_bridge_explorer.py",
