@@ -43,13 +43,13 @@ def _xla_accepts(flags: str) -> bool:
 
 # XLA's newer CPU fusion emitters (MLIR) take about a third of a program's compile time at level 0;
 # its older LLVM emitters compile the same fusions in less (a tiny vmapped episode: 6.4 -> 4.5 s of
-# XLA compiling; the whole suite 19 -> 12 minutes). Left to use AVX2, the older emitters' vector code
+# XLA compiling; the whole suite 19 -> 11 minutes). Left to use AVX2, the older emitters' vector code
 # rounds apart from their scalar code, so a batched program and the same program unbatched differ by
 # an ulp and the simulator's batch-equals-loop checks fail; capped at SSE4.2 they give the simulator's
 # arrays bit for bit as the newer emitters do at level 0 (a policy network's tanh or sigmoid may come
 # out an ulp apart). tests/test_compile_flags.py checks both on every run against a child process
-# without these flags. x86-64 only (the cap names an x86 instruction set);
-# left out where this XLA does not know the flags, and where XLA_FLAGS already chooses the emitters.
+# without these flags. x86-64 only (the cap names an x86 instruction set); left out where this XLA
+# does not know the flags, and where XLA_FLAGS already chooses the emitters.
 FAST_COMPILE_FLAGS = "--xla_cpu_use_fusion_emitters=false --xla_cpu_max_isa=SSE4_2"
 if (
     platform.machine().lower() in {"x86_64", "amd64"}
