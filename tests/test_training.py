@@ -40,8 +40,8 @@ CFG = TrainConfig(
 )
 
 
-def _run(cfg, path, resume=False):
-    return train_on_toy(cfg, path, resume, env=ENV)
+def _run(cfg, path, resume=False, overwrite=False):
+    return train_on_toy(cfg, path, resume, env=ENV, overwrite=overwrite)
 
 
 _rows, _col = csv_rows, csv_column
@@ -244,6 +244,37 @@ def test_resume_continues_exactly(learned, tmp_path):
         np.testing.assert_array_equal(_col(rows, key), _col(ref_rows, key))
     with pytest.raises(ValueError, match="n_envs"):
         _run(CFG.replace(updates=70, n_envs=4), tmp_path, resume=True)
+
+
+def test_a_fresh_run_refuses_a_folder_holding_a_run(learned, tmp_path):
+    """A fresh run into an earlier run's folder used to delete that run's logs and rotate its
+    checkpoint (update 120) to checkpoint.prev, which a resume then preferred over the new run's own
+    (update 4). Refused now, every file left as it was; ``overwrite`` deletes the earlier run first,
+    so the folder holds the new run alone and a resume continues the new run."""
+    run = tmp_path / "run"
+    shutil.copytree(learned.run_dir, run)
+    files = lambda: {p.name: p.read_bytes() for p in run.iterdir() if p.is_file()}  # noqa: E731
+    before = files()
+    with pytest.raises(FileExistsError, match=r"already holds a run \(checkpoint.msgpack, checkpoint.prev"):
+        _run(CFG.replace(updates=4), run)
+    assert files() == before
+    with pytest.raises(ValueError, match="exclude each other"):
+        _run(CFG.replace(updates=4), run, resume=True, overwrite=True)
+    assert files() == before
+
+    fresh = _run(CFG.replace(updates=4, checkpoint_every=2, eval_every=0), run, overwrite=True)
+    assert fresh.update == 4 and load_checkpoint(run).update == 4
+    assert load_checkpoint(run / "checkpoint.prev.msgpack").update == 2  # the new run's, not update 120
+    assert [int(r["update"]) for r in _rows(run / "train.csv")] == [1, 2, 3, 4]
+    assert _rows(run / "test_agent.csv") == []  # the earlier run's test-agent rows went with it
+    resumed = _run(CFG.replace(updates=6, checkpoint_every=2, eval_every=0), run, resume=True)
+    assert resumed.update == 6
+    assert [int(r["update"]) for r in _rows(run / "train.csv")] == list(range(1, 7))
+    # A folder without a run (a fresh one, or one with unrelated files) needs no overwrite.
+    (tmp_path / "other").mkdir()
+    (tmp_path / "other" / "notes.txt").write_text("mine")
+    _run(CFG.replace(updates=1, eval_every=0), tmp_path / "other")
+    assert (tmp_path / "other" / "notes.txt").read_text() == "mine"
 
 
 def test_damaged_checkpoint_falls_back_to_the_previous(learned, tmp_path):

@@ -35,6 +35,7 @@ def test_help_is_complete(capsys):
         "--minutes",
         "--out",
         "--resume",
+        "--overwrite",
         "--seed",
         "examples:",
         "exit status",
@@ -177,3 +178,12 @@ def test_the_cli_trains_the_candidate_scorer(tmp_path, capsys, monkeypatch):
     assert [int(r["update"]) for r in rows] == [1, 2]
     assert "mean_w" not in rows[0] and 0.0 < float(rows[0]["chosen_prob"]) <= 1.0
     assert load_checkpoint(out).train_cfg.policy.kind == "scorer"
+    # The same command again would start afresh over this run: refused, naming the two ways on.
+    before = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()}
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "already holds a run" in err and "--resume" in err and "--overwrite" in err
+    assert {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()} == before
+    with pytest.raises(SystemExit) as exit_info:
+        main([*argv, "--resume", "--overwrite"])
+    assert exit_info.value.code == 2 and "exclude each other" in capsys.readouterr().err

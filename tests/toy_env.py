@@ -194,7 +194,7 @@ def optimised_training():
         yield
 
 
-def train_on_toy(cfg, path, resume: bool = False, env: ToyEnv | None = None):
+def train_on_toy(cfg, path, resume: bool = False, env: ToyEnv | None = None, overwrite: bool = False):
     """``run_training`` on the toy env (default ``ToyConfig``) into ``path``, quietly, no plots,
     its training programs compiled as ``optimised_training`` says."""
     from jaxplore.training.run import run_training
@@ -202,8 +202,9 @@ def train_on_toy(cfg, path, resume: bool = False, env: ToyEnv | None = None):
     env = env if env is not None else ToyEnv(ToyConfig())
     with optimised_training():
         return run_training(
-            env, cfg, path, env_config={}, env_factory=FACTORY, resume=resume, progress=False, plot=False
-        )
+            env, cfg, path, env_config={}, env_factory=FACTORY, resume=resume, overwrite=overwrite,
+            progress=False, plot=False,
+        )  # fmt: skip
 
 
 def csv_rows(path) -> list[dict]:

@@ -50,7 +50,8 @@ outputs (in --out): checkpoint.msgpack (+ checkpoint.prev.msgpack, the one befor
 (parameters + configs, for evaluation and the robot bridge: jaxplore.training.load_policy),
 train.csv, test_agent.csv (the test agent's reward and distance per episode on fixed worlds),
 curves.png, config.yaml (the resolved configuration), summary.json (throughput), tb/ (TensorBoard,
-only if tensorboardX is installed).
+only if tensorboardX is installed). An --out that already holds a run is refused unless --resume
+(continue it) or --overwrite (delete its checkpoints and logs, then start afresh).
 
 multi-device and multi-host runs: A2C only (A3C stays in one process); the same config and seed
 give the same training as one device, to float rounding. --resume needs --out readable by every
@@ -121,6 +122,12 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="continue from the newest good checkpoint in --out (its configuration is used; "
         "only --updates, --minutes, --threads and the cadences may change)",
+    )
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="start afresh in an --out that already holds a run, deleting its checkpoints and logs "
+        "(without it, such a folder is refused: --resume continues it)",
     )
     p.add_argument(
         "--env-factory",
@@ -270,6 +277,8 @@ def main(argv: list[str] | None = None) -> int:
     flags = {
         field: getattr(args, name) for name, field in _FLAG_FIELDS.items() if getattr(args, name) is not None
     }
+    if args.resume and args.overwrite:
+        parser.error("--resume and --overwrite exclude each other")
     try:
         if args.resume:
             if args.out is None:
@@ -328,8 +337,11 @@ def main(argv: list[str] | None = None) -> int:
     try:
         result = run_training(
             env, cfg, out, env_config=env_config, env_factory=env_factory, resume=args.resume,
-            progress=not args.no_progress, plot=not args.no_plot,
+            overwrite=args.overwrite, progress=not args.no_progress, plot=not args.no_plot,
         )  # fmt: skip
+    except FileExistsError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
     except NonFiniteError as e:
         print(f"error: {e}", file=sys.stderr)
         return 3

@@ -6,6 +6,11 @@ one compiled function, the optimiser step in another: the two A3C uses, so both 
 compile); the loop only logs, evaluates and checkpoints between updates.
 A3C: the ``A3C`` threads run while this loop drains their metrics and checkpoints snapshots.
 
+A fresh run (``resume=False``) refuses a folder that already holds a run (its checkpoints or
+logs): it would delete that run's logs and leave its checkpoint as the "previous" one, which a
+later resume then prefers for its higher update count. ``overwrite=True`` (``--overwrite``)
+deletes the earlier run's files first (``RUN_FILES``, ``tb/``); other files stay.
+
 Resume. ``resume=True`` continues from the run folder's newest good checkpoint: parameters,
 optimiser state, update count and key (A2C with ``exact_resume``: also every environment's and
 LSTM's state), and drops log rows past that update. An A2C run killed at any moment and resumed
@@ -33,6 +38,7 @@ import json
 import math
 import os
 import queue
+import shutil
 import sys
 import threading
 import time
@@ -52,14 +58,31 @@ from jaxplore.training.checkpoint import (
     CHECKPOINT,
     DEFAULT_ENV_FACTORY,
     POLICY,
+    PREVIOUS,
     canonical_env_factory,
     load_checkpoint,
     save_checkpoint,
 )
 from jaxplore.training.config import TEST_AGENT_SEEDS, TrainConfig, config_from_dict, config_to_dict
 from jaxplore.training.learner import NonFiniteError, resolve_n_steps
-from jaxplore.training.logger import SCORER_TRAIN_FIELDS, TRAIN_FIELDS, RunLogger, plot_curves
+from jaxplore.training.logger import (
+    CURVES_PNG,
+    SCORER_TRAIN_FIELDS,
+    TENSORBOARD_DIR,
+    TEST_CSV,
+    TRAIN_CSV,
+    TRAIN_FIELDS,
+    RunLogger,
+    plot_curves,
+)
 from jaxplore.training.trajectories import Runner
+
+SUMMARY = "summary.json"
+RUN_FILES = (CHECKPOINT, PREVIOUS, f".{CHECKPOINT}.new", POLICY, TRAIN_CSV, TEST_CSV, SUMMARY, CURVES_PNG,
+             "config.yaml")  # fmt: skip
+"""The files a run writes in its folder (besides ``tb/``): what ``overwrite=True`` deletes."""
+_HOLDS_A_RUN = (CHECKPOINT, PREVIOUS, f".{CHECKPOINT}.new", TRAIN_CSV, TEST_CSV)
+"""Files whose presence means the folder holds a run a fresh one would destroy."""
 
 RESUME_OVERRIDABLE = frozenset(
     {"updates", "minutes", "log_every", "checkpoint_every", "eval_every", "n_threads"}
@@ -193,6 +216,7 @@ def run_training(
     env_config: dict,
     env_factory: str = DEFAULT_ENV_FACTORY,
     resume: bool = False,
+    overwrite: bool = False,
     progress: bool = True,
     plot: bool = True,
     echo=print,
@@ -202,7 +226,9 @@ def run_training(
 
     ``env_config`` (a JSON-ready dict) and ``env_factory`` describe ``env`` in the checkpoint, so
     it can be rebuilt by ``load_policy`` and ``--resume``. Raises ``NonFiniteError`` on NaN/inf,
-    ``FileNotFoundError`` when resuming without a checkpoint, ``ValueError`` for a resume whose
+    ``FileNotFoundError`` when resuming without a checkpoint, ``FileExistsError`` for a fresh run
+    into a folder holding a run (unless ``overwrite``, which deletes that run's files first: module
+    docstring), ``ValueError`` for a resume whose
     configuration does not match the checkpoint's, or a ``parallel`` set-up that cannot run
     ``cfg``. ``parallel``: ``"auto"`` (data-parallel A2C when there is more than one device or
     process), ``None`` (one device) or a ``distributed.DataParallel``.
@@ -211,7 +237,7 @@ def run_training(
     the mode (``_train_a2c`` or ``_train_a3c``, each returning where it ``_Stopped``), ``_finish``
     (the last checkpoint, the files, ``summary.json``).
     """
-    s = _set_up(env, cfg, Path(run_dir), env_config, env_factory, resume, progress, parallel)
+    s = _set_up(env, cfg, Path(run_dir), env_config, env_factory, resume, overwrite, progress, parallel)
     train = _train_a2c if cfg.mode == "a2c" else _train_a3c
     try:
         stopped = train(s)
@@ -323,18 +349,48 @@ class _Session:
         )  # fmt: skip
 
 
-def _set_up(env, cfg, run_dir: Path, env_config, env_factory, resume, progress, parallel) -> _Session:
-    """Check a resume against its checkpoint, write config.yaml, build the initial (or resumed)
-    state, open the logs and the progress bar."""
+def earlier_run_files(run_dir: Path) -> list[str]:
+    """The names of the files in ``run_dir`` that show it holds a run (checkpoints, logs)."""
+    return [name for name in _HOLDS_A_RUN if (Path(run_dir) / name).exists()]
+
+
+def _clear_earlier_run(run_dir: Path, overwrite: bool, backend) -> None:
+    """Refuse a fresh run into a folder holding a run, or (``overwrite``) delete that run's files."""
+    found = earlier_run_files(run_dir)
+    # Process 0's view on every process: with a folder that only it can see, the others must not
+    # go on into collectives it never joins.
+    if not backend.agree(bool(found)):
+        return
+    if not overwrite:
+        raise FileExistsError(
+            f"{run_dir} already holds a run ({', '.join(found) or 'on process 0'}): resume it "
+            "(resume=True, --resume), train into another folder, or pass overwrite=True (--overwrite) "
+            "to delete that run's checkpoints and logs first"
+        )
+    if backend.is_main:
+        for name in RUN_FILES:
+            (run_dir / name).unlink(missing_ok=True)
+        shutil.rmtree(run_dir / TENSORBOARD_DIR, ignore_errors=True)
+
+
+def _set_up(
+    env, cfg, run_dir: Path, env_config, env_factory, resume, overwrite, progress, parallel
+) -> _Session:
+    """Check a resume against its checkpoint (a fresh run: that the folder holds no run), write
+    config.yaml, build the initial (or resumed) state, open the logs and the progress bar."""
     from tqdm.auto import tqdm
 
     hold_at = hold_at_update()
     backend = distributed.backend(parallel, cfg)
     main = backend.is_main  # the process that logs, evaluates and writes files
     ck = None
+    if resume and overwrite:
+        raise ValueError("resume and overwrite exclude each other: resume continues the run in the folder")
     if resume:
         ck = load_checkpoint(run_dir)
         check_resume_compatible(ck, cfg, env_config, env_factory)
+    else:
+        _clear_earlier_run(run_dir, overwrite, backend)
     if main:
         run_dir.mkdir(parents=True, exist_ok=True)
         write_run_config(run_dir / "config.yaml", env_factory, env_config, cfg)
@@ -596,7 +652,7 @@ def _finish(s: _Session, stopped: _Stopped, plot: bool) -> RunResult:
         "files": {k: str(v) for k, v in files.items()},
     }
     if main:
-        files["summary"] = s.run_dir / "summary.json"
+        files["summary"] = s.run_dir / SUMMARY
         files["summary"].write_text(json.dumps(summary, indent=2, default=float))
         summary["files"]["summary"] = str(files["summary"])
     return RunResult(s.run_dir, u, params, stopped.stopped_by, files=files, summary=summary)
