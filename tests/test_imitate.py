@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import shutil
 import sys
 from pathlib import Path
 
@@ -303,6 +304,38 @@ def test_label_generation_resumes(labelled):
     data = imitate.load_dataset(sorted(labelled["out"].glob("seed_*.npz")))
     assert data.seeds.tolist() == [3, 4, 5] and data.obs.dtype == np.uint8
     assert np.all(data.lo[data.step] <= data.hi[data.step])
+
+
+def test_a_label_folder_refuses_other_settings(labelled, tmp_path):
+    """``labels.json`` records what a folder's worlds were labelled with. Adding worlds with another
+    driver (a DAgger resume that forgot ``--follow``) or another look-ahead is refused, naming the
+    difference, before anything is written; the oracle's chunk and workers may change."""
+    env, oc, common = labelled["env"], labelled["oc"], dict(max_decisions=5, n_victims=2, log=lambda m: None)
+    saved = json.loads((labelled["out"] / imitate.LABEL_SETTINGS).read_text())
+    assert saved["oracle"] == "w" and saved["follow"] == "" and saved["window_m"] == 3.0
+    assert saved["env"]["i_max"] == 5 and saved["lookahead_cap"] == 1
+    dagger = labelled["dagger_out"]
+    before = sorted(p.name for p in dagger.iterdir())
+    with pytest.raises(ValueError, match=r"follow: '.*scorer.msgpack' there, '' now"):
+        imitate.label_worlds(env, [6], dagger, oc, option_set="candidate", **common)
+    wider = imitate.load_headroom().OracleConfig(window_m=4.0, cap=1, chunk=2)
+    with pytest.raises(ValueError, match=r"window_m: 3.0 there, 4.0 now"):
+        imitate.label_worlds(
+            env, [6], dagger, wider, option_set="candidate", follow=labelled["follower"], **common
+        )
+    assert sorted(p.name for p in dagger.iterdir()) == before
+    rescheduled = imitate.load_headroom().OracleConfig(window_m=3.0, cap=1, chunk=4, workers=1)
+    assert imitate.label_worlds(env, [3], labelled["out"], rescheduled, **common)["skipped"] == [3]
+
+    # A folder from before labels.json: checked against what its label files record.
+    legacy = tmp_path / "legacy"
+    legacy.mkdir()
+    shutil.copy(imitate.world_path(labelled["candidate_out"], 3), legacy)
+    with pytest.raises(ValueError, match=r"oracle: 'candidate' there, 'w' now"):
+        imitate.label_worlds(env, [3], legacy, oc, **common)
+    assert not (legacy / imitate.LABEL_SETTINGS).exists()
+    assert imitate.label_worlds(env, [3], legacy, oc, option_set="candidate", **common)["skipped"] == [3]
+    assert json.loads((legacy / imitate.LABEL_SETTINGS).read_text())["oracle"] == "candidate"
 
 
 def test_label_files_of_two_formats_are_not_mixed(labelled, tmp_path):

@@ -19,7 +19,9 @@ the observation the ActorCritic sees (3 x 64 x 64, values {0, 0.5, 1} stored exa
 {0, 1, 2}) and the candidates (valid, path distance, gain: the filter layer's whole input), in
 episode order; the oracle's own log gives the chosen slot, the grid ws that select it
 (``selected_by``) and the number of distinct options. One ``seed_XXXXXXX.npz`` per world, written
-atomically, so a killed run resumes by skipping the worlds already written.
+atomically, so a killed run resumes by skipping the worlds already written; ``labels.json`` beside
+them records the settings they were labelled with, and a run into the folder with other settings
+(another oracle, look-ahead or driving policy) is refused, naming the difference.
 
 ``clone``: behaviour cloning of the shipped network on those labels. The label of a decision is
 the exact interval of w over which the filter layer selects the oracle's candidate
@@ -60,6 +62,7 @@ from jaxplore import scorer
 from jaxplore.policy import ActorCritic, initial_carry
 from jaxplore.sim.env import ExplorationEnv, select
 from jaxplore.study import evaluation, learned, statistics
+from jaxplore.training.checkpoint import write_atomic
 from jaxplore.training.compile_options import training_jit
 from jaxplore.training.config import TRAIN_SEEDS
 
@@ -258,6 +261,63 @@ def _save_world(path: Path, arrays: dict) -> None:
     os.replace(tmp, path)
 
 
+LABEL_SETTINGS = "labels.json"
+"""The settings a label folder's worlds were labelled with (``label_settings``), beside them."""
+
+
+def label_settings(env, oc, *, max_decisions, n_victims, option_set, follow, follow_beta) -> dict:
+    """Everything that changes a world's labels, as JSON data: the oracle and its look-ahead, the
+    policy that drives (DAgger), the caps, the environment. Not the oracle's ``chunk`` or
+    ``workers``: they only schedule the same work."""
+    settings = {
+        "oracle": option_set,
+        "follow": "" if follow is None else str(follow),
+        "follow_beta": float(follow_beta),
+        "base_w": float(oc.base_w),
+        "window_m": float(oc.window_m),
+        "lookahead_cap": int(oc.cap),
+        "max_decisions": int(max_decisions),
+        "n_victims": int(n_victims),
+        "env": dataclasses.asdict(env.cfg),
+    }
+    return json.loads(json.dumps(settings))  # tuples as lists, as they read back
+
+
+def _flat(d: dict, prefix: str = "") -> dict:
+    out = {}
+    for k, v in d.items():
+        out.update(_flat(v, f"{prefix}{k}.") if isinstance(v, dict) else {f"{prefix}{k}": v})
+    return out
+
+
+def check_label_folder(out: Path, settings: dict) -> None:
+    """Refuse to add worlds to a label folder labelled with other settings (a resume that forgot
+    ``--follow`` would mix the teacher's trajectories with DAgger's), naming each difference, and
+    write ``labels.json`` where it is missing. A folder from before that file is checked against
+    what its label files record themselves (oracle, follow, follow_beta); one without label files
+    takes the new settings."""
+    path, existing = out / LABEL_SETTINGS, sorted(out.glob("seed_*.npz"))
+    if existing:
+        if path.is_file():
+            old, new = _flat(json.loads(path.read_text())), _flat(settings)
+            keys = set(old) | set(new)
+        else:
+            with np.load(existing[0]) as f:
+                old = {k: f[k].item() for k in ("oracle", "follow", "follow_beta") if k in f.files}
+            new, keys = _flat(settings), set(old)
+        differ = sorted(k for k in keys if old.get(k) != new.get(k))
+        if differ:
+            shown = "; ".join(f"{k}: {old.get(k)!r} there, {new.get(k)!r} now" for k in differ[:6])
+            more = f" and {len(differ) - 6} more" if len(differ) > 6 else ""
+            raise ValueError(
+                f"{out} holds labels made with other settings ({shown}{more}): resume with the same "
+                "options, or label into another folder"
+            )
+        if path.is_file():
+            return
+    write_atomic(path, json.dumps(settings, indent=2).encode())
+
+
 def check_train_seeds(seeds: Sequence[int]) -> list[int]:
     """The seeds as ints; ``ValueError`` if any lies outside the training range (evaluation worlds)."""
     seeds = [int(s) for s in seeds]
@@ -291,12 +351,18 @@ def label_worlds(
     slot with probability ``follow_beta``) and the oracle labels every state it reaches; each file
     then keeps the driven slots as ``executed`` and the policy's path as ``follow``.
 
-    Worlds whose file exists are skipped (resume). Returns ``{"labelled": [...], "skipped": [...],
+    Worlds whose file exists are skipped (resume), in a folder labelled with the same settings
+    (``check_label_folder``: ``ValueError`` otherwise). Returns ``{"labelled": [...], "skipped": [...],
     "wall_s": ..., "per_world_s": ...}``.
     """
     hr = load_headroom()
     seeds, out = check_train_seeds(seeds), Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    settings = label_settings(
+        env, oc, max_decisions=max_decisions, n_victims=n_victims, option_set=option_set, follow=follow,
+        follow_beta=follow_beta,
+    )  # fmt: skip
+    check_label_folder(out, settings)
     todo = [s for s in seeds if not world_path(out, s).exists()]
     skipped = [s for s in seeds if s not in todo]
     t0 = time.perf_counter()
