@@ -46,8 +46,8 @@ def _xla_accepts(flags: str) -> bool:
 # XLA compiling; the whole suite 19 -> 11 minutes). Left to use AVX2, the older emitters' vector code
 # rounds apart from their scalar code, so a batched program and the same program unbatched differ by
 # an ulp and the simulator's batch-equals-loop checks fail; capped at SSE4.2 they give the simulator's
-# arrays bit for bit as the newer emitters do at level 0 (a policy network's tanh or sigmoid may come
-# out an ulp apart). tests/test_compile_flags.py checks both on every run against a child process
+# arrays bit for bit as the newer emitters do at level 0 (a policy network's outputs may come out a
+# few ulp apart). tests/test_compile_flags.py checks both on every run against a child process
 # without these flags. x86-64 only (the cap names an x86 instruction set); left out where this XLA
 # does not know the flags, and where XLA_FLAGS already chooses the emitters.
 FAST_COMPILE_FLAGS = "--xla_cpu_use_fusion_emitters=false --xla_cpu_max_isa=SSE4_2"

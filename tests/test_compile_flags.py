@@ -2,10 +2,11 @@
 
 The suite compiles with XLA's older CPU fusion emitters capped at SSE4.2 because they compile in less
 time; that is only sound while they compute what every user's programs compute. A child process
-without those flags (XLA's default emitters, the same optimisation level) runs the same vmapped
-episodes (``compile_flags_probe.py``: Hybrid 0.50/0.50, and the shipped learned policy). Every array
-of the simulator must be equal bit for bit; the policy's weight w may differ by an ulp (the two
-emitters' tanh and sigmoid are not the same polynomial), never by enough to change a choice.
+without those flags (XLA's default emitters, the same optimisation level) runs the same programs
+(``compile_flags_probe.py``: a vmapped batch of Hybrid 0.50/0.50 episodes, and the shipped w-policy's
+network over a few decisions). Every array of the simulator must be equal bit for bit; the network's
+outputs may differ by a few ulp (the two emitters' tanh, sigmoid and exp are not the same polynomials:
+measured, 1 ulp on the Beta's parameters and mean, 3 on the value).
 """
 
 from __future__ import annotations
@@ -39,12 +40,12 @@ def test_fast_compile_flags_compute_what_the_default_emitters_compute(tmp_path):
     )  # fmt: skip
     assert child.returncode == 0, child.stderr[-2000:]
     default, fast = dict(np.load(out)), episode_arrays()
-    assert sorted(default) == sorted(fast) and "learned.w" in fast
+    assert sorted(default) == sorted(fast) and "policy.w" in fast and "hybrid.gain" in fast
     for name, want in default.items():
-        if name == "learned.w":
-            np.testing.assert_array_equal(np.isnan(fast[name]), np.isnan(want))
-            finite = ~np.isnan(want)
-            np.testing.assert_array_max_ulp(fast[name][finite], want[finite], maxulp=2)
+        if name.startswith("policy."):
+            assert np.all(np.isfinite(want)), name
+            np.testing.assert_array_max_ulp(fast[name], want, maxulp=2 if name != "policy.value" else 4)
         else:
             np.testing.assert_array_equal(fast[name], want, err_msg=name)
-    assert default["hybrid.n_steps"].min() > 1 and default["learned.n_steps"].min() > 1  # real episodes
+    assert default["hybrid.n_steps"].min() > 1  # real episodes
+    assert np.all((default["policy.w"] > 0) & (default["policy.w"] < 1))

@@ -214,30 +214,22 @@ def test_cli_scale_small(tmp_path, capsys):
     assert "| 8 x 8 m | 2 |" in out and str(tmp_path / "examples.png") in out
 
 
-def test_parallel_techniques_give_the_same_study():
-    """Techniques in parallel threads (workers=2) give exactly the episodes of one at a time."""
-    choosers = evaluation.resolve_techniques(["cost", "utility", "random"], TINY.resolution_m)
-    seeds = evaluation.default_eval_seeds(2, start=1_000_100)
-    runs = [
-        evaluation.compare(
-            TINY,
-            choosers,
-            "cost",
-            seeds=seeds,
-            max_decisions=8,
-            n_victims=2,
-            batch_size=2,
-            n_resamples=50,
-            keep_examples=0,
-            workers=w,
-        )
-        for w in (1, 2)
-    ]
+def test_parallel_techniques_give_the_same_study(study):
+    """Techniques one at a time (workers=1) give exactly the episodes of the module's study, which
+    ran them in two parallel threads (compare's default, workers=2); the same program, compiled once."""
+    choosers = evaluation.resolve_techniques(study.techniques, TINY.resolution_m)
+    caps = dict(max_decisions=study.config["max_decisions"], n_victims=study.config["n_victims"])
+    serial = evaluation.compare(
+        TINY, choosers, study.reference, seeds=study.config["seeds"], **caps, batch_size=3, n_resamples=100,
+        keep_examples=0, workers=1,
+    )  # fmt: skip
     for name in choosers:
-        for a, b in zip(runs[0].results[name], runs[1].results[name]):
+        assert len(serial.results[name]) == len(study.results[name]) == 3
+        for a, b in zip(serial.results[name], study.results[name]):
             assert (a.world, a.n_steps, a.gains, a.distances) == (b.world, b.n_steps, b.gains, b.distances)
+            assert a.n_steps > 0
     with pytest.raises(ValueError, match="workers"):
-        evaluation.compare(TINY, choosers, "cost", seeds=seeds, workers=0)
+        evaluation.compare(TINY, choosers, "cost", seeds=study.config["seeds"], workers=0)
 
 
 def test_decision_cap_grows_with_the_area_beyond_40_m():
