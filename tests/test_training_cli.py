@@ -184,6 +184,9 @@ def test_the_cli_trains_the_candidate_scorer(tmp_path, capsys, monkeypatch):
     err = capsys.readouterr().err
     assert "already holds a run" in err and "--resume" in err and "--overwrite" in err
     assert {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()} == before
+    (tmp_path / "a_file").write_text("mine")
+    assert main([*argv[:-3], "--out", str(tmp_path / "a_file"), "--no-plot"]) == 2
+    assert "is a file" in capsys.readouterr().err and (tmp_path / "a_file").read_text() == "mine"
     with pytest.raises(SystemExit) as exit_info:
         main([*argv, "--resume", "--overwrite"])
     assert exit_info.value.code == 2 and "exclude each other" in capsys.readouterr().err

@@ -339,7 +339,7 @@ def main(argv: list[str] | None = None) -> int:
             env, cfg, out, env_config=env_config, env_factory=env_factory, resume=args.resume,
             overwrite=args.overwrite, progress=not args.no_progress, plot=not args.no_plot,
         )  # fmt: skip
-    except FileExistsError as e:
+    except (FileExistsError, NotADirectoryError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     except NonFiniteError as e:

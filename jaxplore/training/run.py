@@ -226,7 +226,8 @@ def run_training(
 
     ``env_config`` (a JSON-ready dict) and ``env_factory`` describe ``env`` in the checkpoint, so
     it can be rebuilt by ``load_policy`` and ``--resume``. Raises ``NonFiniteError`` on NaN/inf,
-    ``FileNotFoundError`` when resuming without a checkpoint, ``FileExistsError`` for a fresh run
+    ``FileNotFoundError`` when resuming without a checkpoint, ``NotADirectoryError`` for a
+    ``run_dir`` that is a file, ``FileExistsError`` for a fresh run
     into a folder holding a run (unless ``overwrite``, which deletes that run's files first: module
     docstring), ``ValueError`` for a resume whose
     configuration does not match the checkpoint's, or a ``parallel`` set-up that cannot run
@@ -384,6 +385,8 @@ def _set_up(
     backend = distributed.backend(parallel, cfg)
     main = backend.is_main  # the process that logs, evaluates and writes files
     ck = None
+    if run_dir.exists() and not run_dir.is_dir():
+        raise NotADirectoryError(f"the run folder {run_dir} is a file: name a folder (new or a run's)")
     if resume and overwrite:
         raise ValueError("resume and overwrite exclude each other: resume continues the run in the folder")
     if resume:
