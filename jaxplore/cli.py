@@ -69,7 +69,7 @@ def _decision_cap(args, size_m: float) -> int:
     """``--max-decisions``, or the area-dependent default ``evaluation.decision_cap``."""
     from jaxplore.study import evaluation
 
-    return args.max_decisions or evaluation.decision_cap(size_m)
+    return evaluation.decision_cap(size_m) if args.max_decisions is None else args.max_decisions
 
 
 def _policy_paths(args) -> dict:

@@ -4,10 +4,13 @@ from __future__ import annotations
 
 import json
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
 from jaxplore.sim import metrics
+from jaxplore.sim.env import ExplorationEnv
 from jaxplore.study import evaluation, report
 from tiny_configs import TINY
 
@@ -125,6 +128,41 @@ def test_cli_rejects_training_seeds(capsys):
         == 2
     )
     assert "overlap the training seeds" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    "flags,message",
+    [
+        (["--worlds", "0"], "worlds >= 1, got 0"),
+        (["--batch", "0"], "batch_size >= 1, got 0"),
+        (["--max-decisions", "0"], "max_decisions >= 1, got 0"),  # 0 no longer means the default cap
+        (["--victims", "-1"], "n_victims >= 0, got -1"),
+    ],
+)
+def test_cli_rejects_study_sizes_it_cannot_run(flags, message, capsys):
+    from jaxplore.cli import main
+
+    assert main(["compare", "--techniques", "cost", "--reference", "cost", "--size", "8", *flags]) == 2
+    assert message in capsys.readouterr().err
+
+
+def test_study_sizes_are_checked_before_anything_runs():
+    choosers = evaluation.resolve_techniques(["cost"], TINY.resolution_m)
+    seeds = evaluation.default_eval_seeds(2)
+    for kwargs, message in (
+        (dict(seeds=[]), "worlds >= 1"),
+        (dict(seeds=seeds, batch_size=0), "batch_size >= 1"),
+        (dict(seeds=seeds, max_decisions=0), "max_decisions >= 1"),
+        (dict(seeds=seeds, n_victims=-2), "n_victims >= 0"),
+    ):
+        with pytest.raises(ValueError, match=message):
+            evaluation.compare(TINY, choosers, "cost", **kwargs)
+    env = ExplorationEnv(TINY)
+    keys = jnp.stack([jax.random.PRNGKey(s) for s in seeds])
+    with pytest.raises(ValueError, match="max_decisions >= 1"):
+        evaluation.run_techniques(
+            env, choosers, keys, ["a", "b"], None, workers=1, max_decisions=0, n_victims=1
+        )
 
 
 def test_cli_rejects_empty_map_folder(tmp_path, capsys):

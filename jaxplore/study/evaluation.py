@@ -72,6 +72,19 @@ def check_eval_seeds(seeds: Sequence[int]) -> list[int]:
     return seeds
 
 
+def check_study_sizes(n_worlds: int, *, max_decisions: int, n_victims: int, batch_size: int = 1) -> None:
+    """``ValueError`` naming a size a study cannot run with: at least one world, one decision and
+    one world per batch; no negative number of victims."""
+    for name, value, least in (
+        ("worlds", n_worlds, 1),
+        ("max_decisions", max_decisions, 1),
+        ("n_victims", n_victims, 0),
+        ("batch_size", batch_size, 1),
+    ):
+        if int(value) < least:
+            raise ValueError(f"a study needs {name} >= {least}, got {value}")
+
+
 def default_eval_seeds(n: int, start: int = EVAL_SEED_START) -> list[int]:
     """``n`` evaluation seeds from ``start`` on."""
     return list(range(start, start + n))
@@ -397,6 +410,9 @@ def run_techniques(
     ``compare``'s episodes without its seed check and analysis: ``keys`` int32[N, 2] (one per world),
     ``stacked`` a batched ``World`` or ``None`` (worlds drawn from the keys, as ``run_technique``).
     For runs in training worlds (e.g. tuning a technique's knob before it meets the comparison)."""
+    check_study_sizes(
+        len(names), max_decisions=max_decisions, n_victims=n_victims, batch_size=options.get("batch_size", 1)
+    )
     tasks = []
     for group in group_techniques(techniques):
         runner = make_episode_runner(env, [techniques[n] for n in group], max_decisions, n_victims)
@@ -449,6 +465,7 @@ def compare(
         raise ValueError(f"workers must be >= 1, got {workers}")
     seeds, stacked, names = _study_worlds(seeds, worlds, world_names)
     seeds = check_eval_seeds(seeds)
+    check_study_sizes(len(seeds), max_decisions=max_decisions, n_victims=n_victims, batch_size=batch_size)
     env = ExplorationEnv(cfg.replace(i_max=max(cfg.i_max, max_decisions)))
     keys = jnp.stack([jax.random.PRNGKey(s) for s in seeds])
     results = run_techniques(
