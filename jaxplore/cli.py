@@ -270,8 +270,10 @@ def cmd_scale(args) -> int:
 
     technique = args.technique
     rows, examples = [], []
-    for size in args.sizes:
-        cfg = _study_env(args, size)
+    # Every size's config (and the policy at it) before the first study: a bad size is named at
+    # once, not after the sizes before it have run.
+    configs = [(size, _study_env(args, size)) for size in args.sizes]
+    for size, cfg in configs:
         choosers = _techniques([technique], cfg, _policy_paths(args), args.migrate_policy)
         seeds = evaluation.default_eval_seeds(args.worlds, args.seed_start + int(size) * 10_000)
         study = _run_study(

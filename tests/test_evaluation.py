@@ -146,6 +146,21 @@ def test_cli_rejects_study_sizes_it_cannot_run(flags, message, capsys):
     assert message in capsys.readouterr().err
 
 
+def test_scale_and_run_name_a_bad_setting_before_any_episode(capsys, monkeypatch):
+    """A bad world size after a good one, or a resolution the policy cannot observe at (its 1 m
+    regions are not a whole number of 0.3 m cells), is refused before the first episode runs."""
+    from jaxplore.cli import main
+    from jaxplore.study import evaluation as ev
+
+    ran = []
+    monkeypatch.setattr(ev, "run_techniques", lambda *a, **k: ran.append(1))
+    assert main(["scale", "--sizes", "8", "-16", "--worlds", "1", "--technique", "cost"]) == 2
+    assert "EnvConfig.size_m must be > 0, got -16.0" in capsys.readouterr().err
+    assert main(["run", "--resolution", "0.3", "--size", "9"]) == 2
+    assert "must be a whole multiple of the belief resolution 0.3 m" in capsys.readouterr().err
+    assert ran == []
+
+
 def test_study_sizes_are_checked_before_anything_runs():
     choosers = evaluation.resolve_techniques(["cost"], TINY.resolution_m)
     seeds = evaluation.default_eval_seeds(2)

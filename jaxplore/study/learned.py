@@ -23,6 +23,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxplore import scorer
+from jaxplore.config import EnvConfig
 from jaxplore.study.baselines import technique_spec
 from jaxplore.study.episodes import Chooser
 
@@ -139,7 +140,13 @@ def _load(path, env, migrate: bool):
 
     apply_fn, params, env_cfg = load_policy(path, migrate=migrate)
     params = jax.tree.map(jnp.asarray, params)
-    return apply_fn, params, env if env is not None else ExplorationEnv(env_cfg)
+    env = env if env is not None else ExplorationEnv(env_cfg)
+    cfg = getattr(env, "cfg", None)
+    if isinstance(cfg, EnvConfig):
+        # The policy observes through ``env``: a region that is not a whole number of its cells would
+        # fail at the policy's first decision, after a study's other techniques have run. Say it now.
+        cfg.observation.cells_per_region(cfg.resolution_m)
+    return apply_fn, params, env
 
 
 def load_chooser(path, env=None, migrate: bool = False) -> Chooser:
