@@ -274,6 +274,9 @@ def main(argv=None):
     )
     parser.add_argument("--maps", nargs="+", default=["generated", "intel"], choices=["generated", "intel"])
     args = parser.parse_args(argv)
+    harness.require_positive(parser, decisions=args.decisions, resolutions=args.resolutions)
+    if args.warmup < 0:
+        parser.error(f"--warmup must be >= 0, got {args.warmup}")
 
     load_start = harness.load_average()
     maps = build_maps(args.maps, args.data)

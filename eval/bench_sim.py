@@ -235,7 +235,13 @@ def main(argv=None):
     ap.add_argument("--numpy-scans", type=int, default=200, help="scans in the numpy measurement")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
-    batches = [int(b) for b in args.batches.split(",")]
+    try:
+        batches = [int(b) for b in args.batches.split(",")]
+    except ValueError:
+        ap.error(f"--batches must be comma-separated whole numbers, got {args.batches!r}")
+    harness.require_positive(
+        ap, batches=batches, scans=args.scans, repeats=args.repeats, numpy_scans=args.numpy_scans
+    )
     if args.quick:
         batches, args.scans, args.repeats, args.numpy_scans = [1, 16], 4, 3, 20
 

@@ -267,6 +267,15 @@ def parser(doc: str, *, whole: bool = False, epilog: str | None = None, **kwargs
     )
 
 
+def require_positive(p: argparse.ArgumentParser, **values) -> None:
+    """``p.error`` naming the first option (``--name`` for ``name=value``) whose value, or one of
+    whose values (a list), is not > 0: a clear usage error instead of a traceback mid-benchmark."""
+    for name, value in values.items():
+        bad = [v for v in (value if isinstance(value, (list, tuple)) else [value]) if not v > 0]
+        if bad:
+            p.error(f"--{name.replace('_', '-')} must be > 0, got {bad[0]}")
+
+
 def add_out_argument(p: argparse.ArgumentParser, name: str, help: str | None = None) -> None:
     """``--out PATH``, default ``results/<name>``."""
     p.add_argument("--out", type=Path, default=RESULTS / name, help=help)

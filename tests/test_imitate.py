@@ -123,6 +123,11 @@ def test_split_and_seed_checks():
         imitate.check_train_seeds([5, 1_000_000])
 
 
+def test_labels_command_refuses_no_worlds(capsys):
+    assert imitate.main(["labels", "--worlds", "0"]) == 2
+    assert "--worlds and --batch must be >= 1, got 0" in capsys.readouterr().err
+
+
 @pytest.fixture(scope="module")
 def labelled(tmp_path_factory):
     hr = imitate.load_headroom()

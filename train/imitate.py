@@ -737,6 +737,8 @@ def enable_compile_cache(path: Path) -> None:
 
 
 def cmd_labels(args) -> int:
+    if args.worlds < 1 or args.batch < 1:
+        raise ValueError(f"--worlds and --batch must be >= 1, got {args.worlds} and {args.batch}")
     if args.follow is None and args.follow_beta != 0.0:
         raise ValueError("--follow-beta needs --follow POLICY (the policy that drives the rest of the time)")
     if args.follow is not None and not Path(args.follow).exists():
