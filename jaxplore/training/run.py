@@ -227,11 +227,10 @@ def run_training(
     ``env_config`` (a JSON-ready dict) and ``env_factory`` describe ``env`` in the checkpoint, so
     it can be rebuilt by ``load_policy`` and ``--resume``. Raises ``NonFiniteError`` on NaN/inf,
     ``FileNotFoundError`` when resuming without a checkpoint, ``NotADirectoryError`` for a
-    ``run_dir`` that is a file, ``FileExistsError`` for a fresh run
-    into a folder holding a run (unless ``overwrite``, which deletes that run's files first: module
-    docstring), ``ValueError`` for a resume whose
-    configuration does not match the checkpoint's, or a ``parallel`` set-up that cannot run
-    ``cfg``. ``parallel``: ``"auto"`` (data-parallel A2C when there is more than one device or
+    ``run_dir`` that is a file, ``FileExistsError`` for a fresh run into a folder holding a run
+    (unless ``overwrite``, which deletes that run's files first: module docstring), ``ValueError``
+    for a resume whose configuration does not match the checkpoint's, for ``resume`` with
+    ``overwrite``, or for a ``parallel`` set-up that cannot run ``cfg``. ``parallel``: ``"auto"`` (data-parallel A2C when there is more than one device or
     process), ``None`` (one device) or a ``distributed.DataParallel``.
 
     Three steps: ``_set_up`` (the run folder, the initial or resumed state, the logs), the loop of
