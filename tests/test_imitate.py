@@ -126,6 +126,8 @@ def test_split_and_seed_checks():
 def test_labels_command_refuses_no_worlds(capsys):
     assert imitate.main(["labels", "--worlds", "0"]) == 2
     assert "--worlds and --batch must be >= 1, got 0" in capsys.readouterr().err
+    assert imitate.main(["labels", "--max-decisions", "0"]) == 2  # 0 no longer means the shipped i_max
+    assert "--max-decisions must be in [1, the shipped config's i_max 160], got 0" in capsys.readouterr().err
 
 
 @pytest.fixture(scope="module")

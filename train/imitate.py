@@ -745,9 +745,11 @@ def cmd_labels(args) -> int:
         raise ValueError(f"--follow {args.follow}: no such policy file or run folder")
     hr = load_headroom()
     cfg = shipped_env_config()
-    max_decisions = args.max_decisions or cfg.i_max
-    if max_decisions > cfg.i_max:
-        raise ValueError(f"--max-decisions {max_decisions} exceeds the shipped config's i_max {cfg.i_max}")
+    max_decisions = cfg.i_max if args.max_decisions is None else args.max_decisions
+    if not 1 <= max_decisions <= cfg.i_max:
+        raise ValueError(
+            f"--max-decisions must be in [1, the shipped config's i_max {cfg.i_max}], got {max_decisions}"
+        )
     enable_compile_cache(Path(args.out) / ".xla_cache")
     oc = hr.OracleConfig.from_args(args)
     seeds = check_train_seeds(range(args.seed_start, args.seed_start + args.worlds))

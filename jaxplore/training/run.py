@@ -230,8 +230,9 @@ def run_training(
     ``run_dir`` that is a file, ``FileExistsError`` for a fresh run into a folder holding a run
     (unless ``overwrite``, which deletes that run's files first: module docstring), ``ValueError``
     for a resume whose configuration does not match the checkpoint's, for ``resume`` with
-    ``overwrite``, or for a ``parallel`` set-up that cannot run ``cfg``. ``parallel``: ``"auto"`` (data-parallel A2C when there is more than one device or
-    process), ``None`` (one device) or a ``distributed.DataParallel``.
+    ``overwrite``, or for a ``parallel`` set-up that cannot run ``cfg``. ``parallel``: ``"auto"``
+    (data-parallel A2C when there is more than one device or process), ``None`` (one device) or a
+    ``distributed.DataParallel``.
 
     Three steps: ``_set_up`` (the run folder, the initial or resumed state, the logs), the loop of
     the mode (``_train_a2c`` or ``_train_a3c``, each returning where it ``_Stopped``), ``_finish``
