@@ -11,7 +11,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "jaxplore"
 
 # Lowest first. A module's tier is that of the longest prefix of its dotted name listed here.
 TIERS = [
-    ["validation"],
+    ["validation", "files"],
     ["config"],
     ["sim"],
     ["policy", "scorer"],

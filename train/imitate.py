@@ -59,10 +59,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxplore import scorer
+from jaxplore.files import write_atomic
 from jaxplore.policy import ActorCritic, initial_carry
 from jaxplore.sim.env import ExplorationEnv, select
 from jaxplore.study import evaluation, learned, statistics
-from jaxplore.training.checkpoint import write_atomic
 from jaxplore.training.compile_options import training_jit
 from jaxplore.training.config import TRAIN_SEEDS
 

@@ -11,12 +11,11 @@ unknown -> 205; image row 0 is the map's highest y (the grid is flipped).
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
+from jaxplore.files import write_atomic
 from jaxplore.sim.grid import FREE, OCCUPIED, UNKNOWN
 
 PGM_OCCUPIED = 0
@@ -24,24 +23,8 @@ PGM_FREE = 254
 PGM_UNKNOWN = 205
 
 
-def atomic_write_bytes(path, data: bytes) -> Path:
-    """Write ``data`` to ``path`` via a temporary file and ``os.replace`` (crash-safe)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
-    return path
+atomic_write_bytes = write_atomic
+"""``jaxplore.files.write_atomic`` under the bridge's name (its public API since the first version)."""
 
 
 def _check_grid(grid) -> np.ndarray:

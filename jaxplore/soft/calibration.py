@@ -509,7 +509,7 @@ def save_params(path, params: SensorParams, sensor: SensorConfig | None = None, 
     ``sensor`` (the nominal laser's geometry) and ``extra`` (e.g. residuals, the log) are stored
     for the record; ``load_sensor_config`` uses only ``params``. Written atomically.
     """
-    from jaxplore.bridge import atomic_write_bytes
+    from jaxplore.files import write_atomic
 
     doc = {"format": FORMAT, "params": params.as_dict()}
     if sensor is not None:
@@ -517,7 +517,7 @@ def save_params(path, params: SensorParams, sensor: SensorConfig | None = None, 
     doc.update(extra)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    atomic_write_bytes(path, (json.dumps(doc, indent=2, sort_keys=False, default=float) + "\n").encode())
+    write_atomic(path, (json.dumps(doc, indent=2, sort_keys=False, default=float) + "\n").encode())
     return path
 
 

@@ -59,6 +59,7 @@ import numpy as np
 from flax import serialization
 
 from jaxplore import policy, scorer
+from jaxplore.files import write_atomic
 from jaxplore.training.config import (
     IMPLIED_WHEN_ABSENT,
     TrainConfig,
@@ -137,17 +138,6 @@ def _from_numpy_leaves(template, leaves: list, what: str):
             raise ValueError(f"checkpoint {what}: array {i} has shape {x.shape}, the run expects {t.shape}")
         out.append(jnp.asarray(x, dtype=t.dtype))
     return jax.tree.unflatten(treedef, out)
-
-
-def write_atomic(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` so that ``path`` is always either the old or the new whole file."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp.{os.getpid()}")
-    with open(tmp, "wb") as f:
-        f.write(data)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
 
 
 def _env_schema(env_factory: str):

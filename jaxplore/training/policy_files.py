@@ -18,6 +18,7 @@ from pathlib import Path
 
 import yaml
 
+from jaxplore.files import write_atomic
 from jaxplore.training import checkpoint
 
 SIDECAR_COMMAND = "python -m train policy-sidecar"
@@ -74,7 +75,7 @@ def sidecar_text(path) -> str:
 def write_policy_sidecar(path) -> Path:
     """Write ``sidecar_text(path)`` to ``sidecar_path(path)`` (atomically); returns its path."""
     out = sidecar_path(path)
-    checkpoint.write_atomic(out, sidecar_text(path).encode())
+    write_atomic(out, sidecar_text(path).encode())
     return out
 
 
