@@ -76,6 +76,7 @@ READABLE_FORMATS = ("jaxplore-checkpoint/1", FORMAT)
 are checked all the same)."""
 CHECKPOINT = "checkpoint.msgpack"
 PREVIOUS = "checkpoint.prev.msgpack"
+STAGED = f".{CHECKPOINT}.new"  # the new checkpoint before the previous one is rotated out
 POLICY = "policy.msgpack"
 DEFAULT_ENV_FACTORY = "jaxplore.sim.env:ExplorationEnv"
 # The default environment's name before the package was grouped into sim/, study/ and soft/
@@ -207,7 +208,7 @@ def save_checkpoint(
     }
     data = serialization.msgpack_serialize(blob)
     path = run_dir / CHECKPOINT
-    tmp = run_dir / f".{CHECKPOINT}.new"
+    tmp = run_dir / STAGED
     write_atomic(tmp, data)
     if path.exists():
         os.replace(path, run_dir / PREVIOUS)
@@ -486,7 +487,7 @@ def load_checkpoint(path, migrate: bool = False, overrides: dict | None = None) 
     if not path.is_dir():
         raise FileNotFoundError(f"no checkpoint at {path}")
     errors = []
-    candidates = [path / n for n in (CHECKPOINT, f".{CHECKPOINT}.new", PREVIOUS) if (path / n).is_file()]
+    candidates = [path / n for n in (CHECKPOINT, STAGED, PREVIOUS) if (path / n).is_file()]
     best = None
     for c in candidates:
         try:

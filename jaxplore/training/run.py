@@ -59,6 +59,7 @@ from jaxplore.training.checkpoint import (
     DEFAULT_ENV_FACTORY,
     POLICY,
     PREVIOUS,
+    STAGED,
     canonical_env_factory,
     load_checkpoint,
     save_checkpoint,
@@ -78,11 +79,11 @@ from jaxplore.training.logger import (
 from jaxplore.training.trajectories import Runner
 
 SUMMARY = "summary.json"
-RUN_FILES = (CHECKPOINT, PREVIOUS, f".{CHECKPOINT}.new", POLICY, TRAIN_CSV, TEST_CSV, SUMMARY, CURVES_PNG,
-             "config.yaml")  # fmt: skip
-"""The files a run writes in its folder (besides ``tb/``): what ``overwrite=True`` deletes."""
-_HOLDS_A_RUN = (CHECKPOINT, PREVIOUS, f".{CHECKPOINT}.new", TRAIN_CSV, TEST_CSV)
+CONFIG_YAML = "config.yaml"
+_HOLDS_A_RUN = (CHECKPOINT, PREVIOUS, STAGED, TRAIN_CSV, TEST_CSV)
 """Files whose presence means the folder holds a run a fresh one would destroy."""
+RUN_FILES = (*_HOLDS_A_RUN, POLICY, SUMMARY, CURVES_PNG, CONFIG_YAML)
+"""The files a run writes in its folder (besides ``tb/``): what ``overwrite=True`` deletes."""
 
 RESUME_OVERRIDABLE = frozenset(
     {"updates", "minutes", "log_every", "checkpoint_every", "eval_every", "n_threads"}
@@ -396,7 +397,7 @@ def _set_up(
         _clear_earlier_run(run_dir, overwrite, backend)
     if main:
         run_dir.mkdir(parents=True, exist_ok=True)
-        write_run_config(run_dir / "config.yaml", env_factory, env_config, cfg)
+        write_run_config(run_dir / CONFIG_YAML, env_factory, env_config, cfg)
     start = ck.update if ck else 0
     base_key = jax.random.PRNGKey(cfg.seed)
     ts, runner = _initial_state(env, cfg, backend, base_key, ck)
@@ -633,7 +634,7 @@ def _finish(s: _Session, stopped: _Stopped, plot: bool) -> RunResult:
             "policy": s.run_dir / POLICY,
             "train_csv": s.logger.train_path,
             "test_csv": s.logger.test_path,
-            "config": s.run_dir / "config.yaml",
+            "config": s.run_dir / CONFIG_YAML,
         }
     if plot and main:
         files["curves"] = plot_curves(s.run_dir)
