@@ -44,7 +44,8 @@ harness = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(harness)
 
 DEFAULT_POLICY = learned.default_policy_path("learned_scorer")
-"""The shipped scorer, trained by ``train/configs/scorer40.yaml`` (40 m worlds at 0.2 m)."""
+"""The shipped scorer (40 m worlds at 0.2 m): ``train/configs/scorer40.yaml``'s A2C run, then cloned
+from the candidate oracle (docs/training.md#the-candidate-scorer)."""
 DEFAULT_AT = (0.15, 0.45, 0.75)
 """Where in the scorer's episode the panels are drawn, as fractions of its decisions."""
 RULE_STYLE = {
@@ -334,7 +335,7 @@ def main(argv=None) -> int:
     png = draw_figure(ep, moments, cfg, args.out / "scorer_choices.png", title)
     summary = {
         **harness.args_dict(args),
-        "policy": str(policy),
+        "policy": str(policy.relative_to(Path.cwd()) if policy.is_relative_to(Path.cwd()) else policy),
         "policy_update": update,
         "rule_weights": weights,
         "final_coverage": ep.final_coverage,

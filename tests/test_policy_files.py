@@ -437,6 +437,28 @@ def test_shipped_policy_loads_strictly_and_its_config_is_committed(technique):
     assert int(rows[-1].split(",")[0]) == lp.file.update and len(rows) == lp.file.update + 1
 
 
+def test_shipped_scorer_is_the_clone_its_run_folder_records():
+    """The shipped scorer is the candidate-oracle clone of the A2C-trained scorer in its run folder:
+    the file's recorded cloning names exactly the worlds of ``clone/clone.json``'s split and of
+    ``clone/labels.csv``, the command with the settings that file records, and it keeps the A2C
+    run's configs; its parameters differ from the A2C run's own file, which load as a scorer too."""
+    path = learned.default_policy_path("learned_scorer")
+    run = REPO / "jaxplore" / "policies" / "scorer_run"
+    shipped, prior = load_policy(path), load_policy(run / "policy.msgpack")
+    cloning = shipped.file.provenance["source_provenance"]
+    record = json.loads((run / "clone" / "clone.json").read_text())
+    label_seeds = [int(line.split(",")[0]) for line in (run / "clone" / "labels.csv").read_text().split()[1:]]
+    assert sorted(cloning["worlds"]) == sorted(record["train_seeds"] + record["val_seeds"]) == label_seeds
+    settings = record["config"]
+    for flag, key in (("--target", "target"), ("--weighting", "weighting"), ("--select", "select")):
+        assert f"{flag} {settings[key]}" in cloning["command"]
+    assert float(re.search(r"--lr (\S+)", cloning["command"]).group(1)) == settings["lr"]
+    assert shipped.file.train_cfg == prior.file.train_cfg and shipped.env_cfg == prior.env_cfg
+    assert prior.file.train_cfg.policy.kind == "scorer" and prior.file.update == shipped.file.update
+    pairs = zip(jax.tree.leaves(shipped.params), jax.tree.leaves(prior.params))
+    assert any(not np.array_equal(a, b) for a, b in pairs)
+
+
 def _house() -> np.ndarray:
     """bool[60, 60] occupied: a 12 x 12 m building at 0.2 m (outer walls, a wall at x = 6 m with a
     door, a wall at y = 6 m on each side with a door): four rooms."""

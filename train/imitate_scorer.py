@@ -11,7 +11,8 @@ trade-off line; the candidate oracle of ``eval/headroom.py`` (every valid candid
 rule's slot, the windowed score of both, and the scorer's own inputs at every decision) in
 training worlds. Here:
 
-``clone``: from the shipped scorer (its prior included), minimise the cross-entropy of the
+``clone``: from the A2C-trained scorer (``PRIOR``: the run the shipped clone started from, its
+prior included; ``--init`` another), minimise the cross-entropy of the
 oracle's slot, ``-log p(chosen)``, over the informative decisions (two or more valid candidates),
 the LSTM unrolled over each episode from a zero state as the evaluation runs it. ``--weighting
 gap`` weighs a decision by ``1 + (oracle score - base score) / mean positive difference``: the
@@ -62,6 +63,10 @@ import numpy as np
 from jaxplore import scorer
 from jaxplore.study import evaluation, learned
 
+# The scorer trained by A2C (train/configs/scorer40.yaml): the start of the shipped scorer, which is
+# its clone (jaxplore/policies/scorer_run/clone/), so cloning again from the shipped file would not
+# reproduce it.
+PRIOR = learned.POLICY_DIR / "scorer_run" / "policy.msgpack"
 WEIGHTINGS = ("uniform", "gap")
 TARGETS = ("oracle", "soft")
 
@@ -405,7 +410,7 @@ def cmd_clone(args) -> int:
     from jaxplore.training.checkpoint import load_policy
 
     im = load_imitate()
-    shipped = load_policy(args.init or learned.default_policy_path("learned_scorer"))
+    shipped = load_policy(args.init or PRIOR)
     if getattr(shipped.apply_fn, "kind", "weight") != "scorer":
         raise ValueError(f"--init {args.init} holds a w-policy, not a candidate scorer")
     paths = im.label_paths(args.labels)
@@ -455,7 +460,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     )
     sub = p.add_subparsers(dest="command", required=True)
     im = load_imitate()
-    cl = sub.add_parser("clone", help="behaviour cloning of the shipped scorer on candidate-oracle labels")
+    cl = sub.add_parser("clone", help="behaviour cloning of a candidate scorer on candidate-oracle labels")
     im.add_clone_arguments(cl, "runs/imitate_cand", minutes=15.0)
     cl.add_argument(
         "--weighting", choices=WEIGHTINGS, default="uniform", help="decision weights (default uniform)"
@@ -474,7 +479,8 @@ def parse_args(argv=None) -> argparse.Namespace:
         "--init",
         default=None,
         metavar="POLICY",
-        help="the scorer file cloning starts from (default: the shipped scorer), e.g. an earlier clone",
+        help="the scorer file cloning starts from (default: the A2C-trained scorer the shipped clone "
+        "started from, jaxplore/policies/scorer_run/policy.msgpack), e.g. an earlier clone",
     )
     cl.set_defaults(fn=cmd_clone)
     su = sub.add_parser("summarise", help="a CSV row per label file (the oracle's choices, its gain)")

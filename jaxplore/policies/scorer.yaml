@@ -1,26 +1,173 @@
 # GENERATED from the metadata of scorer.msgpack (jaxplore.training.write_policy_sidecar): do not edit.
 # A hand edit changes nothing the code loads and fails the test that regenerates this file;
 # change the policy file instead, then: python -m train policy-sidecar PATH/TO/scorer.msgpack
-# policy file written by: python -m train export-policy runs/scorer40 --out jaxplore/policies/scorer.msgpack
-# from run: runs/scorer40 (update 150)
+# policy file written by: python -m train export-policy docs/results/imitation_scorer/policy_gap.msgpack --out jaxplore/policies/scorer.msgpack --run runs/imitate_cand/bc_gap
+# from run: runs/imitate_cand/bc_gap (update 150)
 format: jaxplore-checkpoint/2
 kind: policy
 update: 150
 versions:
-  jaxplore: 0.2.0
+  jaxplore: 0.4.0
   jax: 0.10.2
   flax: 0.12.8
 provenance:
-  command: python -m train export-policy runs/scorer40 --out jaxplore/policies/scorer.msgpack
-  run: runs/scorer40
-  source: runs/scorer40/policy.msgpack
+  command: python -m train export-policy docs/results/imitation_scorer/policy_gap.msgpack --out jaxplore/policies/scorer.msgpack --run runs/imitate_cand/bc_gap
+  run: runs/imitate_cand/bc_gap
+  source: docs/results/imitation_scorer/policy_gap.msgpack
   source_update: 150
   source_versions:
-    jaxplore: 0.2.0
+    jaxplore: 0.3.0
     jax: 0.10.2
     flax: 0.12.8
+  source_provenance:
+    command: python train/imitate_scorer.py clone --labels runs/imitate_cand/labels --out runs/imitate_cand/bc_gap --target oracle --weighting gap --lr 3e-4 --select value --minutes 11
+    cloned_from: /work/main/jaxplore/policies/scorer.msgpack
+    labels: runs/imitate_cand/labels
+    worlds:
+    - 20
+    - 21
+    - 22
+    - 23
+    - 24
+    - 25
+    - 26
+    - 27
+    - 28
+    - 29
+    - 30
+    - 31
+    - 32
+    - 33
+    - 34
+    - 35
+    - 36
+    - 37
+    - 38
+    - 39
+    - 40
+    - 41
+    - 42
+    - 43
+    - 44
+    - 45
+    - 46
+    - 47
+    - 48
+    - 49
+    - 50
+    - 51
+    - 52
+    - 53
+    - 54
+    - 55
+    - 56
+    - 57
+    - 58
+    - 59
+    - 60
+    - 61
+    - 62
+    - 63
+    - 64
+    - 65
+    - 66
+    - 67
+    - 68
+    - 69
+    - 70
+    - 71
+    - 72
+    - 73
+    - 74
+    - 75
+    - 76
+    - 77
+    - 78
+    - 79
+    - 80
+    - 81
+    - 82
+    - 83
+    - 84
+    - 85
+    - 86
+    - 87
+    - 88
+    - 89
+    - 90
+    - 91
+    - 92
+    - 93
+    - 94
+    - 95
+    - 96
+    - 97
+    - 98
+    - 99
+    - 100
+    - 101
+    - 102
+    - 103
+    - 104
+    - 105
+    - 106
+    - 107
+    - 108
+    - 109
+    - 110
+    - 111
+    - 112
+    - 113
+    - 114
+    - 115
+    - 116
+    - 117
+    - 118
+    - 119
+    - 120
+    - 121
+    - 122
+    - 123
+    - 124
+    - 125
+    - 126
+    - 127
+    - 128
+    - 129
+    - 130
+    - 131
+    - 132
+    - 133
+    - 134
+    - 135
+    - 136
+    - 137
+    - 138
+    - 139
+    - 140
+    - 141
+    - 142
+    - 143
+    - 144
+    - 145
+    - 146
+    - 147
+    - 148
+    - 149
+    - 150
+    - 151
+    - 152
+    - 153
+    - 154
+    - 155
+    - 156
+    - 157
+    - 158
+    - 159
+    - 160
+    - 161
 migrations: []
-env_factory: jaxplore.env:ExplorationEnv
+env_factory: jaxplore.sim.env:ExplorationEnv
 env:
   size_m: 40.0
   resolution_m: 0.2
@@ -127,10 +274,10 @@ train:
     dense_features: 128
     lstm_features: 128
   policy:
-    kind: scorer
     embed_features: 64
     mlp_features: 128
     attention_layers: 2
     attention_heads: 4
     prior_w: 0.5
     prior_temperature: 0.05
+    kind: scorer

@@ -91,8 +91,9 @@ def export_policy(source, out, *, command: str | None = None, run: str | None = 
     ``out`` with its sidecar; returns ``(policy_path, sidecar_path)``.
 
     The new file's ``provenance`` records ``command``, ``run`` (default: the run recorded in the
-    source, or the folder given), the source file and its update, and the versions the source was
-    written with; its ``migrations`` are the source's.
+    source, or the folder given), the source file and its update, the versions the source was
+    written with and the source's own provenance (how a cloned policy was made, say); its
+    ``migrations`` are the source's.
     """
     source = Path(source)
     ck = checkpoint.read_policy(source)
@@ -128,6 +129,7 @@ def _provenance(ck: checkpoint.Checkpoint, source: Path, command, run) -> dict:
         "source": str(ck.path),
         "source_update": ck.update,
         "source_versions": ck.versions or None,
+        "source_provenance": ck.provenance or None,
     }
 
 

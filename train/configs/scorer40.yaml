@@ -5,10 +5,12 @@
 # LSTM are train.network (the defaults, as the shipped policy's), then a 2-layer self-attention over
 # the candidate slots at the default sizes, with Hybrid 0.50/0.50's filter-layer cost as a prior on the
 # logits (temperature 0.05: a fresh scorer's mode is that rule's candidate; from a uniform start 39
-# updates learned nothing visible). The shipped scorer (jaxplore/policies/scorer.msgpack, run folder
-# scorer_run/) is this run: 150 updates (2,400 episodes), 83 min on the shared 2-core CPU (planned for
-# 240, stopped at the checkpoint of update 150 to leave time for the studies; --resume --updates N
-# continues it from runs/scorer40).
+# updates learned nothing visible). This run is the shipped scorer's first stage (run folder
+# jaxplore/policies/scorer_run/, its policy file scorer_run/policy.msgpack): 150 updates (2,400
+# episodes), 83 min on the shared 2-core CPU (planned for 240, stopped at the checkpoint of update 150
+# to leave time for the studies; --resume --updates N continues it from runs/scorer40). The shipped
+# file, jaxplore/policies/scorer.msgpack, is its clone of the candidate oracle (stage 2, scorer_run/clone/;
+# the commands: docs/training.md#the-candidate-scorer); it keeps this run's configs.
 # Train: python -m train --config train/configs/scorer40.yaml --out runs/scorer40
 env:
   size_m: 40.0
