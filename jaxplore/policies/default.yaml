@@ -117,11 +117,7 @@ train:
   n_eval_worlds: 4
   exact_resume: true
   network:
-    conv_features:
-    - 16
-    - 32
-    - 32
-    - 64
+    conv_features: [16, 32, 32, 64]
     first_kernel: 5
     skip_features: 16
     dense_features: 128

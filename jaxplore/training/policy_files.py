@@ -47,6 +47,19 @@ def _header(name: str, meta: dict) -> list[str]:
     return lines
 
 
+class _SidecarDumper(yaml.SafeDumper):
+    """Block style, but a list of plain values on one line (a clone's 142 training worlds, a
+    network's layer sizes), so the sidecar stays short enough to read."""
+
+
+def _represent_list(dumper: yaml.SafeDumper, items: list):
+    flat = all(isinstance(x, (int, float, str, bool)) or x is None for x in items)
+    return dumper.represent_sequence("tag:yaml.org,2002:seq", items, flow_style=flat and bool(items))
+
+
+_SidecarDumper.add_representer(list, _represent_list)
+
+
 def sidecar_text(path) -> str:
     """The YAML sidecar of policy (or checkpoint) file ``path``, from its metadata alone.
 
@@ -68,7 +81,8 @@ def sidecar_text(path) -> str:
         "train": meta["train_config"],
     }
     # No line wrapping: a note or a command stays on one line (greppable, diffable).
-    text = yaml.safe_dump(body, sort_keys=False, default_flow_style=False, allow_unicode=True, width=10_000)
+    style = dict(sort_keys=False, default_flow_style=False, allow_unicode=True, width=10_000)
+    text = yaml.dump(body, Dumper=_SidecarDumper, **style)
     return "\n".join(_header(path.name, meta)) + "\n" + text
 
 
