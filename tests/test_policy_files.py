@@ -370,6 +370,10 @@ def test_export_policy_writes_a_strict_file_and_its_sidecar(tmp_path, params, ca
     assert data["env"] == json.loads(json.dumps(config_to_dict(ENV)))
     assert data["train"] == json.loads(json.dumps(config_to_dict(TRAIN)))
     assert data["versions"] == package_versions() and data["update"] == 9
+    # Exported again, the file keeps how its source was made (a clone's command, labels, worlds).
+    again = tmp_path / "again.msgpack"
+    assert main(["export-policy", str(out), "--out", str(again)]) == 0
+    assert checkpoint.read_policy(again).provenance["source_provenance"] == ck.provenance
     # An old file is refused by export (strict) with the names of the fields.
     old = _old_file(out)
     assert main(["export-policy", str(old), "--out", str(tmp_path / "x.msgpack")]) == 2
