@@ -51,12 +51,22 @@ def _xla_accepts(flags: str) -> bool:
 # without these flags. x86-64 only (the cap names an x86 instruction set); left out where this XLA
 # does not know the flags, and where XLA_FLAGS already chooses the emitters.
 FAST_COMPILE_FLAGS = "--xla_cpu_use_fusion_emitters=false --xla_cpu_max_isa=SSE4_2"
-if (
-    platform.machine().lower() in {"x86_64", "amd64"}
-    and "--xla_cpu_use_fusion_emitters" not in os.environ.get("XLA_FLAGS", "")
-    and _xla_accepts(FAST_COMPILE_FLAGS)
-):
-    os.environ["XLA_FLAGS"] = f"{os.environ['XLA_FLAGS']} {FAST_COMPILE_FLAGS}"
+
+# XLA splits a program's LLVM module into parts that it compiles on a thread pool, which pays for a
+# large program on an idle many-core machine. Here the two xdist workers already keep both cores busy,
+# and one part compiles in less CPU time (the probe programs of tests/test_compile_flags.py, pinned to
+# one core, 6 interleaved pairs: XLA compiling 5.9 -> 5.2 s median, lower in 5 pairs). It changes how
+# the machine code is partitioned, not what it computes (the same check covers it).
+SINGLE_MODULE_FLAGS = "--xla_cpu_parallel_codegen_split_count=1"
+_flags, _wanted = os.environ["XLA_FLAGS"], []
+if platform.machine().lower() in {"x86_64", "amd64"} and "--xla_cpu_use_fusion_emitters" not in _flags:
+    _wanted.append(FAST_COMPILE_FLAGS)
+if "--xla_cpu_parallel_codegen_split_count" not in _flags:
+    _wanted.append(SINGLE_MODULE_FLAGS)
+# One probe for the usual case (every flag known); one per flag set only when that fails.
+if _wanted and not _xla_accepts(" ".join(_wanted)):
+    _wanted = [flags for flags in _wanted if _xla_accepts(flags)]
+os.environ["XLA_FLAGS"] = " ".join([_flags, *_wanted])
 
 # One compilation cache for the whole run, shared by both xdist workers and by the CLI subprocesses
 # the tests start (they read the environment variables): many test files compile the same

@@ -1,8 +1,9 @@
 """The suite's fast-compile XLA flags (``tests/conftest.py``) compute what XLA's default emitters compute.
 
-The suite compiles with XLA's older CPU fusion emitters capped at SSE4.2 because they compile in less
-time; that is only sound while they compute what every user's programs compute. A child process
-without those flags (XLA's default emitters, the same optimisation level) runs the same programs
+The suite compiles with XLA's older CPU fusion emitters capped at SSE4.2, each program's machine code as
+one module, because they compile in less time; that is only sound while they compute what every user's
+programs compute. A child process without those flags (XLA's defaults, the same optimisation level)
+runs the same programs
 (``compile_flags_probe.py``: a vmapped batch of Hybrid 0.50/0.50 episodes, and the shipped w-policy's
 network over a few decisions). Every array of the simulator must be equal bit for bit; the network's
 outputs may differ by a few ulp (the two emitters' tanh, sigmoid and exp are not the same polynomials:
@@ -20,18 +21,19 @@ import numpy as np
 import pytest
 
 from compile_flags_probe import episode_arrays
-from conftest import FAST_COMPILE_FLAGS
+from conftest import FAST_COMPILE_FLAGS, SINGLE_MODULE_FLAGS
 
 TESTS = Path(__file__).resolve().parent
 
 
 @pytest.mark.skipif(
-    FAST_COMPILE_FLAGS not in os.environ.get("XLA_FLAGS", ""),
-    reason="the fast-compile flags are not in use here (not x86-64, or this XLA does not know them)",
+    all(flags not in os.environ.get("XLA_FLAGS", "") for flags in (FAST_COMPILE_FLAGS, SINGLE_MODULE_FLAGS)),
+    reason="the fast-compile flags are not in use here (this XLA does not know them)",
 )
 def test_fast_compile_flags_compute_what_the_default_emitters_compute(tmp_path):
-    flags = os.environ["XLA_FLAGS"].replace(FAST_COMPILE_FLAGS, "").strip()
-    assert "--xla_cpu_use_fusion_emitters" not in flags and "--xla_cpu_max_isa" not in flags
+    flags = os.environ["XLA_FLAGS"].replace(FAST_COMPILE_FLAGS, "").replace(SINGLE_MODULE_FLAGS, "").strip()
+    for suite_only in ("--xla_cpu_use_fusion_emitters", "--xla_cpu_max_isa", "--xla_cpu_parallel_codegen"):
+        assert suite_only not in flags, flags
     env = dict(os.environ, XLA_FLAGS=flags, JAX_ENABLE_COMPILATION_CACHE="false")  # compiled, not a hit
     out = tmp_path / "default_emitters.npz"
     child = subprocess.run(
