@@ -1,33 +1,30 @@
 """Smoke test of A2C and A3C on the real exploration environment at a small size (slow: compiles
-the whole simulator into the training step)."""
+the whole simulator into the training step).
+
+The run is ``train/configs/tiny.yaml``'s (10 m worlds, its network and settings) for two updates: the
+programs it compiles are then those of ``notebooks/02_training.ipynb``'s small run, and the suite's
+shared compilation cache compiles them once for both."""
 
 from __future__ import annotations
 
 import csv
+from pathlib import Path
 
 import jax
 import numpy as np
 import pytest
 
-from jaxplore.config import EnvConfig, FrontierConfig, SensorConfig
-from jaxplore.policy import NetworkConfig
+from jaxplore.config import EnvConfig
 from jaxplore.training.checkpoint import load_policy
-from jaxplore.training.config import TrainConfig, config_to_dict
-from jaxplore.training.run import run_training
+from jaxplore.training.config import config_from_dict, config_to_dict
+from jaxplore.training.run import load_run_config, run_training
 
 pytestmark = pytest.mark.slow
 
-ENV_CFG = EnvConfig(
-    size_m=10.0,
-    resolution_m=0.2,
-    i_max=3,
-    sensor=SensorConfig(decimation=8),
-    frontier=FrontierConfig(k_max=8),
-)
-NET = NetworkConfig(conv_features=(4, 4, 4, 4), skip_features=4, dense_features=16, lstm_features=16)
-CFG = TrainConfig(
-    n_envs=2, updates=2, lr=1e-3, checkpoint_every=1, eval_every=2, n_eval_worlds=2, n_threads=2, network=NET
-)
+_, _ENV_DICT, _TINY = load_run_config(Path(__file__).resolve().parents[1] / "train" / "configs" / "tiny.yaml")
+ENV_CFG = config_from_dict(EnvConfig, _ENV_DICT)
+# The update count and checkpoint cadence do not enter the compiled update (the threads are A3C's).
+CFG = _TINY.replace(updates=2, checkpoint_every=1, n_threads=2)
 
 
 @pytest.fixture(scope="module")
