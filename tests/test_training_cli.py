@@ -83,16 +83,19 @@ def test_killed_or_interrupted_then_resumed_ends_like_an_uninterrupted_run(tmp_p
     while the run holds after update 5 (the test seam ``JAXPLORE_TEST_HOLD_AT_UPDATE``), so the
     stop does not depend on how fast the machine is: the kill loses update 5 and resumes from the
     checkpoint of update 4 (dropping row 5 and redoing it), the interrupt saves update 5."""
+    from jaxplore.training.compile_options import OPT_LEVEL_VARIABLE
     from jaxplore.training.run import HOLD_ENV
 
     env = dict(os.environ)
     env.pop(HOLD_ENV, None)
-    # One persistent compilation cache for the processes: only the first one compiles.
+    # The suite's persistent compilation cache (inherited), every program in it: only the first process
+    # compiles, and it finds the training programs of tests/test_training.py's toy runs there when that
+    # file ran first (toy.yaml is their config; the same level-2 training compile as optimised_training).
     env.update(
-        JAX_COMPILATION_CACHE_DIR=str(tmp_path / "jax-cache"),
         JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0",
         JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES="0",
         JAX_PLATFORMS="cpu",
+        **{OPT_LEVEL_VARIABLE: "2"},
     )
     updates, hold_at = 10, 5
     base = [
@@ -107,8 +110,6 @@ def test_killed_or_interrupted_then_resumed_ends_like_an_uninterrupted_run(tmp_p
         "2",
         "--eval-every",
         "0",
-        "--set",
-        "train.n_envs=8",
         "--no-progress",
         "--no-plot",
     ]
