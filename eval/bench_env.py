@@ -96,9 +96,7 @@ _spec.loader.exec_module(harness)
 if "--one-thread" in sys.argv:
     harness.limit_threads(blas=("OMP_NUM_THREADS",))  # OpenMP: scikit-learn's KMeans
     harness.pin_one_cpu()
-_DEVICES = int(harness.argv_option(sys.argv, "--devices", 1))
-if _DEVICES > 1:
-    harness.add_xla_flags(f"--xla_force_host_platform_device_count={_DEVICES}")
+harness.host_devices_from_argv(sys.argv)
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
@@ -395,26 +393,6 @@ def step_fn(env: ExplorationEnv, mesh=None):
 
         one = per_device(one, mesh)
     return jax.jit(jax.vmap(one))
-
-
-def device_mesh(n: int):
-    """A 1-D mesh of the first ``n`` devices (``None`` for one)."""
-    if n <= 1:
-        return None
-    from jax.sharding import Mesh
-
-    if jax.device_count() < n:
-        raise SystemExit(f"--devices {n}: only {jax.device_count()} devices (set before jax starts?)")
-    return Mesh(np.array(jax.devices()[:n]), ("data",))
-
-
-def on_mesh(tree, mesh):
-    """``tree`` with its leading (batch) axis split over ``mesh`` (unchanged without one)."""
-    if mesh is None:
-        return tree
-    from jax.sharding import NamedSharding, PartitionSpec
-
-    return jax.device_put(tree, NamedSharding(mesh, PartitionSpec("data")))
 
 
 def take(tree, n: int):
@@ -829,8 +807,8 @@ def batch_rows(env: ExplorationEnv, states_all, batches, args, mesh) -> tuple[li
     rows, steppers = [], {}
     for b in batches:
         # A batch the devices cannot share evenly runs on the first device (plain vmap).
-        shared = mesh is not None and b % mesh.size == 0
-        states = on_mesh(take(states_all, b), mesh if shared else None)
+        shared = harness.shares_evenly(b, mesh)
+        states = harness.on_mesh(take(states_all, b), mesh if shared else None)
         c, compile_s = harness.compiled(step, states)
         per_device = b // mesh.size if shared else b
         # Each device's block, and within it each chunk, runs its own drive loop.
@@ -857,7 +835,7 @@ def batch_profiles(env: ExplorationEnv, steppers: dict, batches, mesh, repeats: 
             continue
         c, middle = steppers[b]
         if mesh is not None:  # the parts run on one device: its share of the batch
-            b_dev = b // mesh.size if b % mesh.size == 0 else b
+            b_dev = b // mesh.size if harness.shares_evenly(b, mesh) else b
             middle = jax.device_put(take(middle, b_dev), jax.devices()[0])
             c = harness.compiled(step_fn(env), middle)[0]
         print(f"  profiling the parts of a decision at B={int(np.shape(middle.done)[0])} ...", flush=True)
@@ -903,7 +881,7 @@ def bench_setting(cfg: EnvConfig, batches, args, *, numpy_worlds: int, profile_b
     """Every measurement of one config: worlds, resets, the batch table, profile, numpy."""
     env = ExplorationEnv(cfg)
     reset = reset_batch(env, max(batches), args.seed)
-    mesh = device_mesh(getattr(args, "devices", 1))
+    mesh = harness.device_mesh(getattr(args, "devices", 1))
     rows, steppers = batch_rows(env, reset.pop("states"), batches, args, mesh)
     best = max(rows, key=lambda r: r["decisions_per_s"])
     profiled = [best["batch"] if p == "best" else p for p in profile_batches]
@@ -1154,12 +1132,7 @@ def parse_args(argv=None) -> argparse.Namespace:
         help="tiny 10 m worlds at 0.2 m, batch 1, two decisions, one repeat: a smoke run",
     )
     ap.add_argument("--one-thread", action="store_true", help="pin XLA and this process to one core")
-    ap.add_argument(
-        "--devices",
-        type=int,
-        default=1,
-        help="host devices (CPU cores) sharing each batch, as data-parallel training does (default 1)",
-    )
+    harness.add_devices_argument(ap)
     harness.add_out_argument(ap, "bench_env.json", help="JSON output (default results/bench_env.json)")
     args = ap.parse_args(argv)
     if min(args.batches) < 1 or args.steps < 1 or args.repeats < 1:

@@ -10,6 +10,9 @@ What is timed, per batch size B in (1, 16, 64, 256):
     poses per call through a ``lax.scan`` (as the environment integrates many scans per decision);
     every environment has its own world and belief;
   * ``composed``: ``jaxplore.sim.lidar.scan`` then ``jaxplore.sim.mapping.integrate_scan``, same set-up.
+With ``--devices N`` (N host devices, one a core), a batch that N divides is split into N blocks,
+each device running the vmapped scans of its own block (``shard_map``, as data-parallel training
+steps its environments); other batches run on the first device.
 Compile time is measured separately (lower + compile); each timed call ends in
 ``block_until_ready``; the figure is the median over ``--repeats`` calls (CPU time too). The
 numpy baseline is one environment, vectorised over beams and crossings (no JAX), timed in the
@@ -19,7 +22,7 @@ The 2 cores are shared by a whole team, so figures vary from run to run: the mac
 average is recorded next to them. Prints a table and writes JSON (default
 ``results/bench_sim.json``).
 
-    python eval/bench_sim.py [--quick] [--out results/bench_sim.json] [--batches 1,16,64,256]
+    python eval/bench_sim.py [--quick] [--out results/bench_sim.json] [--batches 1,16,64,256] [--devices 2]
 """
 
 from __future__ import annotations
@@ -28,42 +31,47 @@ import importlib.util
 import math
 import os
 import statistics
+import sys
 from pathlib import Path
-
-import jax
-import jax.numpy as jnp
-import numpy as np
-
-from jaxplore import EnvConfig, SensorConfig
-from jaxplore.sim import lidar, mapping
-from jaxplore.sim.grid import FREE, OCCUPIED, UNKNOWN
 
 # eval/harness.py, the set-up every eval script shares, loaded from beside this file (its docstring: why).
 _spec = importlib.util.spec_from_file_location("harness", Path(__file__).with_name("harness.py"))
 harness = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(harness)
 
+# Before jax starts: the host device count is fixed at start-up.
+if __name__ == "__main__":
+    harness.host_devices_from_argv(sys.argv)
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+from jaxplore import EnvConfig, SensorConfig  # noqa: E402
+from jaxplore.sim import lidar, mapping  # noqa: E402
+from jaxplore.sim.grid import FREE, OCCUPIED, UNKNOWN  # noqa: E402
+
 # ----------------------------------------------------------------------------- worlds and poses
 
 
-def make_worlds(cfg: EnvConfig, count: int, seed: int) -> tuple[np.ndarray, str]:
-    """bool[count, n, n] ground truths: ``jaxplore.sim.worlds.generate_batch``, else random boxes."""
-    try:
+def make_worlds(cfg: EnvConfig, count: int, seed: int, boxes: bool = False) -> tuple[np.ndarray, str]:
+    """bool[count, n, n] ground truths: ``jaxplore.sim.worlds.generate_batch``'s, or with ``boxes``
+    random boxes inside an outer wall drawn in numpy (``--quick``: no generator to compile)."""
+    if not boxes:
         from jaxplore.sim.worlds import generate_batch
 
         keys = jax.random.split(jax.random.key(seed), count)
         return np.asarray(generate_batch(keys, cfg).occupied), "jaxplore.sim.worlds.generate_batch"
-    except ImportError:
-        rng = np.random.default_rng(seed)
-        n = cfg.grid_cells
-        occ = np.zeros((count, n, n), bool)
-        occ[:, :2], occ[:, -2:], occ[:, :, :2], occ[:, :, -2:] = True, True, True, True
-        for w in occ:
-            for _ in range(n * n // 500):
-                r, c = rng.integers(0, n - 12, 2)
-                h, wd = rng.integers(2, 12, 2)
-                w[r : r + h, c : c + wd] = True
-        return occ, "random boxes (jaxplore.sim.worlds not available)"
+    rng = np.random.default_rng(seed)
+    n = cfg.grid_cells
+    occ = np.zeros((count, n, n), bool)
+    occ[:, :2], occ[:, -2:], occ[:, :, :2], occ[:, :, -2:] = True, True, True, True
+    for w in occ:
+        for _ in range(n * n // 500):
+            r, c = rng.integers(0, n - 12, 2)
+            h, wd = rng.integers(2, 12, 2)
+            w[r : r + h, c : c + wd] = True
+    return occ, "random boxes (numpy)"
 
 
 def free_poses(rng, occ: np.ndarray, count: int, res: float) -> np.ndarray:
@@ -147,7 +155,10 @@ def numpy_scan_integrate(occ, belief, pose, sensor: SensorConfig, res: float):
 # ----------------------------------------------------------------------------- JAX
 
 
-def jax_runner(sensor: SensorConfig, res: float, fused: bool):
+def jax_runner(sensor: SensorConfig, res: float, fused: bool, mesh=None):
+    """The timed program: ``vmap`` over environments of a ``lax.scan`` over each one's poses; with a
+    device ``mesh``, each device runs its own block of the batch."""
+
     def step(carry, pose):
         occ, belief, total = carry
         if fused:
@@ -161,27 +172,38 @@ def jax_runner(sensor: SensorConfig, res: float, fused: bool):
         (_, belief, total), _ = jax.lax.scan(step, (occ, belief, jnp.int32(0)), poses)
         return belief, total
 
+    if mesh is not None:
+        from jaxplore.training.distributed import per_device
+
+        run = per_device(run, mesh)
     return jax.jit(jax.vmap(run), donate_argnums=1)
 
 
-def bench_jax(worlds, rng, batch, scans, repeats, sensor, res, fused):
+def bench_jax(worlds, seed, batch, scans, repeats, sensor, res, fused, mesh=None):
+    """One row of the table. The poses depend on ``(seed, batch)`` only, so both paths, and runs on
+    any number of devices, integrate the same scans: ``cells_known`` (per environment, the cells the
+    warm-up call made known) must then agree between them."""
     n = worlds.shape[-1]
     occ = np.stack([worlds[i % len(worlds)] for i in range(batch)])
+    rng = np.random.default_rng([seed, batch])
     poses = np.stack([free_poses(rng, o, scans, res) for o in occ])
-    occ_j, poses_j = jnp.asarray(occ), jnp.asarray(poses)
-    fresh = lambda: (occ_j, jnp.full((batch, n, n), UNKNOWN, jnp.int8), poses_j)
-    compiled, compile_s = harness.compiled(jax_runner(sensor, res, fused), *fresh())
-    jax.block_until_ready(compiled(*fresh()))  # warm-up
+    mesh = mesh if harness.shares_evenly(batch, mesh) else None
+    occ_j, poses_j = harness.on_mesh((jnp.asarray(occ), jnp.asarray(poses)), mesh)
+    fresh = lambda: (occ_j, harness.on_mesh(jnp.full((batch, n, n), UNKNOWN, jnp.int8), mesh), poses_j)
+    compiled, compile_s = harness.compiled(jax_runner(sensor, res, fused, mesh), *fresh())
+    _, known = jax.block_until_ready(compiled(*fresh()))  # warm-up
     _, walls, cpus = harness.measure(compiled, repeats, fresh=fresh)
     wall, cpu = statistics.median(walls), statistics.median(cpus)
     count = batch * scans
     return {
         "batch": batch,
+        "devices": 1 if mesh is None else mesh.size,
         "scans_per_call": count,
         "compile_s": round(compile_s, 3),
         "median_call_s": wall,
         "scans_per_s": count / wall,
         "cpu_us_per_scan": cpu / count * 1e6,
+        "cells_known": np.asarray(known).tolist(),
     }
 
 
@@ -214,56 +236,66 @@ def bench_numpy(worlds, rng, scans, repeats, sensor, res):
 
 def print_table(rows: dict, ref: dict) -> None:
     print()
-    print(f"{'path':10s}{'batch':>7s}{'scans/s':>12s}{'x numpy':>9s}{'CPU us/scan':>13s}{'compile s':>11s}")
+    print(
+        f"{'path':10s}{'batch':>7s}{'devices':>9s}{'scans/s':>12s}{'x numpy':>9s}{'CPU us/scan':>13s}"
+        f"{'compile s':>11s}"
+    )
     for path, rs in rows.items():
         for r in rs:
             print(
-                f"{path:10s}{r['batch']:7d}{r['scans_per_s']:12.0f}"
+                f"{path:10s}{r['batch']:7d}{r['devices']:9d}{r['scans_per_s']:12.0f}"
                 f"{r['scans_per_s'] / ref['scans_per_s']:9.1f}"
                 f"{r['cpu_us_per_scan']:13.1f}{r['compile_s']:11.2f}"
             )
-    print(f"{'numpy':10s}{1:7d}{ref['scans_per_s']:12.0f}{1.0:9.1f}{ref['cpu_us_per_scan']:13.1f}{'':11s}")
+    print(
+        f"{'numpy':10s}{1:7d}{1:9d}{ref['scans_per_s']:12.0f}{1.0:9.1f}{ref['cpu_us_per_scan']:13.1f}{'':11s}"
+    )
 
 
 def main(argv=None):
     ap = harness.parser(__doc__, whole=True)
     harness.add_out_argument(ap, "bench_sim.json", help="JSON output path")
-    ap.add_argument("--quick", action="store_true", help="tiny run: batches 1 and 16, few scans and repeats")
+    ap.add_argument(
+        "--quick", action="store_true", help="tiny run: batches 1 and 16, few scans and repeats, box worlds"
+    )
     ap.add_argument("--batches", default="1,16,64,256", help="comma-separated batch sizes")
     ap.add_argument("--scans", type=int, default=16, help="scans per environment per timed call")
     ap.add_argument("--repeats", type=int, default=5, help="timed calls per measurement (median)")
     ap.add_argument("--numpy-scans", type=int, default=200, help="scans in the numpy measurement")
     ap.add_argument("--seed", type=int, default=0)
+    harness.add_devices_argument(ap)
     args = ap.parse_args(argv)
     try:
         batches = [int(b) for b in args.batches.split(",")]
     except ValueError:
         ap.error(f"--batches must be comma-separated whole numbers, got {args.batches!r}")
     harness.require_positive(
-        ap, batches=batches, scans=args.scans, repeats=args.repeats, numpy_scans=args.numpy_scans
-    )
+        ap, batches=batches, scans=args.scans, repeats=args.repeats, numpy_scans=args.numpy_scans,
+        devices=args.devices,
+    )  # fmt: skip
     if args.quick:
         batches, args.scans, args.repeats, args.numpy_scans = [1, 16], 4, 3, 20
 
     cfg = EnvConfig.paper()
     sensor, res = cfg.sensor, cfg.resolution_m
     rng = np.random.default_rng(args.seed)
+    mesh = harness.device_mesh(args.devices)
     load_before = harness.load_average()
-    worlds, source = make_worlds(cfg, min(max(batches), 16), args.seed)
+    worlds, source = make_worlds(cfg, min(max(batches), 16), args.seed, boxes=args.quick)
     print(f"world {cfg.size_m:g} m at {res} m ({cfg.grid_cells}^2 cells), {sensor.num_beams} beams, {source}")
     print(
         f"{os.cpu_count()} CPUs, jax {jax.__version__} on "
-        f"{jax.devices()[0].platform}, load average {load_before[0]:.1f}"
+        f"{jax.devices()[0].platform}, {args.devices} device(s), load average {load_before[0]:.1f}"
     )
 
     rows = {"fused": [], "composed": []}
     for path in rows:
         for b in batches:
-            r = bench_jax(worlds, rng, b, args.scans, args.repeats, sensor, res, path == "fused")
+            r = bench_jax(worlds, args.seed, b, args.scans, args.repeats, sensor, res, path == "fused", mesh)
             rows[path].append(r)
             print(
                 f"  {path:8s} B={b:4d}: {r['scans_per_s']:9.0f} scans/s   {r['cpu_us_per_scan']:6.1f} us "
-                f"CPU/scan   compile {r['compile_s']:.2f} s"
+                f"CPU/scan   compile {r['compile_s']:.2f} s   on {r['devices']} device(s)"
             )
     ref = bench_numpy(worlds, rng, args.numpy_scans, max(1, args.repeats // 2), sensor, res)
     load_after = harness.load_average()
@@ -288,10 +320,15 @@ def main(argv=None):
         "sensor": {"beams": sensor.num_beams, "fov_deg": sensor.fov_deg, "range_max_m": sensor.range_max_m},
         "scans_per_env_per_call": args.scans,
         "repeats": args.repeats,
+        "devices": args.devices,
         "jax": rows,
         "numpy": ref,
         "best_scans_per_s": best["scans_per_s"],
-        "best": {"path": "fused" if best in rows["fused"] else "composed", "batch": best["batch"]},
+        "best": {
+            "path": "fused" if best in rows["fused"] else "composed",
+            "batch": best["batch"],
+            "devices": best["devices"],
+        },
         "speedup_vs_numpy": best["scans_per_s"] / ref["scans_per_s"],
         "cpu_time_ratio_numpy_over_jax": ref["cpu_us_per_scan"] / lean["cpu_us_per_scan"],
         "machine": harness.machine_info(

@@ -15,6 +15,8 @@ Pieces:
 * threads: ``add_xla_flags``, ``limit_threads`` (XLA and BLAS / OpenMP on one thread),
   ``pin_one_cpu`` (this process on one core), ``argv_option`` (an option read before argparse
   runs, i.e. before jax starts);
+* host devices: ``host_devices_from_argv`` (``--devices N``, before jax starts),
+  ``add_devices_argument``, ``device_mesh``, ``on_mesh``, ``shares_evenly``;
 * timing (every call that returns jax arrays ended by ``block_until_ready``): ``Clock``,
   ``call``, ``measure``, ``timed``, ``compiled``;
 * the record: ``machine_info`` (``FACTS``: platform, CPUs, versions, load average, ...),
@@ -88,6 +90,58 @@ def argv_option(argv, name: str, default=None):
         if a.startswith(name + "="):
             return a.split("=", 1)[1]
     return default
+
+
+DEVICES_OPTION = "--devices"
+"""The option of the scripts that share each batch over host devices (CPU cores)."""
+
+
+def host_devices_from_argv(argv) -> int:
+    """The ``--devices N`` of ``argv`` (default 1); for N > 1, XLA is told to make N host devices.
+
+    Call before jax starts: the host device count is read once, at start-up.
+    """
+    n = int(argv_option(argv, DEVICES_OPTION, 1))
+    if n > 1:
+        add_xla_flags(f"--xla_force_host_platform_device_count={n}")
+    return n
+
+
+def add_devices_argument(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        DEVICES_OPTION,
+        type=int,
+        default=1,
+        help="host devices (CPU cores) sharing each batch, as data-parallel training does (default 1)",
+    )
+
+
+def device_mesh(n: int):
+    """A 1-D mesh (axis ``"data"``) of the first ``n`` devices (``None`` for one)."""
+    if n <= 1:
+        return None
+    import numpy as np
+    from jax.sharding import Mesh
+
+    jax = _jax()
+    if jax.device_count() < n:
+        raise SystemExit(f"--devices {n}: only {jax.device_count()} devices (set before jax starts?)")
+    return Mesh(np.array(jax.devices()[:n]), ("data",))
+
+
+def on_mesh(tree, mesh):
+    """``tree`` with its leading (batch) axis split over ``mesh`` (unchanged without one)."""
+    if mesh is None:
+        return tree
+    from jax.sharding import NamedSharding, PartitionSpec
+
+    return _jax().device_put(tree, NamedSharding(mesh, PartitionSpec("data")))
+
+
+def shares_evenly(batch: int, mesh) -> bool:
+    """Whether ``mesh``'s devices can split a batch of ``batch`` evenly (a batch they cannot runs on
+    the first device, as a plain ``vmap``)."""
+    return mesh is not None and batch % mesh.size == 0
 
 
 # ------------------------------------------------------------------------------------ timing

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import argparse
 import importlib.util
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -58,3 +59,40 @@ def test_bench_explorer_refuses_a_zero_resolution():
         capture_output=True, text=True, timeout=120, cwd=REPO,
     )  # fmt: skip
     assert child.returncode == 2 and "--resolutions must be > 0, got 0.0" in child.stderr, child.stderr[-500:]
+
+
+def test_bench_sim_refuses_more_devices_than_there_are(capsys):
+    bench_sim = _script("bench_sim")
+    with pytest.raises(SystemExit) as exit_info:
+        bench_sim.main(["--devices", "0"])
+    assert exit_info.value.code == 2 and "--devices must be > 0, got 0" in capsys.readouterr().err
+    with pytest.raises(SystemExit, match="--devices 3: only 1 devices"):
+        bench_sim.main(["--quick", "--devices", "3"])
+
+
+@pytest.mark.slow
+def test_bench_sim_on_two_devices_integrates_the_same_scans_as_on_one(tmp_path):
+    """``--quick`` in this process (one device) and with ``--devices 2`` in a child process (the host
+    device count is fixed when jax starts): batch 16 is split over the two devices there, batch 1
+    runs on one, and in every row each environment made the same cells known as on one device (the
+    poses depend on the seed and the batch only), the fused path as many as scan-then-integrate."""
+    bench_sim = _script("bench_sim")
+    one, two = tmp_path / "one.json", tmp_path / "two.json"
+    bench_sim.main(["--quick", "--out", str(one)])
+    child = subprocess.run(
+        [sys.executable, str(REPO / "eval" / "bench_sim.py"), "--quick", "--devices", "2", "--out", str(two)],
+        capture_output=True, text=True, timeout=600, cwd=REPO,
+    )  # fmt: skip
+    assert child.returncode == 0, child.stderr[-2000:]
+    runs = {n: json.loads(p.read_text()) for n, p in ((1, one), (2, two))}
+    assert runs[1]["devices"] == 1 and runs[2]["devices"] == 2
+    rows = {
+        n: {(path, r["batch"]): r for path, rs in run["jax"].items() for r in rs} for n, run in runs.items()
+    }
+    assert set(rows[1]) == set(rows[2]) == {(p, b) for p in ("fused", "composed") for b in (1, 16)}
+    for (path, batch), row in rows[2].items():
+        assert row["devices"] == (2 if batch == 16 else 1) and row["scans_per_s"] > 0
+        assert len(row["cells_known"]) == batch and min(row["cells_known"]) > 0
+        assert row["cells_known"] == rows[1][(path, batch)]["cells_known"], (path, batch)
+    for n in (1, 2):
+        assert rows[n][("fused", 16)]["cells_known"] == rows[n][("composed", 16)]["cells_known"]
