@@ -383,6 +383,10 @@ def _coarse(mask: np.ndarray, block: int) -> np.ndarray:
 
 
 # ==================================================================================== JAX side
+TARGET_DECISIONS_PER_S = {0.2: 1000, 0.1: 250}
+"""Issue 14's targets on the 2-core CPU, by resolution (m): full decisions per second, best batch."""
+
+
 def step_fn(env: ExplorationEnv, mesh=None):
     """The benchmarked decision: nearest frontier, then ``env.step``, vmapped and jitted; with a
     device ``mesh``, each device steps its own block of the batch (``shard_map``, as data-parallel
@@ -947,9 +951,9 @@ def print_main_table(main: dict, ratios: dict) -> None:
         )
     for k, v in ratios.items():
         print(f"  {k}: {v:.2f}x")
-    print(
-        f"  best batch {main['best_batch']}; targets (issue 3): 500 decisions/s at the best batch, 20x numpy"
-    )
+    target = TARGET_DECISIONS_PER_S.get(round(cfg["resolution_m"], 3))
+    wanted = f"{target:,} decisions/s at the best batch" if target else "no decisions/s target here"
+    print(f"  best batch {main['best_batch']}; targets (issue 14, 40 m worlds): {wanted}, 20x numpy")
     print(
         "  (active: decisions of episodes not yet ended / batch slots stepped; scan pad: scans the vmapped "
         "drive loop ran / scans needed; ended: episodes that stopped with no reachable frontier before i_max "
