@@ -12,13 +12,17 @@ Beside them, ``--simulator-steps`` decisions of the bare simulator in the same s
 training config's environment, batch ``n_envs``, the nearest frontier choosing; no network, no
 gradient), so the cost of the learning on top of the simulation is visible.
 
+``--devices 1 2`` trains A2C once per device count: with 2, the training subprocess has two host
+devices (a core each) and splits each batch of environments over them, as data-parallel training
+does on GPUs (``n_envs`` must divide by the count).
+
 A3C runs ``--threads`` actor-learner threads (default 2, this machine's cores), each with the A2C
 batch (``n_envs`` environments) and its own copy of the parameters, so one A3C "update" is one
 thread's gradient applied to the shared parameters: the same number of decisions per update as
 A2C.
 
     python eval/bench_training.py [--config train/configs/shipped.yaml] [--updates 6] [--threads 2]
-                                  [--out results/bench_training.json]
+                                  [--devices 1 2] [--out results/bench_training.json]
 """
 
 from __future__ import annotations
@@ -37,8 +41,16 @@ harness = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(harness)
 
 
-def run_mode(config: Path, mode: str, updates: int, threads: int, n_envs: int | None) -> dict:
-    """Train ``updates`` updates in ``mode`` in a fresh subprocess; its ``summary.json`` plus wall time."""
+def run_mode(
+    config: Path, mode: str, updates: int, threads: int, n_envs: int | None, devices: int = 1
+) -> dict:
+    """Train ``updates`` updates in ``mode`` in a fresh subprocess; its ``summary.json`` plus wall time.
+
+    ``devices`` > 1 (A2C): the subprocess gets that many host devices, over which the training code
+    splits each batch of environments (data-parallel, ``jaxplore.training.distributed``)."""
+    env = dict(os.environ)
+    if devices > 1:
+        harness.add_xla_flags(f"--xla_force_host_platform_device_count={devices}", env=env)
     with tempfile.TemporaryDirectory() as tmp:
         cmd = [
             sys.executable, "-m", "train", "--config", str(config), "--mode", mode, "--updates", str(updates),
@@ -50,7 +62,7 @@ def run_mode(config: Path, mode: str, updates: int, threads: int, n_envs: int | 
         if n_envs is not None:
             cmd += ["--n-envs", str(n_envs)]
         clock = harness.Clock()
-        done = subprocess.run(cmd, cwd=harness.REPO, capture_output=True, text=True)
+        done = subprocess.run(cmd, cwd=harness.REPO, capture_output=True, text=True, env=env)
         wall = clock.wall
         if done.returncode != 0:
             raise RuntimeError(f"{mode} run failed ({done.returncode}):\n{done.stderr[-3000:]}")
@@ -120,17 +132,29 @@ def main(argv=None) -> int:
         default=30,
         help="decisions of the bare simulator in the same setting, for comparison (0 = skip; default 30)",
     )
+    ap.add_argument(
+        "--devices",
+        type=int,
+        nargs="+",
+        default=[1],
+        help="host device counts to train A2C on, one row each (e.g. 1 2: one core, then both "
+        "sharing the batch); A3C runs in one process on one device",
+    )
     harness.add_out_argument(ap, "bench_training.json")
     args = ap.parse_args(argv)
     if args.updates < 2:
         ap.error("--updates must be at least 2 (the first update compiles and is not timed)")
+    harness.require_positive(ap, devices=args.devices, threads=args.threads)
 
+    runs = [("a2c", d) for d in args.devices if "a2c" in args.modes] + [("a3c", 1)] * ("a3c" in args.modes)
     rows = []
-    for mode in args.modes:
-        print(f"training {args.updates} {mode} updates of {args.config.name} ...", flush=True)
-        s = run_mode(args.config, mode, args.updates, args.threads, args.n_envs)
+    for mode, devices in runs:
+        where = f" on {devices} devices" if devices > 1 else ""
+        print(f"training {args.updates} {mode} updates of {args.config.name}{where} ...", flush=True)
+        s = run_mode(args.config, mode, args.updates, args.threads, args.n_envs, devices)
         rows.append({
-            "mode": mode + (f" ({args.threads} threads)" if mode == "a3c" else ""),
+            "mode": mode + (f" ({args.threads} threads)" if mode == "a3c" else "") + where,
+            "devices": devices,
             "updates": s["update"], "decisions_per_update": s["decisions_per_update"],
             "decisions_per_s": s["decisions_per_s"], "updates_per_s": s["updates_per_s"],
             "compile_s": s["compile_s"], "wall_s": s["process_wall_s"], "thread_updates": s["thread_updates"],

@@ -96,3 +96,18 @@ def test_bench_sim_on_two_devices_integrates_the_same_scans_as_on_one(tmp_path):
         assert row["cells_known"] == rows[1][(path, batch)]["cells_known"], (path, batch)
     for n in (1, 2):
         assert rows[n][("fused", 16)]["cells_known"] == rows[n][("composed", 16)]["cells_known"]
+
+
+@pytest.mark.parametrize(
+    "argv,message",
+    [
+        (["--devices", "1", "0"], "--devices must be > 0, got 0"),
+        (["--threads", "0"], "--threads must be > 0, got 0"),
+        (["--updates", "1"], "--updates must be at least 2"),
+    ],
+)
+def test_bench_training_refuses_bad_counts(argv, message, capsys):
+    bench_training = _script("bench_training")
+    with pytest.raises(SystemExit) as exit_info:
+        bench_training.main(argv)
+    assert exit_info.value.code == 2 and message in capsys.readouterr().err
