@@ -1,6 +1,7 @@
 """The benchmark scripts' bad input: a usage error naming the option (exit code 2), not a traceback
-partway through a run. ``bench_sim`` is loaded in-process (its imports set nothing up);
-``bench_explorer`` pins its process to one core when loaded, so it runs as a child process."""
+partway through a run. ``bench_sim`` and ``bench_training`` are loaded in-process (their imports set
+nothing up); ``bench_explorer`` pins its process to one core when loaded, so it runs as a child
+process. And ``bench_sim --devices 2`` against one device: the same scans, the same cells known."""
 
 from __future__ import annotations
 
@@ -39,17 +40,20 @@ def test_require_positive_names_the_first_bad_option(capsys):
 
 
 @pytest.mark.parametrize(
-    "argv,message",
+    "script,argv,message",
     [
-        (["--batches", "1,-1"], "--batches must be > 0, got -1"),
-        (["--batches", "1,x"], "--batches must be comma-separated whole numbers"),
-        (["--scans", "0"], "--scans must be > 0, got 0"),
+        ("bench_sim", ["--batches", "1,-1"], "--batches must be > 0, got -1"),
+        ("bench_sim", ["--batches", "1,x"], "--batches must be comma-separated whole numbers"),
+        ("bench_sim", ["--scans", "0"], "--scans must be > 0, got 0"),
+        ("bench_sim", ["--devices", "0"], "--devices must be > 0, got 0"),
+        ("bench_training", ["--devices", "1", "0"], "--devices must be > 0, got 0"),
+        ("bench_training", ["--threads", "0"], "--threads must be > 0, got 0"),
+        ("bench_training", ["--updates", "1"], "--updates must be at least 2"),
     ],
 )
-def test_bench_sim_refuses_bad_sizes(argv, message, capsys):
-    bench_sim = _script("bench_sim")
+def test_bench_scripts_refuse_bad_sizes(script, argv, message, capsys):
     with pytest.raises(SystemExit) as exit_info:
-        bench_sim.main(argv)
+        _script(script).main(argv)
     assert exit_info.value.code == 2 and message in capsys.readouterr().err
 
 
@@ -61,13 +65,9 @@ def test_bench_explorer_refuses_a_zero_resolution():
     assert child.returncode == 2 and "--resolutions must be > 0, got 0.0" in child.stderr, child.stderr[-500:]
 
 
-def test_bench_sim_refuses_more_devices_than_there_are(capsys):
-    bench_sim = _script("bench_sim")
-    with pytest.raises(SystemExit) as exit_info:
-        bench_sim.main(["--devices", "0"])
-    assert exit_info.value.code == 2 and "--devices must be > 0, got 0" in capsys.readouterr().err
+def test_bench_sim_refuses_more_devices_than_there_are():
     with pytest.raises(SystemExit, match="--devices 3: only 1 devices"):
-        bench_sim.main(["--quick", "--devices", "3"])
+        _script("bench_sim").main(["--quick", "--devices", "3"])
 
 
 @pytest.mark.slow
@@ -96,18 +96,3 @@ def test_bench_sim_on_two_devices_integrates_the_same_scans_as_on_one(tmp_path):
         assert row["cells_known"] == rows[1][(path, batch)]["cells_known"], (path, batch)
     for n in (1, 2):
         assert rows[n][("fused", 16)]["cells_known"] == rows[n][("composed", 16)]["cells_known"]
-
-
-@pytest.mark.parametrize(
-    "argv,message",
-    [
-        (["--devices", "1", "0"], "--devices must be > 0, got 0"),
-        (["--threads", "0"], "--threads must be > 0, got 0"),
-        (["--updates", "1"], "--updates must be at least 2"),
-    ],
-)
-def test_bench_training_refuses_bad_counts(argv, message, capsys):
-    bench_training = _script("bench_training")
-    with pytest.raises(SystemExit) as exit_info:
-        bench_training.main(argv)
-    assert exit_info.value.code == 2 and message in capsys.readouterr().err
