@@ -128,7 +128,7 @@ def _worker(args) -> None:
 
 def _env(n_devices: int) -> dict:
     env = {k: v for k, v in os.environ.items() if not k.startswith("JAXPLORE_")}
-    harness.add_xla_flags(f"--xla_force_host_platform_device_count={n_devices}", env=env)
+    harness.add_host_devices(n_devices, env=env)
     env["JAX_PLATFORMS"] = "cpu"
     return env
 

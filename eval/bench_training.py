@@ -50,7 +50,7 @@ def run_mode(
     splits each batch of environments (data-parallel, ``jaxplore.training.distributed``)."""
     env = dict(os.environ)
     if devices > 1:
-        harness.add_xla_flags(f"--xla_force_host_platform_device_count={devices}", env=env)
+        harness.add_host_devices(devices, env=env)
     with tempfile.TemporaryDirectory() as tmp:
         cmd = [
             sys.executable, "-m", "train", "--config", str(config), "--mode", mode, "--updates", str(updates),
@@ -133,7 +133,7 @@ def main(argv=None) -> int:
         help="decisions of the bare simulator in the same setting, for comparison (0 = skip; default 30)",
     )
     ap.add_argument(
-        "--devices",
+        harness.DEVICES_OPTION,
         type=int,
         nargs="+",
         default=[1],

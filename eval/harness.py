@@ -15,7 +15,7 @@ Pieces:
 * threads: ``add_xla_flags``, ``limit_threads`` (XLA and BLAS / OpenMP on one thread),
   ``pin_one_cpu`` (this process on one core), ``argv_option`` (an option read before argparse
   runs, i.e. before jax starts);
-* host devices: ``host_devices_from_argv`` (``--devices N``, before jax starts),
+* host devices: ``add_host_devices``, ``host_devices_from_argv`` (``--devices N``, before jax starts),
   ``add_devices_argument``, ``device_mesh``, ``on_mesh``, ``shares_evenly``;
 * timing (every call that returns jax arrays ended by ``block_until_ready``): ``Clock``,
   ``call``, ``measure``, ``timed``, ``compiled``;
@@ -96,6 +96,12 @@ DEVICES_OPTION = "--devices"
 """The option of the scripts that share each batch over host devices (CPU cores)."""
 
 
+def add_host_devices(n: int, env=os.environ) -> None:
+    """Tell XLA in ``env`` (default: this process, before jax starts; or a subprocess's environment
+    dict) to make ``n`` host (CPU) devices."""
+    add_xla_flags(f"--xla_force_host_platform_device_count={n}", env=env)
+
+
 def host_devices_from_argv(argv) -> int:
     """The ``--devices N`` of ``argv`` (default 1); for N > 1, XLA is told to make N host devices.
 
@@ -103,7 +109,7 @@ def host_devices_from_argv(argv) -> int:
     """
     n = int(argv_option(argv, DEVICES_OPTION, 1))
     if n > 1:
-        add_xla_flags(f"--xla_force_host_platform_device_count={n}")
+        add_host_devices(n)
     return n
 
 
